@@ -110,21 +110,6 @@ def test_obstacle_distance_becomes_rays_clockwise_from_the_bow():
     assert np.isnan(rays.ranges[3]) and np.isnan(rays.ranges[4]) and np.isnan(rays.ranges[5:]).all()
 
 
-def test_clock_keeps_increasing_across_an_autopilot_reboot():
-    c = LinkClock()
-    assert c.ms(100_000) == pytest.approx(100.0)
-    assert c.usec(100_500_000) == pytest.approx(100.5)
-    after = c.ms(1_000)  # rebooted: its boot clock starts again
-    assert after >= 100.5 and c.ms(2_000) == pytest.approx(after + 1.0)
-    assert c.now() == pytest.approx(after + 1.0)
-
-
-def test_clock_maps_unix_epoch_gps_time_through_system_time():
-    c = LinkClock()
-    c.system_time(1_700_000_000_000_000, 50_000)
-    assert c.usec(1_700_000_001_000_000) == pytest.approx(51.0)
-
-
 def test_ekf_position_needs_horizontal_absolute_and_not_const_pos_mode():
     def ekf(flags):
         return wire(lambda mav: mav.ekf_status_report_encode(flags, 0, 0, 0, 0, 0))

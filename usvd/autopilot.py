@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usvd.clocks import Clocks
+from usvd.clocks import SourceClock as LinkClock  # the clock the converters below take
 from usvd.estimation.inputs import GpsFix, GyroZ, Heading, Measurement, velocity_from_course
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2: OBSTACLE_DISTANCE needs its extensions
@@ -59,7 +61,8 @@ MODE_NAMES = {v: k for k, v in ROVER_MODES.items()}
 # ACC_IGNORE bits 0x1C0), yaw and yaw rate -> position only.
 POSITION_ONLY_MASK = 0x0DF8
 
-# message -> rate in Hz asked with MAV_CMD_SET_MESSAGE_INTERVAL
+# message -> rate in Hz asked with MAV_CMD_SET_MESSAGE_INTERVAL. Not OBSTACLE_DISTANCE: ArduPilot
+# has no stream of it (DENIED); scanners on the vehicle send it and ArduPilot forwards it.
 DEFAULT_RATES: dict[str, float] = {
     "HEARTBEAT": 1.0,
     "GPS_RAW_INT": 5.0,
@@ -70,7 +73,7 @@ DEFAULT_RATES: dict[str, float] = {
     "SYS_STATUS": 1.0,
     "HOME_POSITION": 0.5,
     "SYSTEM_TIME": 1.0,
-    "OBSTACLE_DISTANCE": 10.0,
+    "DISTANCE_SENSOR": 10.0,
 }
 
 _NOT_AUTOPILOT_TYPES = frozenset(
@@ -94,11 +97,13 @@ class CommandError(RuntimeError):
 
 @dataclass(frozen=True)
 class RaySet:
-    """One OBSTACLE_DISTANCE scan: rays fanned around the bow (or north), ranges in metres.
+    """One scan (OBSTACLE_DISTANCE, DISTANCE_SENSOR): rays around the bow (or north), metres.
 
     `angles` are radians clockwise from the bow when `earth_frame` is False (MAV_FRAME_BODY_FRD,
     ArduPilot's default), else clockwise from north. `ranges` is +inf where the ray saw nothing
-    out to `max_range` and NaN where the ray carries no reading (UINT16_MAX).
+    out to `max_range` and NaN where the ray carries no reading (UINT16_MAX). `beam_rad`: the
+    width of each ray's beam (the echo came from somewhere across it); `range_sigma`: the
+    range's 1-sigma error in metres (0: not given).
     """
 
     time: float
@@ -107,59 +112,8 @@ class RaySet:
     min_range: float
     max_range: float
     earth_frame: bool = False
-
-
-# --- one timebase for every message ---
-class LinkClock:
-    """Maps the autopilot's boot-time stamps (time_boot_ms / time_usec) to one monotonic scale.
-
-    ArduPilot stamps messages with its boot clock, so a reboot (or a simulator restart) starts
-    them again from zero; the clock adds an offset so time keeps increasing. UNIX-epoch
-    `time_usec` values (some GPS drivers, PX4) are mapped with the SYSTEM_TIME pair when known.
-    """
-
-    REBOOT_JUMP_S = 2.0
-
-    def __init__(self) -> None:
-        self._offset = 0.0
-        self._last_boot = -math.inf
-        self._unix_minus_boot: float | None = None
-
-    def boot_s(self, boot_s: float) -> float:
-        if boot_s < self._last_boot - self.REBOOT_JUMP_S:  # the autopilot restarted
-            self._offset += self._last_boot - boot_s
-            self._last_boot = boot_s
-        else:
-            self._last_boot = max(self._last_boot, boot_s)
-        return boot_s + self._offset
-
-    def usec(self, time_usec: int) -> float:
-        t = time_usec * 1e-6
-        if t > 1e9:  # UNIX epoch, not boot time
-            if self._unix_minus_boot is None:
-                return self.now()
-            t -= self._unix_minus_boot
-        return self.boot_s(t)
-
-    def ms(self, time_boot_ms: int) -> float:
-        return self.boot_s(time_boot_ms * 1e-3)
-
-    def system_time(self, time_unix_usec: int, time_boot_ms: int) -> None:
-        if time_unix_usec > 0:
-            self._unix_minus_boot = time_unix_usec * 1e-6 - time_boot_ms * 1e-3
-
-    def now(self) -> float:
-        """Latest time seen on the link (0 before the first stamped message)."""
-        return 0.0 if self._last_boot == -math.inf else self._last_boot + self._offset
-
-
-def message_time(msg, clock: LinkClock) -> float | None:
-    """The message's own timestamp on the link timebase, or None if it carries none."""
-    if hasattr(msg, "time_usec"):
-        return clock.usec(msg.time_usec)
-    if hasattr(msg, "time_boot_ms"):
-        return clock.ms(msg.time_boot_ms)
-    return None
+    beam_rad: float = 0.0
+    range_sigma: float = 0.0
 
 
 # --- conversions to estimator inputs ---
@@ -224,6 +178,7 @@ def obstacle_rays(msg, clock: LinkClock) -> RaySet:
         min_range=msg.min_distance / 100.0,
         max_range=msg.max_distance / 100.0,
         earth_frame=earth,
+        beam_rad=math.radians(max(inc, 0.0)),
     )
 
 
@@ -281,7 +236,8 @@ class AutopilotLink:
         self.heartbeat_timeout = heartbeat_timeout
         self.rates = dict(DEFAULT_RATES if rates is None else rates)
         self.command_timeout, self.command_retries = command_timeout, command_retries
-        self.clock = LinkClock()
+        self.clocks = Clocks()  # one per component; the mission clock is the autopilot's
+        self.clock = self.clocks.autopilot
         self.latest: dict[str, object] = {}
         self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=50)
         self.target_system = 0
@@ -443,12 +399,14 @@ class AutopilotLink:
         if mtype == "HEARTBEAT" and is_autopilot_heartbeat(msg):
             if self.target_system == 0:
                 self.target_system, self.target_component = src, msg.get_srcComponent()
+                self.clocks.set_autopilot(src, self.target_component)
             if src == self.target_system:
                 self._heartbeat(msg)
         if src != self.target_system:
             return  # another GCS, a gimbal, ourselves echoed by a router
         self.messages_received += 1
-        self.latest[mtype] = msg
+        if self.clocks.is_autopilot(msg):  # not a scanner's HEARTBEAT or a gimbal's ATTITUDE
+            self.latest[mtype] = msg
         if mtype == "COMMAND_ACK":
             fut = self._acks.get(msg.command)
             if fut is not None and not fut.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
@@ -463,7 +421,7 @@ class AutopilotLink:
             else:
                 self._ekf_event.clear()
         elif mtype == "SYSTEM_TIME":
-            self.clock.system_time(msg.time_unix_usec, msg.time_boot_ms)
+            self.clocks.of(msg).system_time(msg.time_unix_usec, msg.time_boot_ms)
         for handler in self._subscribers:
             try:
                 handler(msg)
@@ -541,9 +499,12 @@ class AutopilotLink:
     def measurement(self, msg) -> Measurement | None:
         """The estimator input in `msg` (see `estimator_input`), one gyro source only.
 
-        ArduPilot streams RAW_IMU with the RAW_SENSORS group as well as the SCALED_IMU we ask
-        for: once SCALED_IMU has been seen, RAW_IMU is not fed again.
+        Only the autopilot's own component is the boat's GPS, IMU and heading (a gimbal sends
+        ATTITUDE too). ArduPilot streams RAW_IMU with the RAW_SENSORS group as well as the
+        SCALED_IMU we ask for: once SCALED_IMU has been seen, RAW_IMU is not fed again.
         """
+        if not self.clocks.is_autopilot(msg):
+            return None
         if msg.get_type() == "RAW_IMU" and "SCALED_IMU" in self.latest:
             return None
         return estimator_input(msg, self.clock)

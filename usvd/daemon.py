@@ -13,7 +13,9 @@ One event loop runs everything that must be prompt; nothing slow runs on it:
 - shore commands arrive from Zenoh callbacks through `ShoreBus`, which hands them to the loop.
 
 Mission clock: the autopilot's own time (`AutopilotLink.clock`), so hold and pump times follow
-the boat's clock (a simulator's speed-up included) and stop while the link is down.
+the boat's clock (a simulator's speed-up included) and stop while the link is down. Other
+components' stamps (a scanner's) are mapped onto it by their own clocks (`usvd.clocks`) and
+never move it.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from usvd import sdnotify
-from usvd.autopilot import AutopilotLink, CommandError, RaySet, obstacle_rays
+from usvd.autopilot import AutopilotLink, CommandError, RaySet
 from usvd.bus import BusHandlers, ShoreBus
 from usvd.config import Config, ConfigError, add_override_args, load_config, overrides_from_args
 from usvd.control.failsafe import Outage
@@ -45,6 +47,7 @@ from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid, load_grid
 from usvd.messages import (
     CancelCommand,
+    ClockHealth,
     CommandRejected,
     LinkHealth,
     LoopStats,
@@ -69,6 +72,7 @@ from usvd.mission import (
 )
 from usvd.obstacles import ScanMapper
 from usvd.planning.apf import ApfParams
+from usvd.scans import scan_rays
 
 log = logging.getLogger("usvd")
 S = MissionState
@@ -232,8 +236,8 @@ class Daemon:
         if isinstance(m, GpsFix) and m.fix_type >= FIX_3D:
             self.gps.seen(m.t)
         mtype = msg.get_type()
-        if m is None and mtype == "OBSTACLE_DISTANCE":
-            m = obstacle_rays(msg, self.link.clock)
+        if m is None:
+            m = scan_rays(msg, self.link.clocks.of(msg))
         if m is not None:
             t = m.time if isinstance(m, RaySet) else m.t
             self._inputs.append((t, self._seq, m))
@@ -407,6 +411,7 @@ class Daemon:
             queue_length=self.store.queue_length(),
             samples_taken=self.samples_taken,
             loop=self.timer.stats(),
+            clocks=[ClockHealth(**c) for c in self.link.clocks.health()],
         )
 
     def _publish(self, t: float) -> None:

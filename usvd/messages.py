@@ -230,6 +230,17 @@ class LoopStats(BaseModel):
     loops: int = 0
 
 
+class ClockHealth(BaseModel):
+    """One MAVLink component's clock (`usvd.clocks`): stamps used, and stamps timed by their
+    arrival instead, by reason (zero, unix_before_system_time, far_from_arrival)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    source: str = Field(description="sysid/compid of the component")
+    autopilot: bool = Field(False, description="the autopilot: its time is the mission clock")
+    stamps: int = 0
+    by_arrival: dict[str, int] = Field(default_factory=dict)
+
+
 class StatusMsg(_Out):
     """`usv/<v>/status` (~2 Hz, and answered by the status queryable)."""
 
@@ -247,6 +258,9 @@ class StatusMsg(_Out):
     queue_length: int = 0
     samples_taken: int = 0
     loop: LoopStats = Field(default_factory=LoopStats)
+    clocks: list[ClockHealth] = Field(
+        default_factory=list, description="per-component clocks, the autopilot's first"
+    )
 
 
 class Waypoint(BaseModel):

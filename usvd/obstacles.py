@@ -12,7 +12,11 @@ evidence count (a clamped integer log-odds) and flips a cell only when the evide
   a second; a pose error seldom lands twice in the same wrong cell);
 - charted water needs three hits to become an obstacle (an uncharted boat or buoy), and any
   cell flips back after a few clear passes;
-- a hit in charted water right next to charted land is taken for the land itself.
+- a hit in charted water right next to charted land is taken for the land itself;
+- a hit is placed only where the ray's beam (`RaySet.beam_rad`) is at most `HIT_ARC_CELLS`
+  cells wide at its range (a wide sonar-like beam does not say where across it the echo came
+  from: its reading clears the water in front of it and marks nothing), and the water stops
+  two range sigmas short of it (`RaySet.range_sigma`).
 
 Every scan is processed with numpy over all rays and samples at once (half-cell steps); a cell
 gets at most one vote per scan.
@@ -31,6 +35,7 @@ HIT, MISS = 3, -1  # evidence per scan
 OCCUPIED_AT, FREE_AT = 3, -1  # a cell becomes OBSTACLE at >= 3, FREE at <= -1
 LOW, HIGH = -6, 9  # clamp: a cell can always change its mind in a few scans
 PRIOR = {FREE: -4, UNKNOWN: -2}  # charted water: 3 hits to flip; unknown: 2 hits, or 1 pass
+HIT_ARC_CELLS = 2.0  # a beam wider than this at the hit's range places no hit
 
 
 def ray_bearings(rays: RaySet, yaw: float) -> np.ndarray:
@@ -71,8 +76,10 @@ class ScanMapper:
         reach = np.where(hit, rng, rays.max_range)
         step = grid.resolution / 2
         s = np.arange(0.0, rays.max_range + step, step)
-        # water samples stop half a cell short of the hit
-        free = s[None, :] <= (reach - np.where(hit, step, 0.0))[:, None]
+        # water samples stop half a cell (or two range sigmas) short of the hit
+        short = max(step, 2.0 * rays.range_sigma)
+        free = s[None, :] <= (reach - np.where(hit, short, 0.0))[:, None]
+        hit &= reach * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
         ux, uy = np.cos(bearing)[:, None], np.sin(bearing)[:, None]
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
         d = rng[hit] + min(HIT_DEPTH_M, grid.resolution / 4)
