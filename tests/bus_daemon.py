@@ -157,10 +157,13 @@ async def main(argv: list[str]) -> int:
     def samples():
         return {"tasks": [t.task_id for t in store.tasks()]}
 
+    def tasks():
+        return {"tasks": [{"task_id": t.task_id, "status": t.status.value} for t in store.tasks()]}
+
     def shore(n: int) -> None:
         say({"call": "shore", "present": n})
 
-    handlers = BusHandlers(on_sample, on_cancel, on_command, snapshot, samples, shore)
+    handlers = BusHandlers(on_sample, on_cancel, on_command, snapshot, samples, shore, tasks)
     stop = asyncio.Event()
     loop.add_signal_handler(signal.SIGTERM, stop.set)
     async with ShoreBus(config, handlers) as bus:

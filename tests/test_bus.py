@@ -172,6 +172,9 @@ def test_rpc_replies_after_the_store_committed(link):
     assert rpc_call(shore.session, V, "pause") == {"schema": 1, "ok": True, "verb": "pause"}
     r = rpc_call(shore.session, V, "samples")
     assert r["ok"] and "r1" in r["tasks"]
+    r = rpc_call(shore.session, V, "tasks")
+    assert r["ok"] and {"task_id": "r1", "status": "cancelled"} in r["tasks"]
+    assert not shore.accepted(K.rpc("tasks"))  # reading announces nothing
 
 
 @pytest.mark.parametrize(

@@ -77,6 +77,28 @@ def test_shore_points_are_checked_against_the_chart(tmp_path):
         d.store.close()
 
 
+def test_the_shore_sees_the_task_queue_and_what_the_sensor_changed_on_the_chart(tmp_path):
+    d = Daemon(config(tmp_path, POND))
+    try:
+        d.store.put_task("a", *d.frame.to_geodetic(30.0, 10.0))
+        d.store.put_task("b", *d.frame.to_geodetic(20.0, 10.0), priority=5)
+        d.store.cancel_task("a")
+
+        async def tasks():
+            d._loop = asyncio.get_running_loop()
+            return await d.tasks()
+
+        listed = asyncio.run(tasks())["tasks"]
+        statuses = [(t["task_id"], t["status"]) for t in listed]
+        assert statuses == [("b", "queued"), ("a", "cancelled")]
+        assert listed[0]["priority"] == 5 and listed[1]["lat"] < 0
+        d.known.cells[0, 0] = OBSTACLE  # the sensor found a rock in charted water
+        snap = d.map_snapshot()
+        assert snap.to_revealed().sum() == 1 and snap.to_revealed()[0, 0]
+    finally:
+        d.store.close()
+
+
 def test_the_configured_planner_gets_the_apf_parameters_and_detection_zone(tmp_path):
     cfg = config(tmp_path, **{"planner.apf.k_rep": 3.0, "planner.detection_cells": 4})
     router = make_router(cfg, resolution=2.0)

@@ -131,3 +131,20 @@ def test_map_snapshot_and_delta_round_trip():
     mirror = back.to_cells()
     MapDelta.model_validate_json(delta.to_json()).apply(mirror)
     assert np.array_equal(mirror, after)
+
+
+def test_map_snapshot_carries_the_revealed_mask_when_given():
+    cells = np.zeros((40, 30), dtype=np.uint8)
+    revealed = np.zeros_like(cells, dtype=bool)
+    revealed[3, 4] = revealed[39, 29] = True
+    snap = MapSnapshot.from_cells(
+        cells, revealed=revealed, vessel_id="v", version=1, resolution_m=1.0,
+        origin_x_m=0.0, origin_y_m=0.0, datum_lat=0.0, datum_lon=0.0,
+    )  # fmt: skip
+    back = MapSnapshot.model_validate_json(snap.to_json())
+    assert np.array_equal(back.to_revealed(), revealed)
+    bare = MapSnapshot.from_cells(
+        cells, vessel_id="v", version=1, resolution_m=1.0,
+        origin_x_m=0.0, origin_y_m=0.0, datum_lat=0.0, datum_lon=0.0,
+    )  # fmt: skip
+    assert bare.revealed is None and not bare.to_revealed().any()

@@ -37,6 +37,7 @@ from pydantic import BaseModel
 
 from usvd.config import Config, ZenohConfig
 from usvd.messages import (
+    READ_VERBS,
     RPC_VERBS,
     SCHEMA,
     TASK_ID,
@@ -74,6 +75,7 @@ class BusHandlers:
     map_snapshot: Callable[[], MapSnapshot | None] | None = None
     samples: Callable[[], MaybeAsync] | None = None  # rpc/samples: e.g. {"samples": [...]}
     on_shore_presence: Callable[[int], None] | None = None  # number of shore tokens alive
+    tasks: Callable[[], MaybeAsync] | None = None  # rpc/tasks: e.g. {"tasks": [...]}
 
 
 def zenoh_config(zc: ZenohConfig) -> zenoh.Config:
@@ -411,7 +413,7 @@ class ShoreBus:
         only reads)."""
         verb = key[len(self.keys.prefix) + len("/rpc/") :]
         work = self._dispatch_rpc(key, verb, _payload(query))
-        await self._settle(key, work, f"rpc {verb}", query, announce=verb != "samples")
+        await self._settle(key, work, f"rpc {verb}", query, announce=verb not in READ_VERBS)
 
     async def _dispatch_rpc(self, key: str, verb: str, payload: bytes) -> dict[str, Any]:
         if not key.startswith(f"{self.keys.prefix}/rpc/") or any(c in key for c in "*$"):
@@ -427,11 +429,12 @@ class ShoreBus:
         if verb == "sample_cancel":
             cmd = parse_command(CancelCommand, payload)
             return {"task_id": cmd.task_id, **await self._call(h.on_cancel, cmd)}
-        if verb == "samples":
+        if verb in READ_VERBS:
             parse_command(EmptyCommand, payload, allow_empty=True)
-            if h.samples is None:
-                raise CommandRejected("sample listing not available")
-            return await self._call(h.samples)
+            read = h.samples if verb == "samples" else h.tasks
+            if read is None:
+                raise CommandRejected(f"{verb} listing not available")
+            return await self._call(read)
         cmd = parse_command(VerbCommand, payload, allow_empty=True)
         return await self._call(h.on_command, verb, cmd)
 

@@ -333,6 +333,7 @@ class Daemon:
         c = self.cfg.chart
         return MapSnapshot.from_cells(
             self.known.cells,
+            revealed=self.known.cells != self.chart.cells,
             vessel_id=self.cfg.vessel_id,
             version=self.known.version,
             resolution_m=self.known.resolution,
@@ -1029,6 +1030,11 @@ class Daemon:
         records = await self._store(self.store.samples)
         return {"samples": [dataclasses.asdict(r) for r in records]}
 
+    async def tasks(self) -> dict:
+        """rpc/tasks: every task in queue order (active first), with its status and note."""
+        tasks = await self._store(self.store.tasks)
+        return {"tasks": [{**dataclasses.asdict(t), "status": t.status.value} for t in tasks]}
+
     def _requeue_current(self, reason: str) -> None:
         task = self.task
         if task is None:
@@ -1059,6 +1065,7 @@ class Daemon:
                 on_command=self.verb,
                 map_snapshot=self.map_snapshot,
                 samples=self.samples,
+                tasks=self.tasks,
             ),
         )
         await self.bus.start()

@@ -25,7 +25,8 @@ from usvd.grid import OccupancyGrid
 
 SCHEMA = 1
 VERBS = ("pause", "resume", "hold", "rtl", "abort")
-RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", "samples")
+READ_VERBS = ("samples", "tasks")  # rpc verbs that only read: no command_accepted event
+RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", *READ_VERBS)
 TASK_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 INT64 = (-(2**63), 2**63 - 1)  # what the task store (SQLite INTEGER) can hold
 
@@ -167,7 +168,7 @@ class VerbCommand(_In):
 
 
 class EmptyCommand(_In):
-    """Payload of read-only rpc verbs (`samples`)."""
+    """Payload of read-only rpc verbs (`samples`, `tasks`)."""
 
 
 # --- replies -----------------------------------------------------------------------------------
@@ -324,14 +325,19 @@ class MapSnapshot(_Out):
     datum_lon: float
     encoding: Literal["zlib+base64/uint8/row-major"] = "zlib+base64/uint8/row-major"
     cells: str
+    revealed: str | None = Field(
+        None, description="same encoding, 1 where the sensor changed the chart's cell"
+    )
 
     @classmethod
-    def from_cells(cls, cells: np.ndarray, **fields: Any) -> MapSnapshot:
-        """The snapshot of a (rows, cols) uint8 cell array; `fields` fill the rest."""
-        cells = np.ascontiguousarray(cells, dtype=np.uint8)
-        packed = base64.b64encode(zlib.compress(cells.tobytes(), 6)).decode("ascii")
-        rows, cols = cells.shape
-        return cls(rows=rows, cols=cols, cells=packed, **fields)
+    def from_cells(
+        cls, cells: np.ndarray, revealed: np.ndarray | None = None, **fields: Any
+    ) -> MapSnapshot:
+        """The snapshot of a (rows, cols) uint8 cell array (and the revealed mask, same shape);
+        `fields` fill the rest."""
+        rows, cols = np.shape(cells)
+        mask = None if revealed is None else _pack(np.reshape(revealed, (rows, cols)))
+        return cls(rows=rows, cols=cols, cells=_pack(cells), revealed=mask, **fields)
 
     @classmethod
     def from_grid(
@@ -351,8 +357,23 @@ class MapSnapshot(_Out):
 
     def to_cells(self) -> np.ndarray:
         """The cells as a fresh (rows, cols) uint8 array."""
-        raw = zlib.decompress(base64.b64decode(self.cells))
+        return self._unpack(self.cells)
+
+    def to_revealed(self) -> np.ndarray:
+        """The revealed mask as a (rows, cols) bool array (all False when not sent)."""
+        if self.revealed is None:
+            return np.zeros((self.rows, self.cols), dtype=bool)
+        return self._unpack(self.revealed).astype(bool)
+
+    def _unpack(self, packed: str) -> np.ndarray:
+        raw = zlib.decompress(base64.b64decode(packed))
         return np.frombuffer(raw, dtype=np.uint8).reshape(self.rows, self.cols).copy()
+
+
+def _pack(a: np.ndarray) -> str:
+    """A 2-D array as zlib-compressed uint8 bytes, base64 (the snapshot's encoding)."""
+    data = np.ascontiguousarray(a, dtype=np.uint8).tobytes()
+    return base64.b64encode(zlib.compress(data, 6)).decode("ascii")
 
 
 class MapDelta(_Out):
