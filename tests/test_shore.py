@@ -80,6 +80,20 @@ def test_status_command(boat):
     assert r.returncode == 0 and json.loads(r.stdout)["vessel_id"] == V
 
 
+def test_the_session_comes_from_the_config_file_with_the_flags_on_top(boat, tmp_path):
+    cfg = tmp_path / "shore.toml"
+    cfg.write_text(
+        f'vessel_id = "{V}"\n[zenoh]\nconnect = ["tcp/127.0.0.1:{boat.port}"]\n'
+        "multicast_scouting = false\n"
+    )
+    base = [sys.executable, "-m", "usvd.cli", "shore", "--config", str(cfg), "--timeout", "5"]
+    r = subprocess.run([*base, "status"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and json.loads(r.stdout)["vessel_id"] == V, r.stderr
+    nowhere = ["--connect", f"tcp/127.0.0.1:{free_port()}"]  # the flag replaces the file's list
+    r = subprocess.run([*base, *nowhere, "status"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1 and "no status" in r.stderr
+
+
 def test_no_daemon_is_an_error():
     cmd = shore_argv(free_port(), "--timeout", "1", "pause", vessel_id="nobody")
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60)

@@ -5,6 +5,8 @@ Commands go through `usv/<v>/rpc/<verb>` with a timeout and print the daemon's r
 line); the exit status is 0 when the daemon accepted, 1 when it refused or did not answer.
 `watch` prints one line per status, path, event and liveliness change until Ctrl-C or
 `--duration`, and declares `usv/<v>/shore/<name>` so the boat knows a shore client is there.
+The Zenoh session comes from `--config`'s `[zenoh]` section with the flags on top
+(`open_session`, the same for every shore command).
 """
 
 from __future__ import annotations
@@ -25,17 +27,36 @@ from typing import Any
 import zenoh
 
 from usvd.bus import rpc_call, zenoh_config
-from usvd.config import ConfigError, ZenohConfig, load_config
+from usvd.config import Config, ConfigError, ZenohConfig, load_config
 from usvd.messages import VERBS, keys
 
 
-def _session(args: argparse.Namespace) -> zenoh.Session:
-    zc = ZenohConfig(
-        mode=args.mode,
-        connect=[e for v in args.connect or [] for e in v.split(",") if e],
-        listen=[e for v in args.listen or [] for e in v.split(",") if e],
-        multicast_scouting=not args.no_multicast_scouting,
-    )
+def add_session_args(p: argparse.ArgumentParser) -> None:
+    """The flags of every shore command that opens a Zenoh session (this one, `serve`)."""
+    p.add_argument("--config", help="a usvd.toml: its vessel_id and [zenoh] (flags override)")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="e.g. tcp/HOST:7447")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT")
+    p.add_argument("--mode", choices=["peer", "client"], help="default: from --config, else peer")
+    p.add_argument("--no-multicast-scouting", action="store_true")
+
+
+def shore_config(args: argparse.Namespace, overrides: dict[str, Any] | None = None) -> Config:
+    """The shore's configuration: `--config` (else the defaults), then `overrides` and the
+    session flags; ConfigError naming each bad key."""
+    o = dict(overrides or {})
+    for flag in ("connect", "listen"):
+        given = getattr(args, flag)
+        if given:
+            o[f"zenoh.{flag}"] = [e for v in given for e in v.split(",") if e]
+    if args.mode:
+        o["zenoh.mode"] = args.mode
+    if args.no_multicast_scouting:
+        o["zenoh.multicast_scouting"] = False
+    return load_config(args.config, o)
+
+
+def open_session(zc: ZenohConfig) -> zenoh.Session:
+    """The shore's one way to open its Zenoh session (`usvd shore`, `usvd shore serve`)."""
     return zenoh.open(zenoh_config(zc))
 
 
@@ -157,13 +178,12 @@ def print_samples(reply: dict[str, Any]) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="usvd shore", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="usvd shore",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("--vessel-id", help="vessel id (default: from --config, else usv1)")
-    p.add_argument("--config", help="a usvd.toml whose vessel_id to use")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="e.g. tcp/HOST:7447")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT")
-    p.add_argument("--mode", choices=["peer", "client"], default="peer")
-    p.add_argument("--no-multicast-scouting", action="store_true")
+    add_session_args(p)
     p.add_argument("--timeout", type=float, default=5.0, help="rpc timeout, seconds")
     sub = p.add_subparsers(dest="command", required=True)
     sample = sub.add_parser("sample", help="add or cancel a sampling point")
@@ -194,12 +214,13 @@ def main(argv: list[str]) -> int:
     # the config's rules for a vessel id (one key chunk: no '/' or wildcards), --vessel-id too
     overrides = {"vessel_id": args.vessel_id} if args.vessel_id is not None else None
     try:
-        vessel_id = load_config(args.config, overrides).vessel_id
+        config = shore_config(args, overrides)
     except ConfigError as e:
         print(e, file=sys.stderr)
         return 1
+    vessel_id = config.vessel_id
     try:
-        session = _session(args)
+        session = open_session(config.zenoh)
     except (ValueError, zenoh.ZError) as e:
         print(f"usvd shore: cannot open the Zenoh session: {e}", file=sys.stderr)
         return 1
