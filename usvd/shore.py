@@ -5,8 +5,8 @@ Commands go through `usv/<v>/rpc/<verb>` with a timeout and print the daemon's r
 line); the exit status is 0 when the daemon accepted, 1 when it refused or did not answer.
 `watch` prints one line per status, path, event and liveliness change until Ctrl-C or
 `--duration`, and declares `usv/<v>/shore/<name>` so the boat knows a shore client is there.
-The Zenoh session comes from `--config`'s `[zenoh]` section with the flags on top
-(`open_session`, the same for every shore command).
+`serve` is the web dashboard (`usvd.dashboard`). The Zenoh session comes from `--config`'s
+`[zenoh]` section with the flags on top (`open_session`, the same for every shore command).
 """
 
 from __future__ import annotations
@@ -181,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="usvd shore",
         description=__doc__.splitlines()[0],
+        epilog="usvd shore serve --http HOST:PORT ...: the web dashboard (usvd shore serve -h)",
     )
     p.add_argument("--vessel-id", help="vessel id (default: from --config, else usv1)")
     add_session_args(p)
@@ -210,6 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str]) -> int:
+    if argv[:1] == ["serve"]:
+        from usvd.dashboard.server import main as serve
+
+        return serve(argv[1:])
     args = build_parser().parse_args(argv)
     # the config's rules for a vessel id (one key chunk: no '/' or wildcards), --vessel-id too
     overrides = {"vessel_id": args.vessel_id} if args.vessel_id is not None else None

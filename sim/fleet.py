@@ -1,0 +1,253 @@
+"""Synthetic boats for the dashboard's tests and benchmark: real `ShoreBus` sessions, no daemon.
+
+Each boat publishes pose (10 Hz) and status (2 Hz) of a boat driving a circle on its chart,
+reveals a few unknown cells now and then (`map/delta`), answers the `map` queryable and the
+rpc verbs (a task list kept in memory: no autopilot, planner or store behind it). It stands in
+for a fleet of whole daemons where only the traffic matters: `usvd bench dashboard` runs three.
+
+    python -m sim.fleet --boats 3 --listen tcp/127.0.0.1:PORT [--size 1000]
+
+prints READY once every boat is declared, and stops on SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import math
+import signal
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from sim.world import random_lake
+from usvd.bus import BusHandlers, ShoreBus
+from usvd.config import load_config
+from usvd.geo import LocalFrame
+from usvd.grid import FREE, UNKNOWN
+from usvd.messages import (
+    CancelCommand,
+    CommandRejected,
+    LinkHealth,
+    MapDelta,
+    MapSnapshot,
+    Pose,
+    PoseMsg,
+    SampleCommand,
+    StatusMsg,
+    VerbCommand,
+)
+
+DATUM = (47.0, 8.0)
+
+
+class SyntheticBoat:
+    """One boat on `chart` (uint8 cells, `resolution` m): `await start()`, `run()`, `close()`."""
+
+    def __init__(
+        self,
+        vessel_id: str,
+        chart: np.ndarray,
+        resolution: float,
+        zenoh: dict[str, Any],
+        *,
+        pose_hz: float = 10.0,
+        status_hz: float = 2.0,
+        phase: float = 0.0,
+    ) -> None:
+        self.config = load_config(
+            None, {"vessel_id": vessel_id, **{f"zenoh.{k}": v for k, v in zenoh.items()}}
+        )
+        self.vessel_id = vessel_id
+        self.chart = chart.copy()
+        self.known = chart.copy()
+        self.version = 0
+        self.resolution = resolution
+        self.frame = LocalFrame(*DATUM)
+        self.pose_hz, self.status_hz, self.phase = pose_hz, status_hz, phase
+        self.state = "transit"
+        self.tasks: dict[str, dict[str, Any]] = {}
+        self.bus = ShoreBus(
+            self.config,
+            BusHandlers(
+                on_sample=self._sample,
+                on_cancel=self._cancel,
+                on_command=self._verb,
+                map_snapshot=self._snapshot,
+                samples=lambda: {"samples": []},
+                tasks=lambda: {"tasks": list(self.tasks.values())},
+            ),
+        )
+        self.published = {"pose": 0, "status": 0}
+
+    async def start(self) -> SyntheticBoat:
+        await self.bus.start()
+        return self
+
+    async def close(self) -> None:
+        await self.bus.close()
+
+    # --- the rpc side -----------------------------------------------------------------------
+    def _sample(self, cmd: SampleCommand) -> dict[str, Any]:
+        x, y = self.frame.to_enu(cmd.lat, cmd.lon)
+        r, c = round(y / self.resolution), round(x / self.resolution)
+        if not (0 <= r < self.known.shape[0] and 0 <= c < self.known.shape[1]):
+            raise CommandRejected(f"point ({cmd.lat:.6f}, {cmd.lon:.6f}) is off the chart")
+        result = "updated" if cmd.task_id in self.tasks else "added"
+        self.tasks[cmd.task_id] = {
+            "task_id": cmd.task_id,
+            "lat": cmd.lat,
+            "lon": cmd.lon,
+            "hold_s": cmd.hold_s,
+            "pump_s": cmd.pump_s,
+            "priority": cmd.priority,
+            "status": "queued",
+            "attempts": 0,
+            "note": "",
+        }
+        self.bus.publish_event("task", f"task {cmd.task_id} {result}", task_id=cmd.task_id)
+        return {"result": result}
+
+    def _cancel(self, cmd: CancelCommand) -> dict[str, Any]:
+        task = self.tasks.get(cmd.task_id)
+        if task is None:
+            raise CommandRejected(f"no task {cmd.task_id}")
+        was, task["status"] = task["status"], "cancelled"
+        self.bus.publish_event("task", f"task {cmd.task_id} cancelled", task_id=cmd.task_id)
+        return {"was": was}
+
+    def _verb(self, verb: str, cmd: VerbCommand) -> dict[str, Any]:
+        if verb == "resume" and self.state != "paused":
+            raise CommandRejected(f"nothing to resume in {self.state}")
+        self.state = {"pause": "paused", "hold": "paused", "resume": "transit"}.get(verb, "idle")
+        return {"state": self.state}
+
+    def _snapshot(self) -> MapSnapshot:
+        return MapSnapshot.from_cells(
+            self.known,
+            revealed=self.known != self.chart,
+            vessel_id=self.vessel_id,
+            version=self.version,
+            resolution_m=self.resolution,
+            origin_x_m=0.0,
+            origin_y_m=0.0,
+            datum_lat=DATUM[0],
+            datum_lon=DATUM[1],
+        )
+
+    # --- publishing -------------------------------------------------------------------------
+    def pose_at(self, t: float) -> Pose:
+        rows, cols = self.known.shape
+        cx, cy = cols * self.resolution / 2, rows * self.resolution / 2
+        radius = 0.3 * min(cx, cy)
+        a = 0.05 * t + self.phase
+        x, y = cx + radius * math.cos(a), cy + radius * math.sin(a)
+        lat, lon = self.frame.to_geodetic(x, y)
+        heading = math.degrees(math.atan2(-math.sin(a), math.cos(a))) % 360  # anticlockwise
+        return Pose(
+            time=t, lat=lat, lon=lon, x=x, y=y, heading_deg=heading, speed_m_s=0.05 * radius
+        )
+
+    def _reveal(self, pose: Pose) -> None:
+        """Unknown cells within 10 m of the boat become water."""
+        r, c = int(pose.y / self.resolution), int(pose.x / self.resolution)
+        k = max(1, int(10 / self.resolution))
+        win = self.known[max(r - k, 0) : r + k, max(c - k, 0) : c + k]
+        rr, cc = np.nonzero(win == UNKNOWN)
+        if len(rr):
+            self.change(rr + max(r - k, 0), cc + max(c - k, 0), FREE)
+
+    def change(self, rows: np.ndarray, cols: np.ndarray, value: int) -> None:
+        """Set cells of the known map and publish the map delta."""
+        self.known[rows, cols] = value
+        base, self.version = self.version, self.version + 1
+        self.bus.publish_map_delta(
+            MapDelta(
+                vessel_id=self.vessel_id,
+                base_version=base,
+                version=self.version,
+                rows=np.asarray(rows).tolist(),
+                cols=np.asarray(cols).tolist(),
+                values=[int(value)] * len(rows),
+            )
+        )
+
+    def status_msg(self, pose: Pose) -> StatusMsg:
+        queued = [t for t in self.tasks.values() if t["status"] in ("queued", "active")]
+        return StatusMsg(
+            vessel_id=self.vessel_id,
+            time=time.time(),
+            mission_state=self.state,
+            mode="GUIDED",
+            armed=True,
+            pose=pose,
+            battery_v=15.8,
+            battery_pct=87.0,
+            links=LinkHealth(autopilot=True, autopilot_age_s=0.1, gps_fix=3, satellites=12),
+            queue_length=len(queued),
+        )
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Publish until `stop`: pose every 1/pose_hz, status every 1/status_hz, a map delta
+        each second."""
+        t0 = time.monotonic()
+        next_pose = next_status = next_reveal = t0
+        while not stop.is_set():
+            now = time.monotonic()
+            pose = self.pose_at(now - t0)
+            if now >= next_pose:
+                self.bus.publish_pose(PoseMsg(vessel_id=self.vessel_id, **pose.model_dump()))
+                self.published["pose"] += 1
+                next_pose += 1 / self.pose_hz
+            if now >= next_status:
+                self.bus.publish_status(self.status_msg(pose))
+                self.published["status"] += 1
+                next_status += 1 / self.status_hz
+            if now >= next_reveal:
+                self._reveal(pose)
+                next_reveal += 1.0
+            wait = min(next_pose, next_status, next_reveal) - time.monotonic()
+            if wait > 0:
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(stop.wait(), wait)
+
+
+async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
+    """`n` boats on one lake (`size` cells of 1 m), the first listening on `listen`, the
+    others connected to it; until SIGTERM."""
+    chart = random_lake(size, seed, resolution=1.0).chart.cells
+    boats = []
+    for i in range(n):
+        zenoh = {"multicast_scouting": False}
+        zenoh["listen" if i == 0 else "connect"] = [listen]
+        boats.append(await SyntheticBoat(f"boat{i + 1}", chart, 1.0, zenoh, phase=2.0 * i).start())
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    ready()
+    try:
+        await asyncio.gather(*(b.run(stop) for b in boats))
+    finally:
+        for b in boats:
+            await b.close()
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="python -m sim.fleet", description=__doc__.splitlines()[0])
+    p.add_argument("--boats", type=int, default=3)
+    p.add_argument("--size", type=int, default=200, help="lake cells a side (1 m cells)")
+    p.add_argument("--listen", required=True, help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--seed", type=int, default=3)
+    args = p.parse_args(argv)
+    asyncio.run(
+        run_fleet(args.boats, args.size, args.listen, args.seed, lambda: print("READY", flush=True))
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,253 @@
+"""The bridge and its web server with real Zenoh sessions on loopback and real HTTP/WebSocket
+clients (no browser): synthetic boats (`sim.fleet`, real ShoreBus sessions) in this process."""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import contextlib
+import time
+import zlib
+
+import aiohttp
+import numpy as np
+import pytest
+import zenoh
+
+from sim.fleet import SyntheticBoat
+from sim.world import random_lake
+from tests.bus_daemon import free_port
+from usvd.bus import rpc_call, zenoh_config
+from usvd.config import ZenohConfig, load_config
+from usvd.dashboard.server import serve
+
+STALE_S = 1.0
+CHART = random_lake(40, 5, resolution=2.0).chart.cells
+
+
+def boat(port: int, vessel_id: str = "b1") -> SyntheticBoat:
+    return SyntheticBoat(vessel_id, CHART, 2.0, {"listen": [f"tcp/127.0.0.1:{port}"],
+                                                  "multicast_scouting": False})  # fmt: skip
+
+
+@contextlib.asynccontextmanager
+async def dashboard(zenoh_port: int, http_port: int = 0):
+    """`usvd shore serve` in this loop, connected to the boat's port; yields its URL."""
+    config = load_config(
+        None, {"zenoh.connect": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh.multicast_scouting": False}
+    )
+    stop, urls = asyncio.Event(), []
+    task = asyncio.create_task(
+        serve(config, "127.0.0.1", http_port, stale_after_s=STALE_S, stop=stop, ready=urls.append)
+    )
+    try:
+        await until(lambda: urls or task.done(), 20)
+        if task.done():
+            task.result()
+        async with aiohttp.ClientSession(urls[0]) as http:
+            yield http
+    finally:
+        stop.set()
+        await task
+
+
+async def until(predicate, timeout_s: float, step_s: float = 0.05):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        await asyncio.sleep(step_s)
+    return predicate()
+
+
+async def fleet(http: aiohttp.ClientSession) -> dict:
+    async with http.get("/api/fleet") as r:
+        return {v["vessel_id"]: v for v in (await r.json())["vessels"]}
+
+
+async def eventually(http, check, timeout_s: float = 20.0) -> dict:
+    """Poll /api/fleet until `check(vessels)`; the vessels."""
+    end = time.monotonic() + timeout_s
+    while True:
+        vessels = await fleet(http)
+        if check(vessels) or time.monotonic() > end:
+            assert check(vessels), vessels
+            return vessels
+        await asyncio.sleep(0.1)
+
+
+def run(coro):
+    return asyncio.run(asyncio.wait_for(coro, 120))
+
+
+def test_a_boat_is_seen_live_with_its_status_track_and_its_own_map():
+    async def main():
+        port = free_port()
+        b = await boat(port).start()
+        stop = asyncio.Event()
+        pub = asyncio.create_task(b.run(stop))
+        try:
+            async with dashboard(port) as http:
+                vs = await eventually(
+                    http, lambda vs: "b1" in vs and vs["b1"]["chart"] and len(vs["b1"]["track"]) > 3
+                )
+                v = vs["b1"]
+                assert v["link"] == "live" and v["status"]["mission_state"] == "transit"
+                assert v["pose"]["vessel_id"] == "b1" and v["tasks"] == [] and v["samples"] == []
+                rows, cols = np.nonzero(b.known == 2)
+                b.change(rows[:5], cols[:5], 1)  # the sensor found rocks in unknown water
+                await eventually(http, lambda vs: vs["b1"]["chart"]["version"] == b.version)
+                async with http.get("/api/vessels/b1/chart") as r:
+                    chart = await r.json()
+                layers = np.frombuffer(zlib.decompress(base64.b64decode(chart["layers"])), np.uint8)
+                layers = layers.reshape(chart["rows"], chart["cols"])
+                assert np.array_equal(layers & 3, b.known)
+                assert np.array_equal(layers >> 2, (b.known != b.chart).astype(np.uint8))
+                async with http.get("/api/vessels/nobody/chart") as r:
+                    assert r.status == 404
+        finally:
+            stop.set()
+            await pub
+            await b.close()
+
+    run(main())
+
+
+def test_actions_go_through_rpc_and_every_page_hears_the_reply():
+    async def main():
+        port = free_port()
+        b = await boat(port).start()
+        try:
+            async with dashboard(port) as http:
+                await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
+                pages = [await http.ws_connect("/ws") for _ in range(2)]
+                for ws in pages:
+                    first = await ws.receive_json(timeout=10)
+                    assert first["type"] == "snapshot" and first["vessels"][0]["vessel_id"] == "b1"
+                point = {"x": 30.0, "y": 20.0, "hold_s": 4, "pump_s": 6, "priority": 2}
+                async with http.post("/api/vessels/b1/rpc/sample_add", json=point) as r:
+                    reply = await r.json()
+                assert reply["ok"] and reply["result"] == "added", reply
+                task = b.tasks[reply["task_id"]]  # the boat got lat/lon from the boat's datum
+                assert b.frame.to_enu(task["lat"], task["lon"]) == pytest.approx((30.0, 20.0))
+                assert (task["hold_s"], task["pump_s"], task["priority"]) == (4, 6, 2)
+                for ws in pages:  # both pages: the reply, then the queue with the point
+                    seen = await feed_until(ws, lambda m: m["type"] == "tasks" and m["data"])
+                    [action] = [m for m in seen if m["type"] == "action"]
+                    assert action["reply"] == reply
+                    assert seen[-1]["data"][0]["task_id"] == reply["task_id"]
+                    await ws.close()
+                async with http.post("/api/vessels/b1/rpc/resume", json={}) as r:
+                    refused = await r.json()
+                assert r.status == 200 and refused["ok"] is False
+                assert refused["error"] == "nothing to resume in transit"
+                before = dict(b.tasks)
+                bad = [
+                    (b"{nope", 400, "payload is not JSON"),
+                    (b'{"x": 1}', 400, "x and y must both be finite"),
+                    (b'{"x": NaN, "y": 1}', 400, "NaN is not valid JSON"),
+                ]
+                for body, status, error in bad:
+                    async with http.post("/api/vessels/b1/rpc/sample_add", data=body) as r:
+                        assert r.status == status and error in (await r.json())["error"]
+                async with http.post("/api/vessels/b1/rpc/launch", json={}) as r:
+                    assert r.status == 404 and "unknown verb 'launch'" in (await r.json())["error"]
+                evil = {"Origin": "http://elsewhere.example"}
+                async with http.post("/api/vessels/b1/rpc/abort", json={}, headers=evil) as r:
+                    assert r.status == 403
+                assert b.tasks == before and b.state == "transit"  # none of those reached it
+        finally:
+            await b.close()
+
+    run(main())
+
+
+async def feed_until(ws, predicate, timeout_s: float = 10.0) -> list[dict]:
+    """Feed messages until one satisfies `predicate`; all of them."""
+    seen = []
+    end = time.monotonic() + timeout_s
+    while not seen or not predicate(seen[-1]):
+        seen.append(await ws.receive_json(timeout=max(0.1, end - time.monotonic())))
+    return seen
+
+
+def test_a_point_put_by_another_shore_client_appears():
+    async def main():
+        port = free_port()
+        b = await boat(port).start()
+        other = zenoh.open(zenoh_config(ZenohConfig(connect=[f"tcp/127.0.0.1:{port}"],
+                                                    multicast_scouting=False)))  # fmt: skip
+        try:
+            async with dashboard(port) as http:
+                await eventually(http, lambda vs: "b1" in vs)
+                lat, lon = b.frame.to_geodetic(10.0, 12.0)
+                loop = asyncio.get_running_loop()
+                reply = await loop.run_in_executor(
+                    None,
+                    rpc_call,
+                    other,
+                    "b1",
+                    "sample_add",
+                    {"task_id": "cli1", "lat": lat, "lon": lon},  # fmt: skip
+                )
+                assert reply["ok"], reply
+                vs = await eventually(http, lambda vs: [t["task_id"] for t in vs["b1"]["tasks"]])
+                [t] = vs["b1"]["tasks"]
+                assert t["task_id"] == "cli1" and (t["x"], t["y"]) == pytest.approx((10.0, 12.0))
+        finally:
+            other.close()
+            await b.close()
+
+    run(main())
+
+
+def test_a_silent_boat_turns_stale_a_closed_one_gone_and_a_restarted_one_live():
+    async def main():
+        port = free_port()
+        b = await boat(port).start()
+        stop = asyncio.Event()
+        pub = asyncio.create_task(b.run(stop))
+        try:
+            async with dashboard(port) as http:
+                await eventually(http, lambda vs: vs.get("b1", {}).get("link") == "live")
+                stop.set()
+                await pub
+                t0 = time.monotonic()
+                await eventually(http, lambda vs: vs["b1"]["link"] == "stale", 10)
+                assert time.monotonic() - t0 < STALE_S + 1.5
+                await b.close()
+                await eventually(http, lambda vs: vs["b1"]["link"] == "gone", 10)
+                again = await boat(port).start()  # the same boat, restarted
+                stop2 = asyncio.Event()
+                pub2 = asyncio.create_task(again.run(stop2))
+                try:
+                    await eventually(http, lambda vs: vs["b1"]["link"] == "live", 30)
+                finally:
+                    stop2.set()
+                    await pub2
+                    await again.close()
+        finally:
+            stop.set()
+            await b.close()
+
+    run(main())
+
+
+def test_a_restarted_bridge_sees_the_boat_again():
+    async def main():
+        port, http_port = free_port(), free_port()
+        b = await boat(port).start()
+        stop = asyncio.Event()
+        pub = asyncio.create_task(b.run(stop))
+        try:
+            async with dashboard(port, http_port) as http:
+                await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
+            async with dashboard(port, http_port) as http:  # same address, fresh state
+                vs = await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
+                assert vs["b1"]["link"] == "live"
+        finally:
+            stop.set()
+            await pub
+            await b.close()
+
+    run(main())

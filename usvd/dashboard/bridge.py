@@ -1,0 +1,228 @@
+"""Zenoh -> the dashboard's fleet state: one session for every boat, and the page's actions.
+
+Subscribes to `usv/*/{status,pose,path,events,map/delta}` and the liveliness tokens
+`usv/*/alive` (with history, so boats already up are seen at once); fetches a boat's `map`
+queryable once, then follows `map/delta` (fetching again on a gap), and asks `rpc/tasks` and
+`rpc/samples` when the boat says its queue or samples moved (`Vessel.wants`). For each boat it
+sees it declares a shore liveliness token (`usv/<v>/shore/dashboard-...`), as `usvd shore watch`
+does, so the boat knows a shore is watching.
+
+Threading: Zenoh calls back on its own threads; each sample is handed to the asyncio loop
+(`call_soon_threadsafe`) and applied there in arrival order. Queries block, so they run in a
+small thread pool, one at a time per boat and kind (a request that comes while one is out runs
+once more after it). Every change becomes feed messages, serialised once and given to every
+listener (the server's WebSockets).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import os
+import socket
+import time
+import uuid
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import zenoh
+
+from usvd.bus import rpc_call
+from usvd.dashboard.state import Fleet
+from usvd.messages import MapSnapshot, keys
+
+log = logging.getLogger(__name__)
+
+SUBSCRIBED = ("status", "pose", "path", "events", "map/delta")
+TICK_S = 0.25  # how often presence (live / stale) is re-evaluated
+RETRY_S = 2.0  # a failed fetch is tried again after this
+
+
+class Bridge:
+    """The fleet as one Zenoh session sees it. `await start()`, `listen(fn)`, `await close()`.
+
+    The session belongs to the caller (opened with `usvd.shore.open_session`)."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        fleet: Fleet | None = None,
+        *,
+        rpc_timeout_s: float = 5.0,
+        name: str | None = None,
+    ) -> None:
+        self.session = session
+        self.fleet = fleet or Fleet()
+        self.rpc_timeout_s = rpc_timeout_s
+        self.name = name or f"dashboard-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._pool = ThreadPoolExecutor(8, thread_name_prefix="dashboard-query")
+        self._declared: list[Any] = []
+        self._tokens: dict[str, Any] = {}
+        self._listeners: set[Callable[[str], None]] = set()
+        self._inflight: dict[tuple[str, str], asyncio.Task] = {}
+        self._again: set[tuple[str, str]] = set()
+        self._failed_at: dict[tuple[str, str], float] = {}
+        self._ticker: asyncio.Task | None = None
+        self._closing = False
+        self.received = 0  # messages handed over from Zenoh (for the benchmark)
+
+    async def start(self) -> Bridge:
+        self._loop = asyncio.get_running_loop()
+        s = self.session
+        for kind in SUBSCRIBED:
+            self._declared.append(
+                s.declare_subscriber(f"usv/*/{kind}", lambda x, k=kind: self._on_sample(k, x))
+            )
+        self._declared.append(
+            s.liveliness().declare_subscriber("usv/*/alive", self._on_alive, history=True)
+        )
+        self._ticker = self._loop.create_task(self._tick(), name="dashboard-tick")
+        return self
+
+    async def close(self) -> None:
+        self._closing = True
+        if self._ticker is not None:
+            self._ticker.cancel()
+        for d in [*self._tokens.values(), *reversed(self._declared)]:
+            with contextlib.suppress(Exception):
+                d.undeclare()
+        self._tokens.clear()
+        self._declared.clear()
+        for t in list(self._inflight.values()):
+            t.cancel()
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+    # --- listeners ---------------------------------------------------------------------------
+    def listen(self, fn: Callable[[str], None]) -> Callable[[], None]:
+        """Call `fn(json_text)` with every feed message from now on; returns the unlisten."""
+        self._listeners.add(fn)
+        return lambda: self._listeners.discard(fn)
+
+    def _send(self, messages: list[dict[str, Any]]) -> None:
+        for m in messages:
+            text = json.dumps(m, allow_nan=False, separators=(",", ":"))
+            for fn in list(self._listeners):
+                fn(text)
+
+    # --- Zenoh threads -----------------------------------------------------------------------
+    def _hand(self, fn: Callable[..., None], *args: Any) -> None:
+        loop = self._loop
+        if self._closing or loop is None or loop.is_closed():
+            return
+        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+            loop.call_soon_threadsafe(fn, *args)
+
+    def _on_sample(self, kind: str, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        if sample.kind != zenoh.SampleKind.PUT or len(parts) < 3:
+            return
+        self._hand(self._apply, kind, parts[1], sample.payload.to_bytes())
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        parts = str(sample.key_expr).split("/")
+        if len(parts) == 3:
+            self._hand(self._alive, parts[1], sample.kind == zenoh.SampleKind.PUT)
+
+    # --- the loop ----------------------------------------------------------------------------
+    def _apply(self, kind: str, vessel_id: str, payload: bytes) -> None:
+        self.received += 1
+        self._send(self.fleet.apply(kind, vessel_id, payload))
+        self._follow(vessel_id)
+
+    def _alive(self, vessel_id: str, alive: bool) -> None:
+        if alive:  # a boat restarted: what failed before may work now
+            for key in [k for k in self._failed_at if k[0] == vessel_id]:
+                del self._failed_at[key]
+        self._send(self.fleet.set_alive(vessel_id, alive))
+        self._follow(vessel_id)
+
+    def _follow(self, vessel_id: str) -> None:
+        """Declare our shore token for a new boat; fetch what its state wants."""
+        if vessel_id not in self._tokens and not self._closing:
+            try:
+                token = self.session.liveliness().declare_token(keys(vessel_id).shore(self.name))
+            except zenoh.ZError as e:  # e.g. an id that is no key chunk
+                log.warning("no shore token for %r: %s", vessel_id, e)
+                token = None
+            self._tokens[vessel_id] = token
+        v = self.fleet.vessels[vessel_id]
+        if v.alive is False:
+            return  # its token is gone: nobody to ask until it is back
+        now = time.monotonic()
+        for what in sorted(v.wants):
+            key = (vessel_id, what)
+            if now - self._failed_at.get(key, -RETRY_S) < RETRY_S:
+                continue
+            v.wants.discard(what)
+            self.fetch(vessel_id, what)
+
+    def fetch(self, vessel_id: str, what: str) -> None:
+        """Ask the boat for its `map`, `tasks` or `samples` (single flight per kind)."""
+        key = (vessel_id, what)
+        if key in self._inflight:
+            self._again.add(key)
+            return
+        self._inflight[key] = self._loop.create_task(self._fetch(key), name=f"fetch {key}")
+
+    async def _fetch(self, key: tuple[str, str]) -> None:
+        vessel_id, what = key
+        try:
+            while True:
+                self._again.discard(key)
+                try:
+                    result = await self._loop.run_in_executor(self._pool, self._query, *key)
+                except Exception as e:  # noqa: BLE001 - no answer now; a later event retries
+                    log.info("fetching %s of %s: %s", what, vessel_id, e)
+                    self._failed_at[key] = time.monotonic()
+                    self.fleet.vessels[vessel_id].wants.add(what)
+                    return
+                self._failed_at.pop(key, None)
+                if what == "map":
+                    self._send(self.fleet.set_chart(vessel_id, result))
+                elif what == "tasks":
+                    self._send(self.fleet.set_tasks(vessel_id, result))
+                else:
+                    self._send(self.fleet.set_samples(vessel_id, result))
+                if key not in self._again:
+                    return
+        finally:
+            del self._inflight[key]
+
+    def _query(self, vessel_id: str, what: str) -> Any:
+        """Blocking (pool thread): the boat's map snapshot, task list or sample list."""
+        if what == "map":
+            for reply in self.session.get(keys(vessel_id).map, timeout=self.rpc_timeout_s):
+                if reply.ok is None:
+                    raise RuntimeError(reply.err.payload.to_string())
+                return MapSnapshot.model_validate_json(reply.ok.payload.to_bytes())
+            raise RuntimeError("no map reply")
+        reply = rpc_call(self.session, vessel_id, what, timeout_s=self.rpc_timeout_s)
+        if not reply.get("ok"):
+            raise RuntimeError(reply.get("error"))
+        rows = reply.get(what)
+        if not isinstance(rows, list):
+            raise RuntimeError(f"rpc/{what} reply without a {what} list")
+        return rows
+
+    async def _tick(self) -> None:
+        while True:
+            await asyncio.sleep(TICK_S)
+            self._send(self.fleet.tick())
+            for vessel_id, v in list(self.fleet.vessels.items()):
+                if v.wants:
+                    self._follow(vessel_id)
+
+    # --- the page's actions ------------------------------------------------------------------
+    async def rpc(self, vessel_id: str, verb: str, payload: dict[str, Any]) -> dict[str, Any]:
+        """`usv/<v>/rpc/<verb>` with `payload`; the boat's reply (every browser is told)."""
+        reply = await self._loop.run_in_executor(
+            self._pool, rpc_call, self.session, vessel_id, verb, payload, self.rpc_timeout_s
+        )
+        self._send(self.fleet.action(vessel_id, verb, payload, reply))
+        if verb in ("sample_add", "sample_cancel"):
+            self.fetch(vessel_id, "tasks")  # sooner than the boat's task event
+        return reply

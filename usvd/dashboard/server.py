@@ -1,0 +1,252 @@
+"""`usvd shore serve`: the dashboard's web server (aiohttp) in front of one `Bridge`.
+
+    usvd shore serve [--connect ENDPOINT ...] [--listen ENDPOINT ...] [--mode peer|client]
+        [--no-multicast-scouting] [--config FILE] --http HOST:PORT
+
+Routes: `/` the page (and `/static/`), `/ws` the feed (first a snapshot of the whole fleet,
+then every change; a browser too far behind is dropped and reconnects to a fresh snapshot),
+`/api/fleet` the same snapshot once, `/api/vessels/<v>/chart` a boat's map for the page, and
+`POST /api/vessels/<v>/rpc/<verb>` the page's actions: the JSON body goes to the boat's
+`rpc/<verb>` and the boat's reply comes back (a sampling point may be given in chart metres,
+`x`/`y`, converted here with the boat's own datum). A body that is not a JSON object, or a
+verb the boats do not have, is refused here and nothing is sent. A POST from a page of another
+origin is refused (no authentication: serve on loopback or a trusted network).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import math
+import signal
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+from aiohttp import WSMsgType, web
+
+from usvd.config import Config, ConfigError
+from usvd.dashboard.bridge import Bridge
+from usvd.dashboard.state import Fleet, pack_layers
+from usvd.messages import RPC_VERBS, CommandRejected, parse_json
+from usvd.shore import add_session_args, open_session, shore_config
+
+STATIC = Path(__file__).with_name("static")
+FEED_BEHIND_MAX = 5000  # feed messages a browser may lag before it is dropped
+BRIDGE = web.AppKey("bridge", Bridge)
+CHARTS = web.AppKey("charts", dict)
+
+
+def _error(status: int, text: str) -> web.Response:
+    return web.json_response({"schema": 1, "ok": False, "error": text}, status=status)
+
+
+@web.middleware
+async def _same_origin(request: web.Request, handler: Callable) -> web.StreamResponse:
+    """Refuse a POST sent by a page of another origin (a browser always names it)."""
+    origin = request.headers.get("Origin")
+    if request.method == "POST" and origin and origin != f"{request.scheme}://{request.host}":
+        return _error(403, f"cross-origin request from {origin} refused")
+    return await handler(request)
+
+
+async def _index(request: web.Request) -> web.FileResponse:
+    return web.FileResponse(STATIC / "index.html")
+
+
+async def _fleet(request: web.Request) -> web.Response:
+    return web.json_response(request.app[BRIDGE].fleet.snapshot())
+
+
+async def _chart(request: web.Request) -> web.Response:
+    """A boat's map for the page; packed off the loop, once per version."""
+    vessel_id = request.match_info["vessel"]
+    v = request.app[BRIDGE].fleet.vessels.get(vessel_id)
+    if v is None or v.chart is None:
+        return _error(404, f"no map of {vessel_id!r} yet")
+    c, cache = v.chart, request.app[CHARTS]
+    hit = cache.get(vessel_id)
+    if hit is None or hit[0] != c.version:
+        # a copy now: the loop may change the map while the pool packs it
+        header, cells, revealed = c.header(), c.cells.copy(), c.revealed.copy()
+        loop = asyncio.get_running_loop()
+        layers = await loop.run_in_executor(None, pack_layers, cells, revealed)
+        hit = cache[vessel_id] = (header["version"], json.dumps({**header, "layers": layers}))
+    return web.Response(text=hit[1], content_type="application/json")
+
+
+def _to_latlon(bridge: Bridge, vessel_id: str, payload: dict[str, Any]) -> None:
+    """A point given in chart metres (`x`, `y`) -> `lat`, `lon` with the boat's datum."""
+    x, y = payload.pop("x", None), payload.pop("y", None)
+    if not all(isinstance(a, (int, float)) and math.isfinite(a) for a in (x, y)):
+        raise CommandRejected("x and y must both be finite numbers (metres east, north)")
+    v = bridge.fleet.vessels.get(vessel_id)
+    if v is None or v.chart is None:
+        raise CommandRejected(f"no map of {vessel_id!r} yet to place x, y on")
+    payload["lat"], payload["lon"] = v.chart.frame.to_geodetic(float(x), float(y))
+
+
+async def _action(request: web.Request) -> web.Response:
+    vessel_id, verb = request.match_info["vessel"], request.match_info["verb"]
+    if verb not in RPC_VERBS:
+        return _error(404, f"unknown verb {verb!r} (known: {', '.join(RPC_VERBS)})")
+    bridge = request.app[BRIDGE]
+    try:
+        payload = parse_json(await request.read(), allow_empty=True)
+        if verb == "sample_add" and ("x" in payload or "y" in payload):
+            _to_latlon(bridge, vessel_id, payload)
+    except CommandRejected as e:
+        return _error(400, e.reason)
+    return web.json_response(await bridge.rpc(vessel_id, verb, payload))
+
+
+async def _feed(request: web.Request) -> web.WebSocketResponse:
+    """The snapshot, then every feed message, until the browser goes (or lags too far)."""
+    bridge = request.app[BRIDGE]
+    ws = web.WebSocketResponse(heartbeat=10.0)
+    await ws.prepare(request)
+    queue: asyncio.Queue[str] = asyncio.Queue(FEED_BEHIND_MAX)
+    lagging = asyncio.Event()
+
+    def put(text: str) -> None:
+        try:
+            queue.put_nowait(text)
+        except asyncio.QueueFull:
+            lagging.set()
+
+    # snapshot and listener in one step of the loop: nothing falls between them
+    first = json.dumps(bridge.fleet.snapshot(), allow_nan=False)
+    unlisten = bridge.listen(put)
+
+    async def send() -> None:
+        await ws.send_str(first)
+        while not lagging.is_set():
+            await ws.send_str(await queue.get())
+
+    sender = asyncio.create_task(send())
+    try:
+        async for msg in ws:  # the page sends nothing we need; this notices it leaving
+            if msg.type == WSMsgType.ERROR:
+                break
+            if sender.done():
+                break
+    finally:
+        unlisten()
+        sender.cancel()
+        with contextlib.suppress(asyncio.CancelledError, ConnectionError):
+            await sender
+        if lagging.is_set():
+            await ws.close(code=1013, message=b"too far behind: reconnect")
+    return ws
+
+
+def make_app(bridge: Bridge) -> web.Application:
+    """The aiohttp application serving `bridge`'s fleet."""
+    app = web.Application(middlewares=[_same_origin])
+    app[BRIDGE] = bridge
+    app[CHARTS] = {}
+    app.router.add_get("/", _index)
+    app.router.add_static("/static/", STATIC)
+    app.router.add_get("/ws", _feed)
+    app.router.add_get("/api/fleet", _fleet)
+    app.router.add_get("/api/vessels/{vessel}/chart", _chart)
+    app.router.add_post("/api/vessels/{vessel}/rpc/{verb}", _action)
+    return app
+
+
+def parse_http(text: str) -> tuple[str, int]:
+    """HOST:PORT (IPv6 as [ADDR]:PORT; port 0 = any free one)."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host.strip("[]"), int(port)
+
+
+async def serve(
+    config: Config,
+    host: str,
+    port: int,
+    *,
+    stale_after_s: float = 3.0,
+    rpc_timeout_s: float = 5.0,
+    stop: asyncio.Event | None = None,
+    ready: Callable[[str], None] | None = None,
+) -> None:
+    """Open the Zenoh session, serve until `stop` is set; `ready(url)` once listening."""
+    loop = asyncio.get_running_loop()
+    stop = stop or asyncio.Event()
+    session = await loop.run_in_executor(None, open_session, config.zenoh)
+    bridge = Bridge(session, Fleet(stale_after_s), rpc_timeout_s=rpc_timeout_s)
+    runner = web.AppRunner(make_app(bridge), access_log=None)
+    try:
+        await bridge.start()
+        await runner.setup()
+        site = web.TCPSite(runner, host, port)
+        await site.start()
+        bound = runner.addresses[0]
+        shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
+        if ready is not None:
+            ready(f"http://{shown}:{bound[1]}/")
+        await stop.wait()
+    finally:
+        await runner.cleanup()
+        await bridge.close()
+        await loop.run_in_executor(None, session.close)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="usvd shore serve",
+        description="The shore dashboard: a live web page for the fleet, bridged from Zenoh.",
+    )
+    add_session_args(p)
+    p.add_argument(
+        "--http",
+        required=True,
+        type=parse_http,
+        metavar="HOST:PORT",
+        help="serve the page here (port 0: any free one); no login: loopback or a trusted LAN",
+    )
+    p.add_argument(
+        "--stale-after", type=float, default=3.0, help="a boat silent this long is stale (s)"
+    )
+    p.add_argument("--rpc-timeout", type=float, default=5.0, help="seconds to wait for a boat")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        config = shore_config(args)
+    except ConfigError as e:
+        print(e, file=sys.stderr)
+        return 1
+
+    async def run() -> None:
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        await serve(
+            config,
+            *args.http,
+            stale_after_s=args.stale_after,
+            rpc_timeout_s=args.rpc_timeout,
+            stop=stop,
+            ready=lambda url: print(f"dashboard on {url}", flush=True),
+        )
+
+    try:
+        asyncio.run(run())
+    except (ValueError, zenoh.ZError) as e:
+        print(f"usvd shore serve: cannot open the Zenoh session: {e}", file=sys.stderr)
+        return 1
+    except OSError as e:
+        where = f"{args.http[0]}:{args.http[1]}"
+        print(f"usvd shore serve: cannot serve on {where}: {e}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,613 @@
+// usvd shore dashboard: one section per boat, fed by the bridge's WebSocket (/ws).
+// Plain DOM and canvas, no library. The chart is the boat's own map (cells | revealed << 2,
+// zlib, from /api/vessels/<v>/chart), then map deltas; x east, y north in metres, row 0 south.
+// Every action is a POST to /api/vessels/<v>/rpc/<verb>, answered with the boat's reply.
+"use strict";
+
+const FREE = 0, OBSTACLE = 1, UNKNOWN = 2, REVEALED = 4;
+const CELL_RGB = {
+  [FREE]: [207, 232, 247], [OBSTACLE]: [107, 91, 75], [UNKNOWN]: [185, 185, 185],
+  [FREE | REVEALED]: [159, 224, 208], [OBSTACLE | REVEALED]: [217, 69, 59],
+  [UNKNOWN | REVEALED]: [185, 185, 185],
+};
+const TASK_COLOUR = {
+  queued: "#1f6fd1", active: "#f39c12", done: "#2e9d4a", failed: "#c0392b", cancelled: "#8a949c",
+};
+const GPS_FIX = ["no GPS", "no fix", "2D", "3D", "DGPS", "RTK float", "RTK fixed", "static", "PPP"];
+const EVENTS_SHOWN = 100;
+const TRACK_STEP_M = 0.5;
+
+const vessels = new Map();
+// for tests and benchmarks: what the page did, and where a chart point is on screen
+const dashboard = (window.usvdDashboard = {
+  vessels,
+  statusLatency: [], // seconds from a status's own time to the frame that shows it
+  chartDrawnMs: {}, // vessel -> performance.now() when its chart was first drawn
+  toCanvasOffset(id, x, y) {
+    const v = vessels.get(id);
+    return v ? v.chart.offsetFromCentre(x, y) : null;
+  },
+});
+
+// --- small helpers ------------------------------------------------------------------------
+function el(tag, text, cls) {
+  const e = document.createElement(tag);
+  if (text !== undefined && text !== null) e.textContent = String(text);
+  if (cls) e.className = cls;
+  return e;
+}
+const fmt = (v, digits = 1, unit = "") =>
+  v === null || v === undefined || Number.isNaN(v) ? "-" : `${Number(v).toFixed(digits)}${unit}`;
+const clock = (t) => (t ? new Date(t * 1000).toLocaleTimeString() : "-");
+
+async function inflate(b64) {
+  const raw = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
+  const stream = new Blob([raw]).stream().pipeThrough(new DecompressionStream("deflate"));
+  return new Uint8Array(await new Response(stream).arrayBuffer());
+}
+
+// --- the chart ----------------------------------------------------------------------------
+class Chart {
+  constructor(vessel, canvas) {
+    this.v = vessel;
+    this.canvas = canvas;
+    this.ctx = canvas.getContext("2d");
+    this.map = null; // header + cells (Uint8Array) + image (offscreen canvas)
+    this.view = null; // {s: px per metre, tx, ty}
+    this.pending = null; // a clicked point not yet sent
+    this.deltas = []; // deltas that came while the map was being fetched
+    this.loading = false;
+    this.wanted = null;
+    this.dirty = true;
+    this.resize();
+    this.bindMouse();
+  }
+
+  resize() {
+    const r = this.canvas.getBoundingClientRect();
+    const dpr = window.devicePixelRatio || 1;
+    this.w = r.width || 600;
+    this.h = r.height || 520;
+    this.canvas.width = Math.round(this.w * dpr);
+    this.canvas.height = Math.round(this.h * dpr);
+    this.ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+  }
+
+  async want(version) {
+    // the bridge has (a new) map: fetch it unless we have that version or newer
+    if (this.map && this.map.version >= version) return;
+    this.wanted = Math.max(this.wanted || 0, version);
+    if (this.loading) return;
+    this.loading = true;
+    try {
+      while (this.wanted !== null && !(this.map && this.map.version >= this.wanted)) {
+        this.wanted = null;
+        const res = await fetch(`/api/vessels/${encodeURIComponent(this.v.id)}/chart`);
+        if (!res.ok) break;
+        const m = await res.json();
+        m.cells = await inflate(m.layers);
+        delete m.layers;
+        this.install(m);
+      }
+    } catch (err) {
+      this.v.note(`chart: ${err}`);
+    } finally {
+      this.loading = false;
+    }
+  }
+
+  install(m) {
+    const img = document.createElement("canvas");
+    img.width = m.cols;
+    img.height = m.rows;
+    const ictx = img.getContext("2d");
+    const data = ictx.createImageData(m.cols, m.rows);
+    const px = new Uint32Array(data.data.buffer);
+    const lut = new Uint32Array(256).fill(0xff808080);
+    for (const [k, [r, g, b]] of Object.entries(CELL_RGB)) lut[k] = 0xff000000 | (b << 16) | (g << 8) | r;
+    const { rows, cols, cells } = m;
+    for (let r = 0; r < rows; r++) {
+      const src = r * cols, dst = (rows - 1 - r) * cols; // row 0 is the south edge
+      for (let c = 0; c < cols; c++) px[dst + c] = lut[cells[src + c]];
+    }
+    ictx.putImageData(data, 0, 0);
+    m.image = img;
+    m.ictx = ictx;
+    m.lut = lut;
+    const first = !this.map;
+    this.map = m;
+    const later = this.deltas.filter((d) => d.version > m.version);
+    this.deltas = [];
+    later.forEach((d) => this.delta(d));
+    if (first || !this.view) this.fit();
+    this.dirty = true;
+    this.v.requestDraw();
+    requestAnimationFrame(() => {
+      if (!(this.v.id in dashboard.chartDrawnMs)) dashboard.chartDrawnMs[this.v.id] = performance.now();
+    });
+  }
+
+  delta(d) {
+    const m = this.map;
+    if (!m || this.loading) {
+      this.deltas.push(d);
+      return;
+    }
+    if (d.version <= m.version) return;
+    const one = m.ictx.createImageData(1, 1);
+    const px = new Uint32Array(one.data.buffer);
+    for (let i = 0; i < d.rows.length; i++) {
+      const r = d.rows[i], c = d.cols[i], value = d.values[i] | REVEALED;
+      m.cells[r * m.cols + c] = value;
+      px[0] = m.lut[value];
+      m.ictx.putImageData(one, c, m.rows - 1 - r);
+    }
+    m.version = d.version;
+    this.v.requestDraw();
+  }
+
+  extent() {
+    const m = this.map, res = m.resolution_m;
+    return {
+      x0: m.origin_x_m - res / 2, y0: m.origin_y_m - res / 2,
+      x1: m.origin_x_m + (m.cols - 0.5) * res, y1: m.origin_y_m + (m.rows - 0.5) * res,
+    };
+  }
+
+  fit() {
+    if (!this.map) return;
+    const e = this.extent();
+    const s = 0.98 * Math.min(this.w / (e.x1 - e.x0), this.h / (e.y1 - e.y0));
+    this.view = {
+      s, tx: this.w / 2 - s * (e.x0 + e.x1) / 2, ty: this.h / 2 + s * (e.y0 + e.y1) / 2,
+    };
+    this.v.requestDraw();
+  }
+
+  toScreen(x, y) {
+    const { s, tx, ty } = this.view;
+    return [x * s + tx, -y * s + ty];
+  }
+
+  toWorld(px, py) {
+    const { s, tx, ty } = this.view;
+    return [(px - tx) / s, -(py - ty) / s];
+  }
+
+  offsetFromCentre(x, y) {
+    if (!this.view) return null;
+    const [px, py] = this.toScreen(x, y);
+    return { dx: Math.round(px - this.w / 2), dy: Math.round(py - this.h / 2) };
+  }
+
+  cellAt(x, y) {
+    const m = this.map;
+    const r = Math.floor((y - m.origin_y_m) / m.resolution_m + 0.5);
+    const c = Math.floor((x - m.origin_x_m) / m.resolution_m + 0.5);
+    if (r < 0 || c < 0 || r >= m.rows || c >= m.cols) return null;
+    return m.cells[r * m.cols + c];
+  }
+
+  bindMouse() {
+    const cv = this.canvas;
+    let down = null;
+    const pos = (ev) => {
+      const r = cv.getBoundingClientRect();
+      return [ev.clientX - r.left, ev.clientY - r.top];
+    };
+    cv.addEventListener("mousedown", (ev) => { down = { p: pos(ev), view: { ...this.view }, moved: false }; });
+    cv.addEventListener("mousemove", (ev) => {
+      const p = pos(ev);
+      if (down && this.view) {
+        const dx = p[0] - down.p[0], dy = p[1] - down.p[1];
+        if (Math.hypot(dx, dy) > 4) down.moved = true;
+        if (down.moved) {
+          this.view = { ...down.view, tx: down.view.tx + dx, ty: down.view.ty + dy };
+          this.v.requestDraw();
+        }
+      }
+      if (this.map && this.view) {
+        const [x, y] = this.toWorld(...p);
+        const cell = this.cellAt(x, y);
+        const word = cell === null ? "off the map"
+          : ["water", "obstacle", "unknown"][cell & 3] + (cell & REVEALED ? " (revealed)" : "");
+        this.v.q(".cursor").textContent = `east ${x.toFixed(1)} m, north ${y.toFixed(1)} m: ${word}`;
+      }
+    });
+    cv.addEventListener("mouseup", (ev) => {
+      if (down && !down.moved && this.view) {
+        const [x, y] = this.toWorld(...pos(ev));
+        this.pending = [x, y];
+        this.v.pickPoint(x, y);
+        this.v.requestDraw();
+      }
+      down = null;
+    });
+    cv.addEventListener("mouseleave", () => { down = null; });
+    cv.addEventListener("wheel", (ev) => {
+      if (!this.view) return;
+      ev.preventDefault();
+      const [px, py] = pos(ev);
+      const k = Math.exp(-ev.deltaY * 0.0015);
+      const { s, tx, ty } = this.view;
+      this.view = { s: s * k, tx: px - (px - tx) * k, ty: py - (py - ty) * k };
+      this.v.requestDraw();
+    }, { passive: false });
+  }
+
+  draw() {
+    const ctx = this.ctx, v = this.v;
+    ctx.clearRect(0, 0, this.w, this.h);
+    if (!this.map || !this.view) {
+      ctx.fillStyle = "#4a5863";
+      ctx.fillText(this.loading ? "loading the boat's map..." : "no map from the boat yet", 12, 20);
+      return;
+    }
+    const e = this.extent();
+    const [ax, ay] = this.toScreen(e.x0, e.y1);
+    const [bx, by] = this.toScreen(e.x1, e.y0);
+    ctx.imageSmoothingEnabled = false;
+    ctx.drawImage(this.map.image, ax, ay, bx - ax, by - ay);
+    this.line(v.track, "#1f6fd1", 1.5, []);
+    const wps = v.path ? v.path.waypoints.map((w) => [w.x, w.y]) : [];
+    if (wps.length && v.pose) wps.unshift([v.pose.x, v.pose.y]);
+    this.line(wps, "#c2185b", 2, [6, 4]);
+    ctx.font = "11px system-ui, sans-serif";
+    for (const t of v.tasks) {
+      if (t.x === undefined) continue;
+      const [px, py] = this.toScreen(t.x, t.y);
+      ctx.beginPath();
+      ctx.arc(px, py, 6, 0, 2 * Math.PI);
+      ctx.lineWidth = 2.5;
+      ctx.strokeStyle = TASK_COLOUR[t.status] || "#333";
+      ctx.stroke();
+      ctx.fillStyle = "#10202c";
+      ctx.fillText(t.task_id, px + 8, py - 6);
+    }
+    for (const s of v.samples) {
+      const [px, py] = this.toScreen(s.x, s.y);
+      ctx.fillStyle = s.status === "ok" ? "#f1c40f" : "#e67e22";
+      ctx.strokeStyle = "#333";
+      ctx.lineWidth = 1;
+      ctx.beginPath();
+      for (let i = 0; i < 10; i++) {
+        const a = (i * Math.PI) / 5 - Math.PI / 2, rad = i % 2 ? 3 : 7;
+        ctx.lineTo(px + rad * Math.cos(a), py + rad * Math.sin(a));
+      }
+      ctx.closePath();
+      ctx.fill();
+      ctx.stroke();
+    }
+    if (this.pending) {
+      const [px, py] = this.toScreen(...this.pending);
+      ctx.strokeStyle = "#000";
+      ctx.lineWidth = 1.5;
+      ctx.beginPath();
+      ctx.moveTo(px - 9, py); ctx.lineTo(px + 9, py); ctx.moveTo(px, py - 9); ctx.lineTo(px, py + 9);
+      ctx.stroke();
+    }
+    if (v.pose) this.boat(v.pose);
+  }
+
+  line(points, colour, width, dash) {
+    if (points.length < 2) return;
+    const ctx = this.ctx;
+    ctx.beginPath();
+    points.forEach(([x, y], i) => {
+      const [px, py] = this.toScreen(x, y);
+      if (i) ctx.lineTo(px, py); else ctx.moveTo(px, py);
+    });
+    ctx.setLineDash(dash);
+    ctx.strokeStyle = colour;
+    ctx.lineWidth = width;
+    ctx.stroke();
+    ctx.setLineDash([]);
+  }
+
+  boat(p) {
+    // heading: degrees clockwise from north
+    const ctx = this.ctx, [px, py] = this.toScreen(p.x, p.y);
+    const a = (p.heading_deg * Math.PI) / 180;
+    ctx.save();
+    ctx.translate(px, py);
+    ctx.rotate(a);
+    ctx.beginPath();
+    ctx.moveTo(0, -11); ctx.lineTo(6, 7); ctx.lineTo(0, 3); ctx.lineTo(-6, 7);
+    ctx.closePath();
+    ctx.fillStyle = this.v.link === "live" ? "#ff6f00" : "#8a949c";
+    ctx.strokeStyle = "#000";
+    ctx.lineWidth = 1;
+    ctx.fill();
+    ctx.stroke();
+    ctx.restore();
+  }
+}
+
+// --- one boat -----------------------------------------------------------------------------
+class Vessel {
+  constructor(id) {
+    this.id = id;
+    this.root = document.getElementById("vessel-template").content.firstElementChild.cloneNode(true);
+    this.root.id = `vessel-${id}`;
+    this.root.dataset.vessel = id;
+    this.q(".vid").textContent = id;
+    document.getElementById("fleet").append(this.root);
+    document.getElementById("empty").hidden = true;
+    this.nav = el("a", id);
+    this.nav.href = `#vessel-${id}`;
+    document.getElementById("vessel-nav").append(this.nav);
+    this.status = null; this.pose = null; this.path = null;
+    this.tasks = []; this.samples = []; this.track = [];
+    this.link = "stale";
+    this.heardAt = null;
+    this.chart = new Chart(this, this.q("canvas.chart"));
+    this.bindActions();
+  }
+
+  q(sel) { return this.root.querySelector(sel); }
+
+  remove() { this.root.remove(); this.nav.remove(); }
+
+  load(s) {
+    // a snapshot of this boat from the bridge
+    this.track = s.track.map((p) => p.slice());
+    this.events = [];
+    this.q("ol.events").replaceChildren();
+    s.events.forEach((e) => this.event(e));
+    this.onStatus(s.status);
+    this.pose = s.pose;
+    this.onPath(s.path);
+    this.onTasks(s.tasks);
+    this.onSamples(s.samples);
+    this.presence(s.link, s.age_s);
+    this.showBad(s.bad);
+    if (s.chart) this.chart.want(s.chart.version);
+    this.requestDraw();
+  }
+
+  presence(link, ageS) {
+    this.link = link;
+    this.heardAt = ageS === null || ageS === undefined ? null : performance.now() - ageS * 1000;
+    const badge = this.q(".badge.link");
+    badge.textContent = link;
+    badge.className = `badge link ${link}`;
+    this.root.classList.toggle("stale", link === "stale");
+    this.root.classList.toggle("gone", link === "gone");
+    this.heard();
+    this.requestDraw();
+  }
+
+  heard() {
+    const h = this.q(".heard");
+    if (this.link === "live" || this.heardAt === null) h.textContent = "";
+    else h.textContent = `last heard ${Math.round((performance.now() - this.heardAt) / 1000)} s ago`;
+  }
+
+  set(field, text) { this.q(`[data-f="${field}"]`).textContent = text; }
+
+  onStatus(st) {
+    this.status = st;
+    if (!st) return;
+    const links = st.links || {}, loop = st.loop || {};
+    this.heardAt = performance.now();
+    const state = st.mission_state + (st.resume_to ? ` (then ${st.resume_to})` : "");
+    this.q(".badge.state").textContent = st.mission_state;
+    this.set("mission", state);
+    this.set("mode", st.mode || "-");
+    this.set("armed", st.armed ? "armed" : "disarmed");
+    this.set("battery", `${fmt(st.battery_v, 2, " V")} ${fmt(st.battery_pct, 0, " %")}`);
+    const fix = links.gps_fix === null || links.gps_fix === undefined ? "-" : GPS_FIX[links.gps_fix] || links.gps_fix;
+    this.set("gps", `${fix}, ${links.satellites ?? "-"} satellites`);
+    const ap = links.autopilot ? `autopilot ok (${fmt(links.autopilot_age_s, 1, " s")})` : "autopilot LOST";
+    this.set("links", `${ap}, shore ${links.shore ? "seen" : links.shore === false ? "not seen" : "-"}`);
+    this.set("loop", `${fmt(loop.period_ms_p99, 1, " ms")} (plan ${fmt(loop.plan_ms_last, 0, " ms")})`);
+    this.set("task", `${st.current_task || "none"}; ${st.queue_length} queued, ${st.samples_taken} sampled`);
+  }
+
+  onPose(p, track) {
+    this.pose = p;
+    if (track) this.track.push(track);
+    this.set("pose", `${p.lat.toFixed(6)}, ${p.lon.toFixed(6)}  hdg ${p.heading_deg.toFixed(0)}°  ${p.speed_m_s.toFixed(2)} m/s`);
+    this.requestDraw();
+  }
+
+  onPath(p) {
+    this.path = p;
+    if (p) {
+      const why = p.planner_reason ? `${p.reason}: ${p.planner_reason}` : p.reason;
+      this.set("path", `${p.planner} (${why}), ${p.waypoints.length} waypoints, ${fmt(p.length_m, 0, " m")}`);
+    }
+    this.requestDraw();
+  }
+
+  onTasks(tasks) {
+    this.tasks = tasks;
+    const body = this.q("table.queue tbody");
+    body.replaceChildren(...tasks.map((t) => {
+      const tr = el("tr");
+      tr.dataset.task = t.task_id;
+      tr.append(el("td", t.task_id), el("td", t.status, `st ${t.status}`), el("td", t.priority),
+        el("td", `${t.hold_s ?? "-"} / ${t.pump_s ?? "-"}`), el("td", t.attempts ?? "-"), el("td", t.note || ""));
+      const td = el("td");
+      if (t.status === "queued" || t.status === "active") {
+        const b = el("button", "cancel", "cancel");
+        b.type = "button";
+        b.addEventListener("click", () => this.act("sample_cancel", { task_id: t.task_id, reason: "cancelled from the dashboard" }));
+        td.append(b);
+      }
+      tr.append(td);
+      return tr;
+    }));
+    this.requestDraw();
+  }
+
+  onSamples(samples) {
+    this.samples = samples;
+    this.q("table.samples tbody").replaceChildren(...samples.map((s) => {
+      const tr = el("tr");
+      tr.dataset.task = s.task_id;
+      tr.append(el("td", s.task_id), el("td", s.status, `st ${s.status}`), el("td", clock(s.started)), el("td", s.pump_result || ""));
+      return tr;
+    }));
+    this.requestDraw();
+  }
+
+  event(e) {
+    const list = this.q("ol.events");
+    let text = e.message || e.reason || "";
+    if (e.kind === "command_rejected") text = `${e.key}: ${e.reason}`;
+    const li = el("li", `${clock(e.time)} #${e.seq} ${e.kind} ${text}`, `${e.severity} ${e.kind}`);
+    list.prepend(li);
+    while (list.children.length > EVENTS_SHOWN) list.lastElementChild.remove();
+  }
+
+  note(text, cls = "action") {
+    const list = this.q("ol.events");
+    list.prepend(el("li", `${new Date().toLocaleTimeString()} ${text}`, cls));
+  }
+
+  showBad(bad) {
+    const kinds = Object.entries(bad || {});
+    this.q(".bad-row").hidden = !kinds.length;
+    this.set("bad", kinds.map(([k, b]) => `${k} x${b.count}: ${b.last}`).join("; "));
+  }
+
+  requestDraw() {
+    if (this.drawQueued) return;
+    this.drawQueued = true;
+    requestAnimationFrame(() => {
+      this.drawQueued = false;
+      this.chart.draw();
+    });
+  }
+
+  // --- actions ----------------------------------------------------------------------------
+  bindActions() {
+    this.root.querySelectorAll(".verbs button").forEach((b) => {
+      b.addEventListener("click", () => {
+        const verb = b.dataset.verb;
+        if ((verb === "rtl" || verb === "abort") &&
+          !window.confirm(`${verb} ${this.id}? ${verb === "rtl" ? "The boat drives home." : "The boat stops and holds."}`)) {
+          this.showReply(verb, { ok: false, error: "not sent (not confirmed)" });
+          return;
+        }
+        this.act(verb, { reason: `${verb} from the dashboard` });
+      });
+    });
+    this.q(".fit").addEventListener("click", () => this.chart.fit());
+    this.q("form.add").addEventListener("submit", (ev) => {
+      ev.preventDefault();
+      const f = new FormData(ev.target), payload = {};
+      for (const [k, raw] of f.entries()) {
+        const text = String(raw).trim();
+        if (text === "") continue;
+        payload[k] = k === "task_id" ? text : Number(text);
+      }
+      this.act("sample_add", payload).then((reply) => {
+        if (reply && reply.ok) { this.chart.pending = null; this.requestDraw(); }
+      });
+    });
+  }
+
+  pickPoint(x, y) {
+    const form = this.q("form.add");
+    form.elements.x.value = x.toFixed(1);
+    form.elements.y.value = y.toFixed(1);
+  }
+
+  async act(verb, payload) {
+    this.showReply(verb, null);
+    let reply;
+    try {
+      const res = await fetch(`/api/vessels/${encodeURIComponent(this.id)}/rpc/${verb}`, {
+        method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(payload),
+      });
+      reply = await res.json();
+    } catch (err) {
+      reply = { ok: false, error: `no answer from the dashboard server (${err})` };
+    }
+    this.showReply(verb, reply);
+    return reply;
+  }
+
+  showReply(verb, reply) {
+    const p = this.q(".reply");
+    if (!reply) {
+      p.textContent = `${verb}: sent, waiting for ${this.id}...`;
+      p.className = "reply";
+      return;
+    }
+    const extra = Object.entries(reply)
+      .filter(([k]) => !["schema", "ok", "error"].includes(k))
+      .map(([k, val]) => `${k} ${typeof val === "object" ? JSON.stringify(val) : val}`).join(", ");
+    p.textContent = reply.ok ? `${verb}: accepted${extra ? ` (${extra})` : ""}` : `${verb}: refused: ${reply.error}`;
+    p.className = `reply ${reply.ok ? "ok" : "refused"}`;
+  }
+}
+
+// --- the feed -----------------------------------------------------------------------------
+function vessel(id) {
+  let v = vessels.get(id);
+  if (!v) {
+    v = new Vessel(id);
+    vessels.set(id, v);
+  }
+  return v;
+}
+
+const HANDLERS = {
+  snapshot(m) {
+    const seen = new Set(m.vessels.map((s) => s.vessel_id));
+    for (const [id, v] of vessels) if (!seen.has(id)) { v.remove(); vessels.delete(id); }
+    m.vessels.forEach((s) => vessel(s.vessel_id).load(s));
+    document.getElementById("empty").hidden = vessels.size > 0;
+  },
+  status(m) {
+    const v = vessel(m.vessel);
+    v.onStatus(m.data);
+    const t = m.data.time;
+    requestAnimationFrame(() => dashboard.statusLatency.push(Date.now() / 1000 - t));
+  },
+  pose(m) { vessel(m.vessel).onPose(m.data, m.track); },
+  path(m) { vessel(m.vessel).onPath(m.data); },
+  event(m) { vessel(m.vessel).event(m.data); },
+  tasks(m) { vessel(m.vessel).onTasks(m.data); },
+  samples(m) { vessel(m.vessel).onSamples(m.data); },
+  presence(m) { vessel(m.vessel).presence(m.link, m.age_s); },
+  chart(m) { vessel(m.vessel).chart.want(m.chart.version); },
+  chart_delta(m) { vessel(m.vessel).chart.delta(m); },
+  bad(m) {
+    const v = vessel(m.vessel);
+    v.note(`bad ${m.kind} message (${m.count}): ${m.reason}`, "warning");
+  },
+  action(m) {
+    const v = vessel(m.vessel);
+    v.showReply(m.verb, m.reply);
+    v.note(`shore ${m.verb}: ${m.reply.ok ? "accepted" : `refused: ${m.reply.error}`}`);
+  },
+};
+
+let backoff = 500;
+function connect() {
+  const badge = document.getElementById("feed");
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  ws.onopen = () => {
+    backoff = 500;
+    badge.textContent = "bridge connected";
+    badge.className = "badge open";
+  };
+  ws.onmessage = (ev) => {
+    const m = JSON.parse(ev.data);
+    const h = HANDLERS[m.type];
+    if (h) h(m);
+  };
+  ws.onclose = () => {
+    badge.textContent = "bridge disconnected: reconnecting";
+    badge.className = "badge closed";
+    setTimeout(connect, backoff);
+    backoff = Math.min(backoff * 2, 5000);
+  };
+}
+
+setInterval(() => vessels.forEach((v) => v.heard()), 1000);
+connect();
