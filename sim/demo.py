@@ -14,6 +14,7 @@ so the mission takes about a minute; subprocesses are stopped on exit and on Ctr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -120,6 +121,7 @@ class Stack:
         self.sim_port: int | None = None
         self.sim: subprocess.Popen | None = None
         self.daemon: subprocess.Popen | None = None
+        self.dashboard: subprocess.Popen | None = None
         self.mission = {
             "capture_radius_m": 2.0,
             "hold_still_s": 5.0,
@@ -191,6 +193,16 @@ class Stack:
             env={**os.environ, **(env or {})},
         )
 
+    def start_dashboard(self, http: str = "127.0.0.1:0") -> str:
+        """Start (or restart) `usvd shore serve` on the daemon's Zenoh endpoint; the page's
+        URL."""
+        if self.dashboard is not None:
+            self.stop(self.dashboard)
+            self.dashboard.stdout.close()
+        endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
+        self.dashboard, url = start_dashboard(endpoint, http, self._log("dashboard"))
+        return url
+
     def stop(self, proc: subprocess.Popen | None, sig: int = signal.SIGTERM) -> int | None:
         """Signal a process and wait for it (kill after 10 s); its exit code."""
         if proc is None or proc.poll() is not None:
@@ -203,10 +215,12 @@ class Stack:
             return proc.wait(5.0)
 
     def close(self) -> None:
+        self.stop(self.dashboard)
         self.stop(self.daemon)
         self.stop(self.sim)
-        if self.sim is not None and self.sim.stdout is not None:
-            self.sim.stdout.close()
+        for proc in (self.sim, self.dashboard):
+            if proc is not None and proc.stdout is not None:
+                proc.stdout.close()
         for f in self._logs:
             f.close()
         self._logs.clear()
@@ -228,25 +242,48 @@ class Stack:
         return self.frame.to_geodetic(x, y)
 
 
-def _wait_listening(proc: subprocess.Popen, timeout_s: float) -> int:
-    """Read the simulator's stdout until it prints `listening on tcp:HOST:PORT`."""
-    found: list[int] = []
+def _wait_line(proc: subprocess.Popen, pattern: bytes, timeout_s: float, what: str) -> bytes:
+    """Read `proc`'s stdout (to its end, in a thread, so the pipe never fills) until a line
+    matches `pattern`; the match's first group."""
+    found: list[bytes] = []
 
     def read() -> None:
         for raw in proc.stdout:  # type: ignore[union-attr]
-            m = re.search(rb"listening on tcp:[\d.]+:(\d+)", raw)
+            m = re.search(pattern, raw)
             if m and not found:
-                found.append(int(m.group(1)))
+                found.append(m.group(1))
 
     threading.Thread(target=read, daemon=True).start()
     end = time.monotonic() + timeout_s
     while time.monotonic() < end and not found:
         if proc.poll() is not None:
-            raise RuntimeError(f"simulator exited with {proc.returncode} before listening")
+            raise RuntimeError(f"{what} exited with {proc.returncode} before it was ready")
         time.sleep(0.05)
     if not found:
-        raise RuntimeError("simulator did not say where it listens")
+        raise RuntimeError(f"{what} did not say where it listens")
     return found[0]
+
+
+def _wait_listening(proc: subprocess.Popen, timeout_s: float) -> int:
+    """The port of the simulator's `listening on tcp:HOST:PORT`."""
+    return int(_wait_line(proc, rb"listening on tcp:[\d.]+:(\d+)", timeout_s, "simulator"))
+
+
+def start_dashboard(connect: str, http: str, stderr: Any = None) -> tuple[subprocess.Popen, str]:
+    """`usvd shore serve` connected to the Zenoh endpoint `connect`, serving on `http`
+    (HOST:PORT, port 0 = any); the process and the page's URL."""
+    cmd = [
+        PYTHON, "-m", "usvd.cli", "shore", "serve", "--connect", connect,
+        "--no-multicast-scouting", "--http", http,
+    ]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=stderr)
+    try:
+        url = _wait_line(proc, rb"dashboard on (http://\S+)", 60.0, "usvd shore serve")
+    except RuntimeError:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc, url.decode()
 
 
 class Shore:
@@ -370,8 +407,16 @@ def draw(
 
 
 def run_demo(
-    workdir: Path, speedup: float, seed: int, timeout_s: float, out_png: Path, quiet: bool = False
+    workdir: Path,
+    speedup: float,
+    seed: int,
+    timeout_s: float,
+    out_png: Path,
+    quiet: bool = False,
+    dashboard: str | None = None,
 ) -> dict:
+    """The mission; with `dashboard` (HOST:PORT) also `usvd shore serve` there, kept up after
+    the mission until Ctrl-C."""
     size, lake_seed, res = DEMO_LAKE
     world = random_lake(size, lake_seed, resolution=res)
     world = dataclasses.replace(world, start=launch_cell(world))
@@ -382,6 +427,8 @@ def run_demo(
         port = stack.start_sim()
         say(f"simulated autopilot on tcp:127.0.0.1:{port} (speed-up x{speedup:g})")
         stack.start_daemon()
+        if dashboard:
+            say(f"dashboard: {stack.start_dashboard(dashboard)}")
         shore = Shore(stack.vessel_id, f"tcp/127.0.0.1:{stack.zenoh_port}")
         try:
             ok = shore.wait(lambda: shore.latest_status() is not None, 60.0)
@@ -445,6 +492,11 @@ def run_demo(
                 "loop": loop,
                 "png": str(out_png),
             }
+            if dashboard:
+                say("mission over; the dashboard stays up until Ctrl-C")
+                with contextlib.suppress(KeyboardInterrupt):
+                    while stack.dashboard.poll() is None:
+                        time.sleep(0.5)
         finally:
             shore.close()
     return summary
@@ -458,6 +510,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--state-dir", help="keep files here (default: a temporary directory)")
     parser.add_argument("--png", default="usvd-demo.png", help="picture to write")
     parser.add_argument("--summary", default="usvd-demo.json", help="summary JSON to write")
+    parser.add_argument("--dashboard", action="store_true", help="also serve the shore dashboard")
+    parser.add_argument("--http", default="127.0.0.1:8765", help="the dashboard's HOST:PORT")
     args = parser.parse_args(argv)
     png, summary_file = Path(args.png).resolve(), Path(args.summary).resolve()
 
@@ -468,7 +522,14 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="usvd-demo-") as tmp:
         workdir = Path(args.state_dir) if args.state_dir else Path(tmp)
         try:
-            summary = run_demo(workdir, args.speedup, args.seed, args.timeout, png)
+            summary = run_demo(
+                workdir,
+                args.speedup,
+                args.seed,
+                args.timeout,
+                png,
+                dashboard=args.http if args.dashboard else None,
+            )
         except KeyboardInterrupt:
             print("interrupted: subprocesses stopped", file=sys.stderr)
             return 130

@@ -27,6 +27,7 @@ BENCHES: dict[str, str] = {
     "scale": "A* and the hybrid on random lakes from 30 to 1000 cells a side",
     "estimator": "GPS/IMU fusion accuracy on simulated tracks",
     "daemon": "control-loop period and shore latency of the running daemon",
+    "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
 }
 
 

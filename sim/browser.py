@@ -1,0 +1,68 @@
+"""Debian's Chromium, headless, driven by selenium through Debian's chromedriver.
+
+For the dashboard's browser tests and `usvd bench dashboard`. Nothing is downloaded: the
+driver path is given, so Selenium Manager is not asked, and the flags keep Chromium from
+reaching out (no background networking, component updates, sync or QUIC). Each browser gets
+a fresh profile directory, removed when it quits.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMEDRIVER = Path("/usr/bin/chromedriver")
+FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-dev-shm-usage",
+)
+
+
+def missing() -> str | None:
+    """Why no browser can start here (None when Chromium and its driver are installed)."""
+    for p in (CHROMIUM, CHROMEDRIVER):
+        if not p.exists():
+            return f"{p} not installed (apt-get install chromium chromium-driver)"
+    return None
+
+
+class Browser:
+    """One headless Chromium window (`driver` is the selenium WebDriver); `quit()` at the end."""
+
+    def __init__(self, width: int = 1280, height: int = 900) -> None:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+
+        self.profile = tempfile.mkdtemp(prefix="usvd-chromium-")
+        options = webdriver.ChromeOptions()
+        options.binary_location = str(CHROMIUM)
+        for flag in FLAGS:
+            options.add_argument(flag)
+        options.add_argument(f"--user-data-dir={self.profile}")
+        options.add_argument(f"--window-size={width},{height}")
+        try:
+            self.driver = webdriver.Chrome(options=options, service=Service(str(CHROMEDRIVER)))
+        except Exception:
+            shutil.rmtree(self.profile, ignore_errors=True)
+            raise
+
+    def quit(self) -> None:
+        try:
+            self.driver.quit()
+        finally:
+            shutil.rmtree(self.profile, ignore_errors=True)
+
+    def __enter__(self) -> Browser:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.quit()
