@@ -39,6 +39,7 @@ log = logging.getLogger(__name__)
 SUBSCRIBED = ("status", "pose", "path", "events", "map/delta")
 TICK_S = 0.25  # how often presence (live / stale) is re-evaluated
 RETRY_S = 2.0  # a failed fetch is tried again after this
+FETCH_TIMEOUT_S = 15.0  # a background fetch (nobody waits on it) may take a busy boat longer
 
 
 class Bridge:
@@ -59,7 +60,10 @@ class Bridge:
         self.rpc_timeout_s = rpc_timeout_s
         self.name = name or f"dashboard-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._pool = ThreadPoolExecutor(8, thread_name_prefix="dashboard-query")
+        # background fetches and the page's actions wait in separate pools: a silent boat's
+        # fetches never hold up an action
+        self._pool = ThreadPoolExecutor(4, thread_name_prefix="dashboard-fetch")
+        self._actions = ThreadPoolExecutor(4, thread_name_prefix="dashboard-action")
         self._declared: list[Any] = []
         self._tokens: dict[str, Any] = {}
         self._listeners: set[Callable[[str], None]] = set()
@@ -94,7 +98,8 @@ class Bridge:
         self._declared.clear()
         for t in list(self._inflight.values()):
             t.cancel()
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        for pool in (self._pool, self._actions):
+            pool.shutdown(wait=False, cancel_futures=True)
 
     # --- listeners ---------------------------------------------------------------------------
     def listen(self, fn: Callable[[str], None]) -> Callable[[], None]:
@@ -195,12 +200,12 @@ class Bridge:
     def _query(self, vessel_id: str, what: str) -> Any:
         """Blocking (pool thread): the boat's map snapshot, task list or sample list."""
         if what == "map":
-            for reply in self.session.get(keys(vessel_id).map, timeout=self.rpc_timeout_s):
+            for reply in self.session.get(keys(vessel_id).map, timeout=FETCH_TIMEOUT_S):
                 if reply.ok is None:
                     raise RuntimeError(reply.err.payload.to_string())
                 return MapSnapshot.model_validate_json(reply.ok.payload.to_bytes())
             raise RuntimeError("no map reply")
-        reply = rpc_call(self.session, vessel_id, what, timeout_s=self.rpc_timeout_s)
+        reply = rpc_call(self.session, vessel_id, what, timeout_s=FETCH_TIMEOUT_S)
         if not reply.get("ok"):
             raise RuntimeError(reply.get("error"))
         rows = reply.get(what)
@@ -220,7 +225,7 @@ class Bridge:
     async def rpc(self, vessel_id: str, verb: str, payload: dict[str, Any]) -> dict[str, Any]:
         """`usv/<v>/rpc/<verb>` with `payload`; the boat's reply (every browser is told)."""
         reply = await self._loop.run_in_executor(
-            self._pool, rpc_call, self.session, vessel_id, verb, payload, self.rpc_timeout_s
+            self._actions, rpc_call, self.session, vessel_id, verb, payload, self.rpc_timeout_s
         )
         self._send(self.fleet.action(vessel_id, verb, payload, reply))
         if verb in ("sample_add", "sample_cancel"):

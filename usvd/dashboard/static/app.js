@@ -351,7 +351,6 @@ class Vessel {
   load(s) {
     // a snapshot of this boat from the bridge
     this.track = s.track.map((p) => p.slice());
-    this.events = [];
     this.q("ol.events").replaceChildren();
     s.events.forEach((e) => this.event(e));
     this.onStatus(s.status);
