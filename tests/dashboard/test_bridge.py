@@ -31,6 +31,20 @@ def boat(port: int, vessel_id: str = "b1") -> SyntheticBoat:
 
 
 @contextlib.asynccontextmanager
+async def publishing(port: int):
+    """A boat listening on `port`, publishing until `stop` is set; yields (boat, stop)."""
+    b = await boat(port).start()
+    stop = asyncio.Event()
+    pub = asyncio.create_task(b.run(stop))
+    try:
+        yield b, stop
+    finally:
+        stop.set()
+        await pub
+        await b.close()
+
+
+@contextlib.asynccontextmanager
 async def dashboard(zenoh_port: int, http_port: int = 0):
     """`usvd shore serve` in this loop, connected to the boat's port; yields its URL."""
     config = load_config(
@@ -83,32 +97,24 @@ def run(coro):
 def test_a_boat_is_seen_live_with_its_status_track_and_its_own_map():
     async def main():
         port = free_port()
-        b = await boat(port).start()
-        stop = asyncio.Event()
-        pub = asyncio.create_task(b.run(stop))
-        try:
-            async with dashboard(port) as http:
-                vs = await eventually(
-                    http, lambda vs: "b1" in vs and vs["b1"]["chart"] and len(vs["b1"]["track"]) > 3
-                )
-                v = vs["b1"]
-                assert v["link"] == "live" and v["status"]["mission_state"] == "transit"
-                assert v["pose"]["vessel_id"] == "b1" and v["tasks"] == [] and v["samples"] == []
-                rows, cols = np.nonzero(b.known == 2)
-                b.change(rows[:5], cols[:5], 1)  # the sensor found rocks in unknown water
-                await eventually(http, lambda vs: vs["b1"]["chart"]["version"] == b.version)
-                async with http.get("/api/vessels/b1/chart") as r:
-                    chart = await r.json()
-                layers = np.frombuffer(zlib.decompress(base64.b64decode(chart["layers"])), np.uint8)
-                layers = layers.reshape(chart["rows"], chart["cols"])
-                assert np.array_equal(layers & 3, b.known)
-                assert np.array_equal(layers >> 2, (b.known != b.chart).astype(np.uint8))
-                async with http.get("/api/vessels/nobody/chart") as r:
-                    assert r.status == 404
-        finally:
-            stop.set()
-            await pub
-            await b.close()
+        async with publishing(port) as (b, _), dashboard(port) as http:
+            vs = await eventually(
+                http, lambda vs: "b1" in vs and vs["b1"]["chart"] and len(vs["b1"]["track"]) > 3
+            )
+            v = vs["b1"]
+            assert v["link"] == "live" and v["status"]["mission_state"] == "transit"
+            assert v["pose"]["vessel_id"] == "b1" and v["tasks"] == [] and v["samples"] == []
+            rows, cols = np.nonzero(b.known == 2)
+            b.change(rows[:5], cols[:5], 1)  # the sensor found rocks in unknown water
+            await eventually(http, lambda vs: vs["b1"]["chart"]["version"] == b.version)
+            async with http.get("/api/vessels/b1/chart") as r:
+                chart = await r.json()
+            layers = np.frombuffer(zlib.decompress(base64.b64decode(chart["layers"])), np.uint8)
+            layers = layers.reshape(chart["rows"], chart["cols"])
+            assert np.array_equal(layers & 3, b.known)
+            assert np.array_equal(layers >> 2, (b.known != b.chart).astype(np.uint8))
+            async with http.get("/api/vessels/nobody/chart") as r:
+                assert r.status == 404
 
     run(main())
 
@@ -204,31 +210,16 @@ def test_a_point_put_by_another_shore_client_appears():
 def test_a_silent_boat_turns_stale_a_closed_one_gone_and_a_restarted_one_live():
     async def main():
         port = free_port()
-        b = await boat(port).start()
-        stop = asyncio.Event()
-        pub = asyncio.create_task(b.run(stop))
-        try:
-            async with dashboard(port) as http:
+        async with dashboard(port) as http:
+            async with publishing(port) as (b, stop):
                 await eventually(http, lambda vs: vs.get("b1", {}).get("link") == "live")
-                stop.set()
-                await pub
+                stop.set()  # silent, its token still up
                 t0 = time.monotonic()
                 await eventually(http, lambda vs: vs["b1"]["link"] == "stale", 10)
                 assert time.monotonic() - t0 < STALE_S + 1.5
-                await b.close()
-                await eventually(http, lambda vs: vs["b1"]["link"] == "gone", 10)
-                again = await boat(port).start()  # the same boat, restarted
-                stop2 = asyncio.Event()
-                pub2 = asyncio.create_task(again.run(stop2))
-                try:
-                    await eventually(http, lambda vs: vs["b1"]["link"] == "live", 30)
-                finally:
-                    stop2.set()
-                    await pub2
-                    await again.close()
-        finally:
-            stop.set()
-            await b.close()
+            await eventually(http, lambda vs: vs["b1"]["link"] == "gone", 10)
+            async with publishing(port):  # the same boat, restarted
+                await eventually(http, lambda vs: vs["b1"]["link"] == "live", 30)
 
     run(main())
 
@@ -236,18 +227,11 @@ def test_a_silent_boat_turns_stale_a_closed_one_gone_and_a_restarted_one_live():
 def test_a_restarted_bridge_sees_the_boat_again():
     async def main():
         port, http_port = free_port(), free_port()
-        b = await boat(port).start()
-        stop = asyncio.Event()
-        pub = asyncio.create_task(b.run(stop))
-        try:
+        async with publishing(port):
             async with dashboard(port, http_port) as http:
                 await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
             async with dashboard(port, http_port) as http:  # same address, fresh state
                 vs = await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
                 assert vs["b1"]["link"] == "live"
-        finally:
-            stop.set()
-            await pub
-            await b.close()
 
     run(main())

@@ -68,17 +68,14 @@ def pack_layers(cells: np.ndarray, revealed: np.ndarray) -> str:
     return base64.b64encode(zlib.compress(both.tobytes(), 6)).decode("ascii")
 
 
+GEOMETRY = ("rows", "cols", "resolution_m", "origin_x_m", "origin_y_m", "datum_lat", "datum_lon")
+
+
 @dataclass
 class Chart:
     """The boat's map as the page draws it: cells, the revealed mask and where they sit."""
 
-    rows: int
-    cols: int
-    resolution_m: float
-    origin_x_m: float
-    origin_y_m: float
-    datum_lat: float
-    datum_lon: float
+    geometry: dict[str, Any]  # the snapshot's GEOMETRY fields
     version: int
     cells: np.ndarray
     revealed: np.ndarray
@@ -91,19 +88,8 @@ class Chart:
             frame = LocalFrame(snap.datum_lat, snap.datum_lon)
         except (ValueError, zlib.error) as e:
             raise BadMessage(f"map: {e}") from None
-        return cls(
-            rows=snap.rows,
-            cols=snap.cols,
-            resolution_m=snap.resolution_m,
-            origin_x_m=snap.origin_x_m,
-            origin_y_m=snap.origin_y_m,
-            datum_lat=snap.datum_lat,
-            datum_lon=snap.datum_lon,
-            version=snap.version,
-            cells=cells,
-            revealed=revealed,
-            frame=frame,
-        )
+        geometry = {k: getattr(snap, k) for k in GEOMETRY}
+        return cls(geometry, snap.version, cells, revealed, frame)
 
     def apply(self, d: MapDelta) -> str:
         """Write a delta's cells (they count as revealed): "applied". "already" when the map
@@ -115,8 +101,9 @@ class Chart:
         r, c, v = (np.asarray(a, dtype=np.int64) for a in (d.rows, d.cols, d.values))
         if not (len(r) == len(c) == len(v)):
             raise BadMessage("map/delta: rows, cols and values differ in length")
-        if len(r) and (r.min() < 0 or c.min() < 0 or r.max() >= self.rows or c.max() >= self.cols):
-            raise BadMessage(f"map/delta: a cell off the {self.rows}x{self.cols} map")
+        rows, cols = self.cells.shape
+        if len(r) and (r.min() < 0 or c.min() < 0 or r.max() >= rows or c.max() >= cols):
+            raise BadMessage(f"map/delta: a cell off the {rows}x{cols} map")
         if len(v) and (v.min() < 0 or v.max() > 255):
             raise BadMessage("map/delta: a cell value outside 0..255")
         self.cells[r, c] = v.astype(np.uint8)
@@ -125,11 +112,8 @@ class Chart:
         return "applied"
 
     def header(self) -> dict[str, Any]:
-        keys = ("rows", "cols", "resolution_m", "origin_x_m", "origin_y_m", "version")
-        return {k: getattr(self, k) for k in keys} | {
-            "datum_lat": self.datum_lat,
-            "datum_lon": self.datum_lon,
-        }
+        """Where the map sits and its version (the page fetches the cells on a new one)."""
+        return {**self.geometry, "version": self.version}
 
 
 @dataclass
