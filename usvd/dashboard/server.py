@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-from aiohttp import WSMsgType, web
+from aiohttp import WSCloseCode, WSMsgType, web
 
 from usvd.config import Config, ConfigError
 from usvd.dashboard.bridge import Bridge
@@ -126,21 +126,18 @@ async def _feed(request: web.Request) -> web.WebSocketResponse:
         await ws.send_str(first)
         while not lagging.is_set():
             await ws.send_str(await queue.get())
+        await ws.close(code=WSCloseCode.TRY_AGAIN_LATER, message=b"too far behind: reconnect")
 
     sender = asyncio.create_task(send())
     try:
         async for msg in ws:  # the page sends nothing we need; this notices it leaving
             if msg.type == WSMsgType.ERROR:
                 break
-            if sender.done():
-                break
     finally:
         unlisten()
         sender.cancel()
         with contextlib.suppress(asyncio.CancelledError, ConnectionError):
             await sender
-        if lagging.is_set():
-            await ws.close(code=1013, message=b"too far behind: reconnect")
     return ws
 
 
