@@ -249,7 +249,8 @@ class Chart {
     ctx.imageSmoothingEnabled = false;
     ctx.drawImage(this.map.image, ax, ay, bx - ax, by - ay);
     this.line(v.track, "#1f6fd1", 1.5, []);
-    const wps = v.path ? v.path.waypoints.map((w) => [w.x, w.y]) : [];
+    const idle = !v.status || v.status.mission_state === "idle"; // the last path is done
+    const wps = v.path && !idle ? v.path.waypoints.map((w) => [w.x, w.y]) : [];
     if (wps.length && v.pose) wps.unshift([v.pose.x, v.pose.y]);
     this.line(wps, "#c2185b", 2, [6, 4]);
     ctx.font = "11px system-ui, sans-serif";
@@ -401,6 +402,7 @@ class Vessel {
     this.set("links", `${ap}, shore ${links.shore ? "seen" : links.shore === false ? "not seen" : "-"}`);
     this.set("loop", `${fmt(loop.period_ms_p99, 1, " ms")} (plan ${fmt(loop.plan_ms_last, 0, " ms")})`);
     this.set("task", `${st.current_task || "none"}; ${st.queue_length} queued, ${st.samples_taken} sampled`);
+    this.requestDraw(); // the path is drawn only while the boat has somewhere to go
   }
 
   onPose(p, track) {
