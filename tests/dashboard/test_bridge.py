@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import socket
 import time
 import zlib
 
@@ -235,3 +236,17 @@ def test_a_restarted_bridge_sees_the_boat_again():
                 assert vs["b1"]["link"] == "live"
 
     run(main())
+
+
+def test_serve_says_why_it_cannot_start(capsys):
+    from usvd.dashboard.server import main
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert main(["--no-multicast-scouting", "--http", f"127.0.0.1:{port}"]) == 1
+    assert f"cannot serve on 127.0.0.1:{port}" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--http", "no-port"])
+    assert "expected HOST:PORT, got 'no-port'" in capsys.readouterr().err

@@ -251,7 +251,6 @@ class Chart {
     this.line(v.track, "#1f6fd1", 1.5, []);
     const idle = !v.status || v.status.mission_state === "idle"; // the last path is done
     const wps = v.path && !idle ? v.path.waypoints.map((w) => [w.x, w.y]) : [];
-    if (wps.length && v.pose) wps.unshift([v.pose.x, v.pose.y]);
     this.line(wps, "#c2185b", 2, [6, 4]);
     ctx.font = "11px system-ui, sans-serif";
     for (const t of v.tasks) {
