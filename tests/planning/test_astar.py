@@ -17,8 +17,9 @@ from usvd.planning import astar as astar_module
 from usvd.planning.astar import AStarResult, astar, astar_search, path_length
 
 
-def grid_graph(blocked: np.ndarray):
-    """The reference graph, built independently: 8-connected, 1 / sqrt 2, no corner cutting."""
+def grid_graph(blocked: np.ndarray, penalty: np.ndarray | None = None):
+    """The reference graph, built independently: 8-connected, 1 / sqrt 2, no corner cutting;
+    with a penalty, a step into a cell costs its length times 1 + the cell's penalty."""
     h, w = blocked.shape
     free = ~blocked
     idx = np.arange(h * w).reshape(h, w)
@@ -33,7 +34,8 @@ def grid_graph(blocked: np.ndarray):
                     continue
                 rows.append(idx[r, c])
                 cols.append(idx[nr, nc])
-                costs.append(math.sqrt(2) if dr and dc else 1.0)
+                step = math.sqrt(2) if dr and dc else 1.0
+                costs.append(step * (1.0 + (0.0 if penalty is None else penalty[nr, nc])))
     return coo_matrix((costs, (rows, cols)), shape=(h * w, h * w)).tocsr()
 
 
@@ -76,6 +78,55 @@ def test_length_equals_dijkstra_on_the_same_graph(case):
     assert path_length(result.path) == pytest.approx(dist, abs=1e-9)
     assert_valid(result.path, blocked, start, goal)
     assert result.nodes_expanded >= 1
+
+
+@settings(max_examples=200, deadline=None)
+@given(random_grids(), st.integers(0, 2**32 - 1))
+def test_with_a_penalty_the_cost_equals_dijkstra_on_the_weighted_graph(case, seed):
+    blocked, start, goal = case
+    penalty = np.random.default_rng(seed).random(blocked.shape) * 4.0
+    w = blocked.shape[1]
+    graph = grid_graph(blocked, penalty)
+    dist = dijkstra(graph, indices=start[0] * w + start[1])[goal[0] * w + goal[1]]
+    result = astar_search(blocked, start, goal, penalty)
+    if math.isinf(dist):
+        assert result.path is None
+        return
+    assert result.length == pytest.approx(dist, abs=1e-9)
+    assert_valid(result.path, blocked, start, goal)
+    steps = zip(result.path, result.path[1:], strict=False)
+    assert sum(graph[a[0] * w + a[1], b[0] * w + b[1]] for a, b in steps) == pytest.approx(dist)
+
+
+def test_a_zero_penalty_is_the_paper_path_length():
+    blocked, start, goal = random_case(5)
+    plain = astar_search(blocked, start, goal)
+    zero = astar_search(blocked, start, goal, np.zeros(blocked.shape))
+    assert zero.path == plain.path and zero.length == plain.length
+
+
+def test_a_penalty_near_a_wall_moves_the_path_off_it():
+    blocked = np.zeros((12, 30), dtype=bool)
+    blocked[0:6, 15] = True  # a wall from the south edge, 6 cells long
+    penalty = np.zeros(blocked.shape)
+    penalty[0:9, 13:18] = 5.0  # costly water round its end
+    plain = astar(blocked, (0, 0), (0, 29))
+    kept = astar_search(blocked, (0, 0), (0, 29), penalty).path
+    assert min(r for r, c in plain if c == 15) == 6  # round the wall's very end
+    assert min(r for r, c in kept if c == 15) == 9  # round the costly water
+
+
+@pytest.mark.parametrize(
+    ("penalty", "message"),
+    [
+        (np.zeros((3, 4)), "shape"),
+        (np.full((4, 4), -1.0), ">= 0"),
+        (np.full((4, 4), np.nan), ">= 0"),
+    ],
+)
+def test_bad_penalties_are_refused(penalty, message):
+    with pytest.raises(ValueError, match=message):
+        astar_search(np.zeros((4, 4), dtype=bool), (0, 0), (3, 3), penalty)
 
 
 def test_never_cuts_a_corner():

@@ -1,4 +1,5 @@
-"""Table 4 smoothing: endpoints kept, never longer, every line free, safety distance kept."""
+"""Table 4 smoothing: endpoints kept, never longer, every line free, safety distance kept; with
+a clearance field, no shortcut costs more or cuts closer to obstacles than the path it replaces."""
 
 from __future__ import annotations
 
@@ -11,9 +12,11 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from usvd.grid import OBSTACLE, OccupancyGrid
-from usvd.planning.astar import astar, path_length
+from usvd.planning.astar import astar, astar_search, path_length
+from usvd.planning.clearance import Clearance, line_cost_nb
 from usvd.planning.geometry import segment_cells
-from usvd.planning.smoothing import segment_is_free, smooth_path
+from usvd.planning.online import InflatedMap
+from usvd.planning.smoothing import CLEARANCE_SLACK, segment_is_free, smooth_path
 
 
 def touches_square(p, q, r, c, pad: float = 0.0) -> bool:
@@ -185,3 +188,53 @@ def test_single_point_and_bad_input():
         smooth_path([(0, 0), (1, 1)], blocked.astype(int))
     with pytest.raises(ValueError, match="pair of numbers"):
         segment_is_free(blocked, (0, 0), "x")
+
+
+def polyline_cost(field, pts) -> tuple[float, float]:
+    """(cost A* minimises, least distance to an obstacle) along a polyline, by the field."""
+    parts = [
+        line_cost_nb(field.dist, field.penalty, *p, *q)
+        for p, q in zip(pts[:-1], pts[1:], strict=True)
+    ]
+    return sum(c for c, _ in parts), min(d for _, d in parts)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1.0, 2.0]), st.sampled_from([2.0, 6.0]))
+def test_with_clearance_a_shortcut_never_costs_more_or_cuts_closer(seed, resolution, band):
+    rng = np.random.default_rng(seed)
+    cells = (rng.random((30, 30)) < 0.02).astype(np.uint8)
+    truth = OccupancyGrid(ndimage.binary_dilation(cells).astype(np.uint8), resolution)
+    ws = InflatedMap(truth, 3.0, Clearance(band, 4.0))
+    free = np.argwhere(~ws.blocked)
+    if len(free) < 2:
+        return
+    start, goal = (tuple(int(v) for v in free[i]) for i in rng.choice(len(free), 2))
+    path = astar_search(ws.blocked, start, goal, ws.field.penalty).path
+    if path is None or len(path) < 2:
+        return
+    pts = np.asarray(path, dtype=float)
+    smooth = smooth_path(pts, ws.blocked, ws.field)
+    assert all(
+        segment_is_free(ws.blocked, p, q) for p, q in zip(smooth[:-1], smooth[1:], strict=True)
+    )
+    cost, least = polyline_cost(ws.field, pts)
+    smooth_cost, smooth_least = polyline_cost(ws.field, smooth)
+    assert smooth_cost <= cost + 1e-6
+    assert smooth_least >= least - CLEARANCE_SLACK - 1e-9
+    assert path_length(smooth) <= path_length(pts) + 1e-9
+
+
+def test_with_clearance_smoothing_keeps_the_berth_a_star_gave_an_island():
+    cells = np.zeros((40, 60), dtype=np.uint8)
+    cells[5:25, 25:35] = OBSTACLE  # an island with open water north of it
+    truth = OccupancyGrid(cells, 1.0)
+    ws = InflatedMap(truth, 3.0, Clearance(8.0, 4.0))
+    path = np.asarray(astar_search(ws.blocked, (22, 2), (22, 57), ws.field.penalty).path, float)
+    kept = smooth_path(path, ws.blocked, ws.field)
+    paper = smooth_path(path, ws.blocked)  # Table 4 alone, on the same path
+    obstacle = truth.cells == OBSTACLE
+    assert clearance_of_touched_cells(obstacle, path, 1.0) > 10.0  # A* gave it a wide berth
+    assert clearance_of_touched_cells(obstacle, paper, 1.0) < 4.0  # Table 4 cuts back to 3 m
+    assert clearance_of_touched_cells(obstacle, kept, 1.0) >= 9.5
+    assert len(kept) <= 6  # still a few legs, not A*'s staircase of 56 cells

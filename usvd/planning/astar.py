@@ -10,6 +10,12 @@ each cell is in the open list at most once. Per-thread work buffers are reused b
 and invalidated by a call stamp, so a query costs time in the cells it touches, not in the
 grid size. Ties on f go to the larger g (deeper node), which keeps the search optimal while
 expanding fewer cells on open water.
+
+Not in the paper: an optional per-cell `penalty` multiplies the cost of each step into a cell by
+1 + penalty (the clearance cost of `usvd.planning.clearance`, so the route keeps clear of
+obstacles where the water allows). Steps still cost at least their length, so the Euclidean
+heuristic stays admissible and the search optimal for that cost. Without it (the default, and
+what the paper benchmarks run) the cost is the pure path length.
 """
 
 from __future__ import annotations
@@ -78,12 +84,26 @@ def _sift_down(heap_node, heap_f, heap_g, pos, size, i):
 
 @njit(cache=True, nogil=True)
 def _search(
-    blocked, width, start, goal, open_mark, stamp, g_score, parent, pos, heap_node, heap_f, heap_g
+    blocked,
+    penalty,
+    weighted,
+    width,
+    start,
+    goal,
+    open_mark,
+    stamp,
+    g_score,
+    parent,
+    pos,
+    heap_node,
+    heap_f,
+    heap_g,
 ):
     """A* from flat index `start` to `goal`; returns (goal g or -1, nodes expanded).
 
     `stamp[n] == open_mark` means n is open (or was opened), `open_mark + 1` that it is closed;
-    any other value means untouched in this call.
+    any other value means untouched in this call. When `weighted`, a step into cell n costs
+    its length times 1 + penalty[n] (`usvd.planning.clearance`); else `penalty` is not read.
     """
     closed_mark = open_mark + 1
     n_cells = blocked.size
@@ -136,6 +156,8 @@ def _search(
             s = stamp[nb]
             if s == closed_mark:
                 continue
+            if weighted:
+                step *= 1.0 + penalty[nb]
             g_new = g_node + step
             if s == open_mark:
                 if g_new >= g_score[nb]:
@@ -248,15 +270,38 @@ def _check_cell(blocked: np.ndarray, cell: Cell, name: str) -> Cell:
     return r, c
 
 
-def astar_search(blocked: np.ndarray | OccupancyGrid, start: Cell, goal: Cell) -> AStarResult:
-    """Optimal 8-connected A* without corner cutting; the path, its length and effort."""
+_NO_PENALTY = np.zeros(1)
+
+
+def astar_search(
+    blocked: np.ndarray | OccupancyGrid,
+    start: Cell,
+    goal: Cell,
+    penalty: np.ndarray | None = None,
+) -> AStarResult:
+    """Optimal 8-connected A* without corner cutting; the path, its length and effort.
+
+    `penalty` (float array of the grid's shape, >= 0, or None): a step into cell n costs its
+    length times 1 + penalty[n], so the path keeps clear of costly cells where a detour is
+    cheaper (`usvd.planning.clearance`; not in the paper). `length` is then that cost, still
+    in cells. None: the paper's pure path length (eq. 1-2).
+    """
     blocked = _as_blocked(blocked)
     (sr, sc), (gr, gc) = _check_cell(blocked, start, "start"), _check_cell(blocked, goal, "goal")
     h, w = blocked.shape
     flat = np.ascontiguousarray(blocked).reshape(-1)
+    if penalty is not None:
+        penalty = np.asarray(penalty, dtype=np.float64)
+        if penalty.shape != blocked.shape:
+            raise ValueError(f"penalty shape {penalty.shape} differs from the grid {blocked.shape}")
+        if not (penalty >= 0).all() or not np.isfinite(penalty).all():
+            raise ValueError("penalty must be finite and >= 0 (else the heuristic overestimates)")
+        penalty = np.ascontiguousarray(penalty).reshape(-1)
     mark, arrays = _buffers.take(flat.size)
     s, g = sr * w + sc, gr * w + gc
-    length, expanded = _search(flat, w, s, g, mark, *arrays)
+    weighted = penalty is not None
+    cost = penalty if weighted else _NO_PENALTY
+    length, expanded = _search(flat, cost, weighted, w, s, g, mark, *arrays)
     if length < 0:
         return AStarResult(None, math.inf, int(expanded))
     rows, cols = _trace(arrays[2], s, g, w)

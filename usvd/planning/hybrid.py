@@ -30,6 +30,12 @@ Where this departs from the paper, and why:
   re-plan).
 - The boat moves in steps of at most `move_step` cells (default 1) and looks ahead after each,
   where the paper moves from path point to path point.
+- Clearance (optional, `clearance`; off by default and in the paper benchmarks): A* and the
+  smoothing also weigh how close the path runs to obstacles beyond the safety distance
+  (`usvd.planning.clearance`), so that a boat that drifts or cuts a corner off the route still
+  keeps the safety distance where the water is wide enough. The paper minimises path length
+  only and so plans along the inflated boundary. The APF local paths are as the paper's; their
+  smoothing keeps the clearance they have.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ import numpy as np
 from usvd.grid import OccupancyGrid
 from usvd.planning.apf import REACHED, ApfParams, ApfWalker
 from usvd.planning.astar import astar_search, path_length
+from usvd.planning.clearance import Clearance
 from usvd.planning.geometry import segment_cells, segment_free_nb
 from usvd.planning.online import InflatedMap, RunStats, Surroundings, at_goal, cell_of
 from usvd.planning.smoothing import smooth_path
@@ -179,12 +186,14 @@ class HybridPlanner:
         move_step: float = 1.0,
         react_fraction: float = 0.5,
         seed: int = 0,
+        clearance: Clearance | None = None,
     ) -> None:
         """`detection_range` (cells) and `safety_m` default to the environment's in `run`
         (`DEFAULT_DETECTION_RANGE` and 0 m when `plan` is called directly). `move_step` is the
         longest single move `run` makes, in cells. A known obstruction of the path is acted on
         once it is within `react_fraction` of the detection range. `seed` seeds the escape
-        choices of `update` calls made outside `run`."""
+        choices of `update` calls made outside `run`. `clearance`: keep clear of obstacles
+        beyond the safety distance (see the module docstring); None = the paper's shortest path."""
         self.params = ApfParams() if params is None else params
         for name, value in (("detection_range", detection_range), ("safety_m", safety_m)):
             if value is not None and not (math.isfinite(value) and value >= 0):
@@ -201,6 +210,7 @@ class HybridPlanner:
         self.move_step = float(move_step)
         self.react_fraction = float(react_fraction)
         self.rng = np.random.default_rng(seed)
+        self.clearance = clearance
 
     # --- Table 5 step 2: the global path ------------------------------------------------------
     def plan(
@@ -218,7 +228,7 @@ class HybridPlanner:
         """
         if workspace is None:
             safety = self.safety_m if safety_m is None else safety_m
-            workspace = InflatedMap(known, 0.0 if safety is None else safety)
+            workspace = InflatedMap(known, 0.0 if safety is None else safety, self.clearance)
         goal = (int(goal[0]), int(goal[1]))
         h, w = known.shape
         for what, (r, c) in (("start", cell_of(start)), ("goal", goal)):
@@ -240,7 +250,8 @@ class HybridPlanner:
         goal = base.goal
         s = cell_of(start)
         with _opened(ws.blocked, [s, goal]) as blocked:
-            res = astar_search(blocked, s, goal)
+            penalty = None if ws.field is None else ws.field.penalty
+            res = astar_search(blocked, s, goal, penalty)
             counts = dict(
                 astar_calls=base.astar_calls + 1,
                 nodes_expanded=base.nodes_expanded + res.nodes_expanded,
@@ -255,7 +266,7 @@ class HybridPlanner:
                 )
             cells = np.asarray(res.path, dtype=np.float64)
             pts = cells if np.allclose(cells[0], start) else np.vstack([start, cells])
-            pts = smooth_path(pts, blocked)
+            pts = smooth_path(pts, blocked, ws.field)
         return replace(base, points=pts, reason=reason, feasible=True, **counts)
 
     # --- Fig. 2 / Table 3: after the sensor changed cells --------------------------------------
@@ -333,7 +344,7 @@ class HybridPlanner:
             rest = ahead[j + 1 :]
             if rest.shape[0] and np.allclose(rest[0], x_s):
                 rest = rest[1:]
-            pts = smooth_path(np.vstack([walker.points, rest]), blocked)
+            pts = smooth_path(np.vstack([walker.points, rest]), blocked, ws.field)
             if not _all_free(blocked, pts):  # the old path beyond x_s is blocked too
                 return self._global(ws, x_r, plan, "re-plan: path beyond the local target blocked")
         return replace(

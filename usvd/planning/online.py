@@ -25,6 +25,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from usvd.grid import OBSTACLE, OccupancyGrid
+from usvd.planning.clearance import Clearance, ClearanceField
 
 
 class StepLimitExceeded(RuntimeError):
@@ -126,13 +127,22 @@ class InflatedMap:
 
     `blocked` equals `(known.inflated(safety_m).cells == OBSTACLE)`; `apply` updates it from the
     cells a sensor changed by stamping the safety footprint around new obstacles, so a reveal
-    costs time in the cells it changed, not in the size of the lake.
+    costs time in the cells it changed, not in the size of the lake. With an active
+    `clearance`, `field` is the cost of being near obstacles beyond that
+    (`usvd.planning.clearance`, not in the paper), kept up to date the same way; else None.
     """
 
-    def __init__(self, known: OccupancyGrid, safety_m: float) -> None:
+    def __init__(
+        self, known: OccupancyGrid, safety_m: float, clearance: Clearance | None = None
+    ) -> None:
         self.safety_m = float(safety_m)
         self.blocked = known.inflated(self.safety_m).cells == OBSTACLE
         self._obstacle = known.cells == OBSTACLE
+        self.field = (
+            ClearanceField(self._obstacle, known.resolution, self.safety_m, clearance)
+            if clearance is not None and clearance.active
+            else None
+        )
         # the footprint inflated() grows: centre distance minus half a cell below the safety
         reach = int(math.ceil(self.safety_m / known.resolution + 0.5))
         di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
@@ -155,10 +165,14 @@ class InflatedMap:
             # an obstacle was cleared: the footprints of others may overlap, so start over
             before = self.blocked
             self.blocked = known.inflated(self.safety_m).cells == OBSTACLE
+            if self.field is not None:
+                self.field.rebuild(self._obstacle)
             return np.argwhere(self.blocked & ~before)
         new = changed[now_obstacle & ~was_obstacle]
         if new.shape[0] == 0:
             return new
+        if self.field is not None:
+            self.field.add(new)
         h, w = self.blocked.shape
         rows = (new[:, 0:1] + self._di[None, :]).ravel()
         cols = (new[:, 1:2] + self._dj[None, :]).ravel()

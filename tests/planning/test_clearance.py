@@ -1,0 +1,83 @@
+"""The clearance cost (not in the paper): a penalty that decays with distance from obstacles
+beyond the safety distance, kept up to date as obstacles are revealed."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid
+from usvd.planning.clearance import Clearance, ClearanceField, line_cost_nb
+from usvd.planning.online import InflatedMap
+
+
+def test_penalty_is_the_weight_at_the_margin_decays_and_is_zero_beyond_the_band():
+    obstacle = np.zeros((1, 40), dtype=bool)
+    obstacle[0, 0] = True
+    # 1 m cells, 3 m safety, 10 m band: k = 0.3 / m
+    field = ClearanceField(obstacle, 1.0, 3.0, Clearance(band_m=10.0, weight=4.0))
+    d = np.arange(40) - 0.5  # each cell's centre distance to the obstacle cell's edge
+    assert field.dist[0, :13] == pytest.approx(d[:13])
+    assert (field.dist[0, 14:] == 13.0).all()  # capped at the band's outer edge
+    assert field.penalty[0, 1:4] == pytest.approx([4.0, 4.0, 4.0])  # inside the margin
+    assert field.penalty[0, 4] == pytest.approx(4.0 * math.exp(-0.3 * 0.5))
+    assert field.penalty[0, 8] == pytest.approx(4.0 * math.exp(-0.3 * 4.5))
+    assert (field.penalty[0, 14:] == 0.0).all()
+
+
+def test_metres_scale_with_the_resolution():
+    obstacle = np.zeros((1, 20), dtype=bool)
+    obstacle[0, 0] = True
+    field = ClearanceField(obstacle, 2.0, 3.0, Clearance(band_m=6.0, weight=2.0))
+    # cell 3: centre 6 m from the obstacle's centre, 5 m from its edge: 2 m into the 6 m band
+    assert field.dist[0, 3] == pytest.approx(2.5)  # cells
+    assert field.penalty[0, 3] == pytest.approx(2.0 * math.exp(-3.0 / 6.0 * 2.0))
+
+
+def test_inactive_clearance_gives_no_field():
+    known = OccupancyGrid(np.zeros((5, 5), np.uint8))
+    assert InflatedMap(known, 1.0).field is None
+    assert InflatedMap(known, 1.0, Clearance(0.0, 4.0)).field is None
+    assert InflatedMap(known, 1.0, Clearance(5.0, 0.0)).field is None
+    assert InflatedMap(known, 1.0, Clearance(5.0, 4.0)).field is not None
+
+
+@pytest.mark.parametrize("bad", [(-1.0, 1.0), (1.0, math.nan), (math.inf, 1.0)])
+def test_bad_parameters_are_refused(bad):
+    with pytest.raises(ValueError, match="non-negative"):
+        Clearance(*bad)
+
+
+@pytest.mark.parametrize(("resolution", "safety"), [(2.0, 3.0), (1.0, 2.5), (10.0, 3.0)])
+def test_the_field_tracks_a_full_recomputation_as_cells_are_revealed(resolution, safety):
+    rng = np.random.default_rng(3)
+    truth = np.where(rng.random((40, 40)) < 0.05, OBSTACLE, FREE).astype(np.uint8)
+    known = OccupancyGrid(truth.copy(), resolution)
+    known.cells[rng.random((40, 40)) < 0.5] = UNKNOWN
+    clearance = Clearance(band_m=6.0, weight=3.0)
+    ws = InflatedMap(known, safety, clearance)
+    for step in range(15):
+        cells = rng.integers(0, 40, size=(30, 2))
+        if step == 10:  # a charted obstacle turns out not to be there: start over
+            r, c = np.argwhere(known.cells == OBSTACLE)[0]
+            truth[r, c] = FREE
+            cells[0] = (r, c)
+        known.cells[cells[:, 0], cells[:, 1]] = truth[cells[:, 0], cells[:, 1]]
+        ws.apply(known, cells)
+        full = ClearanceField(known.cells == OBSTACLE, resolution, safety, clearance)
+        assert ws.field.dist == pytest.approx(full.dist)
+        assert ws.field.penalty == pytest.approx(full.penalty)
+
+
+def test_line_cost_is_the_length_in_open_water_and_grows_near_obstacles():
+    obstacle = np.zeros((20, 20), dtype=bool)
+    far = ClearanceField(obstacle, 1.0, 1.0, Clearance(5.0, 4.0))
+    cost, least = line_cost_nb(far.dist, far.penalty, 2.0, 2.0, 14.0, 7.0)
+    assert cost == pytest.approx(13.0) and least == pytest.approx(far.cap)
+    obstacle[10, 0] = True
+    near = ClearanceField(obstacle, 1.0, 1.0, Clearance(5.0, 4.0))
+    cost, least = line_cost_nb(near.dist, near.penalty, 0.0, 3.0, 19.0, 3.0)
+    edt = ndimage.distance_transform_edt(~obstacle) - 0.5
+    assert least == pytest.approx(edt[10, 3])  # closest where it passes the obstacle
+    assert cost > 19.0

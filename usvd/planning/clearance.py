@@ -1,0 +1,141 @@
+"""Keeping clear of obstacles where the water allows: a cost that decays away from them.
+
+NOT in the paper. The paper keeps its safety distance only by inflating obstacles (section II-A)
+and then looks for the shortest path (A*, eq. 1-2; smoothing, Table 4), so its route runs along
+the inflated boundary: exactly the safety distance from the land wherever the land is in the way.
+A real boat on that route, in wind and current and cutting the corner after it, passes closer
+(measured on ArduPilot SITL: 1.5 m from an island with a 3 m safety distance). So, like the
+inflation layer of ROS 2 Nav2's costmap, cells beyond the hard safety distance get a cost that
+decays with their distance from the nearest obstacle:
+
+    penalty(d) = weight * exp(-k (d - safety))   for safety <= d < safety + band, k = 3 / band
+    penalty(d) = 0                                beyond the band
+
+(d: distance from the cell's centre to the nearest obstacle cell's edge, as `grid.inflated`
+measures it; at the band's edge the penalty has fallen to 5 % of `weight`, and is cut to 0).
+A step of length L into a cell costs L * (1 + penalty) in A* (`usvd.planning.astar`), so the
+planner takes a metre along the margin as worth 1 + weight metres of open water: it keeps
+clear where a small detour allows, and still goes through a narrow passage when that is the only
+way (the hard safety distance stays the inflation's). With `band_m = 0` nothing changes: the
+paper's pure path length, which the paper benchmarks use.
+
+`ClearanceField` holds, per cell, that distance (cells, capped at the band's outer edge) and the
+penalty, and is kept up to date as the sensor reveals obstacles (`usvd.planning.online
+.InflatedMap`), by stamping each new obstacle's footprint: d is a minimum over obstacles, so a
+stamp is exact. The line checks `line_cost_nb` give smoothing (`usvd.planning.smoothing`) the
+cost and the closest approach of a straight line, sampled bilinearly between cell centres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy import ndimage
+
+DECAY = 3.0  # penalty falls by e^-DECAY across the band (Nav2's cost_scaling_factor * band)
+SAMPLE_CELLS = 0.25  # spacing of the samples along a line, cells
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """How much the planner prefers water away from obstacles, beyond the safety distance.
+
+    `band_m`: width of the zone beyond the safety distance where the cost applies (0 = off, the
+    paper's shortest path). `weight`: the penalty at the edge of the safety margin, in metres of
+    detour per metre travelled there.
+    """
+
+    band_m: float
+    weight: float
+
+    def __post_init__(self) -> None:
+        for name in ("band_m", "weight"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"clearance {name} must be a non-negative number, got {value}")
+
+    @property
+    def active(self) -> bool:
+        return self.band_m > 0 and self.weight > 0
+
+
+class ClearanceField:
+    """Per-cell distance to the nearest obstacle (cells, capped) and the A* step penalty."""
+
+    def __init__(
+        self, obstacle: np.ndarray, resolution: float, safety_m: float, clearance: Clearance
+    ) -> None:
+        self.safety = safety_m / resolution  # cells
+        self.band = clearance.band_m / resolution
+        self.weight = float(clearance.weight)
+        self.cap = self.safety + self.band
+        self.rate = DECAY / self.band if self.band > 0 else 0.0
+        # the footprint of one obstacle: offsets and their edge distances, out to the cap
+        reach = int(math.ceil(self.cap + 0.5))
+        di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+        d = np.hypot(di, dj) - 0.5
+        d[reach, reach] = -0.5
+        near = d < self.cap
+        self._di, self._dj, self._d = di[near], dj[near], d[near]
+        self.rebuild(obstacle)
+
+    def rebuild(self, obstacle: np.ndarray) -> None:
+        """Recompute everything from an obstacle mask (after an obstacle was cleared)."""
+        if obstacle.any():
+            d = ndimage.distance_transform_edt(~obstacle) - 0.5  # -0.5 on an obstacle
+        else:
+            d = np.full(obstacle.shape, np.inf)
+        self.dist = np.minimum(d, self.cap)
+        self.penalty = self._penalty(self.dist)
+
+    def add(self, cells: np.ndarray) -> None:
+        """Take in new obstacle cells (K, 2): stamp their footprints (d is a minimum)."""
+        if cells.shape[0] == 0:
+            return
+        h, w = self.dist.shape
+        rows = (cells[:, 0:1] + self._di[None, :]).ravel()
+        cols = (cells[:, 1:2] + self._dj[None, :]).ravel()
+        d = np.broadcast_to(self._d, (cells.shape[0], self._d.size)).ravel()
+        ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        rows, cols, d = rows[ok], cols[ok], d[ok]
+        np.minimum.at(self.dist, (rows, cols), d)
+        self.penalty[rows, cols] = self._penalty(self.dist[rows, cols])
+
+    def _penalty(self, d: np.ndarray) -> np.ndarray:
+        inside = np.maximum(d - self.safety, 0.0)
+        return np.where(d < self.cap, self.weight * np.exp(-self.rate * inside), 0.0)
+
+
+@njit(cache=True, inline="always")
+def _bilinear(a, r, c):
+    h, w = a.shape
+    r = min(max(r, 0.0), h - 1.0)
+    c = min(max(c, 0.0), w - 1.0)
+    r0, c0 = int(r), int(c)
+    r1, c1 = min(r0 + 1, h - 1), min(c0 + 1, w - 1)
+    fr, fc = r - r0, c - c0
+    top = a[r0, c0] * (1 - fc) + a[r0, c1] * fc
+    bottom = a[r1, c0] * (1 - fc) + a[r1, c1] * fc
+    return top * (1 - fr) + bottom * fr
+
+
+@njit(cache=True, nogil=True)
+def line_cost_nb(dist, penalty, r0, c0, r1, c1):
+    """(integral of 1 + penalty along the line, in cells; least distance on it) of p-q."""
+    length = math.sqrt((r1 - r0) ** 2 + (c1 - c0) ** 2)
+    n = max(1, int(math.ceil(length / SAMPLE_CELLS)))
+    total = 0.0
+    least = np.inf
+    prev = 0.0
+    for k in range(n + 1):
+        t = k / n
+        r, c = r0 + t * (r1 - r0), c0 + t * (c1 - c0)
+        p = _bilinear(penalty, r, c)
+        least = min(least, _bilinear(dist, r, c))
+        if k > 0:
+            total += 0.5 * (prev + p)
+        prev = p
+    return length + total * length / n, least
