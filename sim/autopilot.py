@@ -11,7 +11,13 @@ failsafe.cpp) and libraries/GCS_MAVLink/GCS_Common.cpp:
   Boots in INITIALISING (16), then MANUAL; GPS fix after `gps_fix_s`, EKF using GPS after
   `ekf_s` (EKF_STATUS_REPORT: POS_HORIZ_ABS set, CONST_POS_MODE clear), home set then.
 - Streams in Rover's groups at SRx-like rates; REQUEST_DATA_STREAM sets a group's rate and resets
-  the per-message intervals of that group; MAV_CMD_SET_MESSAGE_INTERVAL sets one message.
+  the per-message intervals of that group; MAV_CMD_SET_MESSAGE_INTERVAL sets one message, and
+  is DENIED with "No ap_message for mavlink id (N)" for a message Rover never sends
+  (OBSTACLE_DISTANCE, 330). SYSTEM_TIME's UNIX time is 0 until the first GPS fix.
+- MAVLink routing between its links (`sim.routing`, as ArduPilot's): the forward scanner is a
+  component of its own (`sim.scanner`, compid 158, UNIX-stamped scans by default) on a serial
+  port of the autopilot, and its HEARTBEAT and OBSTACLE_DISTANCE reach the other links only
+  through that forwarding - to a link once something has been heard on it.
 - Every COMMAND_LONG / COMMAND_INT addressed to us gets a COMMAND_ACK with Rover's result codes.
 - GUIDED: SET_POSITION_TARGET_GLOBAL_INT (position only: type_mask 0x0DF8) drives there with the
   autopilot's own guidance, then station-keeps (boats loiter within LOIT_RADIUS).
@@ -19,8 +25,8 @@ failsafe.cpp) and libraries/GCS_MAVLink/GCS_Common.cpp:
   the GCS failsafe (FS_GCS_ENABLE, off by default) switches to HOLD.
 
 What is simulated rather than real: the boat (`sim.boat`), GPS / gyro / heading noise
-(`sim.sensors`), the forward range sensor (`sim.obstacle_sensor`, sent as OBSTACLE_DISTANCE -
-real Rover receives that message rather than sending it), SIMSTATE (truth), a sampling pump on
+(`sim.sensors`), the forward range sensor (`sim.obstacle_sensor`, inside the simulated scanner
+component rather than on a real serial port), SIMSTATE (truth), a sampling pump on
 relay 0 / servo 9, and collisions with the truth map (reported as STATUSTEXT "SIM collision").
 Time is simulated: `speedup` runs it faster than the wall clock; every interval, timeout and
 rate in this module is in simulated seconds.
@@ -48,6 +54,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
 from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
+from sim.routing import Router  # noqa: E402
+from sim.scanner import STAMPS, Scanner  # noqa: E402
 from sim.sensors import GpsModel, HeadingModel, ImuModel  # noqa: E402
 from usvd.estimation.inputs import FIX_3D  # noqa: E402
 from usvd.geo import LocalFrame  # noqa: E402
@@ -175,7 +183,7 @@ STREAMS: dict[int, tuple[str, ...]] = {
         "SYSTEM_TIME",
         "BATTERY_STATUS",
         "EKF_STATUS_REPORT",
-        "OBSTACLE_DISTANCE",
+        "DISTANCE_SENSOR",
     ),
 }
 # sent only when asked for (SET_MESSAGE_INTERVAL / REQUEST_MESSAGE), or on events
@@ -225,6 +233,9 @@ class SimConfig:
     pump_relay: int = 0
     pump_servo: int = 9
     relays: int = 2  # RELAY1..2 enabled
+    scanner_stamp: str = "unix"  # the scanner component's time_usec: "unix" or "boot"
+    scanner_rate_hz: float = 10.0
+    scanner_clock_offset_s: float = 0.0  # its UNIX clock minus the GPS's
     params: dict[str, float] = field(default_factory=dict)  # overrides of ROVER_PARAMS
 
     def __post_init__(self) -> None:
@@ -234,6 +245,12 @@ class SimConfig:
             raise ValueError("need 0 <= gps_fix_s <= ekf_s")
         if not (math.isfinite(self.stream_rate_hz) and self.stream_rate_hz >= 0):
             raise ValueError(f"stream rate must be >= 0 Hz, got {self.stream_rate_hz}")
+        if self.scanner_stamp not in STAMPS:
+            raise ValueError(f"scanner stamp must be unix or boot, got {self.scanner_stamp!r}")
+        if not (math.isfinite(self.scanner_rate_hz) and self.scanner_rate_hz > 0):
+            raise ValueError(f"scanner rate must be > 0 Hz, got {self.scanner_rate_hz}")
+        if not math.isfinite(self.scanner_clock_offset_s):
+            raise ValueError("the scanner's clock offset must be a finite number")
         unknown = set(self.params) - set(ROVER_PARAMS)
         if unknown:
             raise ValueError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
@@ -272,12 +289,20 @@ class Link:
     def close(self) -> None:
         raise NotImplementedError
 
+    def has_room(self, droppable: bool = False) -> bool:
+        """Connected, and for telemetry that may be dropped, the peer is keeping up (else it
+        is dropped, as on a full UART)."""
+        return self.connected() and not (droppable and len(self.out) > MAX_OUT_BUFFER)
+
     def send(self, msg: mavlink.MAVLink_message, droppable: bool = False) -> None:
-        if not self.connected():
+        if self.has_room(droppable):
+            self.send_bytes(msg.pack(self.mav))
+
+    def send_bytes(self, data: bytes, droppable: bool = False) -> None:
+        """Write a packed message (a forwarded one keeps its sender's ids and sequence)."""
+        if not self.has_room(droppable):
             return
-        if droppable and len(self.out) > MAX_OUT_BUFFER:
-            return  # the peer is not reading: drop telemetry, as a full UART would
-        self.out += msg.pack(self.mav)
+        self.out += data
         if len(self.out) > 4 * MAX_OUT_BUFFER:
             self.out.clear()
 
@@ -390,11 +415,11 @@ class UdpLink(Link):
     def flush(self) -> None:
         """Datagrams go out as they are sent: nothing is queued."""
 
-    def send(self, msg: mavlink.MAVLink_message, droppable: bool = False) -> None:
+    def send_bytes(self, data: bytes, droppable: bool = False) -> None:
         if self.peer is None:
             return
         try:
-            self.sock.sendto(msg.pack(self.mav), self.peer)
+            self.sock.sendto(data, self.peer)
         except BlockingIOError:
             pass  # datagram dropped, as on a busy radio
         except OSError as exc:
@@ -548,6 +573,16 @@ class SimAutopilot:
         self._last_text: list[str] = []  # recent STATUSTEXTs (in-process inspection)
         self._stop = threading.Event()
         self._unix0 = time.time()  # SYSTEM_TIME: the UNIX time of boot
+        # the scanner on a serial port of its own; ArduPilot's routing forwards what it sends
+        self.scanner = Scanner(
+            self.sensor,
+            self.sysid,
+            self._unix0,
+            stamp=cfg.scanner_stamp,
+            rate_hz=cfg.scanner_rate_hz,
+            clock_offset_s=cfg.scanner_clock_offset_s,
+        )
+        self.router = Router(self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command_long,
@@ -573,7 +608,7 @@ class SimAutopilot:
             "SYSTEM_TIME": self._system_time,
             "BATTERY_STATUS": self._battery_status,
             "EKF_STATUS_REPORT": self._ekf_status_report,
-            "OBSTACLE_DISTANCE": self._obstacle_distance,
+            "DISTANCE_SENSOR": self._distance_sensor,
             "HOME_POSITION": self._home_position,
             "NAV_CONTROLLER_OUTPUT": self._nav_controller_output,
             "POSITION_TARGET_GLOBAL_INT": self._position_target_global_int,
@@ -604,6 +639,15 @@ class SimAutopilot:
         link.intervals["HEARTBEAT"] = 1.0
         self.links.append(link)
         return link
+
+    def _scanner_step(self) -> None:
+        """The scanner's messages due now, routed as if they came in on its serial port."""
+        s = self.boat.state
+        port = self.scanner.port
+        heard = self.router.heard_beyond(port)
+        for msg in self.scanner.step(self.t, s.x, s.y, s.heading, heard):
+            if self.router.check_and_forward(port, msg):
+                self._handle(port, msg)
 
     def _set_stream_rate(self, link: Link, stream: int, hz: float) -> None:
         """Set a group's rate and reset its messages' intervals (initialise_message_intervals)."""
@@ -658,7 +702,8 @@ class SimAutopilot:
             except mavlink.MAVError:
                 msgs = []
             for msg in msgs:
-                self._handle(link, msg)
+                if self.router.check_and_forward(link, msg):
+                    self._handle(link, msg)
         for link in self.links:
             link.flush()
 
@@ -675,6 +720,7 @@ class SimAutopilot:
         if hit is not None:
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"SIM {hit.describe()}")
         self._update_battery(dt, throttle, steering)
+        self._scanner_step()
         self._send_due()
 
     # --- boot, GPS, EKF ----------------------------------------------------------------------
@@ -1083,9 +1129,9 @@ class SimAutopilot:
         return mavlink.MAVLink_vfr_hud_message(speed, speed, heading, throttle, 0.0, 0.0)
 
     def _system_time(self):
-        return mavlink.MAVLink_system_time_message(
-            int((self._unix0 + self.t) * 1e6), self.time_boot_ms
-        )
+        """AP_RTC is set from the first GPS fix: until then time_unix_usec is 0, as Rover's."""
+        unix = int((self._unix0 + self.t) * 1e6) if self.gps_fix is not None else 0
+        return mavlink.MAVLink_system_time_message(unix, self.time_boot_ms)
 
     def _battery_status(self):
         volts = self.battery_voltage()
@@ -1103,12 +1149,10 @@ class SimAutopilot:
             )
         return mavlink.MAVLink_ekf_status_report_message(EKF_BEFORE_GPS, 0.0, 0.0, 0.01, 0.02, 0.0)
 
-    def _obstacle_distance(self):
-        s = self.boat.state
-        scan = self.sensor.scan(s.x, s.y, s.heading)
-        return mavlink.MAVLink_obstacle_distance_message(
-            **scan.mavlink_fields(self.time_boot_ms * 1000)
-        )
+    def _distance_sensor(self):
+        """No rangefinder or proximity sensor is configured (RNGFND1_TYPE 0, PRX1_TYPE 0): Rover
+        accepts the interval and sends no DISTANCE_SENSOR (the scanner is not one of its)."""
+        return None
 
     def _home_position(self):
         if self.home is None:
@@ -1317,6 +1361,9 @@ class SimAutopilot:
     def _set_message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
         """GCS_MAVLINK::set_message_interval (interval in microseconds; -1 off, 0 default)."""
         name = self._message_name(msg_id)
+        if name is None and msg_id in mavlink.mavlink_map:  # a message Rover does not send
+            self.statustext(mavlink.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id:g})")
+            return mavlink.MAV_RESULT_DENIED
         if name is None or not math.isfinite(interval_us):
             return mavlink.MAV_RESULT_FAILED
         us = int(interval_us)
@@ -1550,6 +1597,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stream-rate", type=float, default=1.0, metavar="HZ")
     ap.add_argument("--calm", action="store_true", help="no current or wind")
     ap.add_argument("--sensor-range", type=float, default=30.0, metavar="M")
+    ap.add_argument(
+        "--scanner-stamp", choices=STAMPS, default="unix",
+        help="the scanner component's OBSTACLE_DISTANCE.time_usec: UNIX-epoch (default, as "
+        "companion lidar drivers do) or its time since boot",
+    )  # fmt: skip
+    ap.add_argument("--scanner-rate", type=float, default=10.0, metavar="HZ")
+    ap.add_argument(
+        "--scanner-clock-offset", type=float, default=0.0, metavar="S",
+        help="the scanner computer's UNIX clock minus GPS time (unix stamps)",
+    )  # fmt: skip
     ap.add_argument("--propulsion", choices=("differential", "rudder"), default="differential")
     ap.add_argument("--fs-gcs-enable", action="store_true", help="FS_GCS_ENABLE=1")
     ap.add_argument("--fs-gcs-sysid", type=int, metavar="ID", help="SYSID_MYGCS (default 255)")
@@ -1587,6 +1644,9 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
         ekf_s=args.ekf_after,
         stream_rate_hz=args.stream_rate,
         sensor_range_m=args.sensor_range,
+        scanner_stamp=args.scanner_stamp,
+        scanner_rate_hz=args.scanner_rate,
+        scanner_clock_offset_s=args.scanner_clock_offset,
         disturbances=not args.calm,
         params=params,
     )

@@ -77,17 +77,17 @@ class ObstacleSensor:
         # ray directions relative to the bow (radians, clockwise) and sample distances
         self._angles = np.radians(self.angle_offset + self.increment_f * np.arange(N_ELEMENTS))
         self._ranges = np.arange(self.step, self.max_range + self.step / 2, self.step)
+        # obstacles with a blocked border: a point off the chart is clipped onto the border
+        self._solid = np.pad(truth.cells == OBSTACLE, 1, constant_values=True)
 
     def _blocked(self, east: np.ndarray, north: np.ndarray) -> np.ndarray:
         """True where a point lies in an OBSTACLE cell or off the chart."""
         g = self.truth
-        rows = np.floor((north - g.origin[1]) / g.resolution + 0.5).astype(np.intp)
-        cols = np.floor((east - g.origin[0]) / g.resolution + 0.5).astype(np.intp)
         h, w = g.shape
-        blocked = (rows < 0) | (rows >= h) | (cols < 0) | (cols >= w)
-        inside = ~blocked
-        blocked[inside] = g.cells[rows[inside], cols[inside]] == OBSTACLE
-        return blocked
+        # non-negative after the clip, so truncation is the floor
+        rows = ((north - g.origin[1]) / g.resolution + 1.5).clip(0, h + 1).astype(np.intp)
+        cols = ((east - g.origin[0]) / g.resolution + 1.5).clip(0, w + 1).astype(np.intp)
+        return self._solid[rows, cols]
 
     def distances(self, x: float, y: float, heading: float) -> np.ndarray:
         """Metres to the first obstacle along each ray (inf where none within range)."""

@@ -28,7 +28,12 @@ HOME = (47.0, 8.0)
 SPEEDUP = 20
 FAST = ["--gps-fix-after", "2", "--ekf-after", "4"]
 POSITION_ONLY = 0x0DF8
+AUTOPILOT = (1, 1)  # (sysid, compid); the scanner's messages (1, 158) are forwarded too
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def sent_by(msg, source: tuple[int, int]) -> bool:
+    return (msg.get_srcSystem(), msg.get_srcComponent()) == source
 
 
 class Client:
@@ -46,11 +51,12 @@ class Client:
         self.clock_ms = getattr(msg, "time_boot_ms", self.clock_ms)
         return msg
 
-    def wait(self, mtype: str, cond=lambda m: True, timeout: float = 10.0):
+    def wait(self, mtype: str, cond=lambda m: True, timeout: float = 10.0, source=AUTOPILOT):
+        """The next `mtype` from `source` (sysid, compid) for which `cond` holds."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             msg = self.recv()
-            if msg is not None and msg.get_type() == mtype and cond(msg):
+            if msg is not None and msg.get_type() == mtype and sent_by(msg, source) and cond(msg):
                 return msg
         raise AssertionError(f"no {mtype} matching the condition within {timeout} s")
 
@@ -99,7 +105,7 @@ class Client:
         end = time.monotonic() + timeout
         while len(stamps) < n and time.monotonic() < end:
             msg = self.recv()
-            if msg is not None and msg.get_type() == mtype:
+            if msg is not None and msg.get_type() == mtype and sent_by(msg, AUTOPILOT):
                 stamps.append(getattr(msg, "time_boot_ms", self.clock_ms))
         assert len(stamps) == n, f"only {len(stamps)} {mtype} in {timeout} s"
         return (n - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
@@ -215,7 +221,7 @@ def truth(c: Client) -> tuple[float, float]:
 # --- tests -------------------------------------------------------------------------------
 def test_heartbeat_is_a_boat_running_ardupilot_in_manual(client):
     c = client
-    hb = c.m.wait_heartbeat(timeout=10)
+    hb = c.wait("HEARTBEAT")
     assert hb.type == mavlink.MAV_TYPE_SURFACE_BOAT
     assert hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -486,7 +492,8 @@ def test_collision_with_the_truth_map_is_reported(start_sim, tmp_path):
     lake.write_text("\n".join(rows) + "\n")
     sim = start_sim(*FAST, "--truth", str(lake), "--resolution", "1", "--start", "20,20", "--calm")
     c = sim.client()
-    scan = c.wait("OBSTACLE_DISTANCE")
+    c.heartbeat()  # the scanner's scans are forwarded to a link once it has been heard on
+    scan = c.wait("OBSTACLE_DISTANCE", source=(1, mavlink.MAV_COMP_ID_PERIPHERAL))
     assert len(scan.distances) == 72 and scan.frame == mavlink.MAV_FRAME_BODY_FRD
     assert (scan.increment_f, scan.angle_offset) == (1.25, -45.0)
     assert scan.distances[36] == pytest.approx(850, abs=6)  # the jetty, 8.5 m dead ahead
@@ -507,10 +514,10 @@ def test_collision_with_the_truth_map_is_reported(start_sim, tmp_path):
 def test_tcp_serves_the_next_client_after_one_leaves(shared_sim):
     sim = shared_sim
     a = sim.client()
-    a.m.wait_heartbeat(timeout=10)
+    a.wait("HEARTBEAT")
     a.close()
     b = sim.client()
-    assert b.m.wait_heartbeat(timeout=10).type == mavlink.MAV_TYPE_SURFACE_BOAT
+    assert b.wait("HEARTBEAT").type == mavlink.MAV_TYPE_SURFACE_BOAT
     assert b.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, 148) == 0  # AUTOPILOT_VERSION
     assert b.wait("AUTOPILOT_VERSION").capabilities & mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     b.close()
@@ -523,7 +530,7 @@ def test_udpin_answers_the_peer_that_speaks_first(start_sim):
     sim = start_sim(*FAST, "--stream-rate", "0", listen="udpin:127.0.0.1:0")
     c = Client(f"udpout:127.0.0.1:{sim.port}")
     c.heartbeat()
-    assert c.m.wait_heartbeat(timeout=10).type == mavlink.MAV_TYPE_SURFACE_BOAT
+    assert c.wait("HEARTBEAT").type == mavlink.MAV_TYPE_SURFACE_BOAT
     assert c.set_mode(4) == 0
     assert c.wait("HEARTBEAT", lambda h: h.custom_mode == 4)
 
