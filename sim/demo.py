@@ -37,10 +37,11 @@ from scipy import ndimage
 
 from sim.world import World, random_lake
 from usvd.bus import rpc_call
-from usvd.config import load_config, to_toml
+from usvd.config import ZenohConfig, load_config, to_toml
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import MapSnapshot, keys
+from usvd.shore import open_session
 
 HOME = (-35.363261, 149.165230)  # ArduPilot SITL's CMAC home; the chart datum
 DEMO_LAKE = (100, 7, 2.0)  # size (cells), seed, metres per cell: a 200 m lake
@@ -289,14 +290,11 @@ def start_dashboard(connect: str, http: str, stderr: Any = None) -> tuple[subpro
 class Shore:
     """A shore client: Zenoh session to the daemon, everything it publishes kept in lists."""
 
-    def __init__(self, vessel_id: str, endpoint: str) -> None:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
+    def __init__(self, vessel_id: str, endpoint: str, **zenoh_keys: Any) -> None:
+        """Connect to `endpoint`; `zenoh_keys` are more `[zenoh]` keys (mode, TLS files, ...)."""
         self.vessel_id = vessel_id
         self.keys = keys(vessel_id)
-        self.session = zenoh.open(conf)
+        self.session = open_session(ZenohConfig(connect=[endpoint], **zenoh_keys))
         self.lock = threading.Lock()
         self.events: list[dict] = []
         self.status: list[dict] = []

@@ -1,11 +1,12 @@
 """A bus-only boat for tests: ShoreBus + a real MissionStore, in its own process.
 
     python tests/bus_daemon.py --state-dir DIR --listen|--connect tcp/127.0.0.1:PORT
-        [--mode peer|client] [--vessel-id V]
+        [--mode peer|client] [--vessel-id V] [--config usvd.toml]
 
 Prints one JSON line per handler call (`{"call": ...}`) so a test sees exactly what reached the
-daemon, "READY" once declared, and "CLOSED" after SIGTERM's clean shutdown. It stands in for the
-daemon's chart check with a rule of its own: latitudes above 60 are "on land".
+daemon, "READY" once declared, "CLOSED" after SIGTERM's clean shutdown, and "CLASH ..." (exit 3)
+when another daemon holds the vessel id. It stands in for the daemon's chart check with a rule
+of its own: latitudes above 60 are "on land".
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from usvd.bus import BusHandlers, ShoreBus, wait_for
+from usvd.claim import VesselIdClash
 from usvd.config import load_config
 from usvd.messages import (
     CancelCommand,
@@ -47,9 +49,18 @@ class Boat:
     """This script as a process (for tests), and what it printed."""
 
     def __init__(
-        self, state_dir: Path, port: int, vessel_id: str, mode: str = "peer", connect: bool = False
+        self,
+        state_dir: Path,
+        port: int,
+        vessel_id: str,
+        mode: str = "peer",
+        connect: bool = False,
+        *,
+        proto: str = "tcp",
+        config: Path | None = None,
     ) -> None:
-        """The boat listens on `port` (or, with `connect`, connects to it) in `mode`."""
+        """The boat listens on `port` (or, with `connect`, connects to it) in `mode`, over
+        `proto` (tcp or tls), with the rest of its config from `config` if given."""
         self.state_dir = state_dir
         self.lines: list = []
         self.proc = subprocess.Popen(
@@ -59,11 +70,12 @@ class Boat:
                 "--state-dir",
                 str(state_dir),
                 "--connect" if connect else "--listen",
-                f"tcp/127.0.0.1:{port}",
+                f"{proto}/127.0.0.1:{port}",
                 "--vessel-id",
                 vessel_id,
                 "--mode",
                 mode,
+                *(["--config", str(config)] if config else []),
             ],
             stdout=subprocess.PIPE,
             text=True,
@@ -104,17 +116,14 @@ async def main(argv: list[str]) -> int:
     p.add_argument("--connect", action="append", default=[])
     p.add_argument("--mode", default="peer")
     p.add_argument("--vessel-id", default="t1")
+    p.add_argument("--config", help="a usvd.toml (e.g. TLS and [zenoh.access]); flags override")
     args = p.parse_args(argv)
-    config = load_config(
-        None,
-        {
-            "vessel_id": args.vessel_id,
-            "zenoh.mode": args.mode,
-            "zenoh.listen": args.listen,
-            "zenoh.connect": args.connect,
-            "zenoh.multicast_scouting": False,
-        },
-    )
+    overrides = {"vessel_id": args.vessel_id, "zenoh.mode": args.mode}
+    if args.listen:
+        overrides["zenoh.listen"] = args.listen
+    if args.connect:
+        overrides["zenoh.connect"] = args.connect
+    config = load_config(args.config, overrides)
     loop = asyncio.get_running_loop()
     store = MissionStore.open(args.state_dir)
 
@@ -166,7 +175,14 @@ async def main(argv: list[str]) -> int:
     handlers = BusHandlers(on_sample, on_cancel, on_command, snapshot, samples, shore, tasks)
     stop = asyncio.Event()
     loop.add_signal_handler(signal.SIGTERM, stop.set)
-    async with ShoreBus(config, handlers) as bus:
+    bus = ShoreBus(config, handlers)
+    try:
+        await bus.start()
+    except VesselIdClash as e:
+        say(f"CLASH {e}")
+        store.close()
+        return 3
+    try:
         bus.publish_status(
             StatusMsg(vessel_id=config.vessel_id, mission_state="idle", queue_length=-1)
         )
@@ -183,6 +199,8 @@ async def main(argv: list[str]) -> int:
             )
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(stop.wait(), 0.2)
+    finally:
+        await bus.close()
     store.close()
     say("CLOSED")
     return 0

@@ -18,7 +18,8 @@ def test_defaults_work_against_the_simulator():
     c = load_config()
     assert c.vessel_id == "usv1"
     assert c.mavlink.url == "tcp:127.0.0.1:5760"
-    assert c.zenoh.mode == "peer" and c.zenoh.connect == [] and c.zenoh.multicast_scouting
+    assert c.zenoh.mode == "peer" and c.zenoh.connect == [] and c.zenoh.listen == []
+    assert not c.zenoh.multicast_scouting and not c.zenoh.insecure  # closed by default
     assert c.planner.algorithm == "hybrid"
     assert (c.planner.apf.k_att, c.planner.apf.k_rep, c.planner.apf.m) == (15.0, 4.2, 2.0)
     assert c.loop.rate_hz == 10.0
@@ -41,7 +42,14 @@ def test_documented_file_comments_every_key():
 
 
 def test_show_output_reads_back_equal(tmp_path):
-    c = load_config(overrides={"vessel_id": "boat-7", "zenoh.connect": ["tcp/10.0.0.1:7447"]})
+    c = load_config(
+        overrides={
+            "vessel_id": "boat-7",
+            "zenoh.connect": ["tcp/10.0.0.1:7447"],
+            "zenoh.insecure": True,
+            "zenoh.access.operators": ["alice", "bob"],
+        }
+    )
     f = tmp_path / "c.toml"
     f.write_text(cfg.to_toml(c))
     assert load_config(f) == c
@@ -207,3 +215,73 @@ def test_zenoh_user_needs_a_password_file(tmp_path):
     secret.write_text("s3cret\n")
     zc = load_config(None, {"zenoh.user": "boat", "zenoh.password_file": str(secret)}).zenoh
     assert zc.password() == "s3cret"
+
+
+# --- closed by default ------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "key,endpoint",
+    [
+        ("zenoh.listen", "tcp/0.0.0.0:7447"),
+        ("zenoh.listen", "tcp/[::]:7447"),
+        ("zenoh.listen", "tls/192.168.1.5:7447"),  # tls/ without its certificate: not TLS
+        ("zenoh.connect", "tcp/10.0.0.1:7447"),
+        ("zenoh.connect", "tcp/boat.lake.example:7447"),
+    ],
+)
+def test_a_plain_link_off_this_machine_is_refused_naming_insecure(key, endpoint):
+    with pytest.raises(ConfigError) as e:
+        load_config(None, {key: [endpoint]})
+    [issue] = e.value.issues
+    assert issue.key == "zenoh" and f"{key} {endpoint}: not loopback" in issue.message
+    assert "set zenoh.insecure = true" in issue.message
+    assert load_config(None, {key: [endpoint], "zenoh.insecure": True}).zenoh.insecure
+
+
+@pytest.mark.parametrize(
+    "endpoint", ["tcp/127.0.0.1:7447", "tcp/127.3.2.1:1", "tcp/[::1]:7447", "tcp/localhost:9"]
+)
+def test_loopback_needs_nothing(endpoint):
+    c = load_config(None, {"zenoh.listen": [endpoint], "zenoh.connect": [endpoint]})
+    assert c.zenoh.listen == [endpoint]
+
+
+def test_tls_or_user_password_open_the_network(tmp_path):
+    pem = tmp_path / "x.pem"
+    pem.write_text("x")
+    tls = {
+        "zenoh.tls_root_ca_certificate": str(pem),
+        "zenoh.tls_listen_certificate": str(pem),
+        "zenoh.tls_listen_private_key": str(pem),
+    }
+    load_config(None, {**tls, "zenoh.listen": ["tls/0.0.0.0:7447"]})
+    load_config(None, {**tls, "zenoh.connect": ["tls/shore.example:7447"]})
+    load_config(None, {"zenoh.dictionary_file": str(pem), "zenoh.listen": ["tcp/0.0.0.0:1"]})
+    auth = {"zenoh.user": "u", "zenoh.password_file": str(pem)}
+    load_config(None, {**auth, "zenoh.connect": ["tcp/10.0.0.1:7447"]})
+    with pytest.raises(ConfigError, match="zenoh.listen tcp/0.0.0.0:7447"):  # TLS is per link
+        load_config(None, {**tls, "zenoh.listen": ["tls/0.0.0.0:7447", "tcp/0.0.0.0:7447"]})
+
+
+def test_a_client_certificate_needs_mutual_tls(tmp_path):
+    pem = tmp_path / "x.pem"
+    pem.write_text("x")
+    pair = {"zenoh.tls_connect_certificate": str(pem), "zenoh.tls_connect_private_key": str(pem)}
+    with pytest.raises(ConfigError, match="only presented with tls_enable_mtls"):
+        load_config(None, pair)
+    assert load_config(None, {**pair, "zenoh.tls_enable_mtls": True}).zenoh.tls_enable_mtls
+    with pytest.raises(ConfigError, match="go together"):
+        load_config(None, {"zenoh.tls_listen_certificate": str(pem)})
+
+
+def test_access_names_are_checked():
+    with pytest.raises(ConfigError) as e:
+        load_config(None, {"zenoh.access.operators": ["alice", "bad name"]})
+    assert e.value.issues[0].key == "zenoh.access.operators"
+
+
+def test_usvd_run_refuses_an_open_listener(capsys):
+    from usvd.daemon import main
+
+    assert main(["--zenoh-listen", "tcp/0.0.0.0:7447"]) == 2
+    err = capsys.readouterr().err
+    assert "zenoh.listen tcp/0.0.0.0:7447: not loopback" in err and "zenoh.insecure" in err

@@ -28,14 +28,16 @@ import json
 import logging
 import time
 import uuid
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import zenoh
 from pydantic import BaseModel
 
-from usvd.config import Config, ZenohConfig
+from usvd.access import access_control
+from usvd.claim import VesselClaim, VesselIdClash, describe
+from usvd.config import LOOPBACK_LISTEN, Config, ZenohConfig
 from usvd.messages import (
     READ_VERBS,
     RPC_VERBS,
@@ -78,8 +80,15 @@ class BusHandlers:
     tasks: Callable[[], MaybeAsync] | None = None  # rpc/tasks: e.g. {"tasks": [...]}
 
 
-def zenoh_config(zc: ZenohConfig) -> zenoh.Config:
-    """Our `[zenoh]` section as a zenoh.Config (keys as in Zenoh's DEFAULT_CONFIG.json5)."""
+def zenoh_config(
+    zc: ZenohConfig, *, default_listen: Sequence[str] = (), access_scope: str | None = None
+) -> zenoh.Config:
+    """Our `[zenoh]` section as a zenoh.Config (keys as in Zenoh's DEFAULT_CONFIG.json5).
+
+    An empty `listen` means `default_listen` (the daemon and the router: loopback only; shore
+    tools: nowhere), never Zenoh's own every-interface default. With `access_scope` (the key
+    prefix the session serves) `[zenoh.access]` becomes Zenoh's access control there.
+    """
     c = zenoh.Config()
 
     def put(key: str, value: Any) -> None:
@@ -88,8 +97,10 @@ def zenoh_config(zc: ZenohConfig) -> zenoh.Config:
     put("mode", zc.mode)
     if zc.connect:
         put("connect/endpoints", zc.connect)
-    if zc.listen:
-        put("listen/endpoints", zc.listen)
+    put("listen/endpoints", list(zc.listen or default_listen))
+    acl = access_control(zc, access_scope) if access_scope is not None else None
+    if acl is not None:
+        put("access_control", acl)
     put("scouting/multicast/enabled", zc.multicast_scouting)
     put("transport/link/tx/lease", int(zc.lease_s * 1000))
     tls = {
@@ -147,14 +158,24 @@ class ShoreBus:
         self._event_seq = 0
         self._shore_tokens: set[str] = set()
         self._closing = False
+        self._claim: VesselClaim | None = None
 
     # --- lifecycle -----------------------------------------------------------------------------
     async def start(self) -> ShoreBus:
         """Open the session (in an executor: it may take a moment) and declare everything."""
         self._loop = self._loop or asyncio.get_running_loop()
         self._queue = asyncio.Queue(self.QUEUE_MAX)
-        zc = zenoh_config(self.config.zenoh)
+        zc = zenoh_config(
+            self.config.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope=self.keys.prefix
+        )
         self._session = await self._loop.run_in_executor(None, zenoh.open, zc)
+        self._claim = VesselClaim(self._session, self.keys, self.config.zenoh.lease_s + 2.0)
+        try:
+            await self._loop.run_in_executor(None, self._claim.acquire, self._newcomer)
+        except VesselIdClash:
+            session, self._session = self._session, None
+            await self._loop.run_in_executor(None, session.close)
+            raise
         s, k = self._session, self.keys
         for key in (k.status, k.pose, k.path, k.map_delta, k.events):
             self._publishers[key] = s.declare_publisher(key)
@@ -203,6 +224,9 @@ class ShoreBus:
             with contextlib.suppress(Exception):
                 p.undeclare()
         self._publishers.clear()
+        if self._claim is not None:
+            with contextlib.suppress(Exception):
+                self._claim.release()
         session, self._session = self._session, None
         await self._loop.run_in_executor(None, session.close)
 
@@ -301,6 +325,20 @@ class ShoreBus:
                 query.reply_err(RpcReply(ok=False, error="no status published yet").to_json())
             else:
                 query.reply(self.keys.status, status, encoding="application/json")
+
+    def _newcomer(self, key: str) -> None:
+        """Another daemon claims our vessel id (Zenoh thread); it will refuse - say so."""
+        if self._loop is not None and not self._loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                self._loop.call_soon_threadsafe(
+                    lambda: self.publish_event(
+                        "vessel_id_clash",
+                        f"another daemon claims this vessel id ({describe(key)}); it must not "
+                        "start",
+                        severity="warning",
+                        key=key,
+                    )
+                )
 
     def _on_shore(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)

@@ -15,6 +15,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("sim.demo", "simulated boat + daemon + shore client on an example lake"),
     "sim": ("sim.autopilot", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
     "shore": ("usvd.shore", "shore-side client: add/cancel samples, watch, list samples"),
+    "router": ("usvd.router", "shore-side Zenoh router for a fleet (TLS, access control)"),
+    "certs": ("usvd.certs", "fleet certificate authority: `certs init DIR`, `certs issue`"),
     "config": ("usvd.config", "configuration tools: `config check FILE`"),
     "samples": ("usvd.samples", "sample records: `samples export`"),
     "plan": ("usvd.plan", "plan a path on a chart file and print or draw it"),
@@ -28,6 +30,7 @@ BENCHES: dict[str, str] = {
     "estimator": "GPS/IMU fusion accuracy on simulated tracks",
     "daemon": "control-loop period and shore latency of the running daemon",
     "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
+    "tls": "status round trip shore -> boat -> shore over plain TCP and mutual TLS",
 }
 
 

@@ -12,6 +12,7 @@ starts the daemon half-configured.
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import math
 import os
@@ -41,6 +42,26 @@ _SERIAL = re.compile(r"^(/dev/\S+|COM\d+)$")
 _ZENOH_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream|serial|vsock)/[^\s#]+(#\S*)?$")
 # A vessel id is one Zenoh key chunk: no '/', wildcards or verbatim markers.
 _VESSEL_ID = re.compile(r"^[A-Za-z0-9_.\-]+$")
+# Where a daemon or router listens when `zenoh.listen` is empty (Zenoh's own default would be
+# every interface, tcp/[::]:0); shore tools listen nowhere and connect here by default.
+LOOPBACK_LISTEN = "tcp/127.0.0.1:7447"
+_TLS = ("tls", "quic")
+
+
+def is_loopback(endpoint: str) -> bool:
+    """Whether a Zenoh endpoint's address is this machine only (127.0.0.0/8, ::1, localhost)."""
+    _, _, address = endpoint.partition("/")
+    host = address.split("#", 1)[0]
+    if host.startswith("["):
+        host = host[1 : host.find("]")]
+    elif host.count(":") == 1:
+        host = host.rsplit(":", 1)[0]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class _Section(BaseModel):
@@ -58,6 +79,16 @@ class MavlinkConfig(_Section):
     source_system: int = Field(1, ge=1, le=255, description="our MAVLink system id")
     source_component: int = Field(191, ge=1, le=255, description="MAV_COMP_ID_ONBOARD_COMPUTER")
     heartbeat_timeout_s: PositiveFloat = Field(3.0, description="autopilot link lost after this")
+    signing_key_file: str = Field(
+        "", description="MAVLink 2 signing key (64 hex digits or a passphrase); empty = unsigned"
+    )
+
+    @field_validator("signing_key_file")
+    @classmethod
+    def _key_exists(cls, v: str) -> str:
+        if v and not Path(v).is_file():
+            raise ValueError(f"file not found: {v}")
+        return v
 
     @field_validator("url")
     @classmethod
@@ -79,13 +110,42 @@ class MavlinkConfig(_Section):
         return bool(_SERIAL.match(self.url))
 
 
+class AccessConfig(_Section):
+    """Who may do what on the session, by TLS certificate common name or user name.
+
+    Enforced by Zenoh's own access control (`usvd.access`), default deny. All lists empty:
+    only processes on this machine (loopback links) get in, as operators - unless
+    `zenoh.insecure` is set, which turns access control off.
+    """
+
+    operators: list[str] = Field(default_factory=list, description="put cmd/**, query rpc/**")
+    viewers: list[str] = Field(default_factory=list, description="read status, pose, path, ...")
+    routers: list[str] = Field(default_factory=list, description="relays that enforce their own")
+    vessels: list[str] = Field(default_factory=list, description="(router) usv/<name>/** only")
+
+    @field_validator("operators", "viewers", "routers", "vessels")
+    @classmethod
+    def _names(cls, v: list[str]) -> list[str]:
+        bad = [n for n in v if not _VESSEL_ID.match(n)]
+        if bad:
+            raise ValueError(f"names are letters, digits, '_', '.', '-' only: {bad}")
+        return v
+
+    @property
+    def empty(self) -> bool:
+        return not (self.operators or self.viewers or self.routers or self.vessels)
+
+
 class ZenohConfig(_Section):
-    """The shore link: a Zenoh session (peer with no router by default)."""
+    """The shore link: a Zenoh session (peer with no router by default), closed by default."""
 
     mode: Literal["peer", "client", "router"] = "peer"
     connect: list[str] = Field(default_factory=list, description="endpoints to connect to")
-    listen: list[str] = Field(default_factory=list, description="endpoints to listen on")
-    multicast_scouting: bool = Field(True, description="find peers by UDP multicast")
+    listen: list[str] = Field(
+        default_factory=list, description=f"endpoints to listen on; empty = {LOOPBACK_LISTEN}"
+    )
+    multicast_scouting: bool = Field(False, description="find peers by UDP multicast")
+    insecure: bool = Field(False, description="allow plain links off this machine; no ACL")
     lease_s: PositiveFloat = Field(10.0, description="link lease: a dead link is noticed after")
     # TLS (for tls/ endpoints); empty = not used
     tls_root_ca_certificate: str = ""
@@ -98,6 +158,7 @@ class ZenohConfig(_Section):
     user: str = ""
     password_file: str = Field("", description="file holding our password (first line)")
     dictionary_file: str = Field("", description="user:password lines accepted from others")
+    access: AccessConfig = Field(default_factory=AccessConfig)
 
     @field_validator("connect", "listen")
     @classmethod
@@ -128,6 +189,45 @@ class ZenohConfig(_Section):
     def _user_has_password(self) -> ZenohConfig:
         if bool(self.user) != bool(self.password_file):
             raise ValueError("user and password_file go together: set both or neither")
+        return self
+
+    @model_validator(mode="after")
+    def _tls_pairs(self) -> ZenohConfig:
+        for side in ("connect", "listen"):
+            cert, key = (
+                getattr(self, f"tls_{side}_certificate"),
+                getattr(self, f"tls_{side}_private_key"),
+            )
+            if bool(cert) != bool(key):
+                raise ValueError(f"tls_{side}_certificate and tls_{side}_private_key go together")
+        if self.tls_connect_certificate and not self.tls_enable_mtls:
+            raise ValueError(
+                "tls_connect_certificate is only presented with tls_enable_mtls = true"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _closed_by_default(self) -> ZenohConfig:
+        """No plain, unauthenticated link off this machine unless `insecure` says so."""
+        if self.insecure:
+            return self
+        tls_listen = bool(self.tls_listen_certificate and self.tls_listen_private_key)
+        for key, endpoints, tls_ok, auth_ok, needs in (
+            ("listen", self.listen, tls_listen, bool(self.dictionary_file),
+             "tls_listen_certificate/_private_key, or dictionary_file"),
+            ("connect", self.connect, bool(self.tls_root_ca_certificate), bool(self.user),
+             "tls_root_ca_certificate, or user/password_file"),
+        ):  # fmt: skip
+            bad = [
+                e
+                for e in endpoints
+                if not (is_loopback(e) or auth_ok or (tls_ok and e.split("/")[0] in _TLS))
+            ]
+            if bad:
+                raise ValueError(
+                    f"zenoh.{key} {', '.join(bad)}: not loopback, and neither TLS nor "
+                    f"user/password ({needs}); set zenoh.insecure = true to allow it"
+                )
         return self
 
     def password(self) -> str:

@@ -37,6 +37,7 @@ import numpy as np
 from usvd import sdnotify
 from usvd.autopilot import AutopilotLink, CommandError, RaySet
 from usvd.bus import BusHandlers, ShoreBus
+from usvd.claim import VesselIdClash
 from usvd.config import Config, ConfigError, add_override_args, load_config, overrides_from_args
 from usvd.control.failsafe import Outage
 from usvd.control.follower import PathFollower
@@ -1132,5 +1133,10 @@ async def _serve(cfg: Config) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
     daemon = Daemon(cfg)
-    await daemon.run(stop)
+    try:
+        await daemon.run(stop)
+    except VesselIdClash as exc:  # raised before the mission starts
+        await daemon.close()
+        print(f"usvd run: {exc}", file=sys.stderr)
+        return 3
     return 0

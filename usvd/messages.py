@@ -97,6 +97,14 @@ class Keys:
     def shore(self, name: str) -> str:
         return f"{self.prefix}/shore/{name}"
 
+    @property
+    def claim_all(self) -> str:
+        return f"{self.prefix}/claim/*"
+
+    def claim(self, name: str) -> str:
+        """A daemon's liveliness claim on the vessel id (`usvd.claim`)."""
+        return f"{self.prefix}/claim/{name}"
+
 
 def keys(vessel_id: str) -> Keys:
     """The key expressions under `usv/<vessel_id>`."""

@@ -27,22 +27,32 @@ from typing import Any
 import zenoh
 
 from usvd.bus import rpc_call, zenoh_config
-from usvd.config import Config, ConfigError, ZenohConfig, load_config
+from usvd.config import LOOPBACK_LISTEN, Config, ConfigError, ZenohConfig, load_config
 from usvd.messages import VERBS, keys
 
 
 def add_session_args(p: argparse.ArgumentParser) -> None:
     """The flags of every shore command that opens a Zenoh session (this one, `serve`)."""
-    p.add_argument("--config", help="a usvd.toml: its vessel_id and [zenoh] (flags override)")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="e.g. tcp/HOST:7447")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT")
+    p.add_argument(
+        "--config",
+        help="a usvd.toml: its vessel_id and the session ([zenoh]: mode, endpoints, TLS keys, "
+        "user/password); the flags below override it",
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="e.g. tls/HOST:7447 (default: the file's, else tcp/127.0.0.1:7447)",
+    )
+    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="default: nowhere")
     p.add_argument("--mode", choices=["peer", "client"], help="default: from --config, else peer")
-    p.add_argument("--no-multicast-scouting", action="store_true")
+    p.add_argument("--no-multicast-scouting", action="store_true", help="(off by default)")
+    p.add_argument("--insecure", action="store_true", help="zenoh.insecure = true")
 
 
 def shore_config(args: argparse.Namespace, overrides: dict[str, Any] | None = None) -> Config:
     """The shore's configuration: `--config` (else the defaults), then `overrides` and the
-    session flags; ConfigError naming each bad key."""
+    session flags; ConfigError naming each bad key (closed by default, as the daemon)."""
     o = dict(overrides or {})
     for flag in ("connect", "listen"):
         given = getattr(args, flag)
@@ -52,18 +62,33 @@ def shore_config(args: argparse.Namespace, overrides: dict[str, Any] | None = No
         o["zenoh.mode"] = args.mode
     if args.no_multicast_scouting:
         o["zenoh.multicast_scouting"] = False
+    if args.insecure:
+        o["zenoh.insecure"] = True
     return load_config(args.config, o)
 
 
 def open_session(zc: ZenohConfig) -> zenoh.Session:
-    """The shore's one way to open its Zenoh session (`usvd shore`, `usvd shore serve`)."""
+    """A shore tool's Zenoh session from a `[zenoh]` section (TLS keys, user/password, mode,
+    endpoints): the one place where `usvd shore`, `usvd shore serve` and the demo's shore turn
+    configuration into a session.
+
+    A shore tool serves nothing: it listens only where `zc.listen` says, and has no access
+    control of its own. With no connect endpoint and no multicast scouting it connects to the
+    daemon's loopback default (`tcp/127.0.0.1:7447`), so on the boat itself no flags are needed.
+    Raises zenoh.ZError when the session cannot open (in client mode: no router reachable).
+    """
+    if not zc.connect and not zc.multicast_scouting:
+        zc = zc.model_copy(update={"connect": [LOOPBACK_LISTEN]})
     return zenoh.open(zenoh_config(zc))
 
 
 def _print_reply(reply: dict[str, Any]) -> int:
     print(json.dumps(reply), flush=True)
     if not reply.get("ok"):
-        print(f"usvd shore: refused: {reply.get('error')}", file=sys.stderr)
+        error = str(reply.get("error"))
+        if error.startswith("no daemon answered"):  # down, or Zenoh's access control said no
+            error += " (is it up, and does its [zenoh.access] allow this certificate or user?)"
+        print(f"usvd shore: refused: {error}", file=sys.stderr)
         return 1
     return 0
 
@@ -216,7 +241,7 @@ def main(argv: list[str]) -> int:
 
         return serve(argv[1:])
     args = build_parser().parse_args(argv)
-    # the config's rules for a vessel id (one key chunk: no '/' or wildcards), --vessel-id too
+    # the config's rules (a vessel id is one key chunk: no '/' or wildcards; closed by default)
     overrides = {"vessel_id": args.vessel_id} if args.vessel_id is not None else None
     try:
         config = shore_config(args, overrides)
