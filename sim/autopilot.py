@@ -49,6 +49,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
 from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
 from sim.sensors import GpsModel, HeadingModel, ImuModel  # noqa: E402
+from usvd import mavsign  # noqa: E402
 from usvd.estimation.inputs import FIX_3D  # noqa: E402
 from usvd.geo import LocalFrame  # noqa: E402
 from usvd.grid import FREE, OccupancyGrid, load_grid  # noqa: E402
@@ -226,6 +227,7 @@ class SimConfig:
     pump_servo: int = 9
     relays: int = 2  # RELAY1..2 enabled
     params: dict[str, float] = field(default_factory=dict)  # overrides of ROVER_PARAMS
+    signing_key: bytes | None = None  # MAVLink 2 signing on every link (usvd.mavsign)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and self.speedup > 0):
@@ -249,12 +251,23 @@ class Link:
 
     def __init__(self, url: str, sysid: int, compid: int) -> None:
         self.url = url
+        self.signing_key: bytes | None = None  # MAVLink 2 signing (usvd.mavsign)
+        self.rejected = 0  # frames dropped for a missing / invalid signature, earlier parsers
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.mav.robust_parsing = True
+        self.new_parser()
         self.out = bytearray()
         self.intervals: dict[str, float] = {}  # message name -> seconds (0 = off)
         self.next_due: dict[str, float] = {}
         self.stream_rates: dict[int, float] = {}
+
+    def new_parser(self) -> None:
+        """A fresh parser/encoder (a new TCP client), signing with our key if we have one."""
+        if self.signing_key is not None:
+            self.rejected += mavsign.rejected(self.mav)
+        self.mav = mavlink.MAVLink(None, self.mav.srcSystem, self.mav.srcComponent)
+        self.mav.robust_parsing = True
+        if self.signing_key is not None:
+            mavsign.enable(self.mav, self.signing_key)
 
     # the transport: subclasses
     def fileno(self) -> int:
@@ -313,8 +326,7 @@ class TcpServerLink(Link):
             self.client.setblocking(False)
             self.client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self.out.clear()
-            self.mav = mavlink.MAVLink(None, self.mav.srcSystem, self.mav.srcComponent)
-            self.mav.robust_parsing = True
+            self.new_parser()
             return b""
         try:
             data = self.client.recv(65536)
@@ -599,6 +611,9 @@ class SimAutopilot:
 
     def add_link(self, url: str) -> Link:
         link = open_link(url, self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        if self.config.signing_key is not None:
+            link.signing_key = self.config.signing_key
+            link.new_parser()
         for stream in STREAMS:
             self._set_stream_rate(link, stream, self.config.stream_rate_hz)
         link.intervals["HEARTBEAT"] = 1.0
@@ -1555,6 +1570,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--fs-gcs-sysid", type=int, metavar="ID", help="SYSID_MYGCS (default 255)")
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
+    ap.add_argument(
+        "--signing-key-file", metavar="FILE",
+        help="MAVLink 2 signing: sign what we send, drop and count unsigned/invalid frames",
+    )  # fmt: skip
     return ap
 
 
@@ -1589,6 +1608,7 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
         sensor_range_m=args.sensor_range,
         disturbances=not args.calm,
         params=params,
+        signing_key=mavsign.signing_key(args.signing_key_file) if args.signing_key_file else None,
     )
     boat = BoatParams(propulsion=args.propulsion)
     if args.truth:
@@ -1626,6 +1646,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sim.run(args.duration)
     finally:
+        if sim.config.signing_key is not None:
+            dropped = sum(lk.rejected + mavsign.rejected(lk.mav) for lk in sim.links)
+            print(f"dropped {dropped} unsigned or badly signed MAVLink frames", flush=True)
         sim.close()
     return 0
 

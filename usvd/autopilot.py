@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usvd import mavsign
 from usvd.clocks import Clocks
 from usvd.clocks import SourceClock as LinkClock  # the clock the converters below take
 from usvd.estimation.inputs import GpsFix, GyroZ, Heading, Measurement, velocity_from_course
@@ -230,8 +231,11 @@ class AutopilotLink:
         rates: dict[str, float] | None = None,
         command_timeout: float = 1.0,
         command_retries: int = 3,
+        signing_key: bytes | None = None,
     ) -> None:
         self.url = url
+        self.signing_key = signing_key  # MAVLink 2 signing (usvd.mavsign); None = unsigned
+        self._rejected_before = 0  # unsigned / badly signed frames dropped by closed connections
         self.source_system, self.source_component, self.baud = source_system, source_component, baud
         self.heartbeat_timeout = heartbeat_timeout
         self.rates = dict(DEFAULT_RATES if rates is None else rates)
@@ -315,6 +319,12 @@ class AutopilotLink:
         return time.monotonic() - self._last_heartbeat
 
     @property
+    def rejected_messages(self) -> int:
+        """Frames dropped for a missing or invalid MAVLink 2 signature (signing on only)."""
+        conn = self._conn
+        return self._rejected_before + (mavsign.rejected(conn.mav) if conn is not None else 0)
+
+    @property
     def ekf_ok(self) -> bool:
         return self._ekf_event is not None and self._ekf_event.is_set()
 
@@ -336,6 +346,8 @@ class AutopilotLink:
                 self._stop.wait(delay)
                 delay = min(delay * 2, 2.0)
                 continue
+            if self.signing_key is not None:
+                mavsign.enable(conn.mav, self.signing_key)
             # pymavlink prints and swallows TCP EOF/reset; take those hooks to reconnect cleanly
             if hasattr(conn, "handle_eof"):
                 conn.handle_eof = self._reconnect.set
@@ -369,6 +381,7 @@ class AutopilotLink:
             finally:
                 with self._write_lock:
                     self._conn = None
+                    self._rejected_before += mavsign.rejected(conn.mav)
                 with contextlib.suppress(OSError):
                     conn.close()
             if not self._stop.is_set():

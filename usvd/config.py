@@ -24,6 +24,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from usvd.mavsign import signing_key
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -85,9 +87,11 @@ class MavlinkConfig(_Section):
 
     @field_validator("signing_key_file")
     @classmethod
-    def _key_exists(cls, v: str) -> str:
-        if v and not Path(v).is_file():
-            raise ValueError(f"file not found: {v}")
+    def _key_readable(cls, v: str) -> str:
+        if v:
+            if not Path(v).is_file():
+                raise ValueError(f"file not found: {v}")
+            signing_key(v)  # ValueError: empty
         return v
 
     @field_validator("url")

@@ -46,6 +46,7 @@ from usvd.estimation import FIX_3D, GpsFix
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid, load_grid
+from usvd.mavsign import signing_key
 from usvd.messages import (
     CancelCommand,
     ClockHealth,
@@ -181,6 +182,9 @@ class Daemon:
             source_component=cfg.mavlink.source_component,
             baud=cfg.mavlink.baud,
             heartbeat_timeout=cfg.mavlink.heartbeat_timeout_s,
+            signing_key=signing_key(cfg.mavlink.signing_key_file)
+            if cfg.mavlink.signing_key_file
+            else None,
         )
         self.mission = Mission(on_transition=self._on_transition, clock=time.time)
         self.bus: ShoreBus | None = None
@@ -408,6 +412,7 @@ class Daemon:
                 autopilot_age_s=age if math.isfinite(age) else None,
                 gps_fix=None if gps is None else int(gps.fix_type),
                 satellites=None if gps is None else int(gps.satellites_visible),
+                autopilot_rejected=self.link.rejected_messages if self.link.signing_key else None,
             ),
             current_task=self.task.task_id if self.task else None,
             queue_length=self.store.queue_length(),

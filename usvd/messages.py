@@ -225,6 +225,9 @@ class LinkHealth(BaseModel):
     gps_fix: int | None = Field(None, description="GPS_RAW_INT.fix_type")
     satellites: int | None = None
     shore: bool | None = Field(None, description="a shore client's liveliness token is seen")
+    autopilot_rejected: int | None = Field(
+        None, description="MAVLink frames dropped for a missing/invalid signature (signing on)"
+    )
 
 
 class LoopStats(BaseModel):
