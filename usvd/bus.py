@@ -85,9 +85,10 @@ def zenoh_config(
 ) -> zenoh.Config:
     """Our `[zenoh]` section as a zenoh.Config (keys as in Zenoh's DEFAULT_CONFIG.json5).
 
-    An empty `listen` means `default_listen` (the daemon and the router: loopback only; shore
-    tools: nowhere), never Zenoh's own every-interface default. With `access_scope` (the key
-    prefix the session serves) `[zenoh.access]` becomes Zenoh's access control there.
+    An empty `listen` means `default_listen` for a peer or router (the daemon and the router:
+    loopback only; shore tools: nowhere) and nowhere for a client, never Zenoh's own
+    every-interface default. With `access_scope` (the key prefix the session serves)
+    `[zenoh.access]` becomes Zenoh's access control there.
     """
     c = zenoh.Config()
 
@@ -97,7 +98,7 @@ def zenoh_config(
     put("mode", zc.mode)
     if zc.connect:
         put("connect/endpoints", zc.connect)
-    put("listen/endpoints", list(zc.listen or default_listen))
+    put("listen/endpoints", list(zc.listen or (default_listen if zc.mode != "client" else ())))
     acl = access_control(zc, access_scope) if access_scope is not None else None
     if acl is not None:
         put("access_control", acl)
