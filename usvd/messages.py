@@ -97,6 +97,14 @@ class Keys:
     def shore(self, name: str) -> str:
         return f"{self.prefix}/shore/{name}"
 
+    @property
+    def claim_all(self) -> str:
+        return f"{self.prefix}/claim/*"
+
+    def claim(self, name: str) -> str:
+        """A daemon's liveliness claim on the vessel id (`usvd.claim`)."""
+        return f"{self.prefix}/claim/{name}"
+
 
 def keys(vessel_id: str) -> Keys:
     """The key expressions under `usv/<vessel_id>`."""
@@ -217,6 +225,9 @@ class LinkHealth(BaseModel):
     gps_fix: int | None = Field(None, description="GPS_RAW_INT.fix_type")
     satellites: int | None = None
     shore: bool | None = Field(None, description="a shore client's liveliness token is seen")
+    autopilot_rejected: int | None = Field(
+        None, description="MAVLink frames dropped for a missing/invalid signature (signing on)"
+    )
 
 
 class LoopStats(BaseModel):
