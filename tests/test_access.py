@@ -117,8 +117,10 @@ def test_an_operator_certificate_adds_a_point(tls_boat, pki):
 
 def test_a_viewer_reads_status_but_cannot_add(tls_boat, pki):
     s = session_of(tls_boat, tls_keys(pki["ca"], "dash"))
-    seen: list[dict] = []
-    sub = s.declare_subscriber(K.status, lambda x: seen.append(json.loads(x.payload.to_bytes())))
+    seen: list[dict] = []  # fleet-wide, as the dashboard subscribes
+    sub = s.declare_subscriber(
+        "usv/*/status", lambda x: seen.append(json.loads(x.payload.to_bytes()))
+    )
     try:
         before, calls = stored(tls_boat), len(tls_boat.calls("sample"))
         assert status_replies(s)[0]["vessel_id"] == V
@@ -231,7 +233,9 @@ def test_nobody_listed_means_loopback_only_and_insecure_means_off():
     acl = access_control(ZenohConfig(), "usv/b1")
     assert acl["default_permission"] == "deny"
     assert acl["subjects"] == [{"id": "loopback", "interfaces": ["lo", "lo0"]}]
-    assert acl["policies"] == [{"id": "loopback", "rules": ["relay"], "subjects": ["loopback"]}]
+    assert acl["policies"] == [
+        {"id": "loopback", "rules": ["relay", "relay-any"], "subjects": ["loopback"]}
+    ]
     assert access_control(ZenohConfig(insecure=True), "usv/b1") is None
     listed = ZenohConfig(insecure=True, access={"operators": ["alice"]})
     assert access_control(listed, "usv/b1") is not None  # names are enforced even then

@@ -188,7 +188,10 @@ def test_roles_hold_through_a_tls_router_and_a_boat_speaks_only_for_itself(
         return open_session(ZenohConfig(mode="client", connect=[ep], **tls_keys(fleet_pki, name)))
 
     alice, dash = session("alice"), session("dash")
+    fleet: list[str] = []  # a dashboard's fleet-wide subscription, through the router
+    sub = dash.declare_subscriber("usv/*/status", lambda x: fleet.append(str(x.key_expr)))
     try:
+        assert wait_for(lambda: "usv/b1/status" in fleet, 15), "no fleet-wide status"
         r = rpc_call(alice, "b1", "sample_add", {"task_id": "a1", "lat": 1.0, "lon": 2.0})
         assert r["ok"], r
         replies = list(dash.get("usv/b1/status", timeout=5.0))
@@ -206,5 +209,6 @@ def test_roles_hold_through_a_tls_router_and_a_boat_speaks_only_for_itself(
         replies = list(dash.get("usv/b1/status", timeout=5.0))
         assert len(replies) == 1  # only the real b1 answers
     finally:
+        sub.undeclare()
         alice.close()
         dash.close()

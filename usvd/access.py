@@ -20,6 +20,10 @@ Roles (`V` is `usv/<vessel_id>` on a boat, `usv/*` on a router):
 - routers: anything under `V` (they relay, and enforce their own lists);
 - vessels (routers only): anything under their own `usv/<name>/**`.
 All of them receive what the session sends under `V` (publications, replies, declarations).
+Subscriptions and liveliness interest may also name every vessel (`usv/*/status`, the
+dashboard's): Zenoh lets a declaration through only when a rule's key includes it, and such a
+subscription still only receives what is sent to it. Routers and vessels may relay any
+subscription under `usv/*/`; queries must name one vessel (`usv/<v>/...`).
 
 With every list empty, only links over the loopback interface get in, with the router role:
 processes on the same machine, the tests, the demo. `zenoh.insecure = true` with empty lists
@@ -44,16 +48,24 @@ ALL_MESSAGES = [
     "liveliness_query",
 ]
 OUT_MESSAGES = [m for m in ALL_MESSAGES if m not in ("query", "liveliness_query")]
+SUBSCRIPTIONS = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 LOOPBACK_INTERFACES = ["lo", "lo0"]  # Linux, macOS / BSD
 
 
+def _both(v: str, key: str) -> list[str]:
+    """`key` under `v` and under any vessel: Zenoh matches a declaration only when a rule's key
+    expression includes it, so a fleet-wide `usv/*/status` subscription (the dashboard's) needs
+    its own entry. It only ever receives what this session sends, i.e. `v`'s."""
+    return list(dict.fromkeys([f"{v}/{key}", f"usv/*/{key}"]))
+
+
 def _read_rules(v: str) -> list[dict[str, Any]]:
+    subs = [k for key in ("status", "pose", "path", "map/delta", "events") for k in _both(v, key)]
     return [
-        _rule("read-sub", ["declare_subscriber"],
-              [f"{v}/{k}" for k in ("status", "pose", "path", "map/delta", "events")]),
+        _rule("read-sub", ["declare_subscriber"], subs),
         _rule("read-query", ["query"], [f"{v}/status", f"{v}/map", f"{v}/rpc/samples"]),
         _rule("read-alive", ["declare_liveliness_subscriber", "liveliness_query"],
-              [f"{v}/alive"]),
+              _both(v, "alive")),
         _rule("read-shore-token", ["liveliness_token"], [f"{v}/shore/*"]),
     ]  # fmt: skip
 
@@ -92,6 +104,7 @@ def access_control(zc: ZenohConfig, scope: str) -> dict[str, Any] | None:
     rules = [
         _rule("send", OUT_MESSAGES, [everything], ("egress",)),
         _rule("relay", ALL_MESSAGES, [everything], ("ingress", "egress")),
+        _rule("relay-any", SUBSCRIPTIONS, ["usv/*/**"], ("ingress", "egress")),
         _rule("command", ["put", "delete"], [f"{v}/cmd/**"]),
         _rule("command-rpc", ["query"], [f"{v}/rpc/**"]),
         *_read_rules(v),
@@ -110,14 +123,16 @@ def access_control(zc: ZenohConfig, scope: str) -> dict[str, Any] | None:
 
     if a.empty:
         subjects.append({"id": "loopback", "interfaces": LOOPBACK_INTERFACES})
-        policies.append({"id": "loopback", "rules": ["relay"], "subjects": ["loopback"]})
+        policies.append(
+            {"id": "loopback", "rules": ["relay", "relay-any"], "subjects": ["loopback"]}
+        )
     grant("operators", a.operators, ["send", "command", "command-rpc", *read])
     grant("viewers", a.viewers, ["send", *read])
-    grant("routers", a.routers, ["relay"])
+    grant("routers", a.routers, ["relay", "relay-any"])
     for name in a.vessels:
         both = ("ingress", "egress")
         rules.append(_rule(f"vessel-{name}", ALL_MESSAGES, [f"usv/{name}/**"], both))
-        grant(f"vessel-{name}", [name], [f"vessel-{name}"])
+        grant(f"vessel-{name}", [name], [f"vessel-{name}", "relay-any"])
     return {
         "enabled": True,
         "default_permission": "deny",
