@@ -221,8 +221,11 @@ async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
     chart = random_lake(size, seed, resolution=1.0).chart.cells
     boats = []
     for i in range(n):
-        zenoh = {"multicast_scouting": False}
-        zenoh["listen" if i == 0 else "connect"] = [listen]
+        zenoh: dict[str, Any] = {"multicast_scouting": False}
+        if i == 0:
+            zenoh["listen"] = [listen]
+        else:  # connected to the first, and reachable on loopback (an empty list: port 7447)
+            zenoh |= {"connect": [listen], "listen": ["tcp/127.0.0.1:0"]}
         boats.append(await SyntheticBoat(f"boat{i + 1}", chart, 1.0, zenoh, phase=2.0 * i).start())
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
