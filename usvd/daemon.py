@@ -46,6 +46,7 @@ from usvd.estimation import FIX_3D, GpsFix
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid, load_grid
+from usvd.mapstore import MapMemory, chart_identity
 from usvd.mavsign import signing_key
 from usvd.messages import (
     CancelCommand,
@@ -175,6 +176,11 @@ class Daemon:
         self.router = make_router(cfg, self.chart.resolution)
         self._planner = ThreadPoolExecutor(1, thread_name_prefix="usvd-planner")
         self.store = MissionStore.open(cfg.state_path())
+        chart_id = chart_identity(self.chart, (cfg.chart.datum_lat, cfg.chart.datum_lon))
+        self.memory = MapMemory.open(
+            cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file
+        )
+        self.restored = self.memory.restore()
         self.filter = PoseFilter(self.frame)
         self.link = AutopilotLink(
             cfg.mavlink.url,
@@ -1078,6 +1084,7 @@ class Daemon:
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             self.event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
+        self.event("map", self.restored.message, cells=self.restored.cells)
         with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(self.link.wait_connected(), 30.0)
         self.notifier.ready("autopilot and shore links up")
@@ -1092,6 +1099,7 @@ class Daemon:
                 self._check_failsafes()
                 self._step()
                 self._publish(t)
+                self.memory.flush(self._loop, t)
                 self.notifier.watchdog()
                 next_tick += period
                 delay = next_tick - time.monotonic()
@@ -1111,6 +1119,7 @@ class Daemon:
             await self.bus.close()
         await self.link.close()
         self._planner.shutdown(wait=False, cancel_futures=True)
+        await self.memory.close()
         self.store.close()
         self.notifier.close()
 

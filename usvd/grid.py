@@ -75,6 +75,10 @@ class OccupancyGrid:
         """Incremented on every change made through this class (reveals, marks)."""
         return self._version
 
+    def continue_version(self, version: int) -> None:
+        """Count on from `version` (a map restored from disk keeps its numbering)."""
+        self._version = max(self._version, int(version))
+
     def copy(self) -> OccupancyGrid:
         return OccupancyGrid(self.cells.copy(), self.resolution, self.origin)
 
