@@ -53,6 +53,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
+from sim.ekf import EkfCheck, SimEkf  # noqa: E402
 from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
 from sim.routing import Router  # noqa: E402
 from sim.scanner import STAMPS, Scanner  # noqa: E402
@@ -122,7 +123,9 @@ ROVER_PARAMS: dict[str, float] = {
     "FS_TIMEOUT": 1.5,  # s
     "FS_GCS_ENABLE": 0,
     "FS_GCS_TIMEOUT": 5.0,  # s
+    "FS_EKF_ACTION": 1,  # EKF failsafe: 1 Hold, 0 report only
     "BATT_CAPACITY": 20000,  # mAh
+    "SIM_GPS1_ENABLE": 1,  # SITL: 0 switches the GPS receiver off (an outage)
 }
 
 # the values each parameter may take here: (lowest, highest, whole numbers only); inside
@@ -150,7 +153,9 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "FS_TIMEOUT": (0.1, 60.0, False),
     "FS_GCS_ENABLE": (0, 2, True),
     "FS_GCS_TIMEOUT": (0.1, 120.0, False),
+    "FS_EKF_ACTION": (0, 1, True),
     "BATT_CAPACITY": (1, 1_000_000, True),
+    "SIM_GPS1_ENABLE": (0, 1, True),
 }
 
 
@@ -231,6 +236,7 @@ class SimConfig:
     disturbances: bool = True  # seeded light current and breeze
     gps_sigma_m: float = 1.0
     gps_bias_sigma_m: float = 0.5
+    gps_outages: tuple[tuple[float, float], ...] = ()  # (start, end) s: receiver off
     pump_relay: int = 0
     pump_servo: int = 9
     relays: int = 2  # RELAY1..2 enabled
@@ -543,6 +549,7 @@ class SimAutopilot:
             seed=cfg.seed + 11,
             sigma_m=cfg.gps_sigma_m,
             bias_sigma_m=cfg.gps_bias_sigma_m,
+            outages=cfg.gps_outages,
         )
         self.imu = ImuModel(seed=cfg.seed + 13)
         self.compass = HeadingModel(seed=cfg.seed + 17, sigma_rad=math.radians(1.0))
@@ -556,7 +563,8 @@ class SimAutopilot:
         self.gps_fix = None  # the receiver's latest fix (sim.sensors GpsFix)
         self._gps_fix_t = 0.0
         self._next_gps = 0.0
-        self.ekf_ready = False
+        self.ekf = SimEkf(cfg.ekf_s, seed=cfg.seed + 23)
+        self.ekf_check = EkfCheck()
         self.home: tuple[float, float] | None = None  # ENU metres
         # mode state
         self.target: Target | None = None  # GUIDED / RTL destination
@@ -728,6 +736,7 @@ class SimAutopilot:
         self.t += dt
         self._timeline()
         self._update_gps()
+        self._update_ekf()
         self._failsafe_check()
         self._update_mode(dt)
         throttle, steering = (self.throttle, self.steering) if self.armed else (0.0, 0.0)
@@ -745,14 +754,6 @@ class SimAutopilot:
             self.mode = MANUAL
             self.statustext(mavlink.MAV_SEVERITY_INFO, "ArduRover V4.5.7 (usvd sim)")
             self.statustext(mavlink.MAV_SEVERITY_INFO, "Frame: BOAT")
-        if not self.ekf_ready and self.t >= cfg.ekf_s and self.gps_fix is not None:
-            self.ekf_ready = True
-            self.statustext(mavlink.MAV_SEVERITY_INFO, "EKF3 IMU0 origin set")
-            self.statustext(mavlink.MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS")
-            self.home = self.position()
-            self.statustext(mavlink.MAV_SEVERITY_INFO, "Home set")
-            for link in self.links:
-                self._send(link, "HOME_POSITION")
         if not self.armed and self.t >= self._next_prearm:
             self._next_prearm = self.t + 30.0
             reason = self._arming_blocker()
@@ -765,13 +766,49 @@ class SimAutopilot:
         self._next_gps = self.t + 1.0 / self.gps.rate_hz
         s = self.boat.state
         ve, vn = self.boat.ground_velocity()
-        self.gps_fix = self.gps.measure(self.t, s.x, s.y, ve, vn)
-        self._gps_fix_t = self.t
+        had = self.gps_fix is not None and self.gps_fix.fix_type >= FIX_3D
+        lock = bool(self.params["SIM_GPS1_ENABLE"])
+        self.gps_fix = self.gps.measure(self.t, s.x, s.y, ve, vn, lock=lock)
+        if self.gps_fix.fix_type >= FIX_3D:
+            self._gps_fix_t = self.t  # AP_GPS keeps the last fix's time while there is none
+        if had != (self.gps_fix.fix_type >= FIX_3D):
+            self.log(f"[sim t={self.t:7.2f}] GPS receiver {'lost' if had else 'has'} its fix")
 
-    def position(self) -> tuple[float, float]:
-        """The EKF's position (ENU metres): the truth plus the GPS receiver's slow bias."""
+    def _update_ekf(self) -> None:
+        """The EKF's GPS use and Rover's EKF failsafe (`sim.ekf`)."""
+        fix_3d = self.gps_fix is not None and self.gps_fix.fix_type >= FIX_3D
+        aligned = self.ekf.origin_set
+        for text in self.ekf.update(self.t, self.config.dt, fix_3d, self._gps_xy()):
+            self.statustext(mavlink.MAV_SEVERITY_INFO, text)
+        if self.ekf.origin_set and not aligned:
+            self.home = self.position()
+            self.statustext(mavlink.MAV_SEVERITY_INFO, "Home set")
+            for link in self.links:
+                self._send(link, "HOME_POSITION")
+        if not self.ekf.origin_set:
+            return
+        change = self.ekf_check.update(self.t, self.armed, self.ekf.position_ok)
+        if change == "failsafe":
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF variance")
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF failsafe!")
+            if self.mode in POSITION_MODES and self.params["FS_EKF_ACTION"] == 1:
+                self.set_mode(HOLD)
+        elif change == "cleared":
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
+
+    @property
+    def ekf_ready(self) -> bool:
+        """The EKF has a horizontal position to navigate with."""
+        return self.ekf.position_ok
+
+    def _gps_xy(self) -> tuple[float, float]:
+        """Where GPS puts the boat (ENU metres): the truth plus the receiver's slow bias."""
         s = self.boat.state
         return (s.x + float(self.gps.bias[0]), s.y + float(self.gps.bias[1]))
+
+    def position(self) -> tuple[float, float]:
+        """The EKF's position (ENU metres): GPS's, dead-reckoned or held without it."""
+        return self.ekf.position(self._gps_xy())
 
     def _arming_blocker(self) -> str | None:
         if self.mode == INITIALISING:
@@ -1030,7 +1067,7 @@ class SimAutopilot:
             base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if self.armed and self.mode != INITIALISING:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.failsafe:
+        if self.failsafe or self.ekf_check.failsafe:
             status = mavlink.MAV_STATE_CRITICAL
         elif self.mode == INITIALISING:
             status = mavlink.MAV_STATE_CALIBRATING
@@ -1061,24 +1098,25 @@ class SimAutopilot:
 
     def _gps_raw_int(self):
         fix = self.gps_fix
-        if fix is None or fix.fix_type < FIX_3D:
+        if fix is None:
             return mavlink.MAVLink_gps_raw_int_message(
                 self.time_boot_ms * 1000, 1, 0, 0, 0, 65535, 65535, 0, 0, 4 if self.t > 3 else 0
             )
         ve, vn = fix.vel_e or 0.0, fix.vel_n or 0.0
         cog = math.degrees(math.atan2(ve, vn)) % 360.0
         h_acc = fix.h_acc_m or 0.0
+        # without a fix: time_usec stays at the last fix, lat/lon still change (as ArduPilot)
         return mavlink.MAVLink_gps_raw_int_message(
             int(self._gps_fix_t * 1e6), fix.fix_type,
             int(round(fix.lat * 1e7)), int(round(fix.lon * 1e7)), 0,
-            int(round(100 * max(0.6, h_acc / 2.0))), 180,
+            int(round(100 * max(0.6, h_acc / 2.0))) if h_acc else 65535, 180,
             int(round(math.hypot(ve, vn) * 100)), int(round(cog * 100)) % 36000,
             fix.sats or 0, 0, int(h_acc * 1000), 3000, int((fix.vel_acc or 0) * 1000), 0, 0,
         )  # fmt: skip
 
     def _global_position_int(self):
         hdg = int(round(math.degrees(self.boat.state.heading) * 100)) % 36000
-        if not self.ekf_ready:  # ahrs.get_location() fails: ArduPilot sends zeros
+        if not self.ekf.origin_set:  # ahrs.get_location() fails: ArduPilot sends zeros
             return mavlink.MAVLink_global_position_int_message(
                 self.time_boot_ms, 0, 0, 0, 0, 0, 0, 0, hdg
             )
@@ -1090,7 +1128,7 @@ class SimAutopilot:
         )  # fmt: skip
 
     def _local_position_ned(self):
-        if not self.ekf_ready:
+        if not self.ekf.origin_set:
             return None
         px, py = self.position()
         hx, hy = self.home
@@ -1160,7 +1198,7 @@ class SimAutopilot:
     def _ekf_status_report(self):
         if self.ekf_ready:
             return mavlink.MAVLink_ekf_status_report_message(
-                EKF_WITH_GPS, 0.05, 0.03, 0.02, 0.02, 0.0
+                EKF_WITH_GPS, 0.05, self.ekf.pos_horiz_variance(self.t), 0.02, 0.02, 0.0
             )
         return mavlink.MAVLink_ekf_status_report_message(EKF_BEFORE_GPS, 0.0, 0.0, 0.01, 0.02, 0.0)
 
@@ -1575,6 +1613,17 @@ def _pair(text: str) -> tuple[float, float]:
     return a, b
 
 
+def _outage(text: str) -> tuple[float, float]:
+    """AT_S:DURATION_S -> (start, end) simulated seconds."""
+    try:
+        at, duration = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected AT_S:DURATION_S, got {text!r}") from None
+    if not (math.isfinite(at) and math.isfinite(duration) and at >= 0 and duration > 0):
+        raise argparse.ArgumentTypeError(f"need AT_S >= 0 and DURATION_S > 0, got {text!r}")
+    return at, at + duration
+
+
 def _param(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep or name not in ROVER_PARAMS:
@@ -1609,6 +1658,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--gps-fix-after", type=float, default=10.0, metavar="S")
     ap.add_argument("--ekf-after", type=float, default=40.0, metavar="S")
+    ap.add_argument(
+        "--gps-outage", type=_outage, action="append", default=[], metavar="AT_S:DURATION_S",
+        help="GPS receiver off from AT_S for DURATION_S simulated seconds (repeatable); "
+        "as SIM_GPS1_ENABLE=0 on SITL, which --param / PARAM_SET also do",
+    )  # fmt: skip
     ap.add_argument("--stream-rate", type=float, default=1.0, metavar="HZ")
     ap.add_argument("--calm", action="store_true", help="no current or wind")
     ap.add_argument("--sensor-range", type=float, default=30.0, metavar="M")
@@ -1661,6 +1715,7 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
         seed=args.seed,
         gps_fix_s=args.gps_fix_after,
         ekf_s=args.ekf_after,
+        gps_outages=tuple(args.gps_outage),
         stream_rate_hz=args.stream_rate,
         sensor_range_m=args.sensor_range,
         scanner_stamp=args.scanner_stamp,

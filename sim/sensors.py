@@ -36,9 +36,11 @@ class GpsModel:
     accuracy `h_acc_m` is the receiver's honest 1-sigma of its total error,
     sqrt(sigma^2 + bias_sigma^2); a multipath outlier (probability `outlier_rate` per fix)
     jumps the position `outlier_m` metres in a random direction and is *not* reflected in the
-    reported accuracy. Inside an outage window `(t_start, t_end)` the receiver still reports,
-    with fix type 1 (no fix), lat = lon = 0 and no accuracy, as GPS_RAW_INT does.
-    After each `measure`, `last_outlier` says whether that fix was a multipath outlier.
+    reported accuracy. Without a lock - inside an outage window `(t_start, t_end)`, or when
+    the caller says so (`lock=False`: SITL's SIM_GPS1_ENABLE 0) - the receiver still reports
+    at its rate, with fix type 1 (no fix) and no accuracy, and a position that still changes,
+    as ArduPilot's GPS_RAW_INT does then. After each `measure`, `last_outlier` says whether
+    that fix was a multipath outlier.
     """
 
     frame: LocalFrame
@@ -63,8 +65,11 @@ class GpsModel:
     def in_outage(self, t: float) -> bool:
         return any(t0 <= t < t1 for t0, t1 in self.outages)
 
-    def measure(self, t: float, x: float, y: float, vel_e: float, vel_n: float) -> GpsFix:
-        """The fix the receiver reports at time `t` for a boat truly at (x, y) moving (ve, vn)."""
+    def measure(
+        self, t: float, x: float, y: float, vel_e: float, vel_n: float, lock: bool = True
+    ) -> GpsFix:
+        """The fix the receiver reports at time `t` for a boat truly at (x, y) moving (ve, vn)
+        (no fix without `lock` or inside an outage)."""
         if self._t_last is not None and t > self._t_last:
             self.bias = _gauss_markov(
                 self.bias, t - self._t_last, self.bias_tau_s, self.bias_sigma_m, self.rng
@@ -75,8 +80,9 @@ class GpsModel:
         dve, dvn = self.rng.normal(0.0, self.vel_sigma_m_s, 2)
         jump = self._jump_rng.random() < self.outlier_rate
         angle = self._jump_rng.uniform(0.0, 2.0 * math.pi)
-        if self.in_outage(t):
-            return GpsFix(t=t, lat=0.0, lon=0.0, h_acc_m=None, fix_type=FIX_NO_FIX, sats=2)
+        if not lock or self.in_outage(t):
+            lat, lon = self.frame.to_geodetic(x + ex, y + ey)
+            return GpsFix(t=t, lat=lat, lon=lon, h_acc_m=None, fix_type=FIX_NO_FIX, sats=2)
         if jump:
             ex += self.outlier_m * math.cos(angle)
             ey += self.outlier_m * math.sin(angle)
