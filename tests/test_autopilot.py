@@ -62,6 +62,19 @@ def test_gps_without_h_acc_uses_hdop_and_unknown_velocity_is_none():
     assert fix.vel_n is None and fix.vel_e is None and fix.vel_acc is None
 
 
+def test_a_no_fix_report_with_a_frozen_time_is_timed_on_arrival_and_moves_no_clock():
+    """ArduPilot keeps GPS_RAW_INT.time_usec at the last fix while it has none (fix type 1)."""
+    clock = LinkClock()
+    attitude = 0
+    for i in range(100):  # 20 s of an outage: attitude moves on, the GPS stamp stays at 5 s
+        attitude = 5_000 + 200 * i
+        clock.ms(attitude)
+        gps = wire(lambda mav: mav.gps_raw_int_encode(5_000_000, 1, 1, 2, 0, 65535, 0, 0, 0, 2))
+        fix = estimator_input(gps, clock)
+        assert fix.fix_type == 1 and fix.t == pytest.approx(attitude / 1000)
+    assert clock.now() == pytest.approx(attitude / 1000)  # no "reboot" was taken from it
+
+
 def test_imu_and_attitude_become_gyro_and_heading():
     clock = LinkClock()
     g = estimator_input(

@@ -31,7 +31,14 @@ import numpy as np
 from usvd import mavsign
 from usvd.clocks import Clocks
 from usvd.clocks import SourceClock as LinkClock  # the clock the converters below take
-from usvd.estimation.inputs import GpsFix, GyroZ, Heading, Measurement, velocity_from_course
+from usvd.estimation.inputs import (
+    FIX_2D,
+    GpsFix,
+    GyroZ,
+    Heading,
+    Measurement,
+    velocity_from_course,
+)
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2: OBSTACLE_DISTANCE needs its extensions
 from pymavlink import mavutil  # noqa: E402
@@ -139,8 +146,10 @@ def estimator_input(
         if msg.vel != 65535 and msg.cog != 65535:
             vel_n, vel_e = velocity_from_course(msg.vel / 100.0, math.radians(msg.cog / 100.0))
         vel_acc = msg.vel_acc / 1000.0 if getattr(msg, "vel_acc", 0) else None
+        # without a fix ArduPilot keeps time_usec at the last fix: not this report's time
+        fixed = msg.fix_type >= FIX_2D
         return GpsFix(
-            t=clock.usec(msg.time_usec),
+            t=clock.usec(msg.time_usec) if fixed else clock.now(),
             lat=msg.lat * 1e-7,
             lon=msg.lon * 1e-7,
             h_acc_m=h_acc,
