@@ -5,6 +5,7 @@ sockets in tests/e2e/."""
 import asyncio
 import logging
 import math
+import time
 
 import numpy as np
 import pytest
@@ -183,3 +184,36 @@ def test_autopilot_link_loss_takes_the_configured_action(tmp_path, caplog, actio
         assert d._mode_on_link == {"pause": None, "hold": "HOLD", "rtl": "RTL"}[action]
     finally:
         d.store.close()
+
+
+def test_the_autopilot_holding_by_itself_pauses_and_its_ekf_coming_back_resumes(tmp_path, caplog):
+    async def scenario():
+        d = Daemon(config(tmp_path))
+        link = d.link
+        link._ekf_event = asyncio.Event()  # as start() makes it; no position yet (EKF failsafe)
+        link.connected, link.mode, link.requested_mode = True, "GUIDED", "GUIDED"
+        link.statustexts.append((time.monotonic(), 2, "EKF failsafe!"))
+        try:
+            in_transit(d)
+            d._check_autopilot_mode()
+            link.mode = "HOLD"  # Rover's EKF failsafe, as its next heartbeat says
+            with caplog.at_level(logging.WARNING, "usvd"):
+                d._check_autopilot_mode()
+            assert "autopilot switched itself GUIDED -> HOLD (EKF failsafe!)" in caplog.text
+            assert d.mission.state == S.PAUSED and d.mission.resume_to == S.TRANSIT
+            d._check_autopilot_mode()
+            assert d.mission.state == S.PAUSED  # stays paused while the EKF has no position
+            link._ekf_event.set()
+            d._check_autopilot_mode()
+            assert d.mission.state == S.TRANSIT
+            # a pilot taking over (the EKF is fine): paused until the shore says resume
+            link.mode = "MANUAL"
+            d._check_autopilot_mode()
+            d._check_autopilot_mode()
+            assert d.mission.state == S.PAUSED and d._paused_by is None
+        finally:
+            if d._action is not None:
+                await asyncio.gather(d._action, return_exceptions=True)
+            d.store.close()
+
+    asyncio.run(scenario())

@@ -257,6 +257,7 @@ class AutopilotLink:
         self.target_component = 0
         self.connected = False
         self.mode = "UNKNOWN"
+        self.requested_mode: str | None = None  # the mode set_mode last asked for
         self.armed = False
         self.messages_received = 0
         self._subscribers: list[Subscriber] = []
@@ -595,6 +596,7 @@ class AutopilotLink:
             custom = ROVER_MODES[name.upper()]
         except KeyError:
             raise ValueError(f"unknown Rover mode {name!r}") from None
+        self.requested_mode = name.upper()
         await self.command(
             mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom
         )

@@ -42,6 +42,7 @@ from usvd.config import Config, ConfigError, add_override_args, load_config, ove
 from usvd.control.failsafe import Outage
 from usvd.control.follower import PathFollower
 from usvd.control.route import NoRoute, Route, RoutePlanner, warm_up
+from usvd.control.takeover import ModeWatch, recent_warnings
 from usvd.estimation import FIX_3D, GpsFix
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
@@ -224,6 +225,7 @@ class Daemon:
         self.gps = Outage(cfg.failsafe.gps_lost_timeout_s)
         self._link_seen = 0.0
         self.shore = Outage(cfg.failsafe.shore_link_timeout_s)
+        self.modes = ModeWatch()
         self._progress: tuple[float, float | None] = (math.inf, None)
         self._stuck = 0
         self._first_link = True
@@ -870,6 +872,31 @@ class Daemon:
                 self._failsafe("shore_link", f.on_shore_link_loss, why)
             elif change == "back":
                 self._failsafe_cleared("shore_link", "shore contact back")
+        self._check_autopilot_mode()
+
+    def _check_autopilot_mode(self) -> None:
+        """The autopilot changing its mode by itself (`usvd.control.takeover`): say so, and stop
+        driving; after its EKF failsafe go on once the EKF has a position, else on resume."""
+        link = self.link
+        change = self.modes.update(link.mode, link.requested_mode, link.connected)
+        if change is None:
+            if self._paused_by == "autopilot_ekf" and link.ekf_ok:
+                self._failsafe_cleared("autopilot_ekf", "autopilot EKF has a position again")
+            return
+        previous, mode = change
+        why = "; ".join(recent_warnings(link.statustexts, time.monotonic()))
+        self.event(
+            "autopilot_mode",
+            f"autopilot switched itself {previous} -> {mode}" + (f" ({why})" if why else ""),
+            severity="warning",
+            previous=previous,
+            mode=mode,
+            ekf_position=link.ekf_ok,
+        )
+        if self.mission.state in (S.IDLE, S.PAUSED, S.FAULT):
+            return
+        self.mission.pause(f"autopilot switched itself to {mode}")
+        self._paused_by = None if link.ekf_ok else "autopilot_ekf"
 
     def _failsafe(self, source: str, action: str, why: str) -> None:
         """Do what `failsafe.on_<source>` says, with an event: continue; pause (LOITER, resumes
