@@ -3,6 +3,7 @@ configured planner and sensor, failsafe actions. The whole daemon is exercised o
 sockets in tests/e2e/."""
 
 import asyncio
+import dataclasses
 import logging
 import math
 import time
@@ -13,6 +14,7 @@ import pytest
 from usvd.autopilot import RaySet
 from usvd.config import load_config
 from usvd.daemon import Daemon, LoopTimer, limit_rays, load_chart, make_router
+from usvd.estimation import GpsFix, GyroZ, Heading
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected
 from usvd.mission import MissionState as S
@@ -217,3 +219,33 @@ def test_the_autopilot_holding_by_itself_pauses_and_its_ekf_coming_back_resumes(
             d.store.close()
 
     asyncio.run(scenario())
+
+
+def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
+    """Without GPS the pose is dead-reckoned: its scans would put obstacles in wrong cells."""
+    d = Daemon(config(tmp_path))
+    try:
+        lat, lon = d.frame.to_geodetic(0.0, 0.0)
+        rays = RaySet(0.0, np.zeros(1), np.array([10.0]), 0.3, 20.0)  # something 10 m ahead
+        t = 0.0
+        for i in range(100):  # 10 s at rest heading north, GPS at 5 Hz
+            t = i * 0.1
+            d.filter.update(GyroZ(t, 0.0))
+            d.filter.update(Heading(t, 0.0, math.radians(1.0)))
+            if i % 2 == 0:
+                d.filter.update(GpsFix(t, lat, lon, 1.0))
+        assert d.filter.estimate(t).health == "ok"
+        # charted water takes three hits to become an obstacle (usvd.obstacles)
+        changed = [len(d._map_scan(rays, t)) for _ in range(3)]
+        assert changed == [0, 0, 1]
+        before, evidence = d.known.cells.copy(), d.mapper.evidence.copy()
+        for i in range(1, 40):  # 4 s more without GPS
+            d.filter.update(GyroZ(t + i * 0.1, 0.0))
+            d.filter.update(Heading(t + i * 0.1, 0.0, math.radians(1.0)))
+        t += 3.9
+        assert d.filter.estimate(t).health == "degraded"
+        rays = dataclasses.replace(rays, ranges=np.array([14.0]))
+        assert [len(d._map_scan(rays, t)) for _ in range(3)] == [0, 0, 0]
+        assert (d.known.cells == before).all() and (d.mapper.evidence == evidence).all()
+    finally:
+        d.store.close()

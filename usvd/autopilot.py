@@ -257,7 +257,7 @@ class AutopilotLink:
         self.target_component = 0
         self.connected = False
         self.mode = "UNKNOWN"
-        self.requested_mode: str | None = None  # the mode set_mode last asked for
+        self.requested_mode: str | None = None  # the mode DO_SET_MODE last asked for
         self.armed = False
         self.messages_received = 0
         self._subscribers: list[Subscriber] = []
@@ -560,6 +560,8 @@ class AutopilotLink:
         async with self._command_lock:
             started = time.monotonic()
             for confirmation in range(attempts):
+                if command == mavlink.MAV_CMD_DO_SET_MODE:  # the mode asked for last, on the wire
+                    self.requested_mode = mode_name(int(values[1]))
                 fut = self._loop.create_future()
                 self._acks[command] = fut
                 self.send(
@@ -596,7 +598,6 @@ class AutopilotLink:
             custom = ROVER_MODES[name.upper()]
         except KeyError:
             raise ValueError(f"unknown Rover mode {name!r}") from None
-        self.requested_mode = name.upper()
         await self.command(
             mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom
         )

@@ -42,7 +42,7 @@ from usvd.config import Config, ConfigError, add_override_args, load_config, ove
 from usvd.control.failsafe import Outage
 from usvd.control.follower import PathFollower
 from usvd.control.route import NoRoute, Route, RoutePlanner, warm_up
-from usvd.control.takeover import ModeWatch, recent_warnings
+from usvd.control.takeover import ModeWatch, warnings_since
 from usvd.estimation import FIX_3D, GpsFix
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
@@ -290,11 +290,13 @@ class Daemon:
 
     def _map_scan(self, rays: RaySet, t: float) -> np.ndarray:
         """Apply one scan with the pose the filter gives for its time (not the pose now: at
-        a turn the boat swings tens of degrees within a second)."""
+        a turn the boat swings tens of degrees within a second). Only with a healthy pose: a
+        dead-reckoned one (no GPS) would write obstacles into the wrong cells, and the learned
+        map is kept across restarts."""
         if self.filter.time is None or not self.filter.anchored:
             return np.empty((0, 2), dtype=np.intp)
         e = self.filter.estimate(max(t, self.filter.time))
-        if e.health == "lost" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
+        if e.health != "ok" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
             return np.empty((0, 2), dtype=np.intp)  # rays would land in the wrong cells
         return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading)
 
@@ -421,6 +423,7 @@ class Daemon:
                 gps_fix=None if gps is None else int(gps.fix_type),
                 satellites=None if gps is None else int(gps.satellites_visible),
                 autopilot_rejected=self.link.rejected_messages if self.link.signing_key else None,
+                shore=None if self.bus is None else self.bus.shore_present > 0,
             ),
             current_task=self.task.task_id if self.task else None,
             queue_length=self.store.queue_length(),
@@ -878,13 +881,13 @@ class Daemon:
         """The autopilot changing its mode by itself (`usvd.control.takeover`): say so, and stop
         driving; after its EKF failsafe go on once the EKF has a position, else on resume."""
         link = self.link
-        change = self.modes.update(link.mode, link.requested_mode, link.connected)
+        change = self.modes.update(link.mode, link.requested_mode, link.connected, time.monotonic())
         if change is None:
             if self._paused_by == "autopilot_ekf" and link.ekf_ok:
                 self._failsafe_cleared("autopilot_ekf", "autopilot EKF has a position again")
             return
-        previous, mode = change
-        why = "; ".join(recent_warnings(link.statustexts, time.monotonic()))
+        previous, mode = change.previous, change.mode
+        why = "; ".join(warnings_since(link.statustexts, change.since))
         self.event(
             "autopilot_mode",
             f"autopilot switched itself {previous} -> {mode}" + (f" ({why})" if why else ""),

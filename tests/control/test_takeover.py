@@ -1,28 +1,29 @@
 """Telling the autopilot's own mode changes from the daemon's."""
 
-from usvd.control.takeover import ModeWatch, recent_warnings
+from usvd.control.takeover import TEXT_LEAD_S, ModeChange, ModeWatch, warnings_since
 
 
 def test_a_change_the_daemon_did_not_ask_for_is_the_autopilots_own():
     w = ModeWatch()
-    assert w.update("MANUAL", None, True) is None  # the first mode seen
-    assert w.update("GUIDED", "GUIDED", True) is None  # asked for
-    assert w.update("GUIDED", "GUIDED", True) is None
-    assert w.update("HOLD", "GUIDED", True) == ("GUIDED", "HOLD")  # EKF failsafe, a pilot...
-    assert w.update("HOLD", "GUIDED", True) is None  # said once
-    assert w.update("LOITER", "LOITER", True) is None
+    assert w.update("MANUAL", None, True, 1.0) is None  # the first mode seen
+    assert w.update("GUIDED", "GUIDED", True, 2.0) is None  # asked for
+    assert w.update("GUIDED", "GUIDED", True, 3.0) is None
+    # EKF failsafe, a pilot...: `since` is when GUIDED was last seen
+    assert w.update("HOLD", "GUIDED", True, 4.0) == ModeChange("GUIDED", "HOLD", 3.0)
+    assert w.update("HOLD", "GUIDED", True, 5.0) is None  # said once
+    assert w.update("LOITER", "LOITER", True, 6.0) is None
 
 
 def test_after_a_link_loss_the_first_mode_is_taken_as_it_is():
     w = ModeWatch()
-    w.update("GUIDED", "GUIDED", True)
-    assert w.update("UNKNOWN", "GUIDED", True) is None
-    assert w.update("GUIDED", "GUIDED", False) is None  # link down
-    assert w.update("HOLD", "GUIDED", True) is None  # back, already in HOLD: the baseline
-    assert w.update("MANUAL", "GUIDED", True) == ("HOLD", "MANUAL")
+    w.update("GUIDED", "GUIDED", True, 1.0)
+    assert w.update("UNKNOWN", "GUIDED", True, 2.0) is None
+    assert w.update("GUIDED", "GUIDED", False, 3.0) is None  # link down
+    assert w.update("HOLD", "GUIDED", True, 4.0) is None  # back, already in HOLD: the baseline
+    assert w.update("MANUAL", "GUIDED", True, 5.0).previous == "HOLD"
 
 
-def test_recent_warnings_are_the_autopilots_word_on_why():
+def test_the_autopilots_warnings_around_the_change_say_why():
     texts = [(1.0, 2, "old news"), (9.0, 6, "EKF3 IMU0 stopped aiding"), (9.5, 2, "EKF failsafe!")]
-    assert recent_warnings(texts, now=10.0) == ["EKF failsafe!"]
-    assert recent_warnings(texts, now=10.0, window_s=20.0) == ["old news", "EKF failsafe!"]
+    assert warnings_since(texts, since=9.0) == ["EKF failsafe!"]  # info (6) is left out
+    assert warnings_since(texts, since=1.0 + TEXT_LEAD_S) == ["old news", "EKF failsafe!"]

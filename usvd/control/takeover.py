@@ -12,6 +12,18 @@ the shore says resume.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
+
+TEXT_LEAD_S = 2.0  # the autopilot's STATUSTEXT may come this long before the new heartbeat
+
+
+@dataclass(frozen=True)
+class ModeChange:
+    """A mode change the autopilot made by itself; `since`: when `previous` was last seen."""
+
+    previous: str
+    mode: str
+    since: float
 
 
 class ModeWatch:
@@ -19,23 +31,25 @@ class ModeWatch:
 
     def __init__(self) -> None:
         self.mode: str | None = None
+        self._seen_at = 0.0
 
-    def update(self, mode: str, requested: str | None, connected: bool) -> tuple[str, str] | None:
-        """Give the heartbeat's `mode` and the mode last requested; (previous, mode) when the
-        autopilot changed it by itself. After a link loss the first mode seen is taken as is
-        (what happened meanwhile is the link failsafe's business)."""
+    def update(
+        self, mode: str, requested: str | None, connected: bool, now: float
+    ) -> ModeChange | None:
+        """Give the heartbeat's `mode`, the mode last requested and the time; a ModeChange when
+        the autopilot changed it by itself. After a link loss the first mode seen is taken as
+        is (what happened meanwhile is the link failsafe's business)."""
         if not connected or mode == "UNKNOWN":
             self.mode = None
             return None
         previous, self.mode = self.mode, mode
+        since, self._seen_at = self._seen_at, now
         if previous is None or mode in (previous, requested):
             return None
-        return previous, mode
+        return ModeChange(previous, mode, since)
 
 
-def recent_warnings(
-    texts: Iterable[tuple[float, int, str]], now: float, window_s: float = 3.0
-) -> list[str]:
-    """STATUSTEXTs of warning severity or worse (<= 4) from the last `window_s` seconds of
-    `(time, severity, text)`: the autopilot's own word on why it changed mode."""
-    return [text for t, severity, text in texts if severity <= 4 and now - t <= window_s]
+def warnings_since(texts: Iterable[tuple[float, int, str]], since: float) -> list[str]:
+    """STATUSTEXTs of warning severity or worse (<= 4) among `(time, severity, text)` from
+    TEXT_LEAD_S before `since` on: the autopilot's own word on why it changed mode."""
+    return [text for t, severity, text in texts if severity <= 4 and t >= since - TEXT_LEAD_S]
