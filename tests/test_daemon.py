@@ -3,8 +3,10 @@ configured planner and sensor, failsafe actions. The whole daemon is exercised o
 sockets in tests/e2e/."""
 
 import asyncio
+import dataclasses
 import logging
 import math
+import time
 
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ import pytest
 from usvd.autopilot import RaySet
 from usvd.config import load_config
 from usvd.daemon import Daemon, LoopTimer, limit_rays, load_chart, make_router
+from usvd.estimation import GpsFix, GyroZ, Heading
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected
 from usvd.mission import MissionState as S
@@ -181,5 +184,68 @@ def test_autopilot_link_loss_takes_the_configured_action(tmp_path, caplog, actio
         # pause lets the autopilot's own failsafe act until the link is back; the others
         # command their mode once it is
         assert d._mode_on_link == {"pause": None, "hold": "HOLD", "rtl": "RTL"}[action]
+    finally:
+        d.store.close()
+
+
+def test_the_autopilot_holding_by_itself_pauses_and_its_ekf_coming_back_resumes(tmp_path, caplog):
+    async def scenario():
+        d = Daemon(config(tmp_path))
+        link = d.link
+        link._ekf_event = asyncio.Event()  # as start() makes it; no position yet (EKF failsafe)
+        link.connected, link.mode, link.requested_mode = True, "GUIDED", "GUIDED"
+        link.statustexts.append((time.monotonic(), 2, "EKF failsafe!"))
+        try:
+            in_transit(d)
+            d._check_autopilot_mode()
+            link.mode = "HOLD"  # Rover's EKF failsafe, as its next heartbeat says
+            with caplog.at_level(logging.WARNING, "usvd"):
+                d._check_autopilot_mode()
+            assert "autopilot switched itself GUIDED -> HOLD (EKF failsafe!)" in caplog.text
+            assert d.mission.state == S.PAUSED and d.mission.resume_to == S.TRANSIT
+            d._check_autopilot_mode()
+            assert d.mission.state == S.PAUSED  # stays paused while the EKF has no position
+            link._ekf_event.set()
+            d._check_autopilot_mode()
+            assert d.mission.state == S.TRANSIT
+            # a pilot taking over (the EKF is fine): paused until the shore says resume
+            link.mode = "MANUAL"
+            d._check_autopilot_mode()
+            d._check_autopilot_mode()
+            assert d.mission.state == S.PAUSED and d._paused_by is None
+        finally:
+            if d._action is not None:
+                await asyncio.gather(d._action, return_exceptions=True)
+            d.store.close()
+
+    asyncio.run(scenario())
+
+
+def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
+    """Without GPS the pose is dead-reckoned: its scans would put obstacles in wrong cells."""
+    d = Daemon(config(tmp_path))
+    try:
+        lat, lon = d.frame.to_geodetic(0.0, 0.0)
+        rays = RaySet(0.0, np.zeros(1), np.array([10.0]), 0.3, 20.0)  # something 10 m ahead
+        t = 0.0
+        for i in range(100):  # 10 s at rest heading north, GPS at 5 Hz
+            t = i * 0.1
+            d.filter.update(GyroZ(t, 0.0))
+            d.filter.update(Heading(t, 0.0, math.radians(1.0)))
+            if i % 2 == 0:
+                d.filter.update(GpsFix(t, lat, lon, 1.0))
+        assert d.filter.estimate(t).health == "ok"
+        # charted water takes three hits to become an obstacle (usvd.obstacles)
+        changed = [len(d._map_scan(rays, t)) for _ in range(3)]
+        assert changed == [0, 0, 1]
+        before, evidence = d.known.cells.copy(), d.mapper.evidence.copy()
+        for i in range(1, 40):  # 4 s more without GPS
+            d.filter.update(GyroZ(t + i * 0.1, 0.0))
+            d.filter.update(Heading(t + i * 0.1, 0.0, math.radians(1.0)))
+        t += 3.9
+        assert d.filter.estimate(t).health == "degraded"
+        rays = dataclasses.replace(rays, ranges=np.array([14.0]))
+        assert [len(d._map_scan(rays, t)) for _ in range(3)] == [0, 0, 0]
+        assert (d.known.cells == before).all() and (d.mapper.evidence == evidence).all()
     finally:
         d.store.close()

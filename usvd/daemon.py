@@ -42,10 +42,12 @@ from usvd.config import Config, ConfigError, add_override_args, load_config, ove
 from usvd.control.failsafe import Outage
 from usvd.control.follower import PathFollower
 from usvd.control.route import NoRoute, Route, RoutePlanner, warm_up
+from usvd.control.takeover import ModeWatch, warnings_since
 from usvd.estimation import FIX_3D, GpsFix
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid, load_grid
+from usvd.mapstore import MapMemory, chart_identity
 from usvd.mavsign import signing_key
 from usvd.messages import (
     CancelCommand,
@@ -175,6 +177,11 @@ class Daemon:
         self.router = make_router(cfg, self.chart.resolution)
         self._planner = ThreadPoolExecutor(1, thread_name_prefix="usvd-planner")
         self.store = MissionStore.open(cfg.state_path())
+        chart_id = chart_identity(self.chart, (cfg.chart.datum_lat, cfg.chart.datum_lon))
+        self.memory = MapMemory.open(
+            cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file
+        )
+        self.restored = self.memory.restore()
         self.filter = PoseFilter(self.frame)
         self.link = AutopilotLink(
             cfg.mavlink.url,
@@ -218,6 +225,7 @@ class Daemon:
         self.gps = Outage(cfg.failsafe.gps_lost_timeout_s)
         self._link_seen = 0.0
         self.shore = Outage(cfg.failsafe.shore_link_timeout_s)
+        self.modes = ModeWatch()
         self._progress: tuple[float, float | None] = (math.inf, None)
         self._stuck = 0
         self._first_link = True
@@ -282,11 +290,13 @@ class Daemon:
 
     def _map_scan(self, rays: RaySet, t: float) -> np.ndarray:
         """Apply one scan with the pose the filter gives for its time (not the pose now: at
-        a turn the boat swings tens of degrees within a second)."""
+        a turn the boat swings tens of degrees within a second). Only with a healthy pose: a
+        dead-reckoned one (no GPS) would write obstacles into the wrong cells, and the learned
+        map is kept across restarts."""
         if self.filter.time is None or not self.filter.anchored:
             return np.empty((0, 2), dtype=np.intp)
         e = self.filter.estimate(max(t, self.filter.time))
-        if e.health == "lost" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
+        if e.health != "ok" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
             return np.empty((0, 2), dtype=np.intp)  # rays would land in the wrong cells
         return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading)
 
@@ -413,6 +423,7 @@ class Daemon:
                 gps_fix=None if gps is None else int(gps.fix_type),
                 satellites=None if gps is None else int(gps.satellites_visible),
                 autopilot_rejected=self.link.rejected_messages if self.link.signing_key else None,
+                shore=None if self.bus is None else self.bus.shore_present > 0,
             ),
             current_task=self.task.task_id if self.task else None,
             queue_length=self.store.queue_length(),
@@ -864,6 +875,31 @@ class Daemon:
                 self._failsafe("shore_link", f.on_shore_link_loss, why)
             elif change == "back":
                 self._failsafe_cleared("shore_link", "shore contact back")
+        self._check_autopilot_mode()
+
+    def _check_autopilot_mode(self) -> None:
+        """The autopilot changing its mode by itself (`usvd.control.takeover`): say so, and stop
+        driving; after its EKF failsafe go on once the EKF has a position, else on resume."""
+        link = self.link
+        change = self.modes.update(link.mode, link.requested_mode, link.connected, time.monotonic())
+        if change is None:
+            if self._paused_by == "autopilot_ekf" and link.ekf_ok:
+                self._failsafe_cleared("autopilot_ekf", "autopilot EKF has a position again")
+            return
+        previous, mode = change.previous, change.mode
+        why = "; ".join(warnings_since(link.statustexts, change.since))
+        self.event(
+            "autopilot_mode",
+            f"autopilot switched itself {previous} -> {mode}" + (f" ({why})" if why else ""),
+            severity="warning",
+            previous=previous,
+            mode=mode,
+            ekf_position=link.ekf_ok,
+        )
+        if self.mission.state in (S.IDLE, S.PAUSED, S.FAULT):
+            return
+        self.mission.pause(f"autopilot switched itself to {mode}")
+        self._paused_by = None if link.ekf_ok else "autopilot_ekf"
 
     def _failsafe(self, source: str, action: str, why: str) -> None:
         """Do what `failsafe.on_<source>` says, with an event: continue; pause (LOITER, resumes
@@ -1078,6 +1114,7 @@ class Daemon:
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             self.event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
+        self.event("map", self.restored.message, cells=self.restored.cells)
         with contextlib.suppress(asyncio.TimeoutError):
             await asyncio.wait_for(self.link.wait_connected(), 30.0)
         self.notifier.ready("autopilot and shore links up")
@@ -1092,6 +1129,7 @@ class Daemon:
                 self._check_failsafes()
                 self._step()
                 self._publish(t)
+                self.memory.flush(self._loop, t)
                 self.notifier.watchdog()
                 next_tick += period
                 delay = next_tick - time.monotonic()
@@ -1111,6 +1149,7 @@ class Daemon:
             await self.bus.close()
         await self.link.close()
         self._planner.shutdown(wait=False, cancel_futures=True)
+        await self.memory.close()
         self.store.close()
         self.notifier.close()
 
