@@ -92,9 +92,9 @@ def main(argv: list[str]) -> int:
                 stack = Stack(Path(tmp) / name, world, vessel_id=name, sim_args=["--calm"])
                 boat, shore_keys = _variant(name, stack, ca)
                 stack.extra = boat
+                stacks[name] = stack  # closed in `finally`, whatever happens next
                 stack.start_sim()
                 stack.start_daemon()
-                stacks[name] = stack
                 proto = "tls" if name.startswith("tls") else "tcp"
                 ep = f"{proto}/127.0.0.1:{stack.zenoh_port}"
                 shores[name] = Shore(name, ep, **shore_keys)
