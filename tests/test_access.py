@@ -249,4 +249,5 @@ def test_each_name_is_a_certificate_or_a_user_and_vessels_keep_to_their_own_keys
     granted = {k for rid in viewers["rules"] for k in rules[rid]["key_exprs"]
                if "ingress" in rules[rid]["flows"]}  # fmt: skip
     assert not any("/cmd/" in k for k in granted)
-    assert granted >= {"usv/*/status", "usv/*/rpc/samples"} and "usv/*/rpc/**" not in granted
+    assert granted >= {"usv/*/status", "usv/*/rpc/samples", "usv/*/rpc/tasks"}
+    assert "usv/*/rpc/**" not in granted

@@ -15,8 +15,8 @@ operators and viewers (and the `vessels`, each confined to its own `usv/<name>/*
 Roles (`V` is `usv/<vessel_id>` on a boat, `usv/*` on a router):
 - operators: everything viewers may, plus put/delete `V/cmd/**` and query `V/rpc/**`;
 - viewers: subscribe to `V/status`, `V/pose`, `V/path`, `V/map/delta`, `V/events`; query
-  `V/status`, `V/map`, `V/rpc/samples`; follow the `V/alive` token; declare a shore token
-  `V/shore/<name>` (shore presence, see the failsafes);
+  `V/status`, `V/map`, `V/rpc/samples`, `V/rpc/tasks`; follow the `V/alive` token; declare a
+  shore token `V/shore/<name>` (shore presence, see the failsafes);
 - routers: anything under `V` (they relay, and enforce their own lists);
 - vessels (routers only): anything under their own `usv/<name>/**`.
 All of them receive what the session sends under `V` (publications, replies, declarations).
@@ -51,7 +51,8 @@ def _read_rules(v: str) -> list[dict[str, Any]]:
     return [
         _rule("read-sub", ["declare_subscriber"],
               [f"{v}/{k}" for k in ("status", "pose", "path", "map/delta", "events")]),
-        _rule("read-query", ["query"], [f"{v}/status", f"{v}/map", f"{v}/rpc/samples"]),
+        _rule("read-query", ["query"],
+              [f"{v}/status", f"{v}/map", f"{v}/rpc/samples", f"{v}/rpc/tasks"]),
         _rule("read-alive", ["declare_liveliness_subscriber", "liveliness_query"],
               [f"{v}/alive"]),
         _rule("read-shore-token", ["liveliness_token"], [f"{v}/shore/*"]),

@@ -138,7 +138,8 @@ def test_a_point_clicked_on_the_chart_is_queued_and_later_shown_sampled(site, sm
         field.clear()
         field.send_keys(value)
     form.find_element(By.CSS_SELECTOR, "button.add-point").click()
-    page.wait(lambda: "sample_add: accepted" in page.reply(), 30, "no accepted reply shown")
+    page.wait(lambda: re.match(r"sample_add: (accepted|refused)", page.reply()), 30, "no reply")
+    assert page.reply().startswith("sample_add: accepted"), page.reply()
     task_id = re.search(r"task_id (\w+)", page.reply()).group(1)
     # the boat has the point; the page shows it in the queue, then done, then its sample
     reply = shore.rpc("tasks")

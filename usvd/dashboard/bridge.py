@@ -1,11 +1,12 @@
 """Zenoh -> the dashboard's fleet state: one session for every boat, and the page's actions.
 
-Subscribes to `usv/*/{status,pose,path,events,map/delta}` and the liveliness tokens
-`usv/*/alive` (with history, so boats already up are seen at once); fetches a boat's `map`
+Follows the liveliness tokens `usv/*/alive` (with history, so boats already up are seen at
+once). For each boat seen it subscribes to `usv/<v>/{status,pose,path,events,map/delta}` - one
+boat's keys, not `usv/*/...`: a boat's access control grants a shore its own vessel's keys
+only (`usvd.access`) - and declares a shore liveliness token (`usv/<v>/shore/dashboard-...`),
+as `usvd shore watch` does, so the boat knows a shore is watching. It fetches the boat's `map`
 queryable once, then follows `map/delta` (fetching again on a gap), and asks `rpc/tasks` and
-`rpc/samples` when the boat says its queue or samples moved (`Vessel.wants`). For each boat it
-sees it declares a shore liveliness token (`usv/<v>/shore/dashboard-...`), as `usvd shore watch`
-does, so the boat knows a shore is watching.
+`rpc/samples` when the boat says its queue or samples moved (`Vessel.wants`).
 
 Threading: Zenoh calls back on its own threads; each sample is handed to the asyncio loop
 (`call_soon_threadsafe`) and applied there in arrival order. Queries block, so they run in a
@@ -52,7 +53,7 @@ class Bridge:
         session: zenoh.Session,
         fleet: Fleet | None = None,
         *,
-        rpc_timeout_s: float = 5.0,
+        rpc_timeout_s: float = 10.0,
         name: str | None = None,
     ) -> None:
         self.session = session
@@ -65,7 +66,7 @@ class Bridge:
         self._pool = ThreadPoolExecutor(4, thread_name_prefix="dashboard-fetch")
         self._actions = ThreadPoolExecutor(4, thread_name_prefix="dashboard-action")
         self._declared: list[Any] = []
-        self._tokens: dict[str, Any] = {}
+        self._boats: dict[str, list[Any]] = {}  # vessel id -> its subscribers and our token
         self._listeners: set[Callable[[str], None]] = set()
         self._inflight: dict[tuple[str, str], asyncio.Task] = {}
         self._again: set[tuple[str, str]] = set()
@@ -76,13 +77,10 @@ class Bridge:
 
     async def start(self) -> Bridge:
         self._loop = asyncio.get_running_loop()
-        s = self.session
-        for kind in SUBSCRIBED:
-            self._declared.append(
-                s.declare_subscriber(f"usv/*/{kind}", lambda x, k=kind: self._on_sample(k, x))
-            )
         self._declared.append(
-            s.liveliness().declare_subscriber("usv/*/alive", self._on_alive, history=True)
+            self.session.liveliness().declare_subscriber(
+                "usv/*/alive", self._on_alive, history=True
+            )
         )
         self._ticker = self._loop.create_task(self._tick(), name="dashboard-tick")
         return self
@@ -91,10 +89,10 @@ class Bridge:
         self._closing = True
         if self._ticker is not None:
             self._ticker.cancel()
-        for d in [*self._tokens.values(), *reversed(self._declared)]:
+        for d in [*(d for ds in self._boats.values() for d in ds), *reversed(self._declared)]:
             with contextlib.suppress(Exception):
                 d.undeclare()
-        self._tokens.clear()
+        self._boats.clear()
         self._declared.clear()
         for t in list(self._inflight.values()):
             t.cancel()
@@ -145,15 +143,26 @@ class Bridge:
         self._send(self.fleet.set_alive(vessel_id, alive))
         self._follow(vessel_id)
 
+    def _declare(self, vessel_id: str) -> list[Any]:
+        """Subscribers to a new boat's messages and our shore token on it."""
+        k, s = keys(vessel_id), self.session
+        try:
+            declared = [
+                s.declare_subscriber(
+                    f"{k.prefix}/{kind}", lambda x, kind=kind: self._on_sample(kind, x)
+                )
+                for kind in SUBSCRIBED
+            ]
+            declared.append(s.liveliness().declare_token(k.shore(self.name)))
+        except zenoh.ZError as e:  # e.g. an id that is no key chunk
+            log.warning("cannot follow %r: %s", vessel_id, e)
+            return []
+        return declared
+
     def _follow(self, vessel_id: str) -> None:
-        """Declare our shore token for a new boat; fetch what its state wants."""
-        if vessel_id not in self._tokens and not self._closing:
-            try:
-                token = self.session.liveliness().declare_token(keys(vessel_id).shore(self.name))
-            except zenoh.ZError as e:  # e.g. an id that is no key chunk
-                log.warning("no shore token for %r: %s", vessel_id, e)
-                token = None
-            self._tokens[vessel_id] = token
+        """Subscribe to a new boat; fetch what its state wants."""
+        if vessel_id not in self._boats and not self._closing:
+            self._boats[vessel_id] = self._declare(vessel_id)
         v = self.fleet.vessels[vessel_id]
         if v.alive is False:
             return  # its token is gone: nobody to ask until it is back

@@ -169,7 +169,7 @@ async def serve(
     port: int,
     *,
     stale_after_s: float = 3.0,
-    rpc_timeout_s: float = 5.0,
+    rpc_timeout_s: float = 10.0,
     stop: asyncio.Event | None = None,
     ready: Callable[[str], None] | None = None,
 ) -> None:
@@ -211,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--stale-after", type=float, default=3.0, help="a boat silent this long is stale (s)"
     )
-    p.add_argument("--rpc-timeout", type=float, default=5.0, help="seconds to wait for a boat")
+    p.add_argument("--rpc-timeout", type=float, default=10.0, help="seconds to wait for a boat")
     return p
 
 
