@@ -325,3 +325,22 @@ def test_zenoh_config_maps_every_setting(tmp_path):
     assert json.loads(c.get_json("transport/auth/usrpwd/user")) == "boat"
     assert json.loads(c.get_json("transport/auth/usrpwd/password")) == "s3cret"
     assert json.loads(c.get_json("transport/auth/usrpwd/dictionary_file")) == str(dic)
+
+
+def test_an_empty_listen_list_is_loopback_or_nowhere_never_every_interface():
+    def listen(zc: ZenohConfig, **kw) -> list[str]:
+        return json.loads(zenoh_config(zc, **kw).get_json("listen/endpoints"))
+
+    loopback = ["tcp/127.0.0.1:7447"]
+    assert listen(ZenohConfig(), default_listen=loopback) == loopback  # the daemon, a router
+    assert listen(ZenohConfig()) == []  # a shore tool
+    assert listen(ZenohConfig(mode="client"), default_listen=loopback) == []
+    assert listen(ZenohConfig(listen=["tcp/127.0.0.1:9"]), default_listen=loopback) == [
+        "tcp/127.0.0.1:9"
+    ]
+
+
+def test_access_control_is_on_the_boat_session_only_when_asked():
+    acl = json.loads(zenoh_config(ZenohConfig(), access_scope="usv/b").get_json("access_control"))
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    assert json.loads(zenoh_config(ZenohConfig()).get_json("access_control/enabled")) is False

@@ -146,10 +146,13 @@ class ZenohConfig(_Section):
     mode: Literal["peer", "client", "router"] = "peer"
     connect: list[str] = Field(default_factory=list, description="endpoints to connect to")
     listen: list[str] = Field(
-        default_factory=list, description=f"endpoints to listen on; empty = {LOOPBACK_LISTEN}"
+        default_factory=list,
+        description=f"endpoints to listen on; empty = {LOOPBACK_LISTEN} (a client: nowhere)",
     )
     multicast_scouting: bool = Field(False, description="find peers by UDP multicast")
-    insecure: bool = Field(False, description="allow plain links off this machine; no ACL")
+    insecure: bool = Field(
+        False, description="allow plain links off this machine (and, nobody listed, no ACL)"
+    )
     lease_s: PositiveFloat = Field(10.0, description="link lease: a dead link is noticed after")
     # TLS (for tls/ endpoints); empty = not used
     tls_root_ca_certificate: str = ""
