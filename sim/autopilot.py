@@ -27,7 +27,8 @@ failsafe.cpp) and libraries/GCS_MAVLink/GCS_Common.cpp:
 What is simulated rather than real: the boat (`sim.boat`), GPS / gyro / heading noise
 (`sim.sensors`), the forward range sensor (`sim.obstacle_sensor`, inside the simulated scanner
 component rather than on a real serial port), SIMSTATE (truth), a sampling pump on
-relay 0 / servo 9, and collisions with the truth map (reported as STATUSTEXT "SIM collision").
+relay 0 / servo 9 (which relays exist: RELAYn_FUNCTION, `sim.relays`), and collisions with the
+truth map (reported as STATUSTEXT "SIM collision").
 Time is simulated: `speedup` runs it faster than the wall clock; every interval, timeout and
 rate in this module is in simulated seconds.
 """
@@ -54,6 +55,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
 from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
+from sim.relays import RELAY_PARAM_RANGES, RELAY_PARAMS, Relays, relay_params  # noqa: E402
 from sim.routing import Router  # noqa: E402
 from sim.scanner import STAMPS, Scanner  # noqa: E402
 from sim.sensors import GpsModel, HeadingModel, ImuModel  # noqa: E402
@@ -123,6 +125,7 @@ ROVER_PARAMS: dict[str, float] = {
     "FS_GCS_ENABLE": 0,
     "FS_GCS_TIMEOUT": 5.0,  # s
     "BATT_CAPACITY": 20000,  # mAh
+    **RELAY_PARAMS,  # RELAYn_FUNCTION: relay 0 only, as on Rover SITL
 }
 
 # the values each parameter may take here: (lowest, highest, whole numbers only); inside
@@ -151,6 +154,7 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "FS_GCS_ENABLE": (0, 2, True),
     "FS_GCS_TIMEOUT": (0.1, 120.0, False),
     "BATT_CAPACITY": (1, 1_000_000, True),
+    **RELAY_PARAM_RANGES,
 }
 
 
@@ -233,7 +237,6 @@ class SimConfig:
     gps_bias_sigma_m: float = 0.5
     pump_relay: int = 0
     pump_servo: int = 9
-    relays: int = 2  # RELAY1..2 enabled
     scanner_stamp: str = "unix"  # the scanner component's time_usec: "unix" or "boot"
     scanner_rate_hz: float = 10.0
     scanner_clock_offset_s: float = 0.0  # its UNIX clock minus the GPS's
@@ -570,7 +573,7 @@ class SimAutopilot:
         # outputs and payload
         self.throttle = 0.0
         self.steering = 0.0
-        self.relays = [False] * cfg.relays
+        self.relays = Relays(self.params)  # RELAYn_FUNCTION say which exist
         self.servo_pwm: dict[int, int] = {cfg.pump_servo: 1100}
         self.pump_on = False
         # failsafe
@@ -1229,9 +1232,9 @@ class SimAutopilot:
         return mavlink.MAVLink_servo_output_raw_message(self.time_boot_ms * 1000, 0, *pwm)
 
     def _relay_status(self):
-        on = sum(1 << i for i, r in enumerate(self.relays) if r)
+        r = self.relays
         return mavlink.MAVLink_relay_status_message(
-            self.time_boot_ms, on, (1 << len(self.relays)) - 1
+            self.time_boot_ms, r.on_mask(), r.present_mask()
         )
 
     def _autopilot_version(self):
@@ -1436,13 +1439,9 @@ class SimAutopilot:
         return c.MAV_RESULT_ACCEPTED
 
     def _set_relay(self, instance: float, setting: float) -> int:
-        """AP_ServoRelayEvents::do_set_relay: 0 off, 1 on, anything else toggles."""
-        if not (math.isfinite(instance) and instance == int(instance)):
+        """handle_command_do_set_relay: FAILED for a relay that is not configured (sim.relays)."""
+        if not self.relays.set(instance, setting):
             return mavlink.MAV_RESULT_FAILED
-        i = int(instance)
-        if not 0 <= i < len(self.relays) or not math.isfinite(setting):
-            return mavlink.MAV_RESULT_FAILED
-        self.relays[i] = {0: False, 1: True}.get(int(setting), not self.relays[i])
         self._update_pump()
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -1464,8 +1463,7 @@ class SimAutopilot:
 
     def _update_pump(self) -> None:
         cfg = self.config
-        relay_on = 0 <= cfg.pump_relay < len(self.relays) and self.relays[cfg.pump_relay]
-        on = relay_on or self.servo_pwm.get(cfg.pump_servo, 0) >= 1500
+        on = self.relays.is_on(cfg.pump_relay) or self.servo_pwm.get(cfg.pump_servo, 0) >= 1500
         if on != self.pump_on:
             self.pump_on = on
             self.statustext(mavlink.MAV_SEVERITY_INFO, f"SIM pump {'on' if on else 'off'}")
@@ -1586,6 +1584,15 @@ def _param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
 
 
+def _relays(text: str) -> tuple[int, ...]:
+    try:
+        instances = tuple(int(v) for v in text.split(",") if v.strip())
+        relay_params(instances)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected relay numbers like 0,2: {exc}") from None
+    return instances
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="usvd sim",
@@ -1625,6 +1632,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--propulsion", choices=("differential", "rudder"), default="differential")
     ap.add_argument("--fs-gcs-enable", action="store_true", help="FS_GCS_ENABLE=1")
     ap.add_argument("--fs-gcs-sysid", type=int, metavar="ID", help="SYSID_MYGCS (default 255)")
+    ap.add_argument(
+        "--relays", type=_relays, default=(0,), metavar="N,N",
+        help="relay instances that exist (RELAYn_FUNCTION=1; default 0, as Rover SITL; "
+        "'' for none); DO_SET_RELAY for any other is FAILED",
+    )  # fmt: skip
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
     ap.add_argument(
@@ -1651,7 +1663,7 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
             raise ValueError(f"{flag} must be a finite number, got {value}")
     if args.duration is not None and args.duration <= 0:
         raise ValueError(f"--duration must be positive, got {args.duration}")
-    params = dict(args.param)
+    params = {**relay_params(args.relays), **dict(args.param)}
     if args.fs_gcs_enable:
         params["FS_GCS_ENABLE"] = 1
     if args.fs_gcs_sysid is not None:

@@ -547,6 +547,8 @@ def test_udpin_answers_the_peer_that_speaks_first(start_sim):
         (["--stream-rate", "-1"], "stream rate"),
         (["--heading", "nan"], "--heading must be a finite number"),
         (["--duration", "nan"], "--duration must be a finite number"),
+        (["--relays", "0,9"], "relay instances are 0..5"),
+        (["--relays", "x"], "expected relay numbers"),
     ],
 )
 def test_bad_command_lines_are_refused(args, message, capsys):
@@ -584,3 +586,28 @@ def test_in_process_stepping_is_deterministic_for_a_seed():
     assert a == b
     assert a != c
     assert math.dist(a[150], a[-1]) > 4.0  # it drove towards the destination
+
+
+def test_only_configured_relays_exist_as_on_rover_sitl(start_sim):
+    c = start_sim(*FAST).client()
+    assert c.wait("RELAY_STATUS").present == 0b1  # relay 0 only (RELAY1_FUNCTION = Relay)
+    assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 5, 1) == 4  # no relay 5: FAILED
+    assert c.wait("RELAY_STATUS").on == 0
+    # the operator gives relay 5 the Relay function: it exists and switches
+    c.m.mav.param_set_send(1, 1, b"RELAY6_FUNCTION", 1, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert c.wait("PARAM_VALUE", lambda m: m.param_id == "RELAY6_FUNCTION").param_value == 1
+    assert c.wait("RELAY_STATUS").present == 0b100001
+    assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 5, 1) == 0
+    assert c.wait("RELAY_STATUS", lambda m: m.on == 0b100000)
+    # a relay given to another function (4: Camera) is present but refuses DO_SET_RELAY
+    c.m.mav.param_set_send(1, 1, b"RELAY2_FUNCTION", 4, mavlink.MAV_PARAM_TYPE_REAL32)
+    assert c.wait("RELAY_STATUS", lambda m: m.present == 0b100011)
+    assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 1, 1) == 4
+
+
+def test_relays_flag_says_which_relays_exist(start_sim):
+    c = start_sim(*FAST, "--relays", "1,2").client()
+    assert c.wait("RELAY_STATUS").present == 0b110
+    assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 0, 1) == 4
+    assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 2, 1) == 0
+    assert c.wait("RELAY_STATUS", lambda m: m.on == 0b100)
