@@ -20,7 +20,14 @@ def state(tmp_path):
         s.put_task("b", 47.2, 8.2)
         s.mark_active("a")
         sid = s.begin_sample(
-            "a", lat=47.1000001, lon=8.1000002, x=1.5, y=-2.5, cov=COV, started=1_700_000_000.0
+            "a",
+            lat=47.1000001,
+            lon=8.1000002,
+            x=1.5,
+            y=-2.5,
+            cov=COV,
+            started=1_700_000_000.0,
+            confirmed_by="ack+relay_status",
         )
         s.finish_sample(sid, True, "relay 0 on 30 s", ended=1_700_000_030.5)
         s.mark_active("b")
@@ -45,6 +52,7 @@ def test_export_geojson_and_csv(state, tmp_path, capsys):
     rows = list(csv.DictReader(cs.open()))
     assert [r["task_id"] for r in rows] == ["a", "b"]
     assert rows[0]["cov_xy"] == "0.1" and rows[0]["x"] == "1.5"
+    assert [r["confirmed_by"] for r in rows] == ["ack+relay_status", "unconfirmed"]
     assert rows[1]["status"] == "pumping" and rows[1]["ended_utc"] == ""
 
 

@@ -35,6 +35,7 @@ CSV_FIELDS = [
     "ended_utc",
     "duration_s",
     "pump_result",
+    "confirmed_by",
 ]
 
 
@@ -63,6 +64,7 @@ def record_row(r: SampleRecord) -> dict[str, Any]:
         "ended_utc": _iso(r.ended),
         "duration_s": None if r.ended is None else round(r.ended - r.started, 3),
         "pump_result": r.pump_result,
+        "confirmed_by": r.confirmed_by,
     }
 
 

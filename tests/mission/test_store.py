@@ -12,6 +12,7 @@ import textwrap
 
 import pytest
 
+from usvd.mission import store as store_module
 from usvd.mission.store import (
     DB_NAME,
     MissionStore,
@@ -131,9 +132,47 @@ def test_sample_record_and_task_done_together(store):
         store.finish_sample(sid, True, "twice")
 
 
+def test_a_sample_record_says_how_the_pump_was_confirmed(store):
+    store.put_task("a", 10.0, 20.0)
+    store.mark_active("a")
+    store.begin_sample(
+        "a", lat=10.0, lon=20.0, x=0.0, y=0.0, cov=COV, confirmed_by="ack+relay_status"
+    )
+    assert [r.confirmed_by for r in store.samples()] == ["ack+relay_status"]
+
+
+def test_a_store_from_before_confirmation_was_kept_is_migrated(tmp_path):
+    """A file with the first schema (no samples.confirmed_by): opened, its records are kept
+    and say 'unconfirmed'; new records say how they were confirmed; reopening changes nothing."""
+    db = sqlite3.connect(tmp_path / DB_NAME)
+    db.executescript(store_module._SCHEMA)
+    db.execute(
+        "INSERT INTO tasks (task_id, lat, lon, seq, status, created, updated)"
+        " VALUES ('old', 1.0, 2.0, 1, 'done', 0, 0)"
+    )
+    db.execute(
+        "INSERT INTO samples (sample_id, task_id, lat, lon, x, y, cov, started, ended, status,"
+        " pump_result) VALUES ('s0', 'old', 1.0, 2.0, 0, 0, '[[1,0],[0,1]]', 5, 35, 'ok', 'x')"
+    )
+    db.commit()
+    db.close()
+    for _ in range(2):
+        with MissionStore.open(tmp_path) as s:
+            [old] = s.samples("old")
+            assert (old.sample_id, old.status, old.confirmed_by) == ("s0", "ok", "unconfirmed")
+    with MissionStore.open(tmp_path) as s:
+        s.put_task("new", 1.0, 2.0)
+        s.mark_active("new")
+        s.begin_sample("new", lat=1.0, lon=2.0, x=0.0, y=0.0, cov=COV, confirmed_by="ack")
+        assert [r.confirmed_by for r in s.samples()] == ["unconfirmed", "ack"]
+    db = sqlite3.connect(tmp_path / DB_NAME)
+    assert db.execute("PRAGMA user_version").fetchone()[0] == len(store_module._MIGRATIONS)
+
+
 @pytest.mark.parametrize(
     "kw,msg",
     [
+        ({"confirmed_by": ""}, "confirmed_by must be a non-empty string"),
         ({"cov": [[math.nan, 0.0], [0.0, 1.0]]}, "cov must be finite"),
         ({"cov": 3.0}, "cov must be a matrix"),
         ({"x": math.inf}, "x must be a finite"),

@@ -67,6 +67,13 @@ CREATE UNIQUE INDEX IF NOT EXISTS one_ok_sample_per_task ON samples (task_id)
     WHERE status = 'ok';
 """
 
+# Changes to the schema above, in order; PRAGMA user_version counts those a file has had, so
+# `open` brings a store written by an older usvd up to date (and a new one through all of them).
+_MIGRATIONS = (
+    # how the pump was confirmed on (usvd.pump); records from before it say 'unconfirmed'
+    "ALTER TABLE samples ADD COLUMN confirmed_by TEXT NOT NULL DEFAULT 'unconfirmed'",
+)
+
 
 class TaskStatus(str, Enum):
     QUEUED = "queued"
@@ -131,6 +138,9 @@ class SampleRecord:
     ended: float | None
     status: str  # pumping | ok | failed | interrupted
     pump_result: str
+    # how the pump was known to run: "ack" (COMMAND_ACK), "ack+relay_status" (and RELAY_STATUS
+    # showed the relay on); "unconfirmed" for records made before usvd confirmed it
+    confirmed_by: str = "unconfirmed"
 
 
 def _finite(name: str, v: float | None, lo: float = -math.inf, hi: float = math.inf) -> None:
@@ -159,6 +169,10 @@ class MissionStore:
         with self._tx() as db:
             for stmt in filter(str.strip, _SCHEMA.split(";")):
                 db.execute(stmt)
+            version = db.execute("PRAGMA user_version").fetchone()[0]
+            for stmt in _MIGRATIONS[version:]:
+                db.execute(stmt)
+            db.execute(f"PRAGMA user_version = {max(version, len(_MIGRATIONS))}")
 
     @classmethod
     def open(cls, state_dir: str | Path, recover: bool = True) -> MissionStore:
@@ -384,12 +398,15 @@ class MissionStore:
         cov: Any,
         depth_m: float | None = None,
         started: float | None = None,
+        confirmed_by: str = "unconfirmed",
     ) -> str:
-        """Record that pumping starts for the active task, where the boat is (position and its
-        covariance). Returns the new unique sample id."""
+        """Record that pumping started for the active task, where the boat is (position and its
+        covariance) and how the pump was confirmed on. Returns the new unique sample id."""
         for name, v in (("lat", lat), ("lon", lon), ("x", x), ("y", y), ("depth_m", depth_m)):
             _finite(name, v)
         _finite("started", started)
+        if not isinstance(confirmed_by, str) or not confirmed_by:
+            raise StoreError(f"confirmed_by must be a non-empty string, got {confirmed_by!r}")
         try:
             cov_list = [[float(c) for c in row] for row in cov]
         except (TypeError, ValueError):
@@ -402,7 +419,7 @@ class MissionStore:
             self._interrupt_pumping(db, task_id, "superseded by a new sample attempt")
             db.execute(
                 "INSERT INTO samples (sample_id, task_id, lat, lon, x, y, cov, depth_m, started,"
-                " status) VALUES (?,?,?,?,?,?,?,?,?, 'pumping')",
+                " confirmed_by, status) VALUES (?,?,?,?,?,?,?,?,?,?, 'pumping')",
                 (
                     sample_id,
                     task_id,
@@ -413,6 +430,7 @@ class MissionStore:
                     json.dumps(cov_list),
                     depth_m,
                     self._clock() if started is None else started,
+                    confirmed_by,
                 ),
             )
         return sample_id
