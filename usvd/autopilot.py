@@ -75,6 +75,7 @@ DEFAULT_RATES: dict[str, float] = {
     "HOME_POSITION": 0.5,
     "SYSTEM_TIME": 1.0,
     "DISTANCE_SENSOR": 10.0,
+    "RELAY_STATUS": 2.0,  # confirms the sampling pump (usvd.pump)
 }
 
 _NOT_AUTOPILOT_TYPES = frozenset(

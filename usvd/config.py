@@ -308,6 +308,7 @@ class MissionConfig(_Section):
     hold_still_s: NonNegFloat = Field(10.0, description="station-keep this long before pumping")
     pump_relay: int = Field(0, ge=0, le=15, description="autopilot relay driving the pump")
     pump_s: PositiveFloat = Field(30.0, description="pump run time per sample")
+    pump_attempts: int = Field(3, ge=1, le=100, description="pump starts before the task fails")
 
 
 class FailsafeConfig(_Section):

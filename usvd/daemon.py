@@ -26,6 +26,7 @@ import contextlib
 import dataclasses
 import logging
 import math
+import os
 import signal
 import sys
 import time
@@ -74,7 +75,9 @@ from usvd.mission import (
 )
 from usvd.obstacles import ScanMapper
 from usvd.planning.apf import ApfParams
+from usvd.pump import Pump, PumpFailed
 from usvd.scans import scan_rays
+from usvd.waits import PLANNER, WaitLog, blocker, in_daemon_thread
 
 log = logging.getLogger("usvd")
 S = MissionState
@@ -89,6 +92,7 @@ TURN_BACK = math.radians(90.0)  # a carrot this far off the bow: stop, then turn
 BRAKE_BELOW_M_S = 0.5  # ... slower than this
 LINK_GAP_S = 1.0  # link time jumping this much between two messages: we saw nothing meanwhile
 MAX_MAPPING_HEADING_VAR = math.radians(5.0) ** 2  # scans are mapped only with a settled heading
+PUMP_RETRY_S = 2.0  # after a pump start that failed, try again this much later (wall clock)
 
 
 def load_chart(cfg: Config) -> OccupancyGrid:
@@ -187,8 +191,12 @@ class Daemon:
             else None,
         )
         self.mission = Mission(on_transition=self._on_transition, clock=time.time)
+        self.pump = Pump(self.link, cfg.mission.pump_relay)
+        self._pump_failures: tuple[str | None, int] = (None, 0)  # (task id, failed starts)
         self.bus: ShoreBus | None = None
         self.notifier = sdnotify.Notifier()
+        self.waits = WaitLog(log, on_change=self._wait_changed)
+        self._next_wait_check = 0.0
         self.timer = LoopTimer(1.0 / cfg.loop.rate_hz)
         self.estimate = None
         self.route: Route | None = None
@@ -419,6 +427,8 @@ class Daemon:
             samples_taken=self.samples_taken,
             loop=self.timer.stats(),
             clocks=[ClockHealth(**c) for c in self.link.clocks.health()],
+            waiting_for=self.waits.text,
+            pump=self.pump.status(),
         )
 
     def _publish(self, t: float) -> None:
@@ -577,7 +587,7 @@ class Daemon:
             try:
                 await coro
                 self._action_failures = 0
-            except CommandError as exc:
+            except (CommandError, PumpFailed) as exc:
                 self._action_failures += 1
                 self._retry_at = time.monotonic() + min(2.0 * self._action_failures, 10.0)
                 self.event("command_refused", f"{what}: {exc}", severity="warning")
@@ -727,22 +737,48 @@ class Daemon:
         task = self.task
 
         async def begin():
+            # a sample exists only once the pump is known to run (usvd.pump)
+            try:
+                how = await self.pump.switch(True)
+            except PumpFailed as exc:
+                self._pump_failed(task.task_id, exc)
+                return
+            if self.task is not task or self.mission.state != S.STATION_KEEPING:
+                await self.pump.switch(False)  # cancelled or paused meanwhile
+                return
+            here = self.estimate or e
             self._sample_id = await self._store(
                 self.store.begin_sample,
                 task.task_id,
-                lat=e.lat,
-                lon=e.lon,
-                x=e.x,
-                y=e.y,
-                cov=e.covariance[:2, :2],
+                lat=here.lat,
+                lon=here.lon,
+                x=here.x,
+                y=here.y,
+                cov=here.covariance[:2, :2],
                 depth_m=task.depth_m,
                 started=time.time(),
+                confirmed_by=how,
             )
-            await self.link.set_relay(self.cfg.mission.pump_relay, True)
             self._pump_since = self.now()
-            self.mission.transition(S.SAMPLING, "held still, pump on", task.task_id)
+            self.mission.transition(S.SAMPLING, f"held still, pump on ({how})", task.task_id)
 
         self._run_action(begin(), "start pump")
+
+    def _pump_failed(self, task_id: str, exc: PumpFailed) -> None:
+        """A pump start that failed ends the attempt with an event naming the autopilot's
+        answer; after `mission.pump_attempts` of them the task fails with it."""
+        last_task, n = self._pump_failures
+        n = n + 1 if last_task == task_id else 1
+        self._pump_failures = (task_id, n)
+        limit = self.cfg.mission.pump_attempts
+        self.event("pump_failed", f"pump start {n}/{limit}: {exc}", severity="warning",
+                   task_id=task_id, relay=exc.relay, answer=exc.answer, attempt=n)  # fmt: skip
+        if exc.answer.startswith("accepted"):  # the relay may be on: switch it off
+            self._run_action(self.link.set_relay(exc.relay, False), "pump off")
+        if n >= limit:
+            self._fail_task(f"pump did not start in {n} attempts: {exc}")
+        else:
+            self._retry_at = time.monotonic() + PUMP_RETRY_S
 
     def _sampling(self) -> None:
         pump = self.task.pump_s if self.task.pump_s is not None else self.cfg.mission.pump_s
@@ -752,7 +788,7 @@ class Daemon:
         e = self.estimate
 
         async def finish():
-            await self.link.set_relay(self.cfg.mission.pump_relay, False)
+            await self.pump.switch(False)
             await self._store(
                 self.store.finish_sample,
                 sample_id,
@@ -787,6 +823,7 @@ class Daemon:
 
     def _fail_task(self, reason: str) -> None:
         task = self.task
+        self.event("task_failed", reason, severity="warning", task_id=task.task_id)
         with contextlib.suppress(StoreError):
             self.store.mark_failed(task.task_id, reason)
         self._end_task(f"task {task.task_id} failed: {reason}")
@@ -1058,8 +1095,9 @@ class Daemon:
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = stop
-        # load the planner's compiled code now: a first call holds the GIL for a while
-        await self._loop.run_in_executor(self._planner, warm_up)
+        if not await self._warm_up(stop):
+            await self.close()
+            return
         self.link.subscribe(self._on_mavlink)
         self.link.on_link(self._on_link)
         await self.link.start()
@@ -1078,9 +1116,9 @@ class Daemon:
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             self.event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
-        with contextlib.suppress(asyncio.TimeoutError):
-            await asyncio.wait_for(self.link.wait_connected(), 30.0)
-        self.notifier.ready("autopilot and shore links up")
+        # ready: serving the shore; what it still waits for (the autopilot, its EKF, ...)
+        # is said in the log, the status and STATUS= (usvd.waits)
+        self.notifier.ready("shore link up")
         self.shore.arm(time.monotonic())
         period = 1.0 / self.cfg.loop.rate_hz
         next_tick = time.monotonic()
@@ -1090,6 +1128,7 @@ class Daemon:
                 self.timer.tick(t)
                 self._update_estimate()
                 self._check_failsafes()
+                self._watch_waits()
                 self._step()
                 self._publish(t)
                 self.notifier.watchdog()
@@ -1103,6 +1142,59 @@ class Daemon:
         finally:
             self.notifier.stopping("shutting down")
             await self.close()
+
+    # --- start-up and what the daemon waits for -----------------------------------------------
+    async def _warm_up(self, stop: asyncio.Event) -> bool:
+        """Load the planner's compiled code before the loop ticks (a first call holds the GIL
+        for a while, seconds when numba compiles); False when stopped meanwhile."""
+        job = in_daemon_thread(warm_up)
+        stopped = asyncio.ensure_future(stop.wait())
+        try:
+            while not (job.done() or stop.is_set()):
+                self.waits.update(PLANNER)
+                await asyncio.wait({job, stopped}, timeout=0.25)
+        finally:
+            stopped.cancel()
+        if stop.is_set():
+            return False
+        job.result()
+        self.waits.update(None)
+        return True
+
+    def _watch_waits(self) -> None:
+        """Say what the daemon waits for (looked up once a second), and what is known of the
+        pump relay."""
+        t = time.monotonic()
+        if t < self._next_wait_check:
+            self.waits.update(self.waits.current)  # said again on time
+            return
+        self._next_wait_check = t + 1.0
+        link = self.link
+        ekf, gps = link.latest.get("EKF_STATUS_REPORT"), link.latest.get("GPS_RAW_INT")
+        waiting = None
+        if self.mission.state == S.IDLE and not self.halted and link.connected and link.ekf_ok:
+            waiting = self.store.next_task()
+        self.waits.update(
+            blocker(
+                url=link.url,
+                connected=link.connected,
+                ekf_ok=link.ekf_ok,
+                ekf_flags=None if ekf is None else int(ekf.flags),
+                gps_fix=None if gps is None else int(gps.fix_type),
+                task_id=None if waiting is None else waiting.task_id,
+                pose_ok=self.ready_to_drive,
+                armed=link.armed,
+                arm_text=next((x for _, _, x in reversed(link.statustexts) if "Arm" in x), None),
+            )
+        )
+        said = self.pump.check(link.connected)
+        if said is not None:
+            fine, text = said
+            self.event("pump_relay", text, severity="info" if fine else "warning",
+                       relay=self.pump.relay, present=self.pump.present)  # fmt: skip
+
+    def _wait_changed(self, text: str | None) -> None:
+        self.notifier.status(f"waiting for {text}" if text else "running")
 
     async def close(self) -> None:
         if self._action is not None and not self._action.done():
@@ -1129,7 +1221,14 @@ def main(argv: list[str]) -> int:
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 2
-    return asyncio.run(_serve(cfg))
+    code = asyncio.run(_serve(cfg))
+    # Everything is closed and on disk now. The interpreter's own teardown of numba's and
+    # scipy's modules would take 1-2 s more (longer on a loaded CPU): leave without it, so a
+    # SIGTERM is honoured within 2 s.
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 async def _serve(cfg: Config) -> int:

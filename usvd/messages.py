@@ -230,6 +230,16 @@ class LinkHealth(BaseModel):
     )
 
 
+class PumpStatus(BaseModel):
+    """The sampling pump's relay as the autopilot reports it (RELAY_STATUS)."""
+
+    model_config = ConfigDict(extra="forbid")
+    relay: int = Field(description="mission.pump_relay")
+    present: bool | None = Field(None, description="the autopilot has it (None: not known)")
+    on: bool | None = None
+    relay_status: bool = Field(False, description="the autopilot streams RELAY_STATUS")
+
+
 class LoopStats(BaseModel):
     """Control-loop timing, milliseconds."""
 
@@ -273,6 +283,8 @@ class StatusMsg(_Out):
     clocks: list[ClockHealth] = Field(
         default_factory=list, description="per-component clocks, the autopilot's first"
     )
+    waiting_for: str | None = Field(None, description="what the daemon waits for, if anything")
+    pump: PumpStatus | None = None
 
 
 class Waypoint(BaseModel):
