@@ -1,10 +1,11 @@
 """Daemon parts that need no processes: chart loading, loop timing, shore-point validation, the
-configured planner and sensor, failsafe actions. The whole daemon is exercised over real
-sockets in tests/e2e/."""
+configured planner and sensor, failsafe actions, refused pump starts. The whole daemon is
+exercised over real sockets in tests/e2e/."""
 
 import asyncio
 import logging
 import math
+import time
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ from usvd.daemon import Daemon, LoopTimer, limit_rays, load_chart, make_router
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected
 from usvd.mission import MissionState as S
+from usvd.mission import TaskStatus
+from usvd.pump import PumpFailed
 
 POND = """
 ....................
@@ -183,3 +186,34 @@ def test_autopilot_link_loss_takes_the_configured_action(tmp_path, caplog, actio
         assert d._mode_on_link == {"pause": None, "hold": "HOLD", "rtl": "RTL"}[action]
     finally:
         d.store.close()
+
+
+def test_refused_pump_starts_fail_the_task_after_pump_attempts_with_no_sample(tmp_path, caplog):
+    async def scenario():
+        d = Daemon(config(tmp_path, **{"mission.pump_relay": 5, "mission.pump_attempts": 2}))
+        try:
+            d.store.put_task("t1", 47.0, 8.0)
+            d.store.put_task("t2", 47.0, 8.0)
+            d.task = d.store.mark_active("t1")
+            in_transit(d)
+            d.mission.transition(S.STATION_KEEPING, "arrived", "t1")
+            refused = PumpFailed(5, True, "MAV_CMD_DO_SET_RELAY: MAV_RESULT_FAILED")
+            with caplog.at_level(logging.WARNING, "usvd"):
+                d._pump_failed("t1", refused)
+                assert d.mission.state == S.STATION_KEEPING  # tried again shortly
+                assert d._retry_at > time.monotonic()
+                d._pump_failed("t1", refused)
+            assert "pump_failed: pump start 1/2: relay 5 on: MAV_CMD_DO_SET_RELAY" in caplog.text
+            assert "pump_failed: pump start 2/2" in caplog.text
+            why = f"pump did not start in 2 attempts: {refused}"
+            assert f"task_failed: {why}" in caplog.text
+            assert d.mission.state == S.IDLE and d.task is None
+            t1 = d.store.get_task("t1")
+            assert (t1.status, t1.note) == (TaskStatus.FAILED, why)
+            assert d.store.samples() == [] and d.store.next_task().task_id == "t2"
+        finally:
+            if d._action is not None:  # GUIDED after the task: no autopilot here
+                await asyncio.gather(d._action, return_exceptions=True)
+            d.store.close()
+
+    asyncio.run(scenario())

@@ -33,13 +33,13 @@ def test_the_first_missing_step_is_named():
     assert blocker(**task | {"armed": True}) is None
 
 
-def test_a_wait_is_logged_when_it_begins_every_4_5_s_and_when_it_ends(caplog):
+def test_a_wait_is_logged_when_it_begins_every_4_s_and_when_it_ends(caplog):
     now = [0.0]
     changes = []
     w = WaitLog(logging.getLogger("test.waits"), clock=lambda: now[0], on_change=changes.append)
     link = blocker(**UP | {"connected": False})
     with caplog.at_level(logging.INFO, "test.waits"):
-        for _ in range(23):  # 11 s, polled twice a second
+        for _ in range(25):  # 12 s, polled twice a second
             w.update(link)
             now[0] += 0.5
         ekf = blocker(**UP | {"ekf_ok": False, "ekf_flags": 0, "gps_fix": 0})
@@ -50,7 +50,8 @@ def test_a_wait_is_logged_when_it_begins_every_4_5_s_and_when_it_ends(caplog):
     assert lines == [
         f"waiting for the autopilot at {URL} (no HEARTBEAT) (0 s)",
         f"waiting for the autopilot at {URL} (no HEARTBEAT) (4 s)",
-        f"waiting for the autopilot at {URL} (no HEARTBEAT) (9 s)",
+        f"waiting for the autopilot at {URL} (no HEARTBEAT) (8 s)",
+        f"waiting for the autopilot at {URL} (no HEARTBEAT) (12 s)",
         "autopilot answered after 12 s",
         "waiting for the autopilot's EKF to use GPS (EKF_STATUS_REPORT flags 0x0000, "
         "GPS fix type 0) (0 s)",
@@ -75,3 +76,18 @@ def test_work_in_a_daemon_thread_hands_back_its_result_or_error():
         assert await job is True
 
     asyncio.run(main())
+
+
+def test_late_polls_do_not_push_the_beat_back(caplog):
+    """Said at the first poll on or after 4, 8, 12 s from the start, however late polls come."""
+    now = [0.0]
+    w = WaitLog(logging.getLogger("test.waits"), clock=lambda: now[0])
+    said = []
+    with caplog.at_level(logging.INFO, "test.waits"):
+        for _ in range(12):  # polled every 1.3 s (a loaded machine)
+            n = len(caplog.records)
+            w.update(blocker(**UP | {"connected": False}))
+            if len(caplog.records) > n:
+                said.append(round(now[0], 1))
+            now[0] += 1.3
+    assert said == [0.0, 5.2, 9.1, 13.0]

@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-REPEAT_S = 4.5  # said again this often: at least every 5 s, with a loop tick to spare
+REPEAT_S = 4.0  # said again on this beat: at least every 5 s, with a late loop tick to spare
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,8 @@ class WaitLog:
                 self.on_change(self.text)
         if wait is not None and now >= self._next:
             self.log.info("waiting for %s (%.0f s)", wait.text, now - self.since)
-            self._next = now + self.repeat_s
+            while self._next <= now:  # on the beat from its start: late ticks do not add up
+                self._next += self.repeat_s
 
 
 def _key(wait: Wait | None) -> str | None:
