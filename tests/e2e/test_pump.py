@@ -1,0 +1,123 @@
+"""A pump that did not start is not a sample: with `mission.pump_relay` naming a relay the
+autopilot lacks, the daemon says so at start-up, each start is refused with the autopilot's
+answer, the task fails after `mission.pump_attempts` with no sample record, and the queue moves
+on. Real processes: simulator (relay 0 only, as Rover SITL), daemon, shore; and a second
+MAVLink client on another simulator port, as a ground station, where the operator fixes it."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+
+from sim.demo import free_port
+from usvd.autopilot import mavlink, mavutil
+from usvd.grid import FREE
+
+ATTEMPTS = 2
+
+
+def points_near_the_start(world, n: int, apart: float = 4.0) -> list[tuple[int, int]]:
+    """`n` open-water cells, each the nearest to the last at least `apart` cells from every
+    one before (and from the start): short legs, this test is about the pump."""
+    clear = world.truth.inflated(world.safety_m + 2.0).cells == FREE
+    cells = np.argwhere(clear & (world.chart.cells == FREE))
+    chosen = [np.array(world.start)]
+    for _ in range(n):
+        d = np.min([np.hypot(*(cells - c).T) for c in chosen], axis=0)
+        far = np.hypot(*(cells - chosen[-1]).T)
+        chosen.append(cells[np.argmin(np.where(d >= apart, far, np.inf))])
+    return [(int(r), int(c)) for r, c in chosen[1:]]
+
+
+def set_param(port: int, name: str, value: float) -> None:
+    """PARAM_SET from a ground station on the simulator's second port; wait for the echo."""
+    gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255)
+    try:
+        assert gcs.wait_heartbeat(timeout=20)
+        gcs.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+        echo = gcs.recv_match(
+            type="PARAM_VALUE",
+            blocking=True,
+            timeout=20,
+            condition=f"PARAM_VALUE.param_id == '{name}'",
+        )
+        assert echo is not None and echo.param_value == value
+    finally:
+        gcs.close()
+
+
+def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_queue_moves_on(
+    make_stack, small_lake
+):
+    gcs_port = free_port()
+    stack = make_stack(
+        small_lake,
+        speedup=2.0,  # less work per wall second than the other e2e tests: no hurry here
+        mission={"pump_relay": 5, "pump_attempts": ATTEMPTS},
+        sim_args=["--listen", f"tcp:127.0.0.1:{gcs_port}"],
+    )
+    stack.start_sim()
+    stack.start_daemon()
+    shore = make_stack.shore(stack)
+
+    def pump():
+        return (shore.latest_status() or {}).get("pump") or {}
+
+    # start-up: the relay is checked against RELAY_STATUS and found missing
+    assert shore.wait(lambda: pump().get("present") is False, 120), shore.latest_status()
+    assert pump() == {"relay": 5, "present": False, "on": False, "relay_status": True}
+    said = (
+        "WARNING pump_relay: pump relay 5 is not present on the autopilot (RELAY_STATUS shows "
+        "relays: 0): pumping will fail until the autopilot has it (ArduPilot: RELAY6_FUNCTION = 1)"
+    )
+    assert shore.wait(lambda: said in (stack.workdir / "daemon.log").read_text(), 10)
+
+    a, b = points_near_the_start(small_lake, 2)
+    for task_id, cell, extra in (("a", a, {}), ("b", b, {"hold_s": 40.0})):
+        lat, lon = stack.cell_latlon(cell)
+        assert shore.rpc("sample_add", {"task_id": task_id, "lat": lat, "lon": lon, **extra})["ok"]
+
+    def failed(task_id):
+        return [e for e in shore.kinds("task_failed") if e["task_id"] == task_id]
+
+    assert shore.wait(lambda: failed("a"), 300), [e["message"] for e in shore.events][-10:]
+    refused = [e for e in shore.kinds("pump_failed") if e["task_id"] == "a"]
+    assert len(refused) == ATTEMPTS
+    for n, e in enumerate(refused, 1):
+        assert e["message"] == (
+            f"pump start {n}/{ATTEMPTS}: relay 5 on: MAV_CMD_DO_SET_RELAY: MAV_RESULT_FAILED"
+        )
+        assert e["data"]["answer"] == "MAV_CMD_DO_SET_RELAY: MAV_RESULT_FAILED"
+    assert failed("a")[0]["message"] == (
+        f"pump did not start in {ATTEMPTS} attempts: relay 5 on: "
+        "MAV_CMD_DO_SET_RELAY: MAV_RESULT_FAILED"
+    )
+    assert shore.rpc("samples")["samples"] == []  # no pump ran: no record
+
+    # the queue moves on to b; meanwhile the operator gives relay 5 the Relay function
+    assert shore.wait(lambda: (shore.latest_status() or {}).get("current_task") == "b", 60)
+    set_param(gcs_port, "RELAY6_FUNCTION", 1)
+    assert shore.wait(lambda: shore.kinds("pump_relay") and pump().get("present") is True, 30)
+    [found] = shore.kinds("pump_relay")
+    assert found["severity"] == "info"
+    assert (
+        found["message"]
+        == "pump relay 5 is present on the autopilot (RELAY_STATUS shows relays: 0, 5)"
+    )
+    assert shore.wait(lambda: shore.kinds("sample_taken"), 300), [
+        e["message"] for e in shore.events
+    ][-10:]
+    [rec] = shore.rpc("samples")["samples"]
+    assert (rec["task_id"], rec["status"], rec["confirmed_by"]) == ("b", "ok", "ack+relay_status")
+    assert not [e for e in shore.kinds("pump_failed") if e["task_id"] == "b"]
+    states = [e["message"] for e in shore.events if e["kind"] == "state"]
+    assert "station_keeping -> sampling: held still, pump on (ack+relay_status)" in states
+    assert shore.wait(lambda: shore.latest_status()["queue_length"] == 0, 30)
+
+    # and it stops like a service with a mission behind it
+    t0 = time.monotonic()
+    stack.daemon.send_signal(signal.SIGTERM)
+    assert stack.daemon.wait(15) == 0
+    assert time.monotonic() - t0 <= 2.0
