@@ -59,6 +59,7 @@ from usvd.messages import (
     keys,
     parse_command,
 )
+from usvd.waits import in_daemon_thread
 
 log = logging.getLogger(__name__)
 
@@ -172,7 +173,8 @@ class ShoreBus:
         self._session = await self._loop.run_in_executor(None, zenoh.open, zc)
         self._claim = VesselClaim(self._session, self.keys, self.config.zenoh.lease_s + 2.0)
         try:
-            await self._loop.run_in_executor(None, self._claim.acquire, self._newcomer)
+            # a daemon thread: a SIGTERM during the wait for an older claim need not wait for it
+            await in_daemon_thread(lambda: self._claim.acquire(self._newcomer))
         except VesselIdClash:
             session, self._session = self._session, None
             await self._loop.run_in_executor(None, session.close)

@@ -77,7 +77,7 @@ from usvd.obstacles import ScanMapper
 from usvd.planning.apf import ApfParams
 from usvd.pump import Pump, PumpFailed
 from usvd.scans import scan_rays
-from usvd.waits import PLANNER, WaitLog, blocker, in_daemon_thread
+from usvd.waits import PLANNER, Wait, WaitLog, blocker, in_daemon_thread
 
 log = logging.getLogger("usvd")
 S = MissionState
@@ -1095,7 +1095,9 @@ class Daemon:
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = stop
-        if not await self._warm_up(stop):
+        # load the planner's compiled code before the loop ticks (a first call holds the GIL
+        # for a while, seconds when numba compiles)
+        if not await self._unless_stopped(in_daemon_thread(warm_up), stop, PLANNER):
             await self.close()
             return
         self.link.subscribe(self._on_mavlink)
@@ -1112,7 +1114,9 @@ class Daemon:
                 tasks=self.tasks,
             ),
         )
-        await self.bus.start()
+        if not await self._unless_stopped(self.bus.start(), stop):  # e.g. a vessel-id claim
+            await self.close()
+            return
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             self.event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
@@ -1144,21 +1148,24 @@ class Daemon:
             await self.close()
 
     # --- start-up and what the daemon waits for -----------------------------------------------
-    async def _warm_up(self, stop: asyncio.Event) -> bool:
-        """Load the planner's compiled code before the loop ticks (a first call holds the GIL
-        for a while, seconds when numba compiles); False when stopped meanwhile."""
-        job = in_daemon_thread(warm_up)
+    async def _unless_stopped(self, aw, stop: asyncio.Event, wait: Wait | None = None) -> bool:
+        """Await `aw` (saying `wait` meanwhile) unless `stop` comes first: then it is cancelled
+        and False returned. What `aw` raises is raised."""
+        job = asyncio.ensure_future(aw)
         stopped = asyncio.ensure_future(stop.wait())
         try:
             while not (job.done() or stop.is_set()):
-                self.waits.update(PLANNER)
+                if wait is not None:
+                    self.waits.update(wait)
                 await asyncio.wait({job, stopped}, timeout=0.25)
         finally:
             stopped.cancel()
         if stop.is_set():
+            job.cancel()
             return False
         job.result()
-        self.waits.update(None)
+        if wait is not None:
+            self.waits.update(None)
         return True
 
     def _watch_waits(self) -> None:

@@ -1,15 +1,19 @@
 """`usvd run` starts and stops like a service: while it waits for something (the planner's
-compiled code, the autopilot at its URL, the autopilot's EKF) it says so at least every 5 s,
-and SIGTERM ends it within 2 s whatever it is waiting for. Real processes: the daemon, and the
-simulator where there is an autopilot at all."""
+compiled code, the autopilot at its URL, the autopilot's EKF, an older claim on its vessel id)
+it says so at least every 5 s, and SIGTERM ends it within 2 s whatever it is waiting for. Real
+processes: the daemon, and the simulator or another boat where one is needed."""
 
 from __future__ import annotations
 
 import signal
+import subprocess
+import sys
 import time
 from datetime import datetime
 
 from sim.demo import free_port
+from tests.bus_daemon import Boat
+from tests.test_access import write_config
 
 STOP_WITHIN_S = 2.0
 SAID_EVERY_S = 5.0
@@ -93,3 +97,36 @@ def test_sigterm_while_the_planner_code_compiles_stops_it_at_once(make_stack, sm
     wait_lines(stack, "waiting for the planner's compiled code to load", 1, timeout_s=120)
     assert stop_time(stack.daemon) <= STOP_WITHIN_S
     assert not log_lines(stack, "planner loaded")  # it was stopped while compiling
+
+
+def test_sigterm_while_an_older_claim_holds_the_vessel_id_stops_it_at_once(tmp_path):
+    port = free_port()
+    holder = Boat(tmp_path / "holder", port, "dup")
+    try:
+        assert holder.wait_line(lambda x: x == "READY"), holder.lines
+        cfg = write_config(
+            tmp_path / "usvd.toml",
+            vessel_id="dup",
+            state_dir=str(tmp_path / "second"),
+            **{
+                "mavlink.url": f"tcp:127.0.0.1:{free_port()}",
+                "zenoh.mode": "client",
+                "zenoh.connect": [f"tcp/127.0.0.1:{port}"],
+            },  # default lease: it would wait 12 s for the holder to go before refusing
+        )
+        log = tmp_path / "second.log"
+        with log.open("w") as out:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "usvd.cli", "run", "--config", str(cfg)],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+            )
+            end = time.monotonic() + 120
+            while "waiting for it to go" not in log.read_text() and time.monotonic() < end:
+                time.sleep(0.1)
+            assert "waiting for it to go" in log.read_text()
+            assert stop_time(proc) <= STOP_WITHIN_S
+        assert "already claimed" not in log.read_text()  # stopped, not refused
+        assert holder.proc.poll() is None
+    finally:
+        holder.stop()
