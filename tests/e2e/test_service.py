@@ -84,7 +84,7 @@ def test_with_an_autopilot_whose_ekf_never_uses_gps_it_says_so_and_stops_on_sigt
     lines = wait_lines(stack, "waiting for the autopilot's EKF to use GPS", 4, timeout_s=60)
     assert said_every(lines) <= SAID_EVERY_S, (lines, shore.latest_status()["loop"])
     assert "GPS fix type 3" in lines[-1][1]  # the receiver has a fix; the EKF does not use it
-    assert log_lines(stack, "autopilot answered")[0][0] <= lines[0][0]
+    assert log_lines(stack, "autopilot heartbeat back")[0][0] <= lines[0][0]
     status = shore.latest_status()
     assert status["waiting_for"].startswith("the autopilot's EKF") and status["queue_length"] == 1
     assert stop_time(stack.daemon) <= STOP_WITHIN_S
