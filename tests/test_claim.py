@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
 from tests.bus_daemon import Boat, free_port
 from tests.test_access import write_config
@@ -19,22 +22,36 @@ def test_claims_order_by_start_time_then_session():
     assert describe(a) == "Zenoh session aa, claimed at 2023-11-14T22:13:20+00:00"
 
 
-def test_usvd_run_refuses_a_vessel_id_another_daemon_holds(tmp_path):
+@contextlib.contextmanager
+def holder_of(tmp_path, vessel_id: str = "dup") -> Iterator[tuple[Boat, int]]:
+    """A boat holding `vessel_id` (its Zenoh port too), stopped at exit."""
     port = free_port()
-    holder = Boat(tmp_path / "holder", port, "dup")
+    holder = Boat(tmp_path / "holder", port, vessel_id)
     try:
         assert holder.wait_line(lambda x: x == "READY"), holder.lines
-        cfg = write_config(
-            tmp_path / "usvd.toml",
-            vessel_id="dup",
-            state_dir=str(tmp_path / "second"),
-            **{
-                "mavlink.url": f"tcp:127.0.0.1:{free_port()}",  # no autopilot: not needed
-                "zenoh.mode": "client",
-                "zenoh.connect": [f"tcp/127.0.0.1:{port}"],
-                "zenoh.lease_s": 1.0,
-            },
-        )
+        yield holder, port
+    finally:
+        holder.stop()
+
+
+def second_daemon(tmp_path, port: int, vessel_id: str = "dup", **extra) -> Path:
+    """The config of a `usvd run` with the holder's vessel id, a client of its Zenoh port."""
+    return write_config(
+        tmp_path / "usvd.toml",
+        vessel_id=vessel_id,
+        state_dir=str(tmp_path / "second"),
+        **{
+            "mavlink.url": f"tcp:127.0.0.1:{free_port()}",  # no autopilot: not needed
+            "zenoh.mode": "client",
+            "zenoh.connect": [f"tcp/127.0.0.1:{port}"],
+            **extra,
+        },
+    )
+
+
+def test_usvd_run_refuses_a_vessel_id_another_daemon_holds(tmp_path):
+    with holder_of(tmp_path) as (holder, port):
+        cfg = second_daemon(tmp_path, port, **{"zenoh.lease_s": 1.0})
         t0 = time.monotonic()
         r = subprocess.run(
             [sys.executable, "-m", "usvd.cli", "run", "--config", str(cfg)],
@@ -47,5 +64,3 @@ def test_usvd_run_refuses_a_vessel_id_another_daemon_holds(tmp_path):
         assert "refusing to start the mission" in r.stderr
         assert time.monotonic() - t0 < 100
         assert holder.proc.poll() is None  # the holder carries on
-    finally:
-        holder.stop()

@@ -12,8 +12,7 @@ import time
 from datetime import datetime
 
 from sim.demo import free_port
-from tests.bus_daemon import Boat
-from tests.test_access import write_config
+from tests.test_claim import holder_of, second_daemon
 
 STOP_WITHIN_S = 2.0
 SAID_EVERY_S = 5.0
@@ -100,20 +99,9 @@ def test_sigterm_while_the_planner_code_compiles_stops_it_at_once(make_stack, sm
 
 
 def test_sigterm_while_an_older_claim_holds_the_vessel_id_stops_it_at_once(tmp_path):
-    port = free_port()
-    holder = Boat(tmp_path / "holder", port, "dup")
-    try:
-        assert holder.wait_line(lambda x: x == "READY"), holder.lines
-        cfg = write_config(
-            tmp_path / "usvd.toml",
-            vessel_id="dup",
-            state_dir=str(tmp_path / "second"),
-            **{
-                "mavlink.url": f"tcp:127.0.0.1:{free_port()}",
-                "zenoh.mode": "client",
-                "zenoh.connect": [f"tcp/127.0.0.1:{port}"],
-            },  # default lease: it would wait 12 s for the holder to go before refusing
-        )
+    with holder_of(tmp_path) as (holder, port):
+        # the default lease: it would wait 12 s for the holder to go before refusing
+        cfg = second_daemon(tmp_path, port)
         log = tmp_path / "second.log"
         with log.open("w") as out:
             proc = subprocess.Popen(
@@ -128,5 +116,3 @@ def test_sigterm_while_an_older_claim_holds_the_vessel_id_stops_it_at_once(tmp_p
             assert stop_time(proc) <= STOP_WITHIN_S
         assert "already claimed" not in log.read_text()  # stopped, not refused
         assert holder.proc.poll() is None
-    finally:
-        holder.stop()
