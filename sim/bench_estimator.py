@@ -83,6 +83,7 @@ def _truth_state(track: Track, k: int, gyro_bias: float, gps_error: np.ndarray) 
             track.current_n[k],
             gps_error[0],
             gps_error[1],
+            0.0,  # no accelerometer: its bias state stays at its prior
         ]
     )
 

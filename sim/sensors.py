@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from usvd.estimation.inputs import FIX_3D, FIX_NO_FIX, GpsFix, GyroZ, Heading
+from usvd.estimation.inputs import FIX_3D, FIX_NO_FIX, GpsFix, Heading, Imu
 from usvd.geo import LocalFrame
 
 Seed = int | np.random.Generator | None
@@ -115,12 +115,12 @@ class ImuModel:
         self.bias = float(self.rng.normal(0.0, self.bias_init_sigma_rad_s))
         self._t_last: float | None = None
 
-    def measure(self, t: float, yaw_rate: float) -> GyroZ:
+    def measure(self, t: float, yaw_rate: float) -> Imu:
         if self._t_last is not None and t > self._t_last:
             self.bias += float(self.rng.normal(0.0, self.bias_walk * math.sqrt(t - self._t_last)))
         self._t_last = t
         noise = float(self.rng.normal(0.0, self.gyro_sigma_rad_s))
-        return GyroZ(t=t, rate_rad_s=yaw_rate + self.bias + noise)
+        return Imu(t=t, rate_rad_s=yaw_rate + self.bias + noise)
 
 
 @dataclass

@@ -15,7 +15,7 @@ from usvd.autopilot import (
     mode_name,
     obstacle_rays,
 )
-from usvd.estimation import GpsFix, GyroZ, Heading
+from usvd.estimation import GpsFix, Heading, Imu, Propulsion
 
 
 def wire(build):
@@ -62,26 +62,50 @@ def test_gps_without_h_acc_uses_hdop_and_unknown_velocity_is_none():
     assert fix.vel_n is None and fix.vel_e is None and fix.vel_acc is None
 
 
-def test_imu_and_attitude_become_gyro_and_heading():
+def test_imu_and_attitude_become_imu_samples_and_heading_with_attitude():
     clock = LinkClock()
     g = estimator_input(
-        wire(lambda mav: mav.scaled_imu_encode(2_000, 0, 0, -1000, 0, 0, 250, 0, 0, 0)), clock
+        wire(lambda mav: mav.scaled_imu_encode(2_000, 100, -50, -1000, 0, 0, 250, 0, 0, 0)), clock
     )
-    assert (
-        isinstance(g, GyroZ) and g.t == pytest.approx(2.0) and g.rate_rad_s == pytest.approx(0.25)
-    )
+    assert isinstance(g, Imu) and g.t == pytest.approx(2.0)
+    assert g.rate_rad_s == pytest.approx(0.25)
+    assert g.accel == pytest.approx((0.980665, -0.4903325, -9.80665))  # mG -> m/s^2, FRD
     r = estimator_input(
-        wire(lambda mav: mav.raw_imu_encode(2_100_000, 0, 0, 0, 0, 0, -100, 0, 0, 0)), clock
+        wire(lambda mav: mav.raw_imu_encode(2_100_000, 0, 0, -1000, 0, 0, -100, 0, 0, 0)), clock
     )
-    assert (
-        isinstance(r, GyroZ) and r.t == pytest.approx(2.1) and r.rate_rad_s == pytest.approx(-0.1)
-    )
+    assert isinstance(r, Imu) and r.t == pytest.approx(2.1)
+    assert r.rate_rad_s == pytest.approx(-0.1) and r.accel[2] == pytest.approx(-9.80665)
     h = estimator_input(
-        wire(lambda mav: mav.attitude_encode(2_200, 0.0, 0.0, -math.pi / 2, 0, 0, 0)), clock
+        wire(lambda mav: mav.attitude_encode(2_200, 0.05, -0.02, -math.pi / 2, 0, 0, 0)), clock
     )
     assert isinstance(h, Heading) and h.t == pytest.approx(2.2)
     assert h.heading_rad == pytest.approx(-math.pi / 2) and h.sigma_rad > 0
+    assert (h.roll_rad, h.pitch_rad) == pytest.approx((0.05, -0.02))
     assert estimator_input(wire(lambda mav: mav.sys_status_encode(*[0] * 13)), clock) is None
+
+
+@pytest.mark.parametrize(
+    ("base_mode", "custom_mode", "driving"),
+    [(128 | 1, 15, True), (128 | 1, 4, False), (1, 15, False)],  # GUIDED, HOLD, disarmed
+)
+def test_the_autopilots_heartbeat_says_whether_the_motors_drive(base_mode, custom_mode, driving):
+    clock = LinkClock()
+    clock.ms(5_000)
+    hb = wire(lambda mav: mav.heartbeat_encode(10, 3, base_mode, custom_mode, 4))  # surface boat
+    p = estimator_input(hb, clock)
+    assert isinstance(p, Propulsion) and p.driving is driving
+    assert p.t == pytest.approx(5.0)  # a heartbeat has no time: timed by arrival
+    gcs = wire(lambda mav: mav.heartbeat_encode(6, 8, 0, 0, 0))  # a GCS's heartbeat is no input
+    assert estimator_input(gcs, clock) is None
+
+
+def test_a_gps_message_without_a_fix_is_timed_by_arrival_not_by_its_frozen_stamp():
+    clock = LinkClock()
+    clock.ms(100_000)
+    frozen = wire(lambda mav: mav.gps_raw_int_encode(60_000_000, 1, 0, 0, 0, 65535, 65535, 0, 0, 4))
+    fix = estimator_input(frozen, clock)
+    assert fix.fix_type == 1 and fix.t == pytest.approx(100.0)
+    assert clock.ms(100_100) == pytest.approx(100.1)  # the stale stamp did not move the clock
 
 
 def test_obstacle_distance_becomes_rays_clockwise_from_the_bow():

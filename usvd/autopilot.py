@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usvd.estimation.inputs import GpsFix, GyroZ, Heading, Measurement, velocity_from_course
+from usvd.estimation import mavlink as to_input
+from usvd.estimation.inputs import FIX_2D, Measurement
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2: OBSTACLE_DISTANCE needs its extensions
 from pymavlink import mavutil  # noqa: E402
@@ -163,44 +164,28 @@ def message_time(msg, clock: LinkClock) -> float | None:
 
 
 # --- conversions to estimator inputs ---
-GPS_UERE_M = 2.0  # 1-sigma range error per unit HDOP, used when the receiver gives no h_acc
-ATTITUDE_SIGMA_RAD = math.radians(3.0)  # ATTITUDE carries no accuracy; the EKF yaw is ~3 deg
-
-
 def estimator_input(
-    msg, clock: LinkClock, heading_sigma: float = ATTITUDE_SIGMA_RAD
+    msg, clock: LinkClock, heading_sigma: float = to_input.ATTITUDE_SIGMA_RAD
 ) -> Measurement | None:
-    """GPS_RAW_INT -> GpsFix, SCALED_IMU / RAW_IMU -> GyroZ, ATTITUDE -> Heading, else None.
+    """GPS_RAW_INT -> GpsFix, SCALED_IMU / RAW_IMU -> Imu, ATTITUDE -> Heading, the autopilot's
+    HEARTBEAT -> Propulsion, else None (units: `usvd.estimation.mavlink`).
 
-    Times come from the message (time_usec / time_boot_ms) through `clock`. ArduPilot fills
-    RAW_IMU's gyro with mrad/s like SCALED_IMU, so both are read the same way.
+    Times come from the message (time_usec / time_boot_ms) through `clock`; a GPS message
+    without a fix is timed by arrival (in an outage ArduPilot freezes its time_usec, and the
+    filter refuses it for its fix type anyway), as is a HEARTBEAT, which carries no time.
     """
     mtype = msg.get_type()
     if mtype == "GPS_RAW_INT":
-        h_acc = msg.h_acc / 1000.0 if getattr(msg, "h_acc", 0) else None
-        if h_acc is None and msg.eph not in (0, 65535):
-            h_acc = msg.eph / 100.0 * GPS_UERE_M
-        vel_n = vel_e = None
-        if msg.vel != 65535 and msg.cog != 65535:
-            vel_n, vel_e = velocity_from_course(msg.vel / 100.0, math.radians(msg.cog / 100.0))
-        vel_acc = msg.vel_acc / 1000.0 if getattr(msg, "vel_acc", 0) else None
-        return GpsFix(
-            t=clock.usec(msg.time_usec),
-            lat=msg.lat * 1e-7,
-            lon=msg.lon * 1e-7,
-            h_acc_m=h_acc,
-            fix_type=int(msg.fix_type),
-            sats=None if msg.satellites_visible == 255 else int(msg.satellites_visible),
-            vel_n=vel_n,
-            vel_e=vel_e,
-            vel_acc=vel_acc,
-        )
+        t = clock.usec(msg.time_usec) if msg.fix_type >= FIX_2D else clock.now()
+        return to_input.gps_fix(msg, t)
     if mtype == "SCALED_IMU":
-        return GyroZ(t=clock.ms(msg.time_boot_ms), rate_rad_s=msg.zgyro / 1000.0)
+        return to_input.imu_sample(msg, clock.ms(msg.time_boot_ms))
     if mtype == "RAW_IMU":
-        return GyroZ(t=clock.usec(msg.time_usec), rate_rad_s=msg.zgyro / 1000.0)
+        return to_input.imu_sample(msg, clock.usec(msg.time_usec))
     if mtype == "ATTITUDE":
-        return Heading(t=clock.ms(msg.time_boot_ms), heading_rad=msg.yaw, sigma_rad=heading_sigma)
+        return to_input.attitude(msg, clock.ms(msg.time_boot_ms), heading_sigma)
+    if is_autopilot_heartbeat(msg):
+        return to_input.propulsion(msg, clock.now())
     return None
 
 

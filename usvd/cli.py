@@ -26,6 +26,7 @@ BENCHES: dict[str, str] = {
     "astar": "A* on the Moving AI benchmark maps against pathfinding and tcod",
     "scale": "A* and the hybrid on random lakes from 30 to 1000 cells a side",
     "estimator": "GPS/IMU fusion accuracy on simulated tracks",
+    "replay": "the pose filter on recorded ArduPilot streams (logs with truth) beside EKF3",
     "daemon": "control-loop period and shore latency of the running daemon",
 }
 

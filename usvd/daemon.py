@@ -40,6 +40,7 @@ from usvd.control.failsafe import Outage
 from usvd.control.follower import PathFollower
 from usvd.control.route import NoRoute, Route, RoutePlanner, warm_up
 from usvd.estimation import FIX_3D, GpsFix
+from usvd.estimation.feed import REORDER_S, Reorder
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid, load_grid
@@ -73,7 +74,6 @@ from usvd.planning.apf import ApfParams
 log = logging.getLogger("usvd")
 S = MissionState
 
-REORDER_S = 0.3  # estimator inputs are held this long (autopilot time) and fed in order
 LOOKAHEAD_CAPTURES = 3.0  # carrot distance, in capture radii
 DRIFT_CAPTURES = 2.0  # station keeping gives up when the boat drifts this many radii away
 STUCK_S = 30.0  # mission seconds without getting 1 m closer -> re-plan
@@ -187,8 +187,7 @@ class Daemon:
         self.task = None  # the active SampleTask
         self.halted = False  # after abort / rtl: start no task until `resume`
         self.samples_taken = 0
-        self._inputs: list = []  # (t, seq, measurement or scan) awaiting the reorder window
-        self._seq = 0
+        self._inputs: Reorder = Reorder()  # measurements and scans awaiting the reorder window
         self._delta: list[np.ndarray] = []
         self._delta_base = self.known.version
         self._job: asyncio.Future | None = None  # the planner's one job: a plan or an update
@@ -235,9 +234,7 @@ class Daemon:
         if m is None and mtype == "OBSTACLE_DISTANCE":
             m = obstacle_rays(msg, self.link.clock)
         if m is not None:
-            t = m.time if isinstance(m, RaySet) else m.t
-            self._inputs.append((t, self._seq, m))
-            self._seq += 1
+            self._inputs.push(m.time if isinstance(m, RaySet) else m.t, m)
         elif mtype == "HOME_POSITION":
             self._home = self.frame.to_enu(msg.latitude * 1e-7, msg.longitude * 1e-7)
         elif mtype == "STATUSTEXT" and msg.severity <= 4:  # warning and worse
@@ -247,15 +244,8 @@ class Daemon:
     def _feed(self) -> list[np.ndarray]:
         """Feed inputs older than the reorder window in timestamp order: measurements to the
         filter, scans to the map with the pose at the scan's own time. Returns changed cells."""
-        if not self._inputs:
-            return []
-        horizon = self.now() - REORDER_S
-        self._inputs.sort(key=lambda e: (e[0], e[1]))
-        n = 0
         changed = []
-        while n < len(self._inputs) and self._inputs[n][0] <= horizon:
-            t, _, m = self._inputs[n]
-            n += 1
+        for t, m in self._inputs.pop_until(self.now() - REORDER_S):
             if isinstance(m, RaySet):
                 cells = self._map_scan(
                     limit_rays(m, self.cfg.sensor.range_m, self.cfg.sensor.fov_deg), t
@@ -268,7 +258,6 @@ class Daemon:
                 self._home = self.frame.to_enu(m.lat, m.lon)
             if verdict.event in ("reanchor", "clock_reset"):
                 self.event("estimator", f"{verdict.kind}: {verdict.event}", severity="warning")
-        del self._inputs[:n]
         return changed
 
     def _map_scan(self, rays: RaySet, t: float) -> np.ndarray:

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from sim.sensors import GpsModel
 from tests.estimation.conftest import FRAME, Drive
-from usvd.estimation import FIX_2D, FIX_3D, FIX_NO_FIX, GpsFix, GyroZ, Heading
+from usvd.estimation import FIX_2D, FIX_3D, FIX_NO_FIX, GpsFix, Heading, Imu
 from usvd.estimation.filter import FilterConfig, InitialGuess, PoseFilter
 
 
@@ -22,7 +22,7 @@ def _anchored_filter() -> PoseFilter:
     filt.update(GpsFix(0.0, lat, lon, 2.5, vel_n=0.0, vel_e=0.0, vel_acc=0.1))
     filt.update(Heading(0.0, 0.0, 0.05))
     for k in range(1, 50):
-        filt.update(GyroZ(k * 0.02, 0.0))
+        filt.update(Imu(k * 0.02, 0.0))
     return filt
 
 
@@ -143,24 +143,24 @@ def test_a_message_older_than_the_filter_is_dropped_not_applied_backwards():
 def test_time_going_backwards_duplicates_and_jumps_are_refused():
     filt = _anchored_filter()
     snap = _snapshot(filt)
-    assert filt.update(GyroZ(0.5, 0.0)).reason == "time_backwards"
-    assert filt.update(GyroZ(0.98, 0.0)).reason == "duplicate"
-    assert filt.update(GyroZ(500.0, 0.0)).reason == "time_jump"
+    assert filt.update(Imu(0.5, 0.0)).reason == "time_backwards"
+    assert filt.update(Imu(0.98, 0.0)).reason == "duplicate"
+    assert filt.update(Imu(500.0, 0.0)).reason == "time_jump"
     assert filt.update(Heading(1e9, 0.0, 0.1)).reason == "time_jump"
     _assert_unchanged(filt, snap)
-    assert filt.update(GyroZ(1.0, 0.0)).accepted
+    assert filt.update(Imu(1.0, 0.0)).accepted
     with pytest.raises(ValueError, match="before"):
         filt.predict_to(0.5)
 
 
 def test_a_clock_that_restarts_for_good_is_followed_after_n_messages():
     filt = _anchored_filter()  # gyro clock at ~1 s; the autopilot reboots, its clock -> 0
-    verdicts = [filt.update(GyroZ(0.1 + 0.02 * k, 0.0)) for k in range(10)]
+    verdicts = [filt.update(Imu(0.1 + 0.02 * k, 0.0)) for k in range(10)]
     assert all(v.reason == "time_backwards" for v in verdicts[:9])
     assert verdicts[9].accepted and verdicts[9].event == "clock_reset"
     assert filt.time == pytest.approx(0.1 + 0.18)
     assert filt.counts()["clock"]["clock_reset"] == 1
-    assert filt.update(GyroZ(0.3, 0.0)).accepted
+    assert filt.update(Imu(0.3, 0.0)).accepted
     lat, lon = FRAME.to_geodetic(10.0, 20.0)
     assert filt.update(GpsFix(0.4, lat, lon, 2.5)).accepted  # GPS follows the new clock too
 
@@ -215,11 +215,11 @@ def _fix(**kw) -> GpsFix:
             "far_jump",
         ),
         (_fix(lat=FRAME.lat0 + 1.0), "out_of_area"),
-        (GyroZ(1.5, math.nan), "not_finite"),
-        (GyroZ(1.5, math.inf), "not_finite"),
-        (GyroZ(1.5, 50.0), "out_of_range"),
-        (GyroZ(math.inf, 0.0), "not_finite"),
-        (GyroZ(1.5, None), "invalid"),
+        (Imu(1.5, math.nan), "not_finite"),
+        (Imu(1.5, math.inf), "not_finite"),
+        (Imu(1.5, 50.0), "out_of_range"),
+        (Imu(math.inf, 0.0), "not_finite"),
+        (Imu(1.5, None), "invalid"),
         (Heading(1.5, math.nan, 0.05), "not_finite"),
         (Heading(1.5, 0.0, 0.0), "invalid"),
         (Heading(1.5, 0.0, 1e154), "invalid"),
@@ -256,9 +256,9 @@ def test_unknown_message_types_are_a_programming_error():
 
 def test_counts_cover_every_message():
     filt = _anchored_filter()
-    filt.update(GyroZ(1.2, math.nan))
+    filt.update(Imu(1.2, math.nan))
     counts = filt.counts()
-    assert counts["gyro"] == {"ok": 49, "not_finite": 1}
+    assert counts["imu"] == {"ok": 49, "not_finite": 1}
     assert counts["gps"] == {"init_wait": 1, "init": 1} and counts["heading"] == {"ok": 1}
 
 
@@ -323,7 +323,7 @@ def test_no_input_whatever_its_values_makes_the_state_non_finite(
     filt = _anchored_filter()
     for m in (
         GpsFix(t, lat, lon, h_acc, fix_type, None, vel_n, vel_e, vel_acc),
-        GyroZ(t, rate),
+        Imu(t, rate),
         Heading(t, heading, sigma),
     ):
         verdict = filt.update(m)

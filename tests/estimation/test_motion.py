@@ -5,23 +5,24 @@ import math
 import numpy as np
 import pytest
 
-from usvd.estimation.motion import CE, CN, DIM, GE, PSI, B, ProcessNoise, S, X, Y, transition
+from usvd.estimation.motion import BA, CE, CN, DIM, GE, PSI, B, ProcessNoise, S, X, Y, transition
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_jacobian_matches_finite_differences(seed):
+@pytest.mark.parametrize("accel", [None, -0.8])
+@pytest.mark.parametrize("dt", [0.1, -0.1])  # back in time: how a lagged GPS fix is compared
+def test_jacobian_matches_finite_differences(seed, accel, dt):
     rng = np.random.default_rng(seed)
     x = rng.normal(0.0, 1.0, DIM)
     x[S] = 2.0 + rng.random()
     noise = ProcessNoise(current_tau=50.0, gps_error_tau=30.0)
-    dt = 0.1
-    _, f = transition(x, dt, noise)
+    _, f = transition(x, dt, noise, accel)
     numeric = np.zeros((DIM, DIM))
     for j in range(DIM):
         d = np.zeros(DIM)
         d[j] = 1e-6
-        plus, _ = transition(x + d, dt, noise)
-        minus, _ = transition(x - d, dt, noise)
+        plus, _ = transition(x + d, dt, noise, accel)
+        minus, _ = transition(x - d, dt, noise, accel)
         diff = plus - minus
         diff[PSI] = math.remainder(diff[PSI], 2 * math.pi)
         numeric[:, j] = diff / 2e-6
@@ -50,3 +51,15 @@ def test_gauss_markov_states_decay_and_bias_persists():
     assert new[CE] == pytest.approx(math.exp(-0.5)) and new[GE] == pytest.approx(math.exp(-1))
     assert new[B] == 0.01
     assert new[CN] == 0.0
+
+
+def test_the_accelerometer_drives_the_speed_less_its_bias():
+    x = np.zeros(DIM)
+    x[PSI], x[S], x[BA] = math.pi / 2, 3.0, 0.1  # east at 3 m/s, accelerometer reads 0.1 high
+    new, _ = transition(x, 2.0, ProcessNoise(), accel=-0.9)  # braking at 1 m/s^2
+    assert new[S] == pytest.approx(1.0)
+    assert new[X] == pytest.approx(3.0 * 2.0 - 0.5 * 1.0 * 4.0)
+    back, _ = transition(new, -2.0, ProcessNoise(), accel=-0.9)
+    assert back[S] == pytest.approx(3.0) and back[X] == pytest.approx(0.0, abs=1e-12)
+    coast, _ = transition(x, 2.0, ProcessNoise())  # no accelerometer: the speed is kept
+    assert coast[S] == 3.0

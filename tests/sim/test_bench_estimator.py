@@ -13,7 +13,7 @@ def test_bench_writes_the_documented_json(tmp_path, capsys):
     assert list(doc) == ["tracks"] and list(doc["tracks"]) == ["station_hold"]
     figures = doc["tracks"]["station_hold"]
     assert tuple(figures) == JSON_KEYS
-    assert figures["state_dim"] == 10
+    assert figures["state_dim"] == 11
     assert 0 < figures["filter_rmse_m"] < figures["gps_rmse_m"]
     assert figures["outliers_total"] > 0
     assert 0 <= figures["outliers_rejected"] <= figures["outliers_total"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import numbers
 
-from usvd.estimation.inputs import GpsFix, GyroZ, Heading
+from usvd.estimation.inputs import GpsFix, Heading, Imu, Propulsion
 
 # Beyond these a value is not a measurement (and its square could overflow the arithmetic).
 MAX_H_ACC_M = 1000.0
@@ -54,23 +54,36 @@ def check_gps(fix: GpsFix, min_fix_type: int) -> str | None:
     return None
 
 
-def check_gyro(gyro: GyroZ, max_rate_rad_s: float) -> str | None:
-    """Why a gyro sample is unusable ("invalid", "not_finite", "out_of_range"), or None."""
-    if not _numbers(gyro.rate_rad_s):
+def check_imu(imu: Imu, max_rate_rad_s: float, max_accel_m_s2: float) -> str | None:
+    """Why an IMU sample is unusable ("invalid", "not_finite", "out_of_range"), or None."""
+    accel = imu.accel if imu.accel is not None else ()
+    if not isinstance(accel, tuple) or len(accel) not in (0, 3):
         return "invalid"
-    if not math.isfinite(gyro.rate_rad_s):
+    if not _numbers(imu.rate_rad_s, *accel):
+        return "invalid"
+    if not _finite(imu.rate_rad_s, *accel):
         return "not_finite"
-    if abs(gyro.rate_rad_s) > max_rate_rad_s:
+    if abs(imu.rate_rad_s) > max_rate_rad_s or any(abs(a) > max_accel_m_s2 for a in accel):
         return "out_of_range"
     return None
 
 
 def check_heading(heading: Heading) -> str | None:
     """Why a heading is unusable ("invalid", "not_finite"), or None."""
-    if not _numbers(heading.heading_rad, heading.sigma_rad):
+    tilt = (heading.roll_rad, heading.pitch_rad)
+    if not (_numbers(heading.heading_rad, heading.sigma_rad) and _numbers(*tilt, optional=True)):
         return "invalid"
-    if not _finite(heading.heading_rad, heading.sigma_rad):
+    if not _finite(heading.heading_rad, heading.sigma_rad, *tilt):
         return "not_finite"
     if not 0.0 < heading.sigma_rad <= MAX_SIGMA_RAD:
         return "invalid"
+    if (tilt[0] is None) != (tilt[1] is None) or any(
+        v is not None and abs(v) > math.pi for v in tilt
+    ):
+        return "invalid"
     return None
+
+
+def check_propulsion(propulsion: Propulsion) -> str | None:
+    """Why a propulsion state is unusable ("invalid"), or None."""
+    return None if isinstance(propulsion.driving, bool) else "invalid"

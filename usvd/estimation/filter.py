@@ -1,4 +1,4 @@
-"""PoseFilter: GPS / gyro / heading fusion in local ENU metres, robust to bad fixes and outages.
+"""PoseFilter: GPS / IMU / heading fusion in local ENU metres, robust to bad fixes and outages.
 
 An extended Kalman filter (filterpy's `ExtendedKalmanFilter` for the state and the predict
 step; the gated update written out, see `_apply`) over the boat state of
@@ -21,8 +21,11 @@ Rules the filter keeps, whatever it is fed:
 - Every update is chi-square gated (`gating.Gate`); after `reanchor_after` consecutive gate
   rejections of one kind the filter re-anchors on that measurement (event "reanchor"; for GPS
   only on a fix that agrees with the rejected one before it).
-- Between fixes and through GPS outages the filter dead-reckons on heading, gyro and the last
-  speed and current, with the covariance growing as the process noise says.
+- Between fixes and through GPS outages the filter dead-reckons on heading, gyro, the
+  accelerometer (levelled with the attitude's roll and pitch) and the current, with the
+  covariance growing as the process noise says.
+- A GPS fix is stamped when it reached the autopilot; the receiver measured it `gps_lag_s`
+  earlier, so it is compared with the state moved back by that lag (at 5 m/s, 0.1 s is 0.5 m).
 - An update that would make the state non-finite is undone ("numerical").
 
 All verdicts are counted per kind and reason (`counts()`).
@@ -41,7 +44,8 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from usvd.estimation import checks
 from usvd.estimation.gating import Gate, chi2_threshold
-from usvd.estimation.inputs import FIX_2D, GpsFix, GyroZ, Heading, Measurement
+from usvd.estimation.gps_noise import GpsNoise
+from usvd.estimation.inputs import FIX_2D, GpsFix, Heading, Imu, Measurement, Propulsion
 from usvd.estimation.motion import (
     CE,
     CN,
@@ -62,14 +66,14 @@ from usvd.geo import LocalFrame
 
 # Prior standard deviations: the uncertainty of a state nobody has measured yet, and what a
 # re-anchor resets a state to before taking the measurement (GPS error: its process sigma).
-PRIOR_SIGMA = np.array([100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0])
+PRIOR_SIGMA = np.array([100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2])
 
 ACCEPTED = ("ok", "init", "reanchor")
 
 # which states a re-anchor on each kind of measurement forgets
-_ANCHORS = {"gps": (X, Y, GE, GN), "gps_vel": (S, CE, CN), "gyro": (R, B), "heading": (PSI,)}
+_ANCHORS = {"gps": (X, Y, GE, GN), "gps_vel": (S, CE, CN), "imu": (R, B), "heading": (PSI,)}
 _EYE = np.eye(DIM)
-_KINDS = {GpsFix: "gps", GyroZ: "gyro", Heading: "heading"}
+_KINDS = {GpsFix: "gps", Imu: "imu", Heading: "heading", Propulsion: "propulsion"}
 _H_POS = np.zeros((2, DIM))
 _H_POS[0, X] = _H_POS[1, Y] = _H_POS[0, GE] = _H_POS[1, GN] = 1.0  # fix = position + GPS error
 _H_GYRO = np.zeros((1, DIM))
@@ -92,8 +96,12 @@ class FilterConfig:
     min_h_acc_m: float = 0.01
     min_vel_acc: float = 0.01
     min_heading_sigma_rad: float = 1e-3
+    min_slow_gps_error_m: float = 0.3  # floor of the slow GPS error model, per axis
+    min_vel_sigma_measured: float = 0.05  # floor of a measured (not reported) velocity noise
+    gps_lag_s: float = 0.1  # receiver latency: a fix shows the boat this long before its stamp
     gyro_sigma_rad_s: float = 2e-3  # per sample
     max_gyro_rate_rad_s: float = 5.0
+    max_accel_m_s2: float = 100.0  # beyond this an accelerometer reading is not a boat's
     max_jump_m: float = 1000.0  # fixes farther from the estimate (beyond 6 sigma) are refused
     max_range_m: float = 50_000.0  # fixes farther from the datum are refused
     max_speed_m_s: float = 5.0  # over ground: how far apart two fixes may be and agree
@@ -186,13 +194,14 @@ class _BoatEKF(ExtendedKalmanFilter):
         super().__init__(dim_x=DIM, dim_z=2)
         self.noise = noise
         self.dt = 0.0
+        self.accel: float | None = None  # the levelled forward acceleration held as input
 
     def predict_x(self, u=0) -> None:
-        self.x, self.F = transition(self.x, self.dt, self.noise)
+        self.x, self.F = transition(self.x, self.dt, self.noise, self.accel)
 
 
 class PoseFilter:
-    """The boat's pose filter; feed it `GpsFix` / `GyroZ` / `Heading` in timestamp order."""
+    """The boat's pose filter; feed it `GpsFix` / `Imu` / `Heading` / `Propulsion` in time order."""
 
     def __init__(
         self,
@@ -202,7 +211,11 @@ class PoseFilter:
     ) -> None:
         self.frame = frame
         self.config = cfg = config or FilterConfig()
-        self._q = np.diag(cfg.process.densities())  # Q = this * dt
+        # Q = this * dt, without and with an accelerometer driving the speed
+        self._process = cfg.process  # its GPS error model follows what `_gps_noise` measures
+        self._q_plain = np.diag(cfg.process.densities(accelerometer=False))
+        self._q_imu = np.diag(cfg.process.densities(accelerometer=True))
+        self._gps_noise = GpsNoise()
         self._ekf = _BoatEKF(cfg.process)
         self._ekf.x = np.zeros(DIM)
         self._prior = PRIOR_SIGMA.copy()
@@ -215,11 +228,13 @@ class PoseFilter:
         self._last_accepted: dict[str, float] = {}
         self._time_faults: Counter[str] = Counter()
         self._counts: Counter[tuple[str, str]] = Counter()
+        self._attitude = (0.0, 0.0)  # the latest roll and pitch (level until one comes)
+        self.driving: bool | None = None  # the autopilot's latest Propulsion (None: unknown)
         gate = {"probability": cfg.gate_probability, "reanchor_after": cfg.reanchor_after}
         self._gates = {
             "gps": Gate(2, **gate),
             "gps_vel": Gate(2, **gate),
-            "gyro": Gate(1, **gate),
+            "imu": Gate(1, **gate),
             "heading": Gate(1, **gate),
         }
         if initial is not None:
@@ -258,6 +273,10 @@ class PoseFilter:
         return out
 
     # --- time ------------------------------------------------------------------------------
+    @property
+    def _q(self) -> np.ndarray:
+        return self._q_plain if self._ekf.accel is None else self._q_imu
+
     def predict_to(self, t: float) -> None:
         """Advance the state to time `t` (never backwards) in sub-steps of <= max_step_s."""
         if not math.isfinite(t):
@@ -311,7 +330,9 @@ class PoseFilter:
         """Use one measurement (after predicting to its time); say whether it was accepted."""
         kind = _KINDS.get(type(m))
         if kind is None:
-            raise TypeError(f"PoseFilter.update takes GpsFix, GyroZ or Heading, not {type(m)}")
+            raise TypeError(
+                f"PoseFilter.update takes GpsFix, Imu, Heading or Propulsion, not {type(m)}"
+            )
         if not (isinstance(m.t, numbers.Real) and math.isfinite(m.t)):
             return self._verdict(kind, "not_finite")
         cfg = self.config
@@ -321,10 +342,12 @@ class PoseFilter:
             if reason is None:
                 enu = self.frame.to_enu(m.lat, m.lon)
                 reason = self._gps_position_fault(*enu)
-        elif kind == "gyro":
-            reason = checks.check_gyro(m, cfg.max_gyro_rate_rad_s)
-        else:
+        elif kind == "imu":
+            reason = checks.check_imu(m, cfg.max_gyro_rate_rad_s, cfg.max_accel_m_s2)
+        elif kind == "heading":
             reason = checks.check_heading(m)
+        else:
+            reason = checks.check_propulsion(m)
         if reason is not None:
             return self._verdict(kind, reason)
         reason = self._time_fault(kind, m.t)
@@ -338,16 +361,35 @@ class PoseFilter:
         self._last[kind] = m.t
         if kind == "gps":
             verdict = self._update_gps(m, *enu)
-        elif kind == "gyro":
+        elif kind == "imu":
             z = np.array([m.rate_rad_s])
-            verdict = self._apply("gyro", z, _H_GYRO, np.array([[cfg.gyro_sigma_rad_s**2]]))
-        else:
+            verdict = self._apply("imu", z, _H_GYRO, np.array([[cfg.gyro_sigma_rad_s**2]]))
+            if m.accel is not None:  # the speed follows it until the next sample
+                self._ekf.accel = self._level(m.accel)
+        elif kind == "heading":
+            if m.roll_rad is not None and m.pitch_rad is not None:
+                self._attitude = (m.roll_rad, m.pitch_rad)
             z = np.array([m.heading_rad])
             sigma = max(m.sigma_rad, cfg.min_heading_sigma_rad)
             verdict = self._apply("heading", z, _H_HEADING, np.array([[sigma**2]]))
+        else:
+            self.driving = m.driving
+            verdict = self._verdict(kind, "ok")
         if event is not None:
             verdict = replace(verdict, event=event)
         return verdict
+
+    def _level(self, accel: tuple[float, float, float]) -> float:
+        """The forward acceleration of the boat (m/s^2) from the body-frame specific force.
+
+        Rotates the reading by the latest roll and pitch into the level, heading-aligned
+        frame and keeps the forward part, so gravity leaks in only by the attitude's error
+        (a boat pitching 5 degrees in waves would otherwise read 0.85 m/s^2 of surge).
+        """
+        fx, fy, fz = accel
+        roll, pitch = self._attitude
+        sp = math.sin(pitch)
+        return math.cos(pitch) * fx + sp * (math.sin(roll) * fy + math.cos(roll) * fz)
 
     def _gps_position_fault(self, x: float, y: float) -> str | None:
         """A fix too far from the datum, or from where we are, to be believable at all."""
@@ -360,6 +402,27 @@ class PoseFilter:
                 return "far_jump"
         return None
 
+    def _set_gps_error(self, sigma: float, tau: float) -> None:
+        """Use a slow GPS error of `sigma` m per axis and correlation time `tau` s from now on;
+        a larger error than believed so far also widens what the filter knows of it."""
+        old = self._process
+        if sigma == old.gps_error_sigma and tau == old.gps_error_tau:
+            return
+        grow = sigma**2 - old.gps_error_sigma**2
+        if grow > 0:
+            self._ekf.P[GE, GE] += grow
+            self._ekf.P[GN, GN] += grow
+        self._process = replace(old, gps_error_sigma=sigma, gps_error_tau=tau)
+        self._ekf.noise = self._process
+        q = 2.0 * sigma**2 / tau
+        for m in (self._q_plain, self._q_imu):
+            m[GE, GE] = m[GN, GN] = q
+
+    def _lagged(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state `gps_lag_s` ago (what the receiver measured) and its Jacobian."""
+        ekf = self._ekf
+        return transition(ekf.x, -self.config.gps_lag_s, self._process, ekf.accel)
+
     def _update_gps(self, fix: GpsFix, x: float, y: float) -> Verdict:
         cfg, ekf = self.config, self._ekf
         sigma = max(
@@ -367,13 +430,29 @@ class PoseFilter:
         )
         if fix.fix_type == FIX_2D:
             sigma *= cfg.fix_2d_factor
-        # the reported accuracy covers the slow error (a state) and the white noise (R)
-        white = max(sigma**2 - cfg.process.gps_error_sigma**2, 0.25 * sigma**2)
+        # the receiver's claim, calibrated by what its fixes show (white noise in R, the slow
+        # error as the ge/gn states; the configured prior until the fixes can show it)
+        self._gps_noise.add(fix.t, x, y, fix.vel_e, fix.vel_n, sigma**2)
+        noise = self._gps_noise.model()
+        white = max((noise.white if noise.white is not None else 1.0) * sigma**2,
+                    cfg.min_h_acc_m**2)  # fmt: skip
+        prior = cfg.process
+        slow = max((noise.slow or 0.0) * sigma**2, cfg.min_slow_gps_error_m**2)
+        tau = noise.tau_s or prior.gps_error_tau
+        if noise.horizon_s < prior.gps_error_tau:
+            slow = max(slow, prior.gps_error_sigma**2)
+        self._set_gps_error(math.sqrt(slow), tau)
         r_pos = np.eye(2) * white
         here = (fix.t, x, y, sigma**2)
         if self._anchored:
+            then, f = self._lagged()
             position = self._apply(
-                "gps", np.array([x, y]), _H_POS, r_pos, confirm=lambda: self._agrees(here)
+                "gps",
+                np.array([x, y]),
+                _H_POS @ f,
+                r_pos,
+                hx=_H_POS @ then,
+                confirm=lambda: self._agrees(here),
             )
         elif self._agrees(here):
             # two fixes that agree: take the position as it is, with the receiver's accuracy
@@ -390,9 +469,12 @@ class PoseFilter:
         self._previous_fix = None if position.accepted else here
         if fix.vel_n is None:
             return position
-        v_sigma = max(
-            fix.vel_acc if fix.vel_acc is not None else cfg.default_vel_acc, cfg.min_vel_acc
-        )
+        if fix.vel_acc is not None:
+            v_sigma = max(fix.vel_acc, cfg.min_vel_acc)
+        elif noise.vel_var is not None:
+            v_sigma = max(math.sqrt(noise.vel_var), cfg.min_vel_sigma_measured)
+        else:
+            v_sigma = cfg.default_vel_acc
         velocity = self._update_velocity(np.array([fix.vel_e, fix.vel_n]), v_sigma)
         return Verdict(
             position.accepted, "gps", position.reason, position.nis, velocity, position.event
@@ -413,12 +495,13 @@ class PoseFilter:
         return ((x1 - x0) ** 2 + (y1 - y0) ** 2) / spread <= limit
 
     def _update_velocity(self, z: np.ndarray, sigma: float) -> Verdict:
-        st = self._ekf.x
+        st, f = self._lagged()
         sn, cs, s = math.sin(st[PSI]), math.cos(st[PSI]), st[S]
         h = np.zeros((2, DIM))
         h[0, PSI], h[0, S], h[0, CE] = s * cs, sn, 1.0  # v_e = s sin psi + ce
         h[1, PSI], h[1, S], h[1, CN] = -s * sn, cs, 1.0  # v_n = s cos psi + cn
-        return self._apply("gps_vel", z, h, np.eye(2) * sigma**2, hx=np.array(ground_velocity(st)))
+        hx = np.array(ground_velocity(st))
+        return self._apply("gps_vel", z, h @ f, np.eye(2) * sigma**2, hx=hx)
 
     def _apply(
         self,
@@ -496,7 +579,7 @@ class PoseFilter:
             n = math.ceil(dt / self.config.max_step_s - 1e-9) if dt > 0 else 0
             q = self._q * (dt / n) if n else None
             for _ in range(n):
-                st, f = transition(st, dt / n, self.config.process)
+                st, f = transition(st, dt / n, self._process, self._ekf.accel)
                 p = f @ p @ f.T + q
             t_now = t
         a, b, d = p[X, X], p[X, Y], p[Y, Y]  # largest eigenvalue of the 2x2 position block
@@ -542,7 +625,7 @@ class PoseFilter:
         for kind, what, limit in (
             ("gps", "GPS position", cfg.degraded_after_s),
             ("heading", "heading", cfg.degraded_after_s),
-            ("gyro", "gyro", 1.0),
+            ("imu", "IMU", 1.0),
         ):
             last = self._last_accepted.get(kind)
             if last is None:

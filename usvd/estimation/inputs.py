@@ -1,7 +1,7 @@
 """The filter's inputs: plain dataclasses, each with its own timestamp, whatever the source.
 
-The same dataclasses serve MAVLink (GPS_RAW_INT, RAW_IMU / SCALED_IMU, ATTITUDE) and a serial
-GPS, so the filter knows nothing of either. Conventions, stated once:
+The same dataclasses serve MAVLink (GPS_RAW_INT, RAW_IMU / SCALED_IMU, ATTITUDE, HEARTBEAT) and
+a serial GPS, so the filter knows nothing of either. Conventions, stated once:
 
 - `t`: seconds on one clock shared by all inputs of a filter, taken from the message (e.g. the
   autopilot's time_boot_ms / time_usec), not from its arrival.
@@ -9,6 +9,9 @@ GPS, so the filter knows nothing of either. Conventions, stated once:
   compass (0 = north, pi/2 = east); any range, the filter wraps them.
 - Yaw rate: radians per second about the body z axis pointing down (FRD, as RAW_IMU zgyro), so
   positive = turning to starboard = heading increasing.
+- Accelerations: the accelerometer's specific force in the body frame (FRD: x forward, y
+  starboard, z down), m/s^2, as RAW_IMU / SCALED_IMU xacc, yacc, zacc: a boat at rest and level
+  reads (0, 0, -9.81). Roll and pitch: radians, as MAVLink ATTITUDE (roll right, pitch nose up).
 - Velocities: metres per second over ground, north and east components.
 - Fix type: MAVLink GPS_FIX_TYPE (0 no GPS, 1 no fix, 2 2D, 3 3D, 4 DGPS, 5 RTK float, 6 RTK fixed).
 """
@@ -43,23 +46,38 @@ class GpsFix:
 
 
 @dataclass(frozen=True)
-class GyroZ:
-    """One yaw-rate sample from the gyro (rad/s, positive turning to starboard)."""
+class Imu:
+    """One IMU sample: the yaw rate (rad/s, positive turning to starboard) and, if the source
+    has one, the accelerometer's specific force (x, y, z body FRD, m/s^2)."""
 
     t: float
     rate_rad_s: float
+    accel: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
 class Heading:
-    """One heading (rad clockwise from north) from the autopilot's attitude or a compass."""
+    """One heading (rad clockwise from north) from the autopilot's attitude or a compass, with
+    the roll and pitch of the same attitude when the source has them (they level the
+    accelerometer)."""
 
     t: float
     heading_rad: float
     sigma_rad: float
+    roll_rad: float | None = None
+    pitch_rad: float | None = None
 
 
-Measurement = GpsFix | GyroZ | Heading
+@dataclass(frozen=True)
+class Propulsion:
+    """Whether the autopilot is driving the boat's motors: False in HOLD or disarmed (the
+    motors are stopped, the boat slows to a stop through the water)."""
+
+    t: float
+    driving: bool
+
+
+Measurement = GpsFix | Imu | Heading | Propulsion
 
 
 def velocity_from_course(speed_m_s: float, course_rad: float) -> tuple[float, float]:

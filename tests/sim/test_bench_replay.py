@@ -1,0 +1,75 @@
+"""`usvd bench replay` on the shipped ArduPilot Rover SITL log: the issue's targets, the JSON."""
+
+import json
+import lzma
+import math
+
+import pytest
+
+from sim.bench_replay import SHIPPED_LOG, main
+
+pytestmark = pytest.mark.skipif(
+    not SHIPPED_LOG.is_file(), reason=f"shipped SITL log not found at {SHIPPED_LOG}"
+)
+
+KEYS = ["rmse_m", "ekf3_rmse_m", "gps_rmse_m", "usvd_over_ekf3", "pos_nees_mean", "inside_99pct"]
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory):
+    out = tmp_path_factory.mktemp("replay") / "replay.json"
+    assert main([str(SHIPPED_LOG), "--json", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_the_json_has_exactly_the_documented_figures(shipped):
+    assert list(shipped) == ["logs"] and list(shipped["logs"]) == [SHIPPED_LOG.name]
+    figures = shipped["logs"][SHIPPED_LOG.name]
+    assert list(figures) == KEYS  # no "outage": the shipped log has none
+    assert all(math.isfinite(v) for v in figures.values())
+
+
+def test_the_shipped_log_meets_the_targets_beside_ekf3(shipped):
+    f = shipped["logs"][SHIPPED_LOG.name]
+    assert f["ekf3_rmse_m"] == pytest.approx(0.52, abs=0.01)  # EKF3's figure in the README
+    assert f["gps_rmse_m"] > 3.0  # the raw fixes are 2.5 m per axis
+    assert f["usvd_over_ekf3"] <= 1.3
+    assert f["usvd_over_ekf3"] == pytest.approx(f["rmse_m"] / f["ekf3_rmse_m"])
+    assert f["inside_99pct"] >= 0.95
+    assert 0.2 < f["pos_nees_mean"] < 4.0  # neither wildly over- nor under-confident
+
+
+def test_an_outage_is_scored_and_a_bad_log_is_refused(tmp_path, capsys):
+    """A copy of the first part of the log with its GPS cut for 30 s, as ArduPilot shows one
+    (fix type 1, time_usec frozen), gets the outage figures; a log that is not one fails."""
+    rows, start = [], None
+    with lzma.open(SHIPPED_LOG, "rt") as fh:
+        for text in fh:
+            row = json.loads(text)
+            if row["t"] == "CLIENT" and row["m"].get("event") == "target" and start is None:
+                start = row["tb"]
+            if start is not None and row["tb"] > start + 60_000:
+                break
+            rows.append(row)
+    cut, frozen, marks = (start + 20_000, start + 50_000), None, []
+    for row in rows:
+        if row["t"] == "GPS_RAW_INT" and cut[0] <= row["tb"] < cut[1]:
+            frozen = frozen or row["m"]["time_usec"]
+            row["m"]["time_usec"], row["m"]["fix_type"] = frozen, 1
+    notes = ((cut[0], "outage_start"), (cut[1], "outage_end"), (start + 60_000, "drive_end"))
+    for at, event in notes:
+        marks.append({"w": 0, "tb": at, "n": 0, "t": "CLIENT", "m": {"event": event}})
+    rows = sorted(rows + marks, key=lambda r: r["tb"])
+    log = tmp_path / "cut.jsonl"
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = tmp_path / "cut.json"
+    assert main([str(log), "--json", str(out)]) == 0
+    outage = json.loads(out.read_text())["logs"]["cut.jsonl"]["outage"]
+    assert list(outage) == ["end_error_m", "max_error_m", "end_nees"]
+    assert outage["end_error_m"] <= 10.0 and outage["end_nees"] <= 9.21
+    assert outage["max_error_m"] >= outage["end_error_m"]
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("not json\n")
+    with pytest.raises(SystemExit) as exc:
+        main([str(bad)])
+    assert exc.value.code == 1 and "bad.jsonl:1" in capsys.readouterr().err

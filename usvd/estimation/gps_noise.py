@@ -1,0 +1,147 @@
+"""How noisy a GPS receiver really is, measured from its own fixes.
+
+A receiver's reported accuracy (GPS_RAW_INT h_acc) may be missing (NMEA), or honest about its
+white noise but silent about the slowly varying error (multipath, atmosphere) that a filter
+cannot average away. `GpsNoise` measures both from the fixes themselves, so that the pose
+filter's GPS error model is what the data show rather than what the receiver claims:
+
+- The velocity-corrected position series r_k = p_k - sum of v dt (trapezoid over the fixes'
+  own Doppler velocities) holds the receiver's position error plus a constant: the boat's
+  motion cancels. Its structure function, the variance of r_k - r_{k-L} per axis,
+  V(L) = w + g (1 - exp(-L / tau)), separates the white noise w from a Gauss-Markov error of
+  variance g and correlation time tau. V is taken at lags from one fix to 90 s as medians
+  (robust to multipath jumps), in units of the fixes' reported variance (so a receiver whose
+  accuracy changes keeps its calibration), and (w, g, tau) is fitted over a grid of tau by
+  weighted least squares. A slow error counts only when it is more than two standard errors
+  of the fit: sampling noise in the medians must not invent one.
+- Velocity white noise from second differences, v_{k+1} - 2 v_k + v_{k-1} (variance 6 sigma^2
+  when the boat's acceleration changes slowly; its manoeuvres only make the figure larger).
+
+A gap without velocity or longer than `max_gap_s` starts a new series.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+LAGS = (1, 5, 15, 50, 150, 450)  # in fixes: 0.2 s to 90 s at 5 Hz
+TAUS_S = (5.0, 15.0, 30.0, 60.0, 120.0, 300.0)
+MEDIAN_CHI2_2 = 2.0 * math.log(2.0)  # median of a chi-square with 2 dof (both axes summed)
+MEDIAN_SE = 1.0 / math.log(2.0)  # relative standard error of an exponential's median x sqrt(n)
+MIN_PAIRS = 25
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """What the fixes show, per axis. Position variances are ratios to the reported variance;
+    None where there are not yet enough fixes to tell."""
+
+    white: float | None  # white-noise variance / reported variance
+    slow: float | None  # Gauss-Markov variance / reported variance (0: none seen)
+    tau_s: float | None  # its correlation time (None when no slow error is seen)
+    horizon_s: float  # the longest lag measured: slower errors are not visible yet
+    vel_var: float | None  # velocity white-noise variance, (m/s)^2
+
+
+UNMEASURED = NoiseModel(None, None, None, 0.0, None)
+
+
+class GpsNoise:
+    """Accumulates fixes (`add`) and fits the receiver's noise (`model`)."""
+
+    def __init__(self, capacity: int = 1000, max_gap_s: float = 1.0, refit_every: int = 5) -> None:
+        self.capacity, self.max_gap_s, self.refit_every = capacity, max_gap_s, refit_every
+        n = max(LAGS) + 1
+        self._r = np.zeros((n, 2))  # ring of the series r_k
+        self._pos = np.zeros((n, 2))
+        self._v = np.zeros((n, 2))
+        self._t = np.zeros(n)
+        self._ref = np.zeros(n)
+        self._head = 0  # index of the next slot
+        self._len = 0  # fixes in the current series
+        self._sq = np.zeros((len(LAGS), capacity))  # normalised squared differences per lag
+        self._sq_n = np.zeros(len(LAGS), dtype=int)
+        self._dd = np.zeros(capacity)  # squared velocity second differences
+        self._dd_n = 0
+        self._added = 0
+        self._dt_sum = 0.0  # for the mean fix interval
+        self._dt_n = 0
+        self._model = UNMEASURED
+
+    def model(self) -> NoiseModel:
+        return self._model
+
+    def add(self, t: float, x: float, y: float, ve: float | None, vn: float | None,
+            ref_var: float) -> None:  # fmt: skip
+        """One fix at time t (s): ENU position (m), velocity (m/s, None if not given) and the
+        variance the receiver (or the HDOP) claims for it, per axis (m^2)."""
+        n = len(self._t)
+        prev = (self._head - 1) % n
+        if self._len and not 0.0 < t - self._t[prev] <= self.max_gap_s:
+            self._len = 0  # a gap: a new series
+        if ve is None or vn is None or not ref_var > 0.0:
+            self._len = 0
+            return
+        i = self._head
+        v = np.array([ve, vn])
+        if self._len:
+            dt = t - self._t[prev]
+            moved = 0.5 * dt * (self._v[prev] + v)
+            self._r[i] = self._r[prev] + (x - self._pos[prev, 0], y - self._pos[prev, 1]) - moved
+            self._dt_sum += dt
+            self._dt_n += 1
+        else:
+            self._r[i] = 0.0
+        self._pos[i] = (x, y)
+        self._t[i], self._ref[i], self._v[i] = t, ref_var, v
+        self._head = (i + 1) % n
+        self._len = min(self._len + 1, n)
+        for j, lag in enumerate(LAGS):
+            if self._len > lag:
+                k = (i - lag) % n
+                d = self._r[i] - self._r[k]
+                ref = 0.5 * (self._ref[i] + self._ref[k])
+                self._sq[j, self._sq_n[j] % self.capacity] = (d @ d) / ref
+                self._sq_n[j] += 1
+        if self._len >= 3:
+            dd = self._v[i] - 2.0 * self._v[(i - 1) % n] + self._v[(i - 2) % n]
+            self._dd[self._dd_n % self.capacity] = dd @ dd
+            self._dd_n += 1
+        self._added += 1
+        if self._added % self.refit_every == 0:
+            self._model = self._fit()
+
+    def _fit(self) -> NoiseModel:
+        counts = np.minimum(self._sq_n, self.capacity)
+        vel_var = None
+        if self._dd_n >= MIN_PAIRS:
+            m = min(self._dd_n, self.capacity)
+            vel_var = float(np.median(self._dd[:m])) / MEDIAN_CHI2_2 / 6.0
+        ok = counts >= MIN_PAIRS
+        if not ok[0] or self._dt_n == 0:
+            return NoiseModel(None, None, None, 0.0, vel_var)
+        # per-axis variance of the differences at each lag, over the pairs' reported variance
+        v = np.array([np.median(self._sq[j, : counts[j]]) for j in np.flatnonzero(ok)])
+        v /= 2.0 * MEDIAN_CHI2_2
+        lags_s = np.array(LAGS)[ok] * (self._dt_sum / self._dt_n)
+        wts = counts[ok] / (v * MEDIAN_SE) ** 2  # 1 / standard error^2 of each median
+        white_only = float(np.sum(wts * v) / np.sum(wts))
+        best = (float(np.sum(wts * (v - white_only) ** 2)), white_only, 0.0, None)
+        for tau in TAUS_S:
+            shape = 1.0 - np.exp(-lags_s / tau)
+            a = np.stack([np.ones_like(shape), shape], axis=1)
+            normal = a.T @ (a * wts[:, None])
+            if abs(np.linalg.det(normal)) < 1e-12 * float(np.trace(normal)) ** 2:
+                continue
+            cov = np.linalg.inv(normal)
+            w, g = cov @ (a.T @ (wts * v))
+            if w < 0.0 or g < 2.0 * math.sqrt(cov[1, 1]):  # no slow error the data can show
+                continue
+            chi2 = float(np.sum(wts * (w + g * shape - v) ** 2))
+            if chi2 < best[0]:
+                best = (chi2, float(w), float(g), tau)
+        _, w, g, tau = best
+        return NoiseModel(max(w, 1e-4), g, tau, float(lags_s[-1]), vel_var)
