@@ -162,6 +162,9 @@ def replay(path: str | os.PathLike, filter_factory=PoseFilter) -> Scores:
     frame = LocalFrame(*origin)
     filt = filter_factory(frame)
     link = AutopilotLink("replay:")  # never started: its clock and message conversion only
+    # the log holds the autopilot's messages only; rebuilt here with no header, they come
+    # from (0, 0): that is the autopilot component for the link's per-source clocks
+    link.clocks.set_autopilot(0, 0)
     queue = Reorder()
     scores = Scores(outage=outage)
     ekf3 = gps = None

@@ -14,7 +14,7 @@ import pytest
 from usvd.autopilot import RaySet
 from usvd.config import load_config
 from usvd.daemon import Daemon, LoopTimer, limit_rays, load_chart, make_router
-from usvd.estimation import GpsFix, GyroZ, Heading
+from usvd.estimation import GpsFix, Heading, Imu
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected
 from usvd.mission import MissionState as S
@@ -263,7 +263,7 @@ def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
         t = 0.0
         for i in range(100):  # 10 s at rest heading north, GPS at 5 Hz
             t = i * 0.1
-            d.filter.update(GyroZ(t, 0.0))
+            d.filter.update(Imu(t, 0.0))
             d.filter.update(Heading(t, 0.0, math.radians(1.0)))
             if i % 2 == 0:
                 d.filter.update(GpsFix(t, lat, lon, 1.0))
@@ -273,7 +273,7 @@ def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
         assert changed == [0, 0, 1]
         before, evidence = d.known.cells.copy(), d.mapper.evidence.copy()
         for i in range(1, 40):  # 4 s more without GPS
-            d.filter.update(GyroZ(t + i * 0.1, 0.0))
+            d.filter.update(Imu(t + i * 0.1, 0.0))
             d.filter.update(Heading(t + i * 0.1, 0.0, math.radians(1.0)))
         t += 3.9
         assert d.filter.estimate(t).health == "degraded"
