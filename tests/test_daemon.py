@@ -195,7 +195,8 @@ def test_the_autopilot_holding_by_itself_pauses_and_its_ekf_coming_back_resumes(
         d = Daemon(config(tmp_path))
         link = d.link
         link._ekf_event = asyncio.Event()  # as start() makes it; no position yet (EKF failsafe)
-        link.connected, link.mode, link.requested_mode = True, "GUIDED", "GUIDED"
+        link.connected, link.mode = True, "GUIDED"
+        link.mode_requests["GUIDED"] = time.monotonic()
         link.statustexts.append((time.monotonic(), 2, "EKF failsafe!"))
         try:
             in_transit(d)

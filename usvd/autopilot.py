@@ -258,7 +258,7 @@ class AutopilotLink:
         self.target_component = 0
         self.connected = False
         self.mode = "UNKNOWN"
-        self.requested_mode: str | None = None  # the mode DO_SET_MODE last asked for
+        self.mode_requests: dict[str, float] = {}  # mode -> when DO_SET_MODE last asked for it
         self.armed = False
         self.messages_received = 0
         self._subscribers: list[Subscriber] = []
@@ -561,8 +561,8 @@ class AutopilotLink:
         async with self._command_lock:
             started = time.monotonic()
             for confirmation in range(attempts):
-                if command == mavlink.MAV_CMD_DO_SET_MODE:  # the mode asked for last, on the wire
-                    self.requested_mode = mode_name(int(values[1]))
+                if command == mavlink.MAV_CMD_DO_SET_MODE:  # when it goes on the wire
+                    self.mode_requests[mode_name(int(values[1]))] = time.monotonic()
                 fut = self._loop.create_future()
                 self._acks[command] = fut
                 self.send(

@@ -918,7 +918,8 @@ class Daemon:
         """The autopilot changing its mode by itself (`usvd.control.takeover`): say so, and stop
         driving; after its EKF failsafe go on once the EKF has a position, else on resume."""
         link = self.link
-        change = self.modes.update(link.mode, link.requested_mode, link.connected, time.monotonic())
+        requested_at = link.mode_requests.get(link.mode)
+        change = self.modes.update(link.mode, requested_at, link.connected, time.monotonic())
         if change is None:
             if self._paused_by == "autopilot_ekf" and link.ekf_ok:
                 self._failsafe_cleared("autopilot_ekf", "autopilot EKF has a position again")

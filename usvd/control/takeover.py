@@ -3,7 +3,8 @@
 ArduPilot switches modes on its own: Rover's EKF failsafe puts a boat in HOLD about 8 s into a
 GPS outage, its battery failsafe may RTL, and a pilot's RC switch or another ground station can
 change the mode at any time. `ModeWatch` tells those changes from the ones the daemon asked
-for: a change in the autopilot's heartbeat to a mode other than the one last requested. The
+for: a change in the autopilot's heartbeat to a mode it was not asked for lately (several
+requests can be on their way, e.g. a failsafe's LOITER and a resume's GUIDED). The
 daemon reports it and stops driving rather than switching back, which would fight a failsafe or
 a pilot; it goes on when the cause is gone (the autopilot's EKF has a position again) or when
 the shore says resume.
@@ -15,6 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 TEXT_LEAD_S = 2.0  # the autopilot's STATUSTEXT may come this long before the new heartbeat
+OURS_S = 10.0  # a change to a mode requested this recently (seconds) is the daemon's own
 
 
 @dataclass(frozen=True)
@@ -34,17 +36,18 @@ class ModeWatch:
         self._seen_at = 0.0
 
     def update(
-        self, mode: str, requested: str | None, connected: bool, now: float
+        self, mode: str, requested_at: float | None, connected: bool, now: float
     ) -> ModeChange | None:
-        """Give the heartbeat's `mode`, the mode last requested and the time; a ModeChange when
-        the autopilot changed it by itself. After a link loss the first mode seen is taken as
-        is (what happened meanwhile is the link failsafe's business)."""
+        """Give the heartbeat's `mode`, when that mode was last requested (None: never) and the
+        time; a ModeChange when the autopilot changed it by itself. After a link loss the first
+        mode seen is taken as is (what happened meanwhile is the link failsafe's business)."""
         if not connected or mode == "UNKNOWN":
             self.mode = None
             return None
         previous, self.mode = self.mode, mode
         since, self._seen_at = self._seen_at, now
-        if previous is None or mode in (previous, requested):
+        ours = requested_at is not None and now - requested_at <= OURS_S
+        if previous is None or mode == previous or ours:
             return None
         return ModeChange(previous, mode, since)
 
