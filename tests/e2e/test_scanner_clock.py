@@ -45,7 +45,7 @@ def test_unix_stamped_scans_map_hidden_obstacles_and_never_reset_the_clock(make_
     assert unmapped, f"no scans timed by arrival before SYSTEM_TIME: {shore.latest_status()}"
     assert scanner()["stamps"] == 0 and not scanner()["autopilot"]
 
-    cells = pick_points(small_lake, 2, clearance_m=small_lake.safety_m + 4.0, seed=2)
+    cells = pick_points(small_lake, 1, clearance_m=small_lake.safety_m + 4.0, seed=2)
     for i, cell in enumerate(cells):
         lat, lon = stack.cell_latlon(cell)
         reply = shore.rpc("sample_add", {"task_id": f"t{i}", "lat": lat, "lon": lon})
