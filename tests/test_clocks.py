@@ -145,8 +145,8 @@ def test_zero_stamps_are_not_an_autopilot_reboot():
     clocks, wire = vehicle()
     m = wire.attitude(30.0)
     estimator_input(m, clocks.of(m))
-    gps = wire.send(AUTOPILOT, lambda m: m.gps_raw_int_encode(0, 1, 0, 0, 0, 65535, 65535, 0, 0, 0))
-    assert estimator_input(gps, clocks.of(gps)).t == 30.0  # before the first fix: arrival
+    gps = wire.send(AUTOPILOT, lambda m: m.gps_raw_int_encode(0, 3, 0, 0, 0, 65535, 65535, 0, 0, 0))
+    assert estimator_input(gps, clocks.of(gps)).t == 30.0  # a fix stamped 0: arrival
     m = wire.attitude(30.05)
     assert estimator_input(m, clocks.of(m)).t == pytest.approx(30.05)  # no offset added
     assert clocks.autopilot.by_arrival == {"zero": 1}
