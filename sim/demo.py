@@ -3,9 +3,11 @@
 Starts the simulated boat and ArduPilot-like autopilot (`usvd sim`, MAVLink over TCP) on an
 example lake whose chart hides obstacles, starts the daemon (`usvd run`) as a separate process,
 and acts as the shore: it puts five sampling points over Zenoh, follows status, path and events,
-and ends when all five are sampled. Then it writes a PNG (chart, obstacles the boat found, the
-path it travelled, the samples) and a JSON summary. Everything runs with a simulator speed-up,
-so the mission takes about a minute; subprocesses are stopped on exit and on Ctrl-C.
+and ends when all five are sampled. It runs in the simulator's seeded current and breeze, records
+the boat's true track (`sim.clearance.TruthTrack`) and prints its minimum clearance to the
+charted obstacles. Then it writes a PNG (chart, obstacles the boat found, the path it
+travelled, the samples) and a JSON summary. Everything runs with a simulator speed-up, so the
+mission takes about a minute; subprocesses are stopped on exit and on Ctrl-C.
 
 `Stack` (the processes) and `Shore` (the Zenoh client) are reused by the end-to-end tests and
 `usvd bench daemon`.
@@ -35,6 +37,7 @@ import numpy as np
 import zenoh
 from scipy import ndimage
 
+from sim.clearance import TruthTrack, clearance
 from sim.world import World, random_lake
 from usvd.bus import rpc_call
 from usvd.config import ZenohConfig, load_config, to_toml
@@ -120,6 +123,7 @@ class Stack:
         np.save(self.chart_file, world.chart.cells)
         self.zenoh_port = free_port()
         self.sim_port: int | None = None
+        self.truth_port: int | None = None  # a spare simulator port for `sim.clearance`
         self.sim: subprocess.Popen | None = None
         self.daemon: subprocess.Popen | None = None
         self.dashboard: subprocess.Popen | None = None
@@ -151,6 +155,7 @@ class Stack:
             "--start", f"{r},{c}",
             f"--home={HOME[0]},{HOME[1]}",  # '=': a negative latitude is not an option
             "--listen", f"tcp:127.0.0.1:{port}",
+            "--listen", "tcp:127.0.0.1:0",  # the truth track's (sim.clearance.TruthTrack)
             "--speedup", str(self.speedup),
             "--seed", str(self.seed),
             *self.sim_args,
@@ -158,7 +163,7 @@ class Stack:
         self.sim = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=self._log("sim"), cwd=self.workdir
         )
-        self.sim_port = _wait_listening(self.sim, timeout_s=60.0)
+        self.sim_port, self.truth_port = _wait_listening(self.sim, 2, timeout_s=60.0)
         return self.sim_port
 
     def config_file(self, mavlink_port: int | None = None) -> Path:
@@ -243,31 +248,39 @@ class Stack:
         return self.frame.to_geodetic(x, y)
 
 
-def _wait_line(proc: subprocess.Popen, pattern: bytes, timeout_s: float, what: str) -> bytes:
-    """Read `proc`'s stdout (to its end, in a thread, so the pipe never fills) until a line
-    matches `pattern`; the match's first group."""
+def _wait_lines(
+    proc: subprocess.Popen, pattern: bytes, count: int, timeout_s: float, what: str
+) -> list[bytes]:
+    """Read `proc`'s stdout (to its end, in a thread, so the pipe never fills) until `count`
+    lines match `pattern`; each match's first group."""
     found: list[bytes] = []
 
     def read() -> None:
         for raw in proc.stdout:  # type: ignore[union-attr]
             m = re.search(pattern, raw)
-            if m and not found:
+            if m:
                 found.append(m.group(1))
 
     threading.Thread(target=read, daemon=True).start()
     end = time.monotonic() + timeout_s
-    while time.monotonic() < end and not found:
+    while time.monotonic() < end and len(found) < count:
         if proc.poll() is not None:
             raise RuntimeError(f"{what} exited with {proc.returncode} before it was ready")
         time.sleep(0.05)
-    if not found:
+    if len(found) < count:
         raise RuntimeError(f"{what} did not say where it listens")
-    return found[0]
+    return found[:count]
 
 
-def _wait_listening(proc: subprocess.Popen, timeout_s: float) -> int:
-    """The port of the simulator's `listening on tcp:HOST:PORT`."""
-    return int(_wait_line(proc, rb"listening on tcp:[\d.]+:(\d+)", timeout_s, "simulator"))
+def _wait_line(proc: subprocess.Popen, pattern: bytes, timeout_s: float, what: str) -> bytes:
+    """The first group of the first line of `proc`'s stdout that matches `pattern`."""
+    return _wait_lines(proc, pattern, 1, timeout_s, what)[0]
+
+
+def _wait_listening(proc: subprocess.Popen, n: int, timeout_s: float) -> list[int]:
+    """The ports of the simulator's first `n` lines `listening on tcp:HOST:PORT`."""
+    pattern = rb"listening on tcp:[\d.]+:(\d+)"
+    return [int(p) for p in _wait_lines(proc, pattern, n, timeout_s, "simulator")]
 
 
 def start_dashboard(connect: str, http: str, stderr: Any = None) -> tuple[subprocess.Popen, str]:
@@ -424,6 +437,7 @@ def run_demo(
     with Stack(workdir, world, speedup=speedup, seed=seed) as stack:
         port = stack.start_sim()
         say(f"simulated autopilot on tcp:127.0.0.1:{port} (speed-up x{speedup:g})")
+        truth = TruthTrack(stack.truth_port, HOME)
         stack.start_daemon()
         if dashboard:
             say(f"dashboard: {stack.start_dashboard(dashboard)}")
@@ -474,7 +488,13 @@ def run_demo(
             found = 0
             if known is not None:
                 found = int(((known == OBSTACLE) & (world.chart.cells != OBSTACLE)).sum())
-            draw(out_png, world, known, track, points, samples)
+            executed = truth.points()
+            draw(out_png, world, known, executed if len(executed) else track, points, samples)
+            charted = float(clearance(world.chart, executed).min(initial=math.inf))
+            anywhere = float(clearance(world.truth, executed).min(initial=math.inf))
+            say(f"minimum clearance of the executed track (simulator truth): {charted:.2f} m "
+                f"to charted obstacles, {anywhere:.2f} m to any obstacle "
+                f"(safety distance {world.safety_m:g} m)")  # fmt: skip
             summary = {
                 "world": world.name,
                 "samples_taken": len(taken),
@@ -487,6 +507,9 @@ def run_demo(
                 else 0.0,
                 "obstacle_cells_found": found,
                 "replans": replans,
+                "min_clearance_charted_m": round(charted, 2),
+                "min_clearance_any_m": round(anywhere, 2),
+                "safety_distance_m": world.safety_m,
                 "loop": loop,
                 "png": str(out_png),
             }
@@ -496,6 +519,7 @@ def run_demo(
                     while stack.dashboard.poll() is None:
                         time.sleep(0.5)
         finally:
+            truth.close()
             shore.close()
     return summary
 

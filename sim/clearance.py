@@ -1,0 +1,100 @@
+"""Executed clearance: where the simulated boat really went, and how close it came to obstacles.
+
+`TruthTrack` listens on a spare port of the simulator (`usvd sim --listen ...` twice, as one
+would use SITL's extra TCP port 5762) and asks it for SIMSTATE, ArduPilot's message for the
+simulator's truth, at 20 Hz with MAV_CMD_SET_MESSAGE_INTERVAL. It keeps the positions in local
+metres around the chart datum. It sends nothing else (no heartbeat), so the daemon and the
+autopilot do not see another ground station.
+
+`clearance` is the distance from each point to the nearest obstacle cell of a grid, measured to
+the cell's square (not its centre): the distance the safety margin is about.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from usvd.geo import LocalFrame  # noqa: E402
+from usvd.grid import OBSTACLE, OccupancyGrid  # noqa: E402
+
+SIMSTATE_ID = 164
+TRUTH_HZ = 20.0
+OBSERVER_SYSID = 250  # not the GCS (255) nor the daemon: a logger on a spare port
+
+
+def clearance(grid: OccupancyGrid, points: np.ndarray, value: int = OBSTACLE) -> np.ndarray:
+    """Distance (metres) from each (x, y) point to the nearest square of a `value` cell.
+
+    0 for a point inside such a cell; inf when the grid has none.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    cells = np.argwhere(grid.cells == value)
+    if len(cells) == 0:
+        return np.full(len(pts), math.inf)
+    res, (ox, oy) = grid.resolution, grid.origin
+    centres = np.stack((ox + cells[:, 1] * res, oy + cells[:, 0] * res), axis=1)
+    tree = cKDTree(centres)
+    half = res / 2
+    nearest, _ = tree.query(pts)
+    # every square within `nearest` of a point has its centre within nearest + half * sqrt 2
+    out = np.empty(len(pts))
+    for i, near in enumerate(tree.query_ball_point(pts, nearest + half * math.sqrt(2) + 1e-9)):
+        d = np.abs(centres[near] - pts[i]) - half
+        out[i] = float(np.hypot(*np.maximum(d, 0.0).T).min())
+    return out
+
+
+class TruthTrack:
+    """The simulator's truth positions (SIMSTATE), recorded on a thread from a spare port."""
+
+    def __init__(self, port: int, datum: tuple[float, float], host: str = "127.0.0.1") -> None:
+        self.frame = LocalFrame(*datum)
+        self._conn = mavutil.mavlink_connection(
+            f"tcp:{host}:{port}", source_system=OBSERVER_SYSID, source_component=190
+        )
+        self._lock = threading.Lock()
+        self._points: list[tuple[float, float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="truth-track", daemon=True)
+        self._thread.start()
+
+    def _ask(self) -> None:
+        self._conn.mav.command_long_send(
+            1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            SIMSTATE_ID, 1e6 / TRUTH_HZ, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+
+    def _run(self) -> None:
+        asked = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() - asked > 5.0 and not self._points:
+                self._ask()  # until the first SIMSTATE comes: the sim may not have accepted yet
+                asked = time.monotonic()
+            try:
+                msg = self._conn.recv_match(type="SIMSTATE", blocking=True, timeout=0.5)
+            except (OSError, ValueError):
+                return  # connection closed
+            if msg is None:
+                continue
+            x, y = self.frame.to_enu(msg.lat / 1e7, msg.lng / 1e7)
+            with self._lock:
+                self._points.append((float(x), float(y)))
+
+    def points(self) -> np.ndarray:
+        """(N, 2) truth positions so far, local metres (x east, y north)."""
+        with self._lock:
+            return np.array(self._points, dtype=float).reshape(-1, 2)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self._conn.close()

@@ -1,0 +1,73 @@
+"""Executed clearance: distance to the nearest obstacle square, and the simulator's truth track
+recorded from a spare port."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim.clearance import TruthTrack, clearance
+from usvd.grid import OBSTACLE, OccupancyGrid
+
+
+def test_distance_is_to_the_obstacle_cells_square_not_its_centre():
+    cells = np.zeros((10, 10), np.uint8)
+    cells[5, 5] = OBSTACLE  # 2 m cells: the square spans x, y in [9, 11]
+    grid = OccupancyGrid(cells, 2.0)
+    pts = [(14.0, 10.0), (10.0, 4.0), (14.0, 15.0), (10.5, 9.5), (11.0, 11.0)]
+    assert clearance(grid, pts) == pytest.approx([3.0, 5.0, 5.0, 0.0, 0.0])
+
+
+def test_no_obstacle_means_infinite_clearance():
+    grid = OccupancyGrid(np.zeros((4, 4), np.uint8), 1.0)
+    assert clearance(grid, [(1.0, 1.0)]).tolist() == [math.inf]
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_clearance_equals_the_brute_force_minimum_over_all_squares(seed):
+    rng = np.random.default_rng(seed)
+    cells = (rng.random((12, 15)) < 0.08).astype(np.uint8)
+    cells[0, 0] = OBSTACLE
+    grid = OccupancyGrid(cells, 1.5, (3.0, -2.0))
+    pts = rng.uniform((-5.0, -8.0), (30.0, 25.0), size=(40, 2))
+    rows, cols = np.nonzero(cells == OBSTACLE)
+    cx, cy = 3.0 + cols * 1.5, -2.0 + rows * 1.5
+    dx = np.maximum(np.abs(pts[:, None, 0] - cx[None]) - 0.75, 0.0)
+    dy = np.maximum(np.abs(pts[:, None, 1] - cy[None]) - 0.75, 0.0)
+    assert clearance(grid, pts) == pytest.approx(np.hypot(dx, dy).min(axis=1))
+
+
+def test_truth_track_records_the_simulated_boats_true_positions():
+    from sim.autopilot import SimAutopilot, SimConfig
+
+    home = (47.0, 8.0)
+    lake = OccupancyGrid(np.zeros((40, 40), np.uint8), 2.0)
+    sim = SimAutopilot(lake, (30.0, 30.0), 0.0, home, SimConfig(speedup=5.0), log=lambda t: None)
+    link = sim.add_link("tcp:127.0.0.1:0")
+    runner = threading.Thread(target=sim.run, daemon=True)
+    runner.start()
+    track = TruthTrack(link.port, home)
+    try:
+        end = time.monotonic() + 30
+        while len(track.points()) < 2 and time.monotonic() < end:
+            time.sleep(0.05)
+        n0, t0 = len(track.points()), sim.t
+        while len(track.points()) < n0 + 40 and time.monotonic() < end:
+            time.sleep(0.05)
+        pts, t1 = track.points(), sim.t
+    finally:
+        track.close()
+        sim.stop()
+        runner.join(5)
+        sim.close()
+    assert (len(pts) - n0) / (t1 - t0) > 15  # per simulated second: asked for at 20 Hz
+    s = sim.boat.state
+    assert np.hypot(*(pts[-1] - (s.x, s.y))) < 0.5  # the breeze moves it, slowly
+    assert np.hypot(*(pts[0] - (30.0, 30.0))) < 0.1
