@@ -51,3 +51,26 @@ def test_plan_on_an_obstacle_fails_with_the_reason(tmp_path, capsys):
 def test_plan_with_a_missing_chart_fails_cleanly(tmp_path, capsys):
     assert main(["plan", str(tmp_path / "nope.txt"), "--start", "0,0", "--goal", "1,1"]) == 1
     assert "no such file" in capsys.readouterr().err
+
+
+def test_plan_without_clearance_is_the_papers_shortest_route(tmp_path, capsys):
+    chart = tmp_path / "wall.txt"
+    chart.write_text(("." * 20 + "\n") * 8 + CHART)  # open water north of the wall
+    args = ["plan", str(chart), "--start", "2,5", "--goal", "17,5", "--safety", "1", "--json"]
+    assert main(args) == 0
+    kept = json.loads(capsys.readouterr().out)
+    assert main([*args, "--clearance", "0"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert paper["length_m"] < kept["length_m"]
+    # the wall's top edge is at y = 7.5: the paper's route passes it on the inflated boundary
+    # (1 m, rounded up to whole cells), ours farther out
+    assert max(y for _, y in paper["waypoints"]) == 9.0
+    assert max(y for _, y in kept["waypoints"]) >= 11.0
+
+
+def test_plan_with_a_negative_clearance_fails_cleanly(tmp_path, capsys):
+    chart = tmp_path / "wall.txt"
+    chart.write_text(CHART)
+    args = ["plan", str(chart), "--start", "2,5", "--goal", "17,5", "--clearance", "-1"]
+    assert main(args) == 1
+    assert "non-negative" in capsys.readouterr().err

@@ -286,6 +286,12 @@ class PlannerConfig(_Section):
 
     algorithm: str = "hybrid"
     detection_cells: int = Field(5, ge=1, description="detection zone Z, cells a side (Table 6)")
+    clearance_m: NonNegFloat = Field(
+        5.0, description="prefer water this much beyond the safety distance (0 = paper's shortest)"
+    )
+    clearance_weight: NonNegFloat = Field(
+        4.0, description="cost of a metre at the safety margin, in metres of open water, minus 1"
+    )
     apf: ApfConfig = Field(default_factory=ApfConfig)
 
     @field_validator("algorithm")

@@ -78,6 +78,7 @@ from usvd.mission import (
 )
 from usvd.obstacles import ScanMapper
 from usvd.planning.apf import ApfParams
+from usvd.planning.clearance import Clearance
 from usvd.pump import Pump, PumpFailed
 from usvd.scans import scan_rays
 from usvd.waits import PLANNER, Wait, WaitLog, blocker, in_daemon_thread
@@ -122,6 +123,7 @@ def make_router(cfg: Config, resolution: float) -> RoutePlanner:
         cfg.chart.safety_distance_m,
         params=params,
         detection_range=min(zone, cfg.sensor.range_m / resolution),
+        clearance=Clearance(cfg.planner.clearance_m, cfg.planner.clearance_weight),
     )
 
 

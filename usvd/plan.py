@@ -1,8 +1,10 @@
 """`usvd plan CHART --start X,Y --goal X,Y [--png FILE]`: plan a route offline and show it.
 
 The same route the daemon plans at the start of a task (`usvd.control.route.RoutePlanner`: the
-global step of the configured planner, A* on the chart inflated by the safety distance, then
-line-of-sight smoothing), printed as waypoints in local metres, or drawn over the chart.
+global step of the configured planner, A* on the chart inflated by the safety distance and kept
+clear of obstacles beyond it where the water allows (`--clearance 0`: the paper's shortest
+path), then line-of-sight smoothing), printed as waypoints in local metres, or drawn over the
+chart.
 """
 
 from __future__ import annotations
@@ -11,8 +13,9 @@ import argparse
 import json
 import sys
 
-from usvd.control.route import ALGORITHMS, NoRoute, RoutePlanner
+from usvd.control.route import ALGORITHMS, DEFAULT_CLEARANCE, NoRoute, RoutePlanner
 from usvd.grid import ChartError, OccupancyGrid, load_grid
+from usvd.planning.clearance import Clearance
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -56,13 +59,24 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--goal", type=_point, required=True, help="X,Y metres (east, north)")
     parser.add_argument("--resolution", type=float, default=1.0, help="metres per cell")
     parser.add_argument("--safety", type=float, default=3.0, help="safety distance, metres")
+    parser.add_argument(
+        "--clearance", type=float, default=DEFAULT_CLEARANCE.band_m, metavar="M",
+        help="prefer water this much beyond the safety distance (0: the paper's shortest path)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--clearance-weight", type=float, default=DEFAULT_CLEARANCE.weight, metavar="W",
+        help="cost of a metre at the safety margin, in metres of open water, minus 1",
+    )  # fmt: skip
     parser.add_argument("--planner", choices=ALGORITHMS, default="hybrid")
     parser.add_argument("--png", metavar="FILE", help="draw the chart and route to FILE")
     parser.add_argument("--json", action="store_true", help="print the route as JSON")
     args = parser.parse_args(argv)
     try:
         grid = load_grid(args.chart, args.resolution)
-        route = RoutePlanner(args.planner, args.safety).plan(grid, args.start, args.goal)
+        clearance = Clearance(args.clearance, args.clearance_weight)
+        route = RoutePlanner(args.planner, args.safety, clearance=clearance).plan(
+            grid, args.start, args.goal
+        )
     except (ChartError, NoRoute, ValueError) as exc:
         print(f"usvd plan: {exc}", file=sys.stderr)
         return 1

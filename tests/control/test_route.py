@@ -56,6 +56,26 @@ def test_route_goes_round_the_wall_keeping_the_safety_distance(algorithm):
     assert top > 9 * 2.0 - 10 + 3.0  # went north past the wall's end plus the margin
 
 
+def test_by_default_the_route_keeps_clear_of_the_wall_where_the_water_allows():
+    g = grid()
+    wall_end_y = 9 * 2.0 - 10 + 1.0  # the edge of the wall's last cell
+    paper = RoutePlanner("hybrid", 3.0, clearance=None).plan(g, (0.0, 0.0), (40.0, 0.0))
+    kept = RoutePlanner("hybrid", 3.0).plan(g, (0.0, 0.0), (40.0, 0.0))
+    # the paper's route rounds the wall's end on the inflated boundary; ours with a berth
+    assert max(p[1] for p in paper.waypoints) - wall_end_y < 4.5
+    assert max(p[1] for p in kept.waypoints) - wall_end_y >= 6.0
+    assert kept.length_m - paper.length_m < 10.0  # for 6 m more berth: a short detour
+
+
+def test_in_a_narrow_passage_the_route_still_goes_through():
+    # a 14 m gap between two walls: less than the safety distance plus the clearance each side
+    art = "\n".join(["." * 30] * 9 + ["#" * 11 + "." * 7 + "#" * 12] + ["." * 30] * 9)
+    g = OccupancyGrid.from_ascii(art, resolution=2.0)
+    r = RoutePlanner("hybrid", 3.0).plan(g, (30.0, 0.0), (30.0, 36.0))
+    assert r.length_m < 40.0  # through the gap, not round the walls (they reach the chart edge)
+    assert legs_clear(g, r.waypoints, 3.0)
+
+
 def test_open_water_route_is_a_straight_line_between_the_exact_points():
     g = OccupancyGrid(np.zeros((20, 20), dtype=np.uint8), 1.0, (0.0, 0.0))
     r = RoutePlanner(safety_m=3.0).plan(g, (1.2, 1.7), (15.4, 12.1))

@@ -4,7 +4,9 @@
 waypoints in local metres that the follower drives:
 
 - `plan(known, start_xy, goal_xy)`: the global path (Table 5 step 2: A* on the known map with
-  obstacles inflated by the safety distance, UNKNOWN passable, smoothed by Table 4). The boat and
+  obstacles inflated by the safety distance, UNKNOWN passable, smoothed by Table 4; by default
+  also kept clear of obstacles beyond the safety distance where the water allows, which the
+  paper does not do: `usvd.planning.clearance`). The boat and
   the sampling point are real positions, not cell centres: a boat that drifted inside the safety
   margin starts from the nearest cell outside it, a point close to the shore (inside the margin,
   but on water) is reached by a last short leg from the nearest clear cell, and the route runs
@@ -31,14 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from usvd.config import PLANNER_ALGORITHMS
+from usvd.config import PLANNER_ALGORITHMS, PlannerConfig
 from usvd.grid import OBSTACLE, UNKNOWN, OccupancyGrid
 from usvd.planning.apf import ApfParams
+from usvd.planning.clearance import Clearance
 from usvd.planning.hybrid import HybridPlanner, Plan
 from usvd.planning.online import InflatedMap, cell_of
 from usvd.planning.smoothing import segment_is_free
 
 ALGORITHMS = PLANNER_ALGORITHMS  # what `planner.algorithm` may name
+_PLANNER = PlannerConfig()
+DEFAULT_CLEARANCE = Clearance(_PLANNER.clearance_m, _PLANNER.clearance_weight)  # config defaults
 COUNTS = ("astar_calls", "apf_calls", "escapes", "replans", "local_paths", "nodes_expanded")
 
 
@@ -103,16 +108,20 @@ class RoutePlanner:
         params: ApfParams | None = None,
         detection_range: float | None = None,
         seed: int = 0,
+        clearance: Clearance | None = DEFAULT_CLEARANCE,
     ) -> None:
-        """`detection_range`: radius of the local planner's detection zone, cells."""
+        """`detection_range`: radius of the local planner's detection zone, cells. `clearance`:
+        how the route keeps clear of obstacles beyond the safety distance
+        (`usvd.planning.clearance`); None = the paper's shortest path on the inflated map."""
         if algorithm not in ALGORITHMS:
             raise ValueError(f"unknown planner {algorithm!r}; known: {', '.join(ALGORITHMS)}")
         self.algorithm, self.safety_m = algorithm, float(safety_m)
         # react_fraction 1: a boat keeps moving while a repair is computed and adopted (a tick
         # or two), so it acts on an obstruction as soon as it is inside the detection zone
         self.hybrid = HybridPlanner(
-            params, detection_range, self.safety_m, react_fraction=1.0, seed=seed
-        )
+            params, detection_range, self.safety_m, react_fraction=1.0, seed=seed,
+            clearance=clearance,
+        )  # fmt: skip
 
     def plan(
         self, known: OccupancyGrid, start_xy: tuple[float, float], goal_xy: tuple[float, float]
@@ -130,7 +139,7 @@ class RoutePlanner:
                 raise NoRoute(f"{name} {xy} is off the chart")
         if known.cells[goal] == OBSTACLE:
             raise NoRoute(f"goal {goal_xy} is on an obstacle")
-        ws = InflatedMap(known, self.safety_m)
+        ws = InflatedMap(known, self.safety_m, self.hybrid.clearance)
         s, g = _nearest_free(ws.blocked, start), _nearest_free(ws.blocked, goal)
         if s is None or g is None:
             raise NoRoute("no cell of the chart is clear of obstacles")
@@ -233,8 +242,10 @@ def warm_up() -> None:
     The first call of each holds the GIL for hundreds of milliseconds (seconds when it
     compiles), so the daemon calls this before its control loop starts ticking.
     """
-    g = OccupancyGrid(np.full((16, 16), UNKNOWN, dtype=np.uint8), 1.0)
-    rp = RoutePlanner("hybrid", safety_m=1.0, detection_range=6.0)
-    route = rp.plan(g, (1.0, 8.0), (14.0, 8.0))
-    g.cells[5:12, 7] = OBSTACLE  # a wall across the path: APF around it, or A* again
-    rp.update(g, (3.0, 8.0), route, np.argwhere(g.cells == OBSTACLE), 0)
+    for clearance in (None, DEFAULT_CLEARANCE):  # the paper's path length, and with clearance
+        g = OccupancyGrid(np.full((16, 16), UNKNOWN, dtype=np.uint8), 1.0)
+        g.cells[0, 0] = OBSTACLE
+        rp = RoutePlanner("hybrid", safety_m=1.0, detection_range=6.0, clearance=clearance)
+        route = rp.plan(g, (1.0, 8.0), (14.0, 8.0))
+        g.cells[5:12, 7] = OBSTACLE  # a wall across the path: APF around it, or A* again
+        rp.update(g, (3.0, 8.0), route, np.argwhere(g.cells == OBSTACLE), 0)
