@@ -605,6 +605,8 @@ class SimAutopilot:
             rate_hz=cfg.scanner_rate_hz,
             clock_offset_s=cfg.scanner_clock_offset_s,
         )
+        if cfg.signing_key is not None:  # a component on a signed network signs too
+            mavsign.enable(self.scanner.mav, cfg.signing_key, link_id=1)
         self.router = Router(self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat,

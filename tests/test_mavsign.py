@@ -7,6 +7,7 @@ import hashlib
 
 import pytest
 
+from sim.scanner import COMPID as SCANNER
 from tests.sim.test_autopilot import FAST, Sim
 from usvd.autopilot import AutopilotLink, mavlink
 from usvd.config import ConfigError, load_config
@@ -62,34 +63,37 @@ def signed_sim(tmp_path):
         sim.stop()
 
 
-async def _drive(port: int, key: bytes | None) -> tuple[bool, int, str | None]:
-    """Connect a daemon-side link; (connected within 5 s, frames it dropped, HOLD result)."""
+async def _drive(port: int, key: bytes | None) -> tuple[bool, int, str | None, int]:
+    """Connect a daemon-side link; (connected within 5 s, frames it dropped, HOLD result,
+    frames received from the simulated scanner, a component of its own behind the autopilot)."""
     link = AutopilotLink(f"tcp:127.0.0.1:{port}", signing_key=key, command_retries=1)
+    scans: list = []
+    link.subscribe(lambda m: scans.append(m) if m.get_srcComponent() == SCANNER else None)
     await link.start()
     try:
         try:
             await link.wait_connected(5.0)
         except asyncio.TimeoutError:
-            return False, link.rejected_messages, None
+            return False, link.rejected_messages, None, len(scans)
         try:
             await link.set_mode("HOLD")
             result = "accepted"
         except Exception as exc:  # noqa: BLE001 - the refusal is what we look at
             result = type(exc).__name__
-        await asyncio.sleep(0.5)
-        return True, link.rejected_messages, result
+        await asyncio.sleep(1.0)
+        return True, link.rejected_messages, result, len(scans)
     finally:
         await link.close()
 
 
 def test_the_daemon_link_with_the_key_drives_a_signing_autopilot(signed_sim):
-    connected, dropped, hold = asyncio.run(_drive(signed_sim.port, KEY))
-    assert connected and hold == "accepted" and dropped == 0
+    connected, dropped, hold, scans = asyncio.run(_drive(signed_sim.port, KEY))
+    assert connected and hold == "accepted" and dropped == 0 and scans > 0
 
 
 def test_a_wrong_key_sees_nothing_and_counts_the_drops(signed_sim):
-    connected, dropped, _ = asyncio.run(_drive(signed_sim.port, bytes(32)))
-    assert not connected and dropped > 5  # heartbeats and telemetry, all refused
+    connected, dropped, _, scans = asyncio.run(_drive(signed_sim.port, bytes(32)))
+    assert not connected and dropped > 5 and scans == 0  # heartbeats, telemetry: refused
 
 
 def test_unsigned_commands_are_ignored_by_a_signing_autopilot(signed_sim):
