@@ -12,23 +12,10 @@ from sim.autopilot import SimAutopilot, SimConfig
 from sim.obstacle_sensor import ObstacleSensor
 from sim.scanner import Scanner
 from sim.world import get_world
-from tests.sim.test_autopilot import FAST, HOME, Client, Sim, mavlink, sent_by
+from tests.sim.test_autopilot import FAST, HOME, Client, mavlink, sent_by, start_sim
 
+__all__ = ["start_sim"]  # the fixture, used by name
 SCANNER = (1, mavlink.MAV_COMP_ID_PERIPHERAL)
-
-
-@pytest.fixture
-def start_sim():
-    """Start a simulator (`Sim(*args)`); all are stopped after the test."""
-    sims: list[Sim] = []
-
-    def start(*args: str) -> Sim:
-        sims.append(Sim(*args))
-        return sims[-1]
-
-    yield start
-    for sim in sims:
-        sim.stop()
 
 
 def test_the_scanner_has_its_own_heartbeat_and_stamps_unix_time(start_sim):
