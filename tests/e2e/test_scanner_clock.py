@@ -11,10 +11,14 @@ arrival (counted in status); afterwards they are mapped through SYSTEM_TIME.
 
 from __future__ import annotations
 
+import numpy as np
+from scipy import ndimage
+
 from sim.demo import free_port, pick_points
 from usvd.grid import OBSTACLE
 
-LATE_GPS = ["--gps-fix-after", "120", "--ekf-after", "130"]  # 12 s of wall time at x10
+LATE_GPS = ["--gps-fix-after", "120", "--ekf-after", "130"]  # 24 s of wall time at x5
+SPEEDUP = 5.0  # not x10: on a loaded machine the daemon falls behind and the boat crawls
 SCANNER = "1/158"
 
 
@@ -24,7 +28,7 @@ def clock_of(status: dict | None, source: str) -> dict:
 
 
 def test_unix_stamped_scans_map_hidden_obstacles_and_never_reset_the_clock(make_stack, small_lake):
-    stack = make_stack(small_lake, sim_args=LATE_GPS)  # the scanner stamps UNIX by default
+    stack = make_stack(small_lake, sim_args=LATE_GPS, speedup=SPEEDUP)  # UNIX stamps: default
     port = free_port()
     stack.start_daemon(mavlink_port=port)
     shore = make_stack.shore(stack)
@@ -64,7 +68,10 @@ def test_unix_stamped_scans_map_hidden_obstacles_and_never_reset_the_clock(make_
     assert log.count("stamps timed by their arrival") == 1  # said once, then counted
     assert not [e for e in shore.events if "clock_reset" in e["message"]]
 
-    # the scans found obstacles the chart does not show, and put them in the map
+    # the scans found obstacles the chart does not show and put them in the map: within a cell
+    # of a hidden one (the GPS receiver's slow bias shifts the boat's whole map by a metre or
+    # so, and a hit is placed 1 cm past the surface, on a cell edge)
     assert shore.kinds("obstacle_found")
-    known = shore.map().to_cells()
-    assert ((known == OBSTACLE) & small_lake.hidden_obstacles).sum() > 0
+    found = (shore.map().to_cells() == OBSTACLE) & (small_lake.chart.cells != OBSTACLE)
+    near = ndimage.binary_dilation(found, np.ones((3, 3), bool))
+    assert (near & small_lake.hidden_obstacles).sum() > 0
