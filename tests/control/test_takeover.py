@@ -1,6 +1,6 @@
 """Telling the autopilot's own mode changes from the daemon's."""
 
-from usvd.control.takeover import OURS_S, TEXT_LEAD_S, ModeChange, ModeWatch, warnings_since
+from usvd.control.takeover import PENDING_S, TEXT_LEAD_S, ModeChange, ModeWatch, warnings_since
 
 
 def test_a_change_to_a_mode_not_asked_for_lately_is_the_autopilots_own():
@@ -12,8 +12,10 @@ def test_a_change_to_a_mode_not_asked_for_lately_is_the_autopilots_own():
     assert w.update("HOLD", None, True, 4.0) == ModeChange("GUIDED", "HOLD", 3.0)
     assert w.update("HOLD", None, True, 5.0) is None  # said once
     assert w.update("LOITER", 5.5, True, 6.0) is None
-    # asked for long ago (a refused request, say): the autopilot's own now
-    assert w.update("GUIDED", 1.5, True, 1.5 + OURS_S + 1.0).mode == "GUIDED"
+    # GUIDED's request was used up when GUIDED was shown: coming back to it is the autopilot's
+    assert w.update("GUIDED", 1.5, True, 7.0) == ModeChange("LOITER", "GUIDED", 6.0)
+    # a request long unanswered (refused, say) explains nothing any more
+    assert w.update("RTL", 8.0, True, 8.0 + PENDING_S + 1.0).mode == "RTL"
 
 
 def test_two_requests_on_their_way_are_both_the_daemons():
@@ -23,6 +25,12 @@ def test_two_requests_on_their_way_are_both_the_daemons():
     requests = {"LOITER": 1.2, "GUIDED": 1.4}
     assert w.update("LOITER", requests["LOITER"], True, 2.0) is None
     assert w.update("GUIDED", requests["GUIDED"], True, 3.0) is None
+
+
+def test_a_change_seen_late_by_a_loaded_daemon_is_still_its_own():
+    w = ModeWatch()
+    w.update("LOITER", None, True, 1.0)
+    assert w.update("GUIDED", 2.0, True, 18.0) is None  # requested at 2 s, seen at 18 s
 
 
 def test_after_a_link_loss_the_first_mode_is_taken_as_it_is():

@@ -3,8 +3,10 @@
 ArduPilot switches modes on its own: Rover's EKF failsafe puts a boat in HOLD about 8 s into a
 GPS outage, its battery failsafe may RTL, and a pilot's RC switch or another ground station can
 change the mode at any time. `ModeWatch` tells those changes from the ones the daemon asked
-for: a change in the autopilot's heartbeat to a mode it was not asked for lately (several
-requests can be on their way, e.g. a failsafe's LOITER and a resume's GUIDED). The
+for: a change in the autopilot's heartbeat to a mode that no request explains. A request for
+a mode explains the first change to it after the request went out (several can be on their
+way, e.g. a failsafe's LOITER and a resume's GUIDED, and a loaded daemon may see the change many
+seconds later); once the autopilot has shown that mode, the request is used up. The
 daemon reports it and stops driving rather than switching back, which would fight a failsafe or
 a pilot; it goes on when the cause is gone (the autopilot's EKF has a position again) or when
 the shore says resume.
@@ -12,11 +14,12 @@ the shore says resume.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 TEXT_LEAD_S = 2.0  # the autopilot's STATUSTEXT may come this long before the new heartbeat
-OURS_S = 10.0  # a change to a mode requested this recently (seconds) is the daemon's own
+PENDING_S = 60.0  # a request not shown by the autopilot after this long explains nothing
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,7 @@ class ModeWatch:
     def __init__(self) -> None:
         self.mode: str | None = None
         self._seen_at = 0.0
+        self._shown: dict[str, float] = {}  # mode -> when it was last seen
 
     def update(
         self, mode: str, requested_at: float | None, connected: bool, now: float
@@ -46,7 +50,8 @@ class ModeWatch:
             return None
         previous, self.mode = self.mode, mode
         since, self._seen_at = self._seen_at, now
-        ours = requested_at is not None and now - requested_at <= OURS_S
+        shown, self._shown[mode] = self._shown.get(mode, -math.inf), now
+        ours = requested_at is not None and shown < requested_at and now - requested_at <= PENDING_S
         if previous is None or mode == previous or ours:
             return None
         return ModeChange(previous, mode, since)
