@@ -295,6 +295,7 @@ class Boat:
         if hit is None:
             return None
         self.state = BoatState(prev.x, prev.y, prev.heading, 0.0, 0.0, 0.0)
+        self.accel_body = (0.0, 0.0)  # held by the obstacle: no net force for the IMU to feel
         pressing = self.t - self._last_contact < CONTACT_GAP
         self._last_contact = self.t
         if pressing:

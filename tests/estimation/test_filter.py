@@ -180,6 +180,20 @@ def test_estimate_at_a_later_time_extrapolates_without_changing_the_filter(track
         filt.estimate(filt.time - 1.0)
 
 
+def test_an_accelerometer_reading_drives_the_speed_only_until_it_goes_stale():
+    """A link gap leaves the last reading held: it must not push the speed on for the gap."""
+    filt = PoseFilter(FRAME, initial=InitialGuess(0.0, 0.0, 0.0, 0.0, speed=0.0))
+    surge = (1.0, 0.0, -9.81)  # 1 m/s^2 forward, level
+    for i in range(1, 11):  # 1 s of 10 Hz IMU
+        assert filt.update(Imu(0.1 * i, 0.0, accel=surge)).accepted
+    end = filt.time
+    hold = FilterConfig().accel_hold_s
+    assert filt.estimate(end).speed == pytest.approx(1.0, abs=0.15)
+    assert filt.estimate(end + 30.0).speed == pytest.approx(1.0 + hold, abs=0.15)
+    assert filt.update(Imu(end + 30.0, 0.0)).accepted  # the first sample after the gap
+    assert filt.estimate().speed == pytest.approx(1.0 + hold, abs=0.15)
+
+
 # --- bad input -----------------------------------------------------------------------------
 def _fix(**kw) -> GpsFix:
     lat, lon = FRAME.to_geodetic(12.0, 21.0)

@@ -97,6 +97,7 @@ def test_collision_with_obstacle_is_reported_once_and_stops_the_boat():
     assert 11.4 <= hit.x <= 11.6  # the bow touched the wall's western edge
     assert boat.state.x < 11.5 - 0.7  # the hull stays clear of the wall, stopped
     assert boat.state.u == 0.0
+    assert boat.accel_body == (0.0, 0.0)  # pinned to the wall, full throttle: the IMU feels none
 
 
 def test_leaving_the_chart_is_a_collision():

@@ -102,6 +102,7 @@ class FilterConfig:
     gyro_sigma_rad_s: float = 2e-3  # per sample
     max_gyro_rate_rad_s: float = 5.0
     max_accel_m_s2: float = 100.0  # beyond this an accelerometer reading is not a boat's
+    accel_hold_s: float = 0.5  # an accelerometer reading drives the speed this long at most
     max_jump_m: float = 1000.0  # fixes farther from the estimate (beyond 6 sigma) are refused
     max_range_m: float = 50_000.0  # fixes farther from the datum are refused
     max_speed_m_s: float = 5.0  # over ground: how far apart two fixes may be and agree
@@ -229,6 +230,7 @@ class PoseFilter:
         self._time_faults: Counter[str] = Counter()
         self._counts: Counter[tuple[str, str]] = Counter()
         self._attitude = (0.0, 0.0)  # the latest roll and pitch (level until one comes)
+        self._accel_until = -math.inf  # the held accelerometer reading is stale after this
         self.driving: bool | None = None  # the autopilot's latest Propulsion (None: unknown)
         gate = {"probability": cfg.gate_probability, "reanchor_after": cfg.reanchor_after}
         self._gates = {
@@ -287,13 +289,25 @@ class PoseFilter:
         dt = t - self._time
         if dt < 0:
             raise ValueError(f"predict_to: {t} is before the filter's time {self._time}")
-        if dt > 0:
-            n = max(1, math.ceil(dt / self.config.max_step_s - 1e-9))
-            ekf = self._ekf
-            ekf.dt, ekf.Q = dt / n, self._q * (dt / n)
+        ekf = self._ekf
+        for span, accel in self._spans(self._time, t):
+            n = max(1, math.ceil(span / self.config.max_step_s - 1e-9))
+            ekf.accel = accel
+            ekf.dt, ekf.Q = span / n, self._q * (span / n)
             for _ in range(n):
                 ekf.predict()
         self._time = t
+
+    def _spans(self, t0: float, t1: float) -> list[tuple[float, float | None]]:
+        """The steps (seconds, accelerometer input) from `t0` to `t1`: the held reading
+        until it goes stale, then none. Holding the last reading across a link gap made a
+        boat at rest 'accelerate' to 16 m/s in a 100 s gap (the e2e link-cut test)."""
+        accel, until = self._ekf.accel, self._accel_until
+        if accel is None or t1 <= until:
+            spans = [(t1 - t0, accel)]
+        else:
+            spans = [(max(until - t0, 0.0), accel), (t1 - max(until, t0), None)]
+        return [(dt, a) for dt, a in spans if dt > 0]
 
     def _time_fault(self, kind: str, t: float) -> str | None:
         """Why `t` cannot be used for a message of `kind` now, or None; "clock_reset" when
@@ -366,6 +380,7 @@ class PoseFilter:
             verdict = self._apply("imu", z, _H_GYRO, np.array([[cfg.gyro_sigma_rad_s**2]]))
             if m.accel is not None:  # the speed follows it until the next sample
                 self._ekf.accel = self._level(m.accel)
+                self._accel_until = m.t + cfg.accel_hold_s
         elif kind == "heading":
             if m.roll_rad is not None and m.pitch_rad is not None:
                 self._attitude = (m.roll_rad, m.pitch_rad)
@@ -575,12 +590,12 @@ class PoseFilter:
         if t is not None and self._time is not None:
             if not math.isfinite(t) or t < self._time:
                 raise ValueError(f"estimate: t={t} is not finite or before the filter's time")
-            dt = t - self._time
-            n = math.ceil(dt / self.config.max_step_s - 1e-9) if dt > 0 else 0
-            q = self._q * (dt / n) if n else None
-            for _ in range(n):
-                st, f = transition(st, dt / n, self._process, self._ekf.accel)
-                p = f @ p @ f.T + q
+            for span, accel in self._spans(self._time, t):
+                n = math.ceil(span / self.config.max_step_s - 1e-9)
+                q = (self._q_plain if accel is None else self._q_imu) * (span / n)
+                for _ in range(n):
+                    st, f = transition(st, span / n, self._process, accel)
+                    p = f @ p @ f.T + q
             t_now = t
         a, b, d = p[X, X], p[X, Y], p[Y, Y]  # largest eigenvalue of the 2x2 position block
         sigma_pos = math.sqrt(max(0.5 * (a + d) + math.hypot(0.5 * (a - d), b), 0.0))
