@@ -84,35 +84,30 @@ class ScanMapper:
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
         d = rng[hit] + min(HIT_DEPTH_M, grid.resolution / 4)
         solid = _cells(grid, x + np.cos(bearing[hit]) * d, y + np.sin(bearing[hit]) * d)
-        if len(solid):
-            solid = solid[~self.explained[solid[:, 0], solid[:, 1]]]
-        touched = []
+        solid = solid[~self.explained.ravel()[solid]]
+        evidence = self.evidence.reshape(-1)  # views: cells as flat indices, row * width + col
         for cells, vote in ((water, MISS), (solid, HIT)):
-            if len(cells):
-                r, c = cells[:, 0], cells[:, 1]
-                e = self.evidence[r, c].astype(np.int16) + vote
-                self.evidence[r, c] = np.clip(e, LOW, HIGH)
-                touched.append(cells)
-        if not touched:
+            evidence[cells] = np.clip(evidence[cells].astype(np.int16) + vote, LOW, HIGH)
+        cells = np.union1d(water, solid)
+        if not len(cells):
             return np.empty((0, 2), dtype=np.intp)
-        cells = np.unique(np.concatenate(touched), axis=0)
-        r, c = cells[:, 0], cells[:, 1]
-        e, now = self.evidence[r, c], grid.cells[r, c]
+        e, now = evidence[cells], grid.cells.reshape(-1)[cells]
         new = np.where(e >= OCCUPIED_AT, OBSTACLE, np.where(e <= FREE_AT, FREE, now))
-        new = np.where(self.fixed[r, c], now, new)
+        new = np.where(self.fixed.reshape(-1)[cells], now, new)
         changed = new != now
+        r, c = np.divmod(cells, grid.shape[1])
         for value in (FREE, OBSTACLE):
             sel = changed & (new == value)
             grid.mark(r[sel], c[sel], value)
-        return cells[changed]
+        return np.stack((r[changed], c[changed]), axis=1)
 
 
 def _cells(grid: OccupancyGrid, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Unique on-grid (row, col) cells containing the points."""
+    """Unique on-grid cells containing the points, as flat indices (row * width + col): a
+    1-D unique is several times cheaper than one over (row, col) pairs, and scans come at
+    the sensor's rate."""
     rows = np.floor((ys - grid.origin[1]) / grid.resolution + 0.5).astype(np.intp)
     cols = np.floor((xs - grid.origin[0]) / grid.resolution + 0.5).astype(np.intp)
     h, w = grid.shape
     ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-    if not ok.any():
-        return np.empty((0, 2), dtype=np.intp)
-    return np.unique(np.stack((rows[ok], cols[ok]), axis=1), axis=0)
+    return np.unique(rows[ok] * w + cols[ok])
