@@ -69,29 +69,21 @@ def test_waypoints_are_captured_in_order_not_by_proximity():
     assert f.update(1.0, 0.5).waypoint == 1
 
 
-def test_the_last_target_lies_just_beyond_the_goal_and_arrival_needs_the_capture_radius():
-    # Rover stops about WP_RADIUS short of its target: so near the goal, not 2 m short of it
+def test_the_last_target_is_the_goal_and_arrival_needs_the_capture_radius():
     f = PathFollower(L_PATH, capture_radius=2.0, lookahead=5.0)
     f.update(20.5, 0.0)
     assert f.update(20.0, 12.0).target == pytest.approx((20.0, 17.0))  # still on the leg
     g = f.update(19.0, 16.0)
-    assert g.target == pytest.approx(np.array((20.0, 20.0)) + 1.5 * np.array((1, 4)) / 17**0.5)
-    assert not g.arrived
+    assert g.target == pytest.approx((20.0, 20.0)) and not g.arrived
     g = f.update(20.5, 18.5)
-    assert g.arrived and g.distance_to_goal == pytest.approx(1.5)
-
-
-def test_the_last_target_is_the_goal_itself_when_beyond_it_is_not_clear():
-    f = PathFollower(L_PATH, 2.0, lookahead=5.0, is_clear=lambda p, q: q[1] <= 20.0)
-    f.update(20.5, 0.0)
-    assert f.update(20.0, 16.0).target == pytest.approx((20.0, 20.0))
+    assert g.arrived and g.target == pytest.approx((20.0, 20.0))
 
 
 def test_single_point_path_targets_the_point():
     f = PathFollower([(5.0, 5.0)], capture_radius=1.0, lookahead=5.0)
     g = f.update(0.0, 0.0)
     assert g.target == (5.0, 5.0) and not g.arrived
-    assert f.update(5.0, 2.0).target == pytest.approx((5.0, 5.75))
+    assert f.update(5.0, 2.0).target == (5.0, 5.0)
     assert f.update(5.5, 5.0).arrived
 
 

@@ -23,10 +23,10 @@ that what Rover does with it keeps the boat on the route's legs:
 - A target whose straight line from the boat is not clear is brought closer (halved) while it
   is not, down to 1.5 capture radii ahead: nearer, Rover would count it reached at once and
   stop there for good.
-- The goal: within `lookahead` of it the target lies 0.75 capture radii beyond it, on the line
-  from the boat through it (where clear; else the goal itself). Rover stops about WP_RADIUS
-  short of its target, so near the goal instead of up to WP_RADIUS (= the capture radius) short
-  of it, where in wind an estimate a little off would never see the boat arrive.
+- The goal is the last target itself, so Rover slows down for it and stops there. (A target
+  placed beyond the goal, tried so that Rover's stop WP_RADIUS short of its target would fall
+  on the goal, made the boat arrive at speed: the daemon's LOITER on arrival then held where it
+  came to a stop, 2.3-2.8 m from the point, in 3 of 4 runs of tests/e2e/test_mission.py.)
 
 The paper (section III-E) ends at the smoothed path; how a boat follows it is ours. Everything is
 local ENU metres (x east, y north); the daemon turns the target into lat/lon with `usvd.geo`.
@@ -43,7 +43,6 @@ import numpy as np
 CORNER_DEG = 10.0  # a turn sharper than this between two legs is a corner, not a bend
 OVERRUN_CAPTURES = 2.0  # how far past a corner the target may go, in capture radii
 MIN_AHEAD_CAPTURES = 1.5  # a target this near (in capture radii) Rover would take as reached
-GOAL_OVERRUN_CAPTURES = 0.75  # the last target lies this far beyond the goal (capture radii)
 
 
 @dataclass(frozen=True)
@@ -131,8 +130,7 @@ class PathFollower:
                 break
         goal_dist = float(np.hypot(*(p - self.waypoints[last])))
         if last == 0:
-            target = self._through_goal(p, goal_dist) if goal_dist <= self.lookahead else self.goal
-            return Guidance(target, 0, goal_dist, goal_dist, goal_dist <= self.capture_radius)
+            return Guidance(self.goal, 0, goal_dist, goal_dist, goal_dist <= self.capture_radius)
         leg = self.index - 1
         _, t, cross = self._project(p, leg)
         along = t * self._leg_len[leg]
@@ -145,23 +143,9 @@ class PathFollower:
                 break
             ahead /= 2
             target = self._ahead(leg, along, ahead)
-        if self.index == last and goal_dist <= self.lookahead:
-            target = np.asarray(self._through_goal(p, goal_dist))
         to_goal = (1 - t) * self._leg_len[leg] + float(self._leg_len[leg + 1 :].sum())
         arrived = self.index == last and goal_dist <= self.capture_radius
         return Guidance((float(target[0]), float(target[1])), self.index, to_goal, cross, arrived)
-
-    def _through_goal(self, p: np.ndarray, goal_dist: float) -> tuple[float, float]:
-        """The final target: on through the goal, as seen from the boat, by GOAL_OVERRUN
-        capture radii where that is clear; Rover then stops about that much short of its
-        target, near the goal, rather than up to WP_RADIUS short of the goal itself."""
-        goal = self.waypoints[-1]
-        if goal_dist < 1e-6:
-            return self.goal
-        past = goal + GOAL_OVERRUN_CAPTURES * self.capture_radius * (goal - p) / goal_dist
-        if self.is_clear is not None and not self.is_clear(self.goal, tuple(past)):
-            return self.goal
-        return float(past[0]), float(past[1])
 
     def _ahead(self, leg: int, along: float, distance: float) -> np.ndarray:
         """The point `distance` metres along the path from `along` metres into leg `leg`;
