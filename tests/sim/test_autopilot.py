@@ -420,8 +420,8 @@ def test_position_targets_need_acc_ignore_and_guided(start_sim, tmp_path):
     )
     send(POSITION_ONLY)
     c.wait("POSITION_TARGET_GLOBAL_INT", lambda m: (m.lat_int, m.lon_int) == target)
-    c.drain(0.5)
-    assert metres_between(start, truth(c)) > 10.0  # now it goes
+    # now it goes (within seconds of simulated time; a loaded machine runs the sim slower)
+    c.wait("SIMSTATE", lambda m: metres_between(start, (m.lat / 1e7, m.lng / 1e7)) > 10.0, 20.0)
     # a velocity target (position ignored): 1 m/s to the east, kept while it is repeated
     for _ in range(10):
         c.m.mav.set_position_target_global_int_send(
