@@ -59,7 +59,7 @@ from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
 from sim.relays import RELAY_PARAM_RANGES, RELAY_PARAMS, Relays, relay_params  # noqa: E402
 from sim.routing import Router  # noqa: E402
 from sim.scanner import STAMPS, Scanner  # noqa: E402
-from sim.sensors import GpsModel, HeadingModel, ImuModel  # noqa: E402
+from sim.sensors import GpsModel, HeadingModel, ImuModel, body_specific_force  # noqa: E402
 from usvd import mavsign  # noqa: E402
 from usvd.estimation.inputs import FIX_3D  # noqa: E402
 from usvd.geo import LocalFrame  # noqa: E402
@@ -1144,16 +1144,15 @@ class SimAutopilot:
 
     def _attitude(self):
         s = self.boat.state
-        yaw = self.compass.measure(self.t, s.heading).heading_rad
-        roll, pitch = self._rng.normal(0.0, 0.01, 2)  # ripples
+        att = self.compass.measure(self.t, s.heading, *self.boat.attitude)  # AHRS errors in
         return mavlink.MAVLink_attitude_message(
-            self.time_boot_ms, float(roll), float(pitch), yaw, 0.0, 0.0, s.r
+            self.time_boot_ms, att.roll_rad, att.pitch_rad, att.heading_rad, 0.0, 0.0, s.r
         )
 
     def _imu_fields(self) -> list[int]:
         s = self.boat.state
         ax, ay = self.boat.accel_body
-        acc = np.array([ax, ay, -GRAVITY]) + self._rng.normal(0.0, 0.05, 3)
+        acc = body_specific_force(ax, ay, *self.boat.attitude) + self._rng.normal(0.0, 0.05, 3)
         gz = self.imu.measure(self.t, s.r).rate_rad_s
         gyro = [*self._rng.normal(0.0, 0.002, 2), gz]
         n, e, d = EARTH_FIELD_NED

@@ -1,12 +1,18 @@
 """`usvd bench estimator`: the pose filter against ground truth on simulated tracks.
 
-For each track (sim/tracks.py) and seed it simulates GPS (5 Hz), gyro (50 Hz) and heading
-(10 Hz) with sim/sensors.py, feeds them in timestamp order to `PoseFilter`, and measures:
-position / heading / speed RMSE of raw GPS and of the filter (after a 20 s warm-up, at every
-10 Hz); the same with 5% multipath outliers and how many were rejected; the error at the
-end of a 30 s GPS outage, whether it lies inside the reported 3-sigma ellipse, and how long the
-filter takes to accept GPS again (worst of the runs); the mean NEES over the full state;
-CPU microseconds per predict and per update. Prints a table; `--json FILE` writes the figures.
+Each track (sim/tracks.py) is the 3-DOF boat of sim/boat.py in current, wind and waves, driven
+by the simulated Rover's controllers; the sensors are derived from that truth with
+sim/sensors.py: IMU at 50 Hz (gyro and accelerometer, the hull's roll and pitch in the
+specific force), the autopilot's attitude at 10 Hz (heading, and roll/pitch with an AHRS's
+slow levelling error), GPS at 5 Hz stamped when it reaches the autopilot, `GPS_LAG_S` after
+the receiver measured, and the motors' state (HOLD or driving) at 1 Hz. They are fed to
+`PoseFilter` in timestamp order. Measured: position / heading / speed RMSE of raw GPS and of
+the filter (after a 20 s warm-up, at 10 Hz); the same with 5% multipath outliers and how many
+were rejected; the error at the end of a 30 s GPS outage in which the autopilot stops the boat
+(HOLD from 8 s in, as ArduPilot's EKF failsafe does), whether it lies inside the reported
+3-sigma ellipse, and how long the filter takes to accept GPS again (worst of the runs); the
+mean NEES over the full state and the share of 2-D position NEES inside the 99% ellipse; CPU
+microseconds per input. Prints a table; `--json FILE` writes the figures.
 """
 
 from __future__ import annotations
@@ -19,9 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.sensors import GpsModel, HeadingModel, ImuModel
+from sim.bench_replay import cpu_us_per_input
+from sim.sensors import GRAVITY, GpsModel, HeadingModel, ImuModel
 from sim.tracks import RATE_HZ, TRACKS, Track
-from usvd.estimation import GpsFix
+from usvd.estimation import GpsFix, Propulsion
 from usvd.estimation.filter import PoseFilter
 from usvd.estimation.motion import DIM
 from usvd.geo import LocalFrame
@@ -30,7 +37,10 @@ FRAME = LocalFrame(46.2044, 6.1432)  # Lake Geneva
 WARMUP_S = 20.0
 OUTAGE_START_S = 150.0
 OUTAGE_S = 30.0
+HOLD_AFTER_S = 8.0  # into the outage, the autopilot's EKF failsafe switches to HOLD
+GPS_LAG_S = 0.1  # the receiver's latency (ArduPilot SITL's SIM_GPS1_LAG_MS)
 EVAL_EVERY = 5  # errors at 10 Hz
+CHI2_2D_99 = 9.21
 
 
 @dataclass
@@ -43,21 +53,20 @@ class Run:
     gps_err: list[float] = field(default_factory=list)
     gps_speed_err: list[float] = field(default_factory=list)
     nees: list[float] = field(default_factory=list)
+    pos_nees: list[float] = field(default_factory=list)
     outliers_total: int = 0
     outliers_rejected: int = 0
     outage_error_m: float = math.nan
     outage_mahalanobis: float = math.nan
     reaccept_s: float = math.nan
-    predict_us: list[float] = field(default_factory=list)  # CPU time of each predict_to
-    update_us: dict[str, list[float]] = field(default_factory=dict)  # CPU time per kind
-    step_wall_us: list[float] = field(default_factory=list)  # wall time predict + update
+    update_us: dict[str, list[float]] = field(default_factory=dict)  # wall time per kind
+    cpu_us: list[float] = field(default_factory=list)  # mean CPU time per input, each run
 
     def merge(self, other: Run) -> None:
         """Pool another run's samples; keep the worst outage figures."""
-        for name in ("pos_err", "heading_err", "speed_err", "gps_err", "gps_speed_err", "nees"):
+        for name in ("pos_err", "heading_err", "speed_err", "gps_err", "gps_speed_err", "nees",
+                     "pos_nees", "cpu_us"):  # fmt: skip
             getattr(self, name).extend(getattr(other, name))
-        self.predict_us.extend(other.predict_us)
-        self.step_wall_us.extend(other.step_wall_us)
         for kind, v in other.update_us.items():
             self.update_us.setdefault(kind, []).extend(v)
         self.outliers_total += other.outliers_total
@@ -70,104 +79,117 @@ def _rms(a: list[float]) -> float:
     return float(np.sqrt(np.mean(np.square(a)))) if a else math.nan
 
 
-def _truth_state(track: Track, k: int, gyro_bias: float, gps_error: np.ndarray) -> np.ndarray:
-    return np.array(
-        [
-            track.x[k],
-            track.y[k],
-            track.heading[k],
-            track.speed[k],
-            track.yaw_rate[k],
-            gyro_bias,
-            track.current_e[k],
-            track.current_n[k],
-            gps_error[0],
-            gps_error[1],
-            0.0,  # no accelerometer: its bias state stays at its prior
-        ]
-    )
+def _truth_state(track: Track, k: int, errors: np.ndarray) -> np.ndarray:
+    return np.array([track.x[k], track.y[k], track.heading[k], track.surge_over_ground[k],
+                     track.yaw_rate[k], errors[k, 0], track.current_e[k], track.current_n[k],
+                     errors[k, 1], errors[k, 2], errors[k, 3], track.sideways[k]])  # fmt: skip
 
 
-def simulate(track: Track, seed: int, outlier_rate: float = 0.0, outage: bool = False) -> Run:
-    """Run the filter over one track with freshly seeded sensors; collect the metrics."""
+def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel):
+    """Every sensor's messages over the track, in timestamp order, as (t, k, message,
+    outlier) where k is the truth sample the message was measured at; and the sensors' slowly
+    varying errors at each sample: gyro bias, GPS error east and north, and the forward
+    accelerometer bias the filter sees (the sensor's, and gravity leaking in through the
+    AHRS's pitch error when it levels the reading)."""
+    out = []
+    errors = np.zeros((len(track.t), 4))
+    gps_every = round(RATE_HZ / gps.rate_hz)
+    heading_every = round(RATE_HZ / compass.rate_hz)
+    every_s = round(RATE_HZ)
+    for k in range(len(track.t)):
+        t = float(track.t[k])
+        accel = (float(track.accel_fwd[k]), float(track.accel_stb[k]))
+        roll, pitch = float(track.roll[k]), float(track.pitch[k])
+        out.append((t, k, imu.measure(t, float(track.yaw_rate[k]), accel, roll, pitch), False))
+        if k % heading_every == 0:
+            out.append((t, k, compass.measure(t, float(track.heading[k]), roll, pitch), False))
+        if k % every_s == 0:
+            out.append((t, k, Propulsion(t, bool(track.driving[k])), False))
+        if k % gps_every == 0:
+            fix = gps.measure(t, float(track.x[k]), float(track.y[k]), float(track.vel_e[k]),
+                              float(track.vel_n[k]))  # fmt: skip
+            stamped = GpsFix(**{**fix.__dict__, "t": t + GPS_LAG_S})
+            out.append((t + GPS_LAG_S, k, stamped, gps.last_outlier))
+        errors[k] = (imu.bias, *gps.bias, imu.accel_bias[0] - GRAVITY * compass.tilt_error[1])
+    out.sort(key=lambda m: m[0])
+    return out, errors
+
+
+def simulate(track: Track, seed: int, outlier_rate: float = 0.0, outage: bool = False,
+             cpu: bool = False) -> Run:  # fmt: skip
+    """Run the filter over one track with freshly seeded sensors; collect the metrics (and,
+    if `cpu`, time a fresh filter over the same inputs)."""
     outages = ((OUTAGE_START_S, OUTAGE_START_S + OUTAGE_S),) if outage else ()
     gps = GpsModel(FRAME, seed=seed, outlier_rate=outlier_rate, outages=outages)
     imu = ImuModel(seed=seed + 1)
     compass = HeadingModel(seed=seed + 2)
     filt = PoseFilter(FRAME)
     run = Run()
-    gps_every = round(RATE_HZ / gps.rate_hz)
-    heading_every = round(RATE_HZ / compass.rate_hz)
     outage_end = OUTAGE_START_S + OUTAGE_S
-    for k in range(len(track.t)):
-        t = float(track.t[k])
-        messages = [imu.measure(t, float(track.yaw_rate[k]))]
-        if k % heading_every == 0:
-            messages.append(compass.measure(t, float(track.heading[k])))
-        if k % gps_every == 0:
-            messages.append(
-                gps.measure(t, float(track.x[k]), float(track.y[k]), track.vel_e[k], track.vel_n[k])
-            )
-        for m in messages:
-            if (
-                outage
-                and isinstance(m, GpsFix)
-                and t >= outage_end
-                and math.isnan(run.outage_error_m)
-            ):
-                # the last moment of dead reckoning: before the first fix after the outage
-                est = filt.estimate()
-                e = np.array([est.x - track.x[k], est.y - track.y[k]])
-                run.outage_error_m = float(np.hypot(*e))
-                run.outage_mahalanobis = float(
-                    math.sqrt(e @ np.linalg.solve(est.covariance[:2, :2], e))
+    messages, errors = _messages(track, gps, imu, compass)
+    for t, k, m, outlier in messages:
+        if (
+            outage
+            and isinstance(m, GpsFix)
+            and m.fix_type >= 2
+            and t >= outage_end
+            and (math.isnan(run.outage_error_m))
+        ):
+            # the last moment of dead reckoning: before the first fix after the outage
+            est = filt.estimate()
+            kk = min(int(round(est.t * RATE_HZ)) - 1, len(track.t) - 1)
+            e = np.array([est.x - track.x[kk], est.y - track.y[kk]])
+            run.outage_error_m = float(np.hypot(*e))
+            p = est.covariance[:2, :2]
+            run.outage_mahalanobis = float(math.sqrt(e @ np.linalg.solve(p, e)))
+        w0 = time.perf_counter_ns()
+        verdict = filt.update(m)
+        w1 = time.perf_counter_ns()
+        run.update_us.setdefault(verdict.kind, []).append((w1 - w0) / 1e3)
+        if isinstance(m, GpsFix):
+            if outlier:
+                run.outliers_total += 1
+                run.outliers_rejected += not verdict.accepted
+            if outage and t >= outage_end and math.isnan(run.reaccept_s) and verdict.accepted:
+                run.reaccept_s = t - outage_end
+            if t >= WARMUP_S and m.fix_type >= 2 and not outlier:
+                gx, gy = FRAME.to_enu(m.lat, m.lon)
+                run.gps_err.append(math.hypot(gx - track.x[k], gy - track.y[k]))
+                run.gps_speed_err.append(
+                    math.hypot(m.vel_e, m.vel_n) - math.hypot(track.vel_e[k], track.vel_n[k])
                 )
-            w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
-            filt.predict_to(m.t)
-            c1 = time.thread_time_ns()
-            verdict = filt.update(m)
-            c2, w2 = time.thread_time_ns(), time.perf_counter_ns()
-            run.predict_us.append((c1 - c0) / 1e3)
-            run.update_us.setdefault(verdict.kind, []).append((c2 - c1) / 1e3)
-            run.step_wall_us.append((w2 - w0) / 1e3)
-            if isinstance(m, GpsFix):
-                if gps.last_outlier:
-                    run.outliers_total += 1
-                    run.outliers_rejected += not verdict.accepted
-                if outage and t >= outage_end and math.isnan(run.reaccept_s) and verdict.accepted:
-                    run.reaccept_s = t - outage_end
-                if t >= WARMUP_S and m.fix_type >= 2 and not gps.last_outlier:
-                    gx, gy = FRAME.to_enu(m.lat, m.lon)
-                    run.gps_err.append(math.hypot(gx - track.x[k], gy - track.y[k]))
-                    run.gps_speed_err.append(
-                        math.hypot(m.vel_e, m.vel_n) - math.hypot(track.vel_e[k], track.vel_n[k])
-                    )
-        if t < WARMUP_S or k % EVAL_EVERY:
-            continue
-        est = filt.estimate()
-        run.pos_err.append(math.hypot(est.x - track.x[k], est.y - track.y[k]))
-        run.heading_err.append(math.remainder(est.heading - track.heading[k], 2 * math.pi))
-        run.speed_err.append(est.speed - math.hypot(track.vel_e[k], track.vel_n[k]))
-        if k % gps_every == 0:  # NEES at 5 Hz
-            e = est.state - _truth_state(track, k, imu.bias, gps.bias)
+        if hasattr(m, "rate_rad_s"):  # an IMU sample: the filter is at truth sample k
+            if t < WARMUP_S or k % EVAL_EVERY:
+                continue
+            est = filt.estimate()
+            run.pos_err.append(math.hypot(est.x - track.x[k], est.y - track.y[k]))
+            run.heading_err.append(math.remainder(est.heading - track.heading[k], 2 * math.pi))
+            run.speed_err.append(est.speed - math.hypot(track.vel_e[k], track.vel_n[k]))
+            e = est.state - _truth_state(track, k, errors)
             e[2] = math.remainder(e[2], 2 * math.pi)
             run.nees.append(float(e @ np.linalg.solve(est.covariance, e)))
+            run.pos_nees.append(float(e[:2] @ np.linalg.solve(est.covariance[:2, :2], e[:2])))
+    if cpu:
+        run.cpu_us.append(cpu_us_per_input(PoseFilter(FRAME), [m for _, _, m, _ in messages]))
     return run
 
 
-def bench_track(name: str, seed: int, runs: int) -> dict:
+def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None) -> dict:
     """All figures of one track, pooled over `runs` seeds: clean, 5% outliers, 30 s outage.
 
-    The three runs of a seed share the track and the sensor noise (outliers and outages draw
-    from their own random streams), so they differ only by what is being tested.
+    The clean and outlier runs of a seed share the track and the sensor noise (outliers draw
+    from their own random stream), so they differ only by what is being tested; the outage
+    run drives the same pattern but stops in HOLD during the outage.
     """
     clean, dirty, dark = Run(), Run(), Run()
+    hold = (OUTAGE_START_S + HOLD_AFTER_S, OUTAGE_START_S + OUTAGE_S)
+    length = {} if duration_s is None else {"duration_s": duration_s}
     for i in range(runs):
         s = seed * 1000 + 100 * list(TRACKS).index(name) + i
-        track = TRACKS[name](s)
-        clean.merge(simulate(track, s + 10))
+        track = TRACKS[name](s, **length)
+        clean.merge(simulate(track, s + 10, cpu=True))
         dirty.merge(simulate(track, s + 10, outlier_rate=0.05))
-        dark.merge(simulate(track, s + 10, outage=True))
+        dark.merge(simulate(TRACKS[name](s, hold=hold, **length), s + 10, outage=True))
     updates = [u for kind in clean.update_us.values() for u in kind]
     return {
         "gps_rmse_m": _rms(clean.gps_err),
@@ -184,11 +206,12 @@ def bench_track(name: str, seed: int, runs: int) -> dict:
         "reaccept_s": dark.reaccept_s,
         "nees_mean": float(np.mean(clean.nees)),
         "state_dim": DIM,
-        # mean CPU microseconds per message: predict_to its time + update (all kinds)
-        "us_per_step": float(np.mean(clean.predict_us) + np.mean(updates)),
-        "us_per_step_wall_median": float(np.median(clean.step_wall_us)),
-        "us_predict": float(np.mean(clean.predict_us)),
-        "us_update": {kind: float(np.mean(v)) for kind, v in sorted(clean.update_us.items())},
+        "pos_nees_mean": float(np.mean(clean.pos_nees + dark.pos_nees)),
+        "inside_99pct": float(np.mean(np.array(clean.pos_nees + dark.pos_nees) <= CHI2_2D_99)),
+        # mean CPU microseconds per input: predict to its time + update (all kinds)
+        "us_per_step": float(np.mean(clean.cpu_us)),
+        "us_per_step_wall_median": float(np.median(updates)),
+        "us_update": {kind: float(np.median(v)) for kind, v in sorted(clean.update_us.items())},
         "speed_m_s": float(np.mean(np.hypot(track.vel_e, track.vel_n))),
     }
 
@@ -204,6 +227,8 @@ JSON_KEYS = (
     "outage_within_3sigma",
     "nees_mean",
     "state_dim",
+    "pos_nees_mean",
+    "inside_99pct",
     "us_per_step",
 )
 
@@ -219,6 +244,7 @@ def targets(r: dict) -> dict[str, bool]:
         "outage in 3sigma": r["outage_within_3sigma"],
         "GPS back<=2s": r["reaccept_s"] <= 2.0,
         "NEES in [0.5,2]xdim": 0.5 * r["state_dim"] <= r["nees_mean"] <= 2.0 * r["state_dim"],
+        ">=95% in 99% ellipse": r["inside_99pct"] >= 0.95,
         "<=200us/step": r["us_per_step"] <= 200.0,
     }
 
@@ -239,9 +265,10 @@ def _table(results: dict[str, dict]) -> str:
         ("  GPS accepted after s", "reaccept_s", "{:.1f}"),
         ("NEES mean", "nees_mean", "{:.2f}"),
         ("state dim", "state_dim", "{}"),
-        ("us predict (CPU)", "us_predict", "{:.0f}"),
-        ("us predict+update (CPU)", "us_per_step", "{:.0f}"),
-        ("  wall clock, median", "us_per_step_wall_median", "{:.0f}"),
+        ("position NEES mean (2)", "pos_nees_mean", "{:.2f}"),
+        ("inside 99% ellipse", "inside_99pct", "{:.3f}"),
+        ("us per input (CPU)", "us_per_step", "{:.0f}"),
+        ("  wall median", "us_per_step_wall_median", "{:.0f}"),
     ]
     names = list(results)
     lines = [f"{'':<27}" + "".join(f"{n:>14}" for n in names)]
@@ -250,7 +277,7 @@ def _table(results: dict[str, dict]) -> str:
     kinds = sorted({k for n in names for k in results[n]["us_update"]})
     for kind in kinds:
         cells = "".join(f"{results[n]['us_update'].get(kind, math.nan):>14.0f}" for n in names)
-        lines.append(f"{'us update ' + kind + ' (CPU)':<27}" + cells)
+        lines.append(f"{'  ' + kind + ', wall median':<27}" + cells)
     lines.append("")
     lines.append("targets:")
     for name in names:
@@ -269,14 +296,18 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of tracks and sensors")
     parser.add_argument("--runs", type=int, default=3, help="seeds pooled per track")
     parser.add_argument("--tracks", nargs="+", choices=sorted(TRACKS), default=list(TRACKS))
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="seconds of each track (default: the track's own)")  # fmt: skip
     args = parser.parse_args(argv)
     if args.runs < 1:
         parser.error("--runs must be >= 1")
-    results = {name: bench_track(name, args.seed, args.runs) for name in args.tracks}
+    if args.duration is not None and args.duration < OUTAGE_START_S + OUTAGE_S + 10.0:
+        parser.error(f"--duration must cover the outage: >= {OUTAGE_START_S + OUTAGE_S + 10:g} s")
+    results = {name: bench_track(name, args.seed, args.runs, args.duration) for name in args.tracks}
     print(
         f"estimator benchmark, seed {args.seed}, {args.runs} runs per track (outage figures:"
-        " the worst run); timings are mean CPU time per message"
-        " (thread_time), on a shared machine"
+        " the worst run); CPU time per input: the mean over each run's inputs fed again in one"
+        " timed batch; per kind: the median wall time; on a shared machine"
     )
     print(_table(results))
     if args.json:

@@ -89,8 +89,9 @@ class Scores:
     gps: list[float] = field(default_factory=list)
     nees: list[float] = field(default_factory=list)
     tb: list[int] = field(default_factory=list)
-    cpu_us: list[float] = field(default_factory=list)  # per filter input
+    inputs: list = field(default_factory=list)  # what the filter was fed, in order
     outage: tuple[int, int] | None = None
+    frame: LocalFrame | None = None
 
     def figures(self) -> dict:
         """The JSON figures of this log."""
@@ -166,7 +167,7 @@ def replay(path: str | os.PathLike, filter_factory=PoseFilter) -> Scores:
     # from (0, 0): that is the autopilot component for the link's per-source clocks
     link.clocks.set_autopilot(0, 0)
     queue = Reorder()
-    scores = Scores(outage=outage)
+    scores = Scores(outage=outage, frame=frame)
     ekf3 = gps = None
     for ln in lines:
         if ln.type in TRUTH_TYPES or ln.type == "CLIENT":
@@ -188,10 +189,21 @@ def replay(path: str | os.PathLike, filter_factory=PoseFilter) -> Scores:
         if m is not None:
             queue.push(m.t, m)
         for _, item in queue.pop_until(link.clock.now() - REORDER_S):
-            c0 = time.thread_time_ns()
             filt.update(item)
-            scores.cpu_us.append((time.thread_time_ns() - c0) / 1e3)
+            scores.inputs.append(item)
     return scores
+
+
+def cpu_us_per_input(filt: PoseFilter, inputs: list) -> float:
+    """Mean CPU microseconds `filt` takes per input (predict to its time and update), timed
+    over the whole sequence: the thread's CPU clock is read twice, not around each input
+    (on a loaded virtual machine one read of it can cost more than an update)."""
+    if not inputs:
+        return math.nan
+    c0 = time.thread_time_ns()
+    for m in inputs:
+        filt.update(m)
+    return (time.thread_time_ns() - c0) / 1e3 / len(inputs)
 
 
 def _score(scores: Scores, filt, link, frame, ln: Line, ekf3, gps) -> None:
@@ -251,7 +263,7 @@ def main(argv: list[str]) -> int:
             parser.exit(1, f"usvd bench replay: {path}: {exc}\n")
         name = Path(path).name
         results[name] = scores.figures()
-        cpu[name] = float(np.mean(scores.cpu_us)) if scores.cpu_us else math.nan
+        cpu[name] = cpu_us_per_input(PoseFilter(scores.frame), scores.inputs)
     print(
         f"replay of {len(results)} log(s), reorder window {REORDER_S} s; errors at every SIMSTATE"
     )

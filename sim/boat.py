@@ -1,4 +1,4 @@
-"""3-DOF (surge, sway, yaw) dynamics of a small sampling boat, with current, wind and collisions.
+"""3-DOF (surge, sway, yaw) dynamics of a small sampling boat in current, wind and waves.
 
 The model is Fossen's manoeuvring model with a diagonal mass matrix (rigid body + added mass),
 linear + quadratic damping and the rigid-body/added-mass Coriolis terms:
@@ -142,10 +142,14 @@ class BoatParams:
 
 @dataclass
 class Environment:
-    """Water current and wind, both slowly varying around a mean (seeded).
+    """Water current and wind, both slowly varying around a mean (seeded), and waves.
 
     Means are (east, north) velocities in m/s; the variations are first-order Gauss-Markov
-    processes with the given standard deviation and correlation time.
+    processes with the given standard deviation and correlation time. Waves are one regular
+    deep-water train of `wave_height` (crest to trough, m; 0 = none) and `wave_period` (s)
+    travelling towards `wave_dir` (rad clockwise from north): the boat rides the orbital
+    velocity of the surface (it surges and sways with the water) and lies on the slope (it
+    rolls and pitches), which is what its IMU and GPS see of them.
     """
 
     current: tuple[float, float] = (0.0, 0.0)
@@ -154,6 +158,9 @@ class Environment:
     wind_sigma: float = 0.0
     tau: float = 60.0
     seed: int = 0
+    wave_height: float = 0.0
+    wave_period: float = 3.0
+    wave_dir: float = 0.0
     _rng: np.random.Generator = field(init=False, repr=False)
     _dc: np.ndarray = field(init=False, repr=False)
     _dw: np.ndarray = field(init=False, repr=False)
@@ -192,6 +199,20 @@ class Environment:
 
     def wind_now(self) -> tuple[float, float]:
         return (self.wind[0] + self._dw[0], self.wind[1] + self._dw[1])
+
+    def waves_at(self, t: float, x: float, y: float, heading: float):
+        """((east, north) orbital velocity m/s, (roll, pitch) rad) of the surface at (x, y)."""
+        if self.wave_height <= 0.0:
+            return (0.0, 0.0), (0.0, 0.0)
+        omega = 2.0 * math.pi / self.wave_period
+        k = omega * omega / 9.80665  # deep water dispersion
+        a = 0.5 * self.wave_height
+        sb, cb = math.sin(self.wave_dir), math.cos(self.wave_dir)
+        phase = k * (x * sb + y * cb) - omega * t
+        speed = omega * a * math.cos(phase)  # along the direction of travel, with the crest
+        slope = k * a * math.sin(phase)  # the surface rises this steeply towards wave_dir
+        rel = self.wave_dir - heading
+        return (speed * sb, speed * cb), (slope * math.sin(rel), slope * math.cos(rel))
 
 
 @dataclass
@@ -243,18 +264,21 @@ class Boat:
         self.t = 0.0
         self.collisions: list[Collision] = []
         self._last_contact = -math.inf
-        # accelerations of the last step (body frame, m/s^2) for the IMU
+        # accelerations of the last step over ground (body frame, m/s^2) for the IMU, and the
+        # roll and pitch the waves give the hull (rad)
         self.accel_body = (0.0, 0.0)
+        self.attitude = (0.0, 0.0)
         self.throttle = 0.0
         self.steering = 0.0
 
     # --- derived quantities ----------------------------------------------------------------
     def ground_velocity(self) -> tuple[float, float]:
-        """(east, north) velocity over ground, m/s."""
+        """(east, north) velocity over ground, m/s: through the water, current, waves."""
         s = self.state
         sh, ch = math.sin(s.heading), math.cos(s.heading)
         cx, cy = self.env.current_now()
-        return (s.u * sh + s.v * ch + cx, s.u * ch - s.v * sh + cy)
+        (wx, wy), _ = self.env.waves_at(self.t, s.x, s.y, s.heading)
+        return (s.u * sh + s.v * ch + cx + wx, s.u * ch - s.v * sh + cy + wy)
 
     def speed_over_ground(self) -> float:
         return math.hypot(*self.ground_velocity())
@@ -281,16 +305,22 @@ class Boat:
             n_moment - (p.m_v - p.m_u) * s.u * s.v - p.d_r1 * s.r - p.d_r2 * abs(s.r) * s.r
         ) / p.i_z
         prev = BoatState(s.x, s.y, s.heading, s.u, s.v, s.r)
+        (w0e, w0n), _ = self.env.waves_at(self.t, s.x, s.y, s.heading)
         # semi-implicit Euler: velocities first, then positions with the new velocities
         s.u += du * dt
         s.v += dv * dt
         s.r += dr * dt
         s.heading = (s.heading + s.r * dt) % (2 * math.pi)
+        self.t += dt
         ve, vn = self.ground_velocity()
         s.x += ve * dt
         s.y += vn * dt
-        self.accel_body = (du - s.v * s.r, dv + s.u * s.r)  # specific force in the body frame
-        self.t += dt
+        # acceleration over ground in the body frame: the hull's through the water (with the
+        # turn) plus the water's own, riding the waves
+        (w1e, w1n), self.attitude = self.env.waves_at(self.t, s.x, s.y, s.heading)
+        ae, an = (w1e - w0e) / dt, (w1n - w0n) / dt
+        sh, ch = math.sin(s.heading), math.cos(s.heading)
+        self.accel_body = (du - s.v * s.r + ae * sh + an * ch, dv + s.u * s.r + ae * ch - an * sh)
         hit = self._check_collision()
         if hit is None:
             return None

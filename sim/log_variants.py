@@ -116,11 +116,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("source", type=Path)
     parser.add_argument("outdir", type=Path)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="write only these variants")
+    parser.add_argument("--gm", nargs="+", default=[], metavar="SIGMA:TAU",
+                        help="also Gauss-Markov variants with these per-axis sigma (m) and"
+                        " tau (s), the receiver still reporting its white noise")  # fmt: skip
     args = parser.parse_args(argv)
     args.outdir.mkdir(parents=True, exist_ok=True)
     start, origin = _drive_start(args.source)
     frame = LocalFrame(*origin)
-    stem = args.source.name.split(".")[0]
+    stem = args.source.name.removesuffix(".xz").removesuffix(".jsonl")
     variants: dict[str, tuple] = {
         "acc0": (_acc0, None),
         "gm30": (_noisy(frame, _FixNoise(args.seed, 0.0, 2.5, 30.0), None), None),
@@ -131,6 +135,12 @@ def main(argv: list[str] | None = None) -> int:
             (start + int(OUTAGE_AFTER_S * 1000), start + int((OUTAGE_AFTER_S + OUTAGE_S) * 1000)),
         ),  # fmt: skip
     }
+    if args.only:
+        variants = {k: v for k, v in variants.items() if k in args.only}
+    for spec in args.gm:
+        sigma, tau = (float(v) for v in spec.split(":"))
+        noise = _FixNoise(args.seed, 0.0, sigma, tau)
+        variants[f"gm{sigma:g}_tau{tau:g}_seed{args.seed}"] = (_noisy(frame, noise, None), None)
     for name, (change, outage) in variants.items():
         out = args.outdir / f"{stem}_{name}.jsonl.xz"
         write_variant(args.source, out, change, outage)

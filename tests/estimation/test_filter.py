@@ -10,8 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from sim.sensors import GpsModel
+from sim.tracks import transit
 from tests.estimation.conftest import FRAME, Drive
-from usvd.estimation import FIX_2D, FIX_3D, FIX_NO_FIX, GpsFix, Heading, Imu
+from usvd.estimation import FIX_2D, FIX_3D, FIX_NO_FIX, GpsFix, Heading, Imu, Propulsion
 from usvd.estimation.filter import FilterConfig, InitialGuess, PoseFilter
 
 
@@ -43,9 +44,9 @@ def test_first_fix_anchors_then_the_filter_beats_raw_gps(track):
     filt = PoseFilter(FRAME)
     assert filt.estimate().health == "lost" and math.isnan(filt.estimate().x)
     drive = Drive(filt, track)
-    drive.run_until(0.0)
+    drive.run_until(0.1)  # the first fix reaches the autopilot 0.1 s after it was measured
     assert drive.gps_verdicts[0][1].reason == "init_wait" and not filt.anchored
-    drive.run_until(0.2)
+    drive.run_until(0.3)
     assert drive.gps_verdicts[1][1].reason == "init" and filt.anchored
     drive.run_until(30.0)
     errors = []
@@ -105,9 +106,10 @@ def test_multipath_jumps_are_all_rejected_and_good_fixes_kept(track):
 
 # --- outage --------------------------------------------------------------------------------
 def test_dead_reckons_through_a_30s_outage_and_recovers(track):
+    """With the gyro alone (an IMU without accelerometers) the speed is held as it was."""
     gps = GpsModel(FRAME, seed=7, outages=((100.0, 130.0),))
     filt = PoseFilter(FRAME)
-    drive = Drive(filt, track, gps=gps, seed=7)
+    drive = Drive(filt, track, gps=gps, seed=7, accel=False)
     drive.run_until(99.9)
     sigma_before = filt.estimate().sigma_pos_m
     sigmas = []
@@ -167,7 +169,7 @@ def test_a_clock_that_restarts_for_good_is_followed_after_n_messages():
 
 def test_estimate_at_a_later_time_extrapolates_without_changing_the_filter(track):
     filt = PoseFilter(FRAME)
-    drive = Drive(filt, track)
+    drive = Drive(filt, track, accel=False)  # a held wave's acceleration would move it on
     drive.run_until(20.0)
     snap = _snapshot(filt)
     now, later = filt.estimate(), filt.estimate(filt.time + 2.0)
@@ -345,3 +347,102 @@ def test_no_input_whatever_its_values_makes_the_state_non_finite(
         est = filt.estimate()
         assert np.isfinite(est.state).all() and np.isfinite(est.covariance).all()
         assert np.all(np.linalg.eigvalsh(est.covariance) > -1e-9)
+
+
+# --- IMU, receiver latency, the GPS error model, the motors' state ------------------------
+@pytest.fixture(scope="module")
+def stopping():
+    """The transit with the autopilot in HOLD from 8 s into a 30 s GPS outage at 100 s."""
+    return transit(seed=3, duration_s=160.0, hold=(108.0, 130.0))
+
+
+def _outage_end(track, **drive) -> tuple[float, float]:
+    """(error m, Mahalanobis distance) at the end of a 30 s outage from 100 s."""
+    gps = GpsModel(FRAME, seed=7, outages=((100.0, 130.0),))
+    filt = PoseFilter(FRAME)
+    run = Drive(filt, track, gps=gps, seed=7, **drive)
+    run.run_until(129.9)
+    _, _, e = run.error()
+    est = filt.estimate()
+    return float(np.hypot(*e)), math.sqrt(e @ np.linalg.solve(est.covariance[:2, :2], e))
+
+
+def test_the_accelerometers_and_the_motors_state_see_a_boat_stop_in_an_outage(stopping):
+    """The issue's case: the boat stops in HOLD while the GPS is out. Dead-reckoning at the
+    old speed would end ~40 m off; with the accelerometers and the heartbeat's HOLD the
+    filter ends within 10 m and inside its own ellipse."""
+    error, distance = _outage_end(stopping, propulsion=True)
+    assert error < 10.0 and distance < 3.0
+    gyro_only, _ = _outage_end(stopping, accel=False)
+    assert gyro_only > 2.5 * error and gyro_only > 15.0
+
+
+def test_a_driving_boat_dead_reckoned_on_its_accelerometers_stays_inside_its_ellipse(track):
+    """Driving on through the outage, the speed integrates the accelerometer's errors (its
+    bias, the attitude's levelling error): tens of metres in 30 s on this windy, wavy
+    transit. The filter must say so: the end error inside its own 99% ellipse."""
+    error, distance = _outage_end(track)
+    assert distance < math.sqrt(9.21), f"{error:.1f} m off, {distance:.2f} sigma"
+
+
+def test_a_fix_is_compared_with_where_the_boat_was_when_the_receiver_measured_it():
+    """ArduPilot stamps a fix when it arrives, ~0.1 s after the receiver measured it: at
+    5 m/s that is 0.5 m. Exact fixes of a boat running east, stamped late, leave no lag in
+    the estimate; a filter told there is no latency trails by about speed x latency."""
+    lags = {}
+    for assumed in (0.1, 0.0):
+        filt = PoseFilter(FRAME, FilterConfig(gps_lag_s=assumed))
+        filt.update(Heading(0.0, math.pi / 2, 0.01, 0.0, 0.0))
+        for k in range(1, 3000):  # 60 s at 50 Hz, 5 m/s east
+            t = 0.02 * k
+            filt.update(Imu(t, 0.0, (0.0, 0.0, -9.80665)))
+            if k % 10 == 5:  # measured 0.1 s before its stamp
+                lat, lon = FRAME.to_geodetic(5.0 * (t - 0.1), 0.0)
+                filt.update(GpsFix(t, lat, lon, 1.0, vel_n=0.0, vel_e=5.0, vel_acc=0.05))
+            if k % 5 == 0:
+                filt.update(Heading(t, math.pi / 2, 0.01, 0.0, 0.0))
+        lags[assumed] = 5.0 * filt.time - filt.estimate().x
+    assert abs(lags[0.1]) < 0.1
+    assert lags[0.0] == pytest.approx(0.5, abs=0.15)
+
+
+def test_levelling_keeps_gravity_out_of_a_pitched_boats_speed():
+    """A boat at rest, pitched 5 degrees and rolled 2: the accelerometer reads 0.85 m/s^2
+    forward and 0.34 sideways of gravity. Levelled with the attitude's roll and pitch, the
+    speed stays at rest through 20 s without GPS."""
+    roll, pitch = math.radians(2.0), math.radians(5.0)
+    g = 9.80665
+    reading = (g * math.sin(pitch), -g * math.cos(pitch) * math.sin(roll),
+               -g * math.cos(pitch) * math.cos(roll))  # fmt: skip
+    filt = _anchored_filter()
+    t = filt.time
+    for k in range(1, 1001):
+        if k % 5 == 1:  # the attitude first: an unlevelled reading would move the speed
+            filt.update(Heading(t + 0.02 * k, 0.0, 0.05, roll, pitch))
+        filt.update(Imu(t + 0.02 * k, 0.0, reading))
+    assert filt.estimate().speed < 0.05
+
+
+def test_a_receiver_blind_to_its_slow_error_gets_an_honest_ellipse(track):
+    """GPS error correlated over 30 s (2.5 m per axis) from a receiver that claims only its
+    white 1 m: the filter measures the slow error from the fixes and says so in its
+    covariance (position NEES near 2, >= 95% inside the 99% ellipse)."""
+    gps = GpsModel(FRAME, seed=8, sigma_m=1.0, bias_sigma_m=2.5, bias_tau_s=30.0,
+                   reported_h_acc_m=1.0)  # fmt: skip
+    filt = PoseFilter(FRAME)
+    run = Drive(filt, track, gps=gps, seed=8)
+    run.run_until(60.0)
+    nees = []
+    while run.k < len(track.t) - 1:
+        run.run_until(track.t[run.k] + 1.0)
+        _, _, e = run.error()
+        nees.append(float(e @ np.linalg.solve(filt.estimate().covariance[:2, :2], e)))
+    nees = np.array(nees)
+    assert np.mean(nees <= 9.21) >= 0.95 and np.mean(nees) < 4.0
+
+
+def test_the_motors_state_is_counted_and_a_bad_one_refused():
+    filt = _anchored_filter()
+    assert filt.update(Propulsion(1.0, False)).accepted and filt.driving is False
+    assert filt.update(Propulsion(1.1, "yes")).reason == "invalid"  # type: ignore[arg-type]
+    assert filt.counts()["propulsion"] == {"invalid": 1, "ok": 1}

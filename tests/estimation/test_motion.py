@@ -5,16 +5,32 @@ import math
 import numpy as np
 import pytest
 
-from usvd.estimation.motion import BA, CE, CN, DIM, GE, PSI, B, ProcessNoise, S, X, Y, transition
+from usvd.estimation.motion import (
+    BA,
+    CE,
+    CN,
+    DIM,
+    GE,
+    PSI,
+    B,
+    ProcessNoise,
+    R,
+    S,
+    V,
+    X,
+    Y,
+    transition,
+)
 
 
 @pytest.mark.parametrize("seed", range(5))
-@pytest.mark.parametrize("accel", [None, -0.8])
+@pytest.mark.parametrize("accel", [None, (-0.8, 0.3)])
 @pytest.mark.parametrize("dt", [0.1, -0.1])  # back in time: how a lagged GPS fix is compared
 def test_jacobian_matches_finite_differences(seed, accel, dt):
     rng = np.random.default_rng(seed)
     x = rng.normal(0.0, 1.0, DIM)
     x[S] = 2.0 + rng.random()
+    x[V] = 0.3 * rng.normal()
     noise = ProcessNoise(current_tau=50.0, gps_error_tau=30.0)
     _, f = transition(x, dt, noise, accel)
     numeric = np.zeros((DIM, DIM))
@@ -56,10 +72,25 @@ def test_gauss_markov_states_decay_and_bias_persists():
 def test_the_accelerometer_drives_the_speed_less_its_bias():
     x = np.zeros(DIM)
     x[PSI], x[S], x[BA] = math.pi / 2, 3.0, 0.1  # east at 3 m/s, accelerometer reads 0.1 high
-    new, _ = transition(x, 2.0, ProcessNoise(), accel=-0.9)  # braking at 1 m/s^2
+    new, _ = transition(x, 2.0, ProcessNoise(), accel=(-0.9, 0.0))  # braking at 1 m/s^2
     assert new[S] == pytest.approx(1.0)
     assert new[X] == pytest.approx(3.0 * 2.0 - 0.5 * 1.0 * 4.0)
-    back, _ = transition(new, -2.0, ProcessNoise(), accel=-0.9)
+    back, _ = transition(new, -2.0, ProcessNoise(), accel=(-0.9, 0.0))
     assert back[S] == pytest.approx(3.0) and back[X] == pytest.approx(0.0, abs=1e-12)
     coast, _ = transition(x, 2.0, ProcessNoise())  # no accelerometer: the speed is kept
     assert coast[S] == 3.0
+
+
+def test_the_sideways_channel_follows_the_accelerometer_and_forgets_a_steady_offset():
+    x = np.zeros(DIM)
+    x[PSI] = 0.0  # north; starboard is east
+    kick, _ = transition(x, 0.5, ProcessNoise(), accel=(0.0, 0.4))  # pushed sideways
+    assert kick[V] == pytest.approx(0.2) and kick[X] == pytest.approx(0.05)
+    steady = x.copy()
+    for _ in range(200):  # a 0.05 m/s^2 offset (bias, tilt) held for 20 s
+        steady, _ = transition(steady, 0.1, ProcessNoise(sway_tau=2.0), accel=(0.0, 0.05))
+    assert steady[V] == pytest.approx(0.05 * 2.0, rel=0.05)  # bounded: tau x offset
+    turning = x.copy()
+    turning[S], turning[R] = 2.0, 0.2
+    new, _ = transition(turning, 0.1, ProcessNoise(), accel=(0.0, 2.0 * 0.2))  # centripetal
+    assert abs(new[V]) < 1e-9  # a turn's lateral acceleration is no sideways motion

@@ -20,10 +20,13 @@ MAX_SIGMA_RAD = 2.0 * math.pi
 
 def _numbers(*values: object, optional: bool = False) -> bool:
     """All values are real numbers (not bools; None allowed when `optional`)."""
-    return all(
-        (optional and v is None) or (isinstance(v, numbers.Real) and not isinstance(v, bool))
-        for v in values
-    )
+    for v in values:
+        if type(v) is float or type(v) is int:  # the common case, without the ABC check
+            continue
+        if (optional and v is None) or (isinstance(v, numbers.Real) and not isinstance(v, bool)):
+            continue
+        return False
+    return True
 
 
 def _finite(*values: float | None) -> bool:

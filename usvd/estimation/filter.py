@@ -43,9 +43,11 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from usvd.estimation import checks
+from usvd.estimation.coasting import Coasting
 from usvd.estimation.gating import Gate, chi2_threshold
 from usvd.estimation.gps_noise import GpsNoise
 from usvd.estimation.inputs import FIX_2D, GpsFix, Heading, Imu, Measurement, Propulsion
+from usvd.estimation.matching import InnovationExcess
 from usvd.estimation.motion import (
     CE,
     CN,
@@ -57,6 +59,7 @@ from usvd.estimation.motion import (
     ProcessNoise,
     R,
     S,
+    V,
     X,
     Y,
     ground_velocity,
@@ -66,12 +69,18 @@ from usvd.geo import LocalFrame
 
 # Prior standard deviations: the uncertainty of a state nobody has measured yet, and what a
 # re-anchor resets a state to before taking the measurement (GPS error: its process sigma).
-PRIOR_SIGMA = np.array([100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2])
+PRIOR_SIGMA = np.array([100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3])
 
 ACCEPTED = ("ok", "init", "reanchor")
 
 # which states a re-anchor on each kind of measurement forgets
-_ANCHORS = {"gps": (X, Y, GE, GN), "gps_vel": (S, CE, CN), "imu": (R, B), "heading": (PSI,)}
+_ANCHORS = {
+    "gps": (X, Y, GE, GN),
+    "gps_vel": (S, CE, CN, V),
+    "imu": (R, B),
+    "heading": (PSI,),
+    "propulsion": (S,),
+}
 _EYE = np.eye(DIM)
 _KINDS = {GpsFix: "gps", Imu: "imu", Heading: "heading", Propulsion: "propulsion"}
 _H_POS = np.zeros((2, DIM))
@@ -80,6 +89,8 @@ _H_GYRO = np.zeros((1, DIM))
 _H_GYRO[0, R] = _H_GYRO[0, B] = 1.0
 _H_HEADING = np.zeros((1, DIM))
 _H_HEADING[0, PSI] = 1.0
+_H_SPEED = np.zeros((1, DIM))
+_H_SPEED[0, S] = 1.0
 
 
 @dataclass(frozen=True)
@@ -103,6 +114,9 @@ class FilterConfig:
     max_gyro_rate_rad_s: float = 5.0
     max_accel_m_s2: float = 100.0  # beyond this an accelerometer reading is not a boat's
     accel_hold_s: float = 0.5  # an accelerometer reading drives the speed this long at most
+    stop_tau_s: float = 5.0  # motors stopped: the speed through the water decays at least so
+    stopped_speed_sigma: float = 0.2  # m/s through the water at rest (wind, waves)
+    vel_excess_s: float = 30.0  # memory of the GPS velocity's excess over the model
     max_jump_m: float = 1000.0  # fixes farther from the estimate (beyond 6 sigma) are refused
     max_range_m: float = 50_000.0  # fixes farther from the datum are refused
     max_speed_m_s: float = 5.0  # over ground: how far apart two fixes may be and agree
@@ -195,7 +209,8 @@ class _BoatEKF(ExtendedKalmanFilter):
         super().__init__(dim_x=DIM, dim_z=2)
         self.noise = noise
         self.dt = 0.0
-        self.accel: float | None = None  # the levelled forward acceleration held as input
+        # the levelled (forward, starboard) acceleration, held as input until the next sample
+        self.accel: tuple[float, float] | None = None
 
     def predict_x(self, u=0) -> None:
         self.x, self.F = transition(self.x, self.dt, self.noise, self.accel)
@@ -232,12 +247,15 @@ class PoseFilter:
         self._attitude = (0.0, 0.0)  # the latest roll and pitch (level until one comes)
         self._accel_until = -math.inf  # the held accelerometer reading is stale after this
         self.driving: bool | None = None  # the autopilot's latest Propulsion (None: unknown)
+        self._coasting = Coasting(cfg.stop_tau_s, cfg.stopped_speed_sigma)
+        self._vel_excess = InnovationExcess(cfg.vel_excess_s)  # what the model cannot follow
         gate = {"probability": cfg.gate_probability, "reanchor_after": cfg.reanchor_after}
         self._gates = {
             "gps": Gate(2, **gate),
             "gps_vel": Gate(2, **gate),
             "imu": Gate(1, **gate),
             "heading": Gate(1, **gate),
+            "propulsion": Gate(1, **gate),
         }
         if initial is not None:
             self._start(initial)
@@ -298,7 +316,7 @@ class PoseFilter:
                 ekf.predict()
         self._time = t
 
-    def _spans(self, t0: float, t1: float) -> list[tuple[float, float | None]]:
+    def _spans(self, t0: float, t1: float) -> list[tuple[float, tuple[float, float] | None]]:
         """The steps (seconds, accelerometer input) from `t0` to `t1`: the held reading
         until it goes stale, then none. Holding the last reading across a link gap made a
         boat at rest 'accelerate' to 16 m/s in a 100 s gap (the e2e link-cut test)."""
@@ -347,7 +365,7 @@ class PoseFilter:
             raise TypeError(
                 f"PoseFilter.update takes GpsFix, Imu, Heading or Propulsion, not {type(m)}"
             )
-        if not (isinstance(m.t, numbers.Real) and math.isfinite(m.t)):
+        if not (type(m.t) is float or isinstance(m.t, numbers.Real)) or not math.isfinite(m.t):
             return self._verdict(kind, "not_finite")
         cfg = self.config
         enu = None
@@ -388,23 +406,30 @@ class PoseFilter:
             sigma = max(m.sigma_rad, cfg.min_heading_sigma_rad)
             verdict = self._apply("heading", z, _H_HEADING, np.array([[sigma**2]]))
         else:
-            self.driving = m.driving
-            verdict = self._verdict(kind, "ok")
+            verdict = self._propulsion(m)
         if event is not None:
             verdict = replace(verdict, event=event)
         return verdict
 
-    def _level(self, accel: tuple[float, float, float]) -> float:
-        """The forward acceleration of the boat (m/s^2) from the body-frame specific force.
+    def _propulsion(self, m: Propulsion) -> Verdict:
+        """The motors' state; stopped, it bounds the speed (coasting.py). Applied only while
+        the filter is less sure than that bound, so repeating it at every heartbeat does not
+        make it overconfident."""
+        self.driving = m.driving
+        sigma = self._coasting.bound(m.t, m.driving, float(self._ekf.x[S]))
+        if sigma is None or self._ekf.P[S, S] <= sigma**2:
+            return self._verdict("propulsion", "ok")
+        return self._apply("propulsion", np.zeros(1), _H_SPEED, np.array([[sigma**2]]))
 
-        Rotates the reading by the latest roll and pitch into the level, heading-aligned
-        frame and keeps the forward part, so gravity leaks in only by the attitude's error
-        (a boat pitching 5 degrees in waves would otherwise read 0.85 m/s^2 of surge).
-        """
+    def _level(self, accel: tuple[float, float, float]) -> tuple[float, float]:
+        """The boat's (forward, starboard) acceleration (m/s^2) from the body-frame specific
+        force: the reading rotated by the latest roll and pitch into the level,
+        heading-aligned frame, so gravity leaks in only by the attitude's error (a boat
+        pitching 5 degrees in waves would otherwise read 0.85 m/s^2 of surge)."""
         fx, fy, fz = accel
         roll, pitch = self._attitude
-        sp = math.sin(pitch)
-        return math.cos(pitch) * fx + sp * (math.sin(roll) * fy + math.cos(roll) * fz)
+        sr, cr, sp = math.sin(roll), math.cos(roll), math.sin(pitch)
+        return math.cos(pitch) * fx + sp * (sr * fy + cr * fz), cr * fy - sr * fz
 
     def _gps_position_fault(self, x: float, y: float) -> str | None:
         """A fix too far from the datum, or from where we are, to be believable at all."""
@@ -490,7 +515,7 @@ class PoseFilter:
             v_sigma = max(math.sqrt(noise.vel_var), cfg.min_vel_sigma_measured)
         else:
             v_sigma = cfg.default_vel_acc
-        velocity = self._update_velocity(np.array([fix.vel_e, fix.vel_n]), v_sigma)
+        velocity = self._update_velocity(fix.t, np.array([fix.vel_e, fix.vel_n]), v_sigma)
         return Verdict(
             position.accepted, "gps", position.reason, position.nis, velocity, position.event
         )
@@ -509,14 +534,21 @@ class PoseFilter:
         limit = chi2_threshold(2, self.config.gate_probability)
         return ((x1 - x0) ** 2 + (y1 - y0) ** 2) / spread <= limit
 
-    def _update_velocity(self, z: np.ndarray, sigma: float) -> Verdict:
+    def _update_velocity(self, t: float, z: np.ndarray, sigma: float) -> Verdict:
+        """The fix's velocity, with R = the receiver's noise plus what the model cannot
+        follow (waves, sway: matching.py), so those velocities are weighed, not gated out."""
         st, f = self._lagged()
-        sn, cs, s = math.sin(st[PSI]), math.cos(st[PSI]), st[S]
+        sn, cs, s, v = math.sin(st[PSI]), math.cos(st[PSI]), st[S], st[V]
         h = np.zeros((2, DIM))
-        h[0, PSI], h[0, S], h[0, CE] = s * cs, sn, 1.0  # v_e = s sin psi + ce
-        h[1, PSI], h[1, S], h[1, CN] = -s * sn, cs, 1.0  # v_n = s cos psi + cn
+        # v_e = s sin psi + v cos psi + ce, v_n = s cos psi - v sin psi + cn
+        h[0, PSI], h[0, S], h[0, V], h[0, CE] = s * cs - v * sn, sn, cs, 1.0
+        h[1, PSI], h[1, S], h[1, V], h[1, CN] = -s * sn - v * cs, cs, -sn, 1.0
+        h = h @ f
         hx = np.array(ground_velocity(st))
-        return self._apply("gps_vel", z, h @ f, np.eye(2) * sigma**2, hx=hx)
+        y = z - hx
+        hph = float(np.einsum("ij,jk,ik->", h, self._ekf.P, h))  # trace of H P H'
+        var = self._vel_excess.update(t, float(y @ y), hph, sigma**2)
+        return self._apply("gps_vel", z, h, np.eye(2) * var, hx=hx)
 
     def _apply(
         self,
@@ -564,10 +596,19 @@ class PoseFilter:
             s_inv = _inverse(h @ pht + r)
             if s_inv is None:
                 return self._verdict(kind, "numerical", value)
-        k = pht @ s_inv
-        x_new = x + k @ y
-        i_kh = _EYE - k @ h
-        p_new = i_kh @ p @ i_kh.T + k @ r @ k.T  # Joseph form: stays symmetric PSD
+        if len(y) == 1:
+            # one dimension, optimal gain: Joseph's form reduces to P - P h' h P / S, and
+            # the outer product of a vector with itself is exactly symmetric
+            col, inv = pht[:, 0], float(s_inv[0, 0])
+            x_new = x + col * (inv * float(y[0]))
+            p_new = p - np.outer(col, col) * inv
+        else:
+            k = pht @ s_inv
+            x_new = x + k @ y
+            i_kh = _EYE - k @ h
+            p_new = i_kh @ p @ i_kh.T + k @ r @ k.T  # Joseph form: stays PSD
+            # and symmetric: rounding's asymmetric part would otherwise grow fix by fix
+            p_new = 0.5 * (p_new + p_new.T)
         if not (np.isfinite(x_new).all() and np.isfinite(p_new).all()):
             return self._verdict(kind, "numerical", value)
         x_new[PSI] = math.remainder(x_new[PSI], 2.0 * math.pi)

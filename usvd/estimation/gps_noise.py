@@ -52,18 +52,17 @@ UNMEASURED = NoiseModel(None, None, None, 0.0, None)
 class GpsNoise:
     """Accumulates fixes (`add`) and fits the receiver's noise (`model`)."""
 
-    def __init__(self, capacity: int = 1000, max_gap_s: float = 1.0, refit_every: int = 5) -> None:
+    def __init__(self, capacity: int = 1000, max_gap_s: float = 1.0, refit_every: int = 25) -> None:
         self.capacity, self.max_gap_s, self.refit_every = capacity, max_gap_s, refit_every
         n = max(LAGS) + 1
-        self._r = np.zeros((n, 2))  # ring of the series r_k
-        self._pos = np.zeros((n, 2))
-        self._v = np.zeros((n, 2))
-        self._t = np.zeros(n)
-        self._ref = np.zeros(n)
+        # rings of the last n fixes of the current series (plain floats: cheaper per fix)
+        self._ring: list[tuple[float, float, float, float, float, float, float, float]] = [
+            (0.0,) * 8
+        ] * n  # (t, x, y, ve, vn, r_east, r_north, reported variance)
         self._head = 0  # index of the next slot
         self._len = 0  # fixes in the current series
         self._sq = np.zeros((len(LAGS), capacity))  # normalised squared differences per lag
-        self._sq_n = np.zeros(len(LAGS), dtype=int)
+        self._sq_n = [0] * len(LAGS)
         self._dd = np.zeros(capacity)  # squared velocity second differences
         self._dd_n = 0
         self._added = 0
@@ -78,44 +77,45 @@ class GpsNoise:
             ref_var: float) -> None:  # fmt: skip
         """One fix at time t (s): ENU position (m), velocity (m/s, None if not given) and the
         variance the receiver (or the HDOP) claims for it, per axis (m^2)."""
-        n = len(self._t)
-        prev = (self._head - 1) % n
-        if self._len and not 0.0 < t - self._t[prev] <= self.max_gap_s:
+        ring, n = self._ring, len(self._ring)
+        i = self._head
+        prev = ring[(i - 1) % n]
+        if self._len and not 0.0 < t - prev[0] <= self.max_gap_s:
             self._len = 0  # a gap: a new series
         if ve is None or vn is None or not ref_var > 0.0:
             self._len = 0
             return
-        i = self._head
-        v = np.array([ve, vn])
         if self._len:
-            dt = t - self._t[prev]
-            moved = 0.5 * dt * (self._v[prev] + v)
-            self._r[i] = self._r[prev] + (x - self._pos[prev, 0], y - self._pos[prev, 1]) - moved
+            dt = t - prev[0]
+            re = prev[5] + (x - prev[1]) - 0.5 * dt * (prev[3] + ve)
+            rn = prev[6] + (y - prev[2]) - 0.5 * dt * (prev[4] + vn)
             self._dt_sum += dt
             self._dt_n += 1
         else:
-            self._r[i] = 0.0
-        self._pos[i] = (x, y)
-        self._t[i], self._ref[i], self._v[i] = t, ref_var, v
+            re = rn = 0.0
+        ring[i] = (t, x, y, ve, vn, re, rn, ref_var)
         self._head = (i + 1) % n
         self._len = min(self._len + 1, n)
         for j, lag in enumerate(LAGS):
-            if self._len > lag:
-                k = (i - lag) % n
-                d = self._r[i] - self._r[k]
-                ref = 0.5 * (self._ref[i] + self._ref[k])
-                self._sq[j, self._sq_n[j] % self.capacity] = (d @ d) / ref
-                self._sq_n[j] += 1
+            if self._len <= lag:
+                break
+            old = ring[(i - lag) % n]
+            de, dn = re - old[5], rn - old[6]
+            self._sq[j, self._sq_n[j] % self.capacity] = (de * de + dn * dn) / (
+                0.5 * (ref_var + old[7])
+            )
+            self._sq_n[j] += 1
         if self._len >= 3:
-            dd = self._v[i] - 2.0 * self._v[(i - 1) % n] + self._v[(i - 2) % n]
-            self._dd[self._dd_n % self.capacity] = dd @ dd
+            a, b = ring[(i - 1) % n], ring[(i - 2) % n]
+            dde, ddn = ve - 2.0 * a[3] + b[3], vn - 2.0 * a[4] + b[4]
+            self._dd[self._dd_n % self.capacity] = dde * dde + ddn * ddn
             self._dd_n += 1
         self._added += 1
         if self._added % self.refit_every == 0:
             self._model = self._fit()
 
     def _fit(self) -> NoiseModel:
-        counts = np.minimum(self._sq_n, self.capacity)
+        counts = np.minimum(np.array(self._sq_n), self.capacity)
         vel_var = None
         if self._dd_n >= MIN_PAIRS:
             m = min(self._dd_n, self.capacity)
@@ -131,17 +131,35 @@ class GpsNoise:
         white_only = float(np.sum(wts * v) / np.sum(wts))
         best = (float(np.sum(wts * (v - white_only) ** 2)), white_only, 0.0, None)
         for tau in TAUS_S:
-            shape = 1.0 - np.exp(-lags_s / tau)
-            a = np.stack([np.ones_like(shape), shape], axis=1)
-            normal = a.T @ (a * wts[:, None])
-            if abs(np.linalg.det(normal)) < 1e-12 * float(np.trace(normal)) ** 2:
+            fit = _fit_tau(v, lags_s, wts, tau)
+            if fit is None:
                 continue
-            cov = np.linalg.inv(normal)
-            w, g = cov @ (a.T @ (wts * v))
+            w, g, cov = fit
             if w < 0.0 or g < 2.0 * math.sqrt(cov[1, 1]):  # no slow error the data can show
                 continue
-            chi2 = float(np.sum(wts * (w + g * shape - v) ** 2))
+            chi2 = float(np.sum(wts * (w + g * (1.0 - np.exp(-lags_s / tau)) - v) ** 2))
             if chi2 < best[0]:
                 best = (chi2, float(w), float(g), tau)
         _, w, g, tau = best
+        if tau is not None:
+            # its size is known only from the few stretches of tau the fixes span (the
+            # differences within one stretch are alike): one standard error on that basis is
+            # added, so an unlucky short sample does not make the filter overconfident
+            eff = wts * np.minimum(1.0, self._dt_sum / self._dt_n / np.minimum(lags_s, tau))
+            fit = _fit_tau(v, lags_s, eff, tau)
+            if fit is not None:
+                g += math.sqrt(fit[2][1, 1])
         return NoiseModel(max(w, 1e-4), g, tau, float(lags_s[-1]), vel_var)
+
+
+def _fit_tau(v: np.ndarray, lags_s: np.ndarray, wts: np.ndarray, tau: float):
+    """Weighted least squares of V(L) = w + g (1 - exp(-L / tau)): (w, g, covariance) or
+    None when the lags cannot tell w from g."""
+    shape = 1.0 - np.exp(-lags_s / tau)
+    a = np.stack([np.ones_like(shape), shape], axis=1)
+    normal = a.T @ (a * wts[:, None])
+    if abs(np.linalg.det(normal)) < 1e-12 * float(np.trace(normal)) ** 2:
+        return None
+    cov = np.linalg.inv(normal)
+    w, g = cov @ (a.T @ (wts * v))
+    return float(w), float(g), cov

@@ -10,13 +10,21 @@ State (local ENU metres of a `LocalFrame`, headings clockwise from north):
     ce, cn    drift over ground not along the heading: water current and leeway (m/s)
     ge, gn    the GPS receiver's slowly varying position error (m): atmosphere, multipath
     ba        forward accelerometer bias (m/s^2): the levelled accelerometer reads ds/dt + ba
+    v         velocity to starboard over the water's slow drift (m/s): sway, waves' orbital motion
 
-A boat's velocity over ground is its speed along the heading plus the current,
-    v = s (sin psi, cos psi) + (ce, cn),
-so it crabs in a cross current and can hold station pointing into one (s = |c|, v = 0), which
-a constant-course model cannot describe. With an accelerometer the speed follows its forward
-reading, ds/dt = a - ba (strapdown: the IMU sees the boat slow down when the throttle is cut,
-which no random walk can); without one the speed is a random walk (the throttle). The yaw rate
+A boat's velocity over ground is its speed along the heading, its sideways motion and the
+current,
+    u = s (sin psi, cos psi) + v (cos psi, -sin psi) + (ce, cn),
+so it crabs in a cross current and can hold station pointing into one (s = |c|, u = 0), which
+a constant-course model cannot describe. With an accelerometer (levelled: the forward and
+starboard accelerations a, l of the boat) the motion follows it, strapdown:
+    ds/dt = a - ba + v r        dv/dt = l - s r - v / tau_v
+so the IMU sees the boat slow down when the throttle is cut, which no random walk can, and
+sees the hull swing with the waves, which a slowly varying current cannot follow. The
+sideways channel is high-passed (tau_v, a few seconds, as water damps a hull's sway): what is
+steady sideways is the current's, and an accelerometer's bias or a tilt error there becomes a
+bounded offset the current absorbs, not a velocity error growing through a GPS outage.
+Without an accelerometer the speed is a random walk (the throttle) and v stays 0. The yaw rate
 is a random walk (the rudder), the biases slow random walks, the current and the GPS error
 Gauss-Markov processes. Modelling the GPS error as a state (rather than as white noise) is
 what keeps the reported position covariance honest: errors correlated over tens of seconds or
@@ -30,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-X, Y, PSI, S, R, B, CE, CN, GE, GN, BA = range(11)
-STATE_NAMES = ("x", "y", "psi", "s", "r", "b", "ce", "cn", "ge", "gn", "ba")
+X, Y, PSI, S, R, B, CE, CN, GE, GN, BA, V = range(12)
+STATE_NAMES = ("x", "y", "psi", "s", "r", "b", "ce", "cn", "ge", "gn", "ba", "v")
 DIM = len(STATE_NAMES)
 _EYE = np.eye(DIM)
 
@@ -46,7 +54,10 @@ class ProcessNoise:
     speed_imu: float = 0.002  # (m/s)^2/s driven by the accelerometer: its noise, sway, waves
     yaw_rate: float = 0.01  # (rad/s)^2/s: rudder changes, ~0.1 rad/s^2
     gyro_bias: float = 1e-8  # (rad/s)^2/s: bias random walk 1e-4 rad/s/sqrt(s)
-    accel_bias: float = 1e-6  # (m/s^2)^2/s: bias (and levelling error) walk 1e-3 m/s^2/sqrt(s)
+    # (m/s^2)^2/s: the bias and the attitude's levelling error (0.3 deg, changing over ~20 s,
+    # is g x 0.005 = 0.05 m/s^2), a walk of 0.016 m/s^2/sqrt(s)
+    accel_bias: float = 2.5e-4
+    sway_tau: float = 2.0  # s: the sideways channel's high-pass
     current_sigma: float = 0.5  # m/s, stationary std of the current
     current_tau: float = 600.0  # s
     # the slow GPS error assumed until the receiver's fixes show what it is (gps_noise.py)
@@ -59,58 +70,81 @@ class ProcessNoise:
         q_gps = 2.0 * self.gps_error_sigma**2 / self.gps_error_tau
         speed = self.speed_imu if accelerometer else self.speed
         bias = self.accel_bias if accelerometer else 0.0
+        sway = self.speed_imu if accelerometer else 0.0
         return np.array(
             [self.pos, self.pos, self.heading, speed, self.yaw_rate, self.gyro_bias]
-            + [q_current, q_current, q_gps, q_gps, bias]
+            + [q_current, q_current, q_gps, q_gps, bias, sway]
         )
 
 
 def transition(
-    x: np.ndarray, dt: float, noise: ProcessNoise, accel: float | None = None
+    x: np.ndarray,
+    dt: float,
+    noise: ProcessNoise,
+    accel: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Propagate the state by `dt` seconds (negative: back in time); return (state, Jacobian F).
 
-    `accel` is the levelled forward accelerometer reading (m/s^2) held over the step, or None
-    when there is none (the speed then stays as it is, up to the process noise).
+    `accel` is the levelled (forward, starboard) accelerometer reading (m/s^2) held over the
+    step, or None when there is none (the speed then stays as it is, up to the process noise,
+    and the sideways velocity decays).
     """
-    psi, s, r = x[PSI], x[S], x[R]
-    a = accel - x[BA] if accel is not None else 0.0
-    psi_mid = psi + 0.5 * r * dt  # midpoint heading and speed over the step
+    xs = x.tolist()  # plain floats: a dozen scalar operations are cheaper outside numpy
+    psi, s, r, v = xs[PSI], xs[S], xs[R], xs[V]
+    decay_v = math.exp(-dt / noise.sway_tau)
+    if accel is not None:
+        a = accel[0] - xs[BA] + v * r  # along the heading
+        lat = accel[1] - s * r  # to starboard, beyond turning the forward velocity
+    else:
+        a = lat = 0.0
+    psi_mid = psi + 0.5 * r * dt  # midpoint heading, speed and sideways velocity over the step
     s_mid = s + 0.5 * a * dt
+    v_mid = v + 0.5 * lat * dt
     sn, cs = math.sin(psi_mid), math.cos(psi_mid)
     decay = math.exp(-dt / noise.current_tau)
     decay_gps = math.exp(-dt / noise.gps_error_tau)
-    new = x.copy()
-    new[X] += (s_mid * sn + x[CE]) * dt
-    new[Y] += (s_mid * cs + x[CN]) * dt
-    new[PSI] = math.remainder(psi + r * dt, 2.0 * math.pi)
-    new[S] = s + a * dt
-    new[CE] *= decay
-    new[CN] *= decay
-    new[GE] *= decay_gps
-    new[GN] *= decay_gps
+    xs[X] += (s_mid * sn + v_mid * cs + xs[CE]) * dt
+    xs[Y] += (s_mid * cs - v_mid * sn + xs[CN]) * dt
+    xs[PSI] = math.remainder(psi + r * dt, 2.0 * math.pi)
+    xs[S] = s + a * dt
+    xs[V] = v * decay_v + lat * dt
+    xs[CE] *= decay
+    xs[CN] *= decay
+    xs[GE] *= decay_gps
+    xs[GN] *= decay_gps
     f = _EYE.copy()
-    f[X, PSI] = s_mid * cs * dt
-    f[X, R] = 0.5 * s_mid * cs * dt * dt
-    f[X, S] = sn * dt
-    f[X, CE] = dt
-    f[Y, PSI] = -s_mid * sn * dt
-    f[Y, R] = -0.5 * s_mid * sn * dt * dt
-    f[Y, S] = cs * dt
-    f[Y, CN] = dt
+    h = 0.5 * dt  # d(mid)/d(rate)
+    # derivatives of s_mid and v_mid (over S, R, V, BA); psi_mid's: 1 over PSI, h over R
+    if accel is not None:
+        ds_mid = {S: 1.0, R: h * v, V: h * r, BA: -h}
+        dv_mid = {S: -h * r, R: -h * s, V: 1.0}
+        f[S, S], f[S, R], f[S, V], f[S, BA] = 1.0, v * dt, r * dt, -dt
+        f[V, S], f[V, R], f[V, V] = -r * dt, -s * dt, decay_v
+    else:
+        ds_mid, dv_mid = {S: 1.0}, {V: 1.0}
+        f[V, V] = decay_v
+    ex, ey = sn * dt, cs * dt  # x, y per unit s_mid; per unit v_mid: (cs, -sn) dt
+    for j, d in ds_mid.items():
+        f[X, j] += ex * d
+        f[Y, j] += ey * d
+    for j, d in dv_mid.items():
+        f[X, j] += ey * d
+        f[Y, j] -= ex * d
+    # heading at the midpoint: x' = s_mid cs - v_mid sn, y' = -s_mid sn - v_mid cs (per dt)
+    dx_dpsi = (s_mid * cs - v_mid * sn) * dt
+    dy_dpsi = (-s_mid * sn - v_mid * cs) * dt
+    f[X, PSI] += dx_dpsi
+    f[Y, PSI] += dy_dpsi
+    f[X, R] += dx_dpsi * h
+    f[Y, R] += dy_dpsi * h
+    f[X, CE] = f[Y, CN] = dt
     f[PSI, R] = dt
     f[CE, CE] = f[CN, CN] = decay
     f[GE, GE] = f[GN, GN] = decay_gps
-    if accel is not None:
-        f[S, BA] = -dt
-        f[X, BA] = -0.5 * sn * dt * dt
-        f[Y, BA] = -0.5 * cs * dt * dt
-    return new, f
+    return np.array(xs), f
 
 
 def ground_velocity(x: np.ndarray) -> tuple[float, float]:
     """(east, north) velocity over ground of a state."""
-    return (
-        x[S] * math.sin(x[PSI]) + x[CE],
-        x[S] * math.cos(x[PSI]) + x[CN],
-    )
+    sn, cs = math.sin(x[PSI]), math.cos(x[PSI])
+    return (x[S] * sn + x[V] * cs + x[CE], x[S] * cs - x[V] * sn + x[CN])
