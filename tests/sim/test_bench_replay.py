@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from sim import log_variants
 from sim.bench_replay import SHIPPED_LOG, main
 
 pytestmark = pytest.mark.skipif(
@@ -33,10 +34,31 @@ def test_the_shipped_log_meets_the_targets_beside_ekf3(shipped):
     f = shipped["logs"][SHIPPED_LOG.name]
     assert f["ekf3_rmse_m"] == pytest.approx(0.52, abs=0.01)  # EKF3's figure in the README
     assert f["gps_rmse_m"] > 3.0  # the raw fixes are 2.5 m per axis
-    assert f["usvd_over_ekf3"] <= 1.3
+    assert f["usvd_over_ekf3"] <= 1.0  # as good as EKF3 (the issue asks <= 1.3)
     assert f["usvd_over_ekf3"] == pytest.approx(f["rmse_m"] / f["ekf3_rmse_m"])
     assert f["inside_99pct"] >= 0.95
     assert 0.2 < f["pos_nees_mean"] < 4.0  # neither wildly over- nor under-confident
+
+
+@pytest.fixture(scope="module")
+def blind_receiver(tmp_path_factory):
+    """The shipped log with a slowly correlated GPS error added (Gauss-Markov, tau 30 s,
+    2.5 m per axis) from a receiver that reports no accuracy at all (h_acc 0): the issue's
+    worst honesty case (on such a run the issue found 40% inside the 99% ellipse)."""
+    outdir = tmp_path_factory.mktemp("variant")
+    assert log_variants.main([str(SHIPPED_LOG), str(outdir), "--only", "gm30_acc0"]) == 0
+    (out,) = outdir.glob("*_gm30_acc0.jsonl.xz")
+    doc = outdir / "replay.json"
+    assert main([str(out), "--json", str(doc)]) == 0
+    return json.loads(doc.read_text())["logs"][out.name]
+
+
+def test_a_receiver_blind_to_its_slow_error_gets_an_honest_ellipse(blind_receiver):
+    f = blind_receiver
+    assert f["gps_rmse_m"] > 5.0  # the added error is there
+    assert f["rmse_m"] < 0.5 * f["gps_rmse_m"]
+    assert f["inside_99pct"] >= 0.95
+    assert 0.5 < f["pos_nees_mean"] < 4.0  # the slow error is in the ellipse, not hidden
 
 
 def test_an_outage_is_scored_and_a_bad_log_is_refused(tmp_path, capsys):
