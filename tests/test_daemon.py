@@ -13,13 +13,16 @@ import pytest
 
 from usvd.autopilot import RaySet
 from usvd.config import load_config
-from usvd.daemon import Daemon, LoopTimer, limit_rays, load_chart, make_router
+from usvd.daemon import Daemon, load_chart
 from usvd.estimation import GpsFix, Heading, Imu
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected
 from usvd.mission import MissionState as S
 from usvd.mission import TaskStatus
 from usvd.pump import PumpFailed
+from usvd.services.inputs import limit_rays
+from usvd.services.planner import make_router
+from usvd.services.telemetry import LoopTimer
 
 POND = """
 ....................
@@ -64,20 +67,20 @@ def test_loop_timer_reports_period_p99_jitter_and_planning():
 def test_shore_points_are_checked_against_the_chart(tmp_path):
     d = Daemon(config(tmp_path, POND))
     try:
-        d._home = (0.0, 0.0)  # the boat is at the south-west corner
+        d.inputs.home = (0.0, 0.0)  # the boat is at the south-west corner
         to_latlon = d.frame.to_geodetic
-        d._check_point(*to_latlon(30.0, 10.0))  # open water: fine
+        d.shore.check_point(*to_latlon(30.0, 10.0))  # open water: fine
         with pytest.raises(CommandRejected, match="off the chart"):
-            d._check_point(*to_latlon(-100.0, 0.0))
+            d.shore.check_point(*to_latlon(-100.0, 0.0))
         rock = next((r, c) for r in range(7) for c in range(20) if d.known.cells[r, c] == OBSTACLE)
         with pytest.raises(CommandRejected, match="on land"):
-            d._check_point(*to_latlon(*d.known.cell_to_xy(*rock)))
+            d.shore.check_point(*to_latlon(*d.known.cell_to_xy(*rock)))
         # the water inside the ring of rocks (north-up row 3, cols 3-4) is a pond
         pond = d.known.cell_to_xy(6 - 3, 3)
         assert d.known.cells[d.known.cell_of(*pond)] == FREE
         with pytest.raises(CommandRejected, match="cannot be reached"):
-            d._check_point(*to_latlon(*pond))
-        assert math.isfinite(d.status().loop.loops)
+            d.shore.check_point(*to_latlon(*pond))
+        assert math.isfinite(d.telemetry.status(d.helm, None).loop.loops)
     finally:
         d.store.close()
 
@@ -89,16 +92,12 @@ def test_the_shore_sees_the_task_queue_and_what_the_sensor_changed_on_the_chart(
         d.store.put_task("b", *d.frame.to_geodetic(20.0, 10.0), priority=5)
         d.store.cancel_task("a")
 
-        async def tasks():
-            d._loop = asyncio.get_running_loop()
-            return await d.tasks()
-
-        listed = asyncio.run(tasks())["tasks"]
+        listed = asyncio.run(d.shore.tasks())["tasks"]
         statuses = [(t["task_id"], t["status"]) for t in listed]
         assert statuses == [("b", "queued"), ("a", "cancelled")]
         assert listed[0]["priority"] == 5 and listed[1]["lat"] < 0
         d.known.cells[0, 0] = OBSTACLE  # the sensor found a rock in charted water
-        snap = d.map_snapshot()
+        snap = d.telemetry.map_snapshot()
         assert snap.to_revealed().sum() == 1 and snap.to_revealed()[0, 0]
     finally:
         d.store.close()
@@ -124,8 +123,8 @@ def test_scans_are_cut_to_the_configured_range_and_field_of_view():
 
 
 def in_transit(d):
-    d.mission.transition(S.PLANNING, "task_start", "t1")
-    d.mission.transition(S.TRANSIT, "planned", "t1")
+    d.helm.mission.transition(S.PLANNING, "task_start", "t1")
+    d.helm.mission.transition(S.TRANSIT, "planned", "t1")
 
 
 @pytest.mark.parametrize(
@@ -145,10 +144,10 @@ def test_each_failsafe_action_changes_the_mission_and_says_so(
     try:
         in_transit(d)
         with caplog.at_level(logging.WARNING, "usvd"):
-            d._failsafe("gps", action, "no GPS fix for 5 s")
+            d.helm.failsafe("gps", action, "no GPS fix for 5 s")
         assert f"failsafe: no GPS fix for 5 s: {action}" in caplog.text
-        assert d.mission.state == state and d.halted == halted
-        assert d._mode_on_link == mode  # the autopilot link is down: sent when it is back
+        assert d.helm.mission.state == state and d.helm.halted == halted
+        assert d.commands.mode_on_link == mode  # the autopilot link is down: sent when it is back
     finally:
         d.store.close()
 
@@ -158,17 +157,17 @@ def test_pause_resumes_when_its_own_cause_clears_and_hold_waits_for_the_shore(tm
         d = Daemon(config(tmp_path))
         try:
             in_transit(d)
-            d._failsafe("gps", "pause", "no GPS fix")
-            d._failsafe_cleared("shore_link", "shore contact back")  # not what paused it
-            assert d.mission.state == S.PAUSED
-            d._failsafe_cleared("gps", "GPS fix back")
-            assert d.mission.state == S.TRANSIT
-            d._failsafe("gps", "hold", "no GPS fix")
-            d._failsafe_cleared("gps", "GPS fix back")
-            assert d.mission.state == S.PAUSED and d.mission.resume_to == S.TRANSIT
+            d.helm.failsafe("gps", "pause", "no GPS fix")
+            d.helm.failsafe_cleared("shore_link", "shore contact back")  # not what paused it
+            assert d.helm.mission.state == S.PAUSED
+            d.helm.failsafe_cleared("gps", "GPS fix back")
+            assert d.helm.mission.state == S.TRANSIT
+            d.helm.failsafe("gps", "hold", "no GPS fix")
+            d.helm.failsafe_cleared("gps", "GPS fix back")
+            assert d.helm.mission.state == S.PAUSED and d.helm.mission.resume_to == S.TRANSIT
         finally:
-            if d._action is not None:  # GUIDED for the resumed transit: no autopilot here
-                await asyncio.gather(d._action, return_exceptions=True)
+            if d.commands.action is not None:  # GUIDED for the resumed transit: no autopilot here
+                await asyncio.gather(d.commands.action, return_exceptions=True)
             d.store.close()
 
     asyncio.run(scenario())
@@ -180,12 +179,12 @@ def test_autopilot_link_loss_takes_the_configured_action(tmp_path, caplog, actio
     try:
         in_transit(d)
         with caplog.at_level(logging.WARNING, "usvd"):
-            d._on_link(False)
+            d.watch.on_link(False)
         assert f"autopilot heartbeat lost: {action}" in caplog.text
-        assert d.mission.state == (S.RETURNING if action == "rtl" else S.PAUSED)
+        assert d.helm.mission.state == (S.RETURNING if action == "rtl" else S.PAUSED)
         # pause lets the autopilot's own failsafe act until the link is back; the others
         # command their mode once it is
-        assert d._mode_on_link == {"pause": None, "hold": "HOLD", "rtl": "RTL"}[action]
+        assert d.commands.mode_on_link == {"pause": None, "hold": "HOLD", "rtl": "RTL"}[action]
     finally:
         d.store.close()
 
@@ -200,25 +199,25 @@ def test_the_autopilot_holding_by_itself_pauses_and_its_ekf_coming_back_resumes(
         link.statustexts.append((time.monotonic(), 2, "EKF failsafe!"))
         try:
             in_transit(d)
-            d._check_autopilot_mode()
+            d.watch.check_mode()
             link.mode = "HOLD"  # Rover's EKF failsafe, as its next heartbeat says
             with caplog.at_level(logging.WARNING, "usvd"):
-                d._check_autopilot_mode()
+                d.watch.check_mode()
             assert "autopilot switched itself GUIDED -> HOLD (EKF failsafe!)" in caplog.text
-            assert d.mission.state == S.PAUSED and d.mission.resume_to == S.TRANSIT
-            d._check_autopilot_mode()
-            assert d.mission.state == S.PAUSED  # stays paused while the EKF has no position
+            assert d.helm.mission.state == S.PAUSED and d.helm.mission.resume_to == S.TRANSIT
+            d.watch.check_mode()
+            assert d.helm.mission.state == S.PAUSED  # stays paused while the EKF has no position
             link._ekf_event.set()
-            d._check_autopilot_mode()
-            assert d.mission.state == S.TRANSIT
+            d.watch.check_mode()
+            assert d.helm.mission.state == S.TRANSIT
             # a pilot taking over (the EKF is fine): paused until the shore says resume
             link.mode = "MANUAL"
-            d._check_autopilot_mode()
-            d._check_autopilot_mode()
-            assert d.mission.state == S.PAUSED and d._paused_by is None
+            d.watch.check_mode()
+            d.watch.check_mode()
+            assert d.helm.mission.state == S.PAUSED and d.helm.paused_by is None
         finally:
-            if d._action is not None:
-                await asyncio.gather(d._action, return_exceptions=True)
+            if d.commands.action is not None:
+                await asyncio.gather(d.commands.action, return_exceptions=True)
             d.store.close()
 
     asyncio.run(scenario())
@@ -230,26 +229,27 @@ def test_refused_pump_starts_fail_the_task_after_pump_attempts_with_no_sample(tm
         try:
             d.store.put_task("t1", 47.0, 8.0)
             d.store.put_task("t2", 47.0, 8.0)
-            d.task = d.store.mark_active("t1")
+            d.helm.task = d.store.mark_active("t1")
             in_transit(d)
-            d.mission.transition(S.STATION_KEEPING, "arrived", "t1")
+            d.helm.mission.transition(S.STATION_KEEPING, "arrived", "t1")
+            keep = d.helm.behaviours[S.STATION_KEEPING]
             refused = PumpFailed(5, True, "MAV_CMD_DO_SET_RELAY: MAV_RESULT_FAILED")
             with caplog.at_level(logging.WARNING, "usvd"):
-                d._pump_failed("t1", refused)
-                assert d.mission.state == S.STATION_KEEPING  # tried again shortly
-                assert d._retry_at > time.monotonic()
-                d._pump_failed("t1", refused)
+                keep.pump_failed(d.helm, "t1", refused)
+                assert d.helm.mission.state == S.STATION_KEEPING  # tried again shortly
+                assert d.commands.retry_at > time.monotonic()
+                keep.pump_failed(d.helm, "t1", refused)
             assert "pump_failed: pump start 1/2: relay 5 on: MAV_CMD_DO_SET_RELAY" in caplog.text
             assert "pump_failed: pump start 2/2" in caplog.text
             why = f"pump did not start in 2 attempts: {refused}"
             assert f"task_failed: {why}" in caplog.text
-            assert d.mission.state == S.IDLE and d.task is None
+            assert d.helm.mission.state == S.IDLE and d.helm.task is None
             t1 = d.store.get_task("t1")
             assert (t1.status, t1.note) == (TaskStatus.FAILED, why)
             assert d.store.samples() == [] and d.store.next_task().task_id == "t2"
         finally:
-            if d._action is not None:  # GUIDED after the task: no autopilot here
-                await asyncio.gather(d._action, return_exceptions=True)
+            if d.commands.action is not None:  # GUIDED after the task: no autopilot here
+                await asyncio.gather(d.commands.action, return_exceptions=True)
             d.store.close()
 
     asyncio.run(scenario())
@@ -264,22 +264,22 @@ def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
         t = 0.0
         for i in range(100):  # 10 s at rest heading north, GPS at 5 Hz
             t = i * 0.1
-            d.filter.update(Imu(t, 0.0))
-            d.filter.update(Heading(t, 0.0, math.radians(1.0)))
+            d.inputs.filter.update(Imu(t, 0.0))
+            d.inputs.filter.update(Heading(t, 0.0, math.radians(1.0)))
             if i % 2 == 0:
-                d.filter.update(GpsFix(t, lat, lon, 1.0))
-        assert d.filter.estimate(t).health == "ok"
+                d.inputs.filter.update(GpsFix(t, lat, lon, 1.0))
+        assert d.inputs.filter.estimate(t).health == "ok"
         # charted water takes three hits to become an obstacle (usvd.obstacles)
-        changed = [len(d._map_scan(rays, t)) for _ in range(3)]
+        changed = [len(d.inputs.map_scan(rays, t)) for _ in range(3)]
         assert changed == [0, 0, 1]
         before, evidence = d.known.cells.copy(), d.mapper.evidence.copy()
         for i in range(1, 40):  # 4 s more without GPS
-            d.filter.update(Imu(t + i * 0.1, 0.0))
-            d.filter.update(Heading(t + i * 0.1, 0.0, math.radians(1.0)))
+            d.inputs.filter.update(Imu(t + i * 0.1, 0.0))
+            d.inputs.filter.update(Heading(t + i * 0.1, 0.0, math.radians(1.0)))
         t += 3.9
-        assert d.filter.estimate(t).health == "degraded"
+        assert d.inputs.filter.estimate(t).health == "degraded"
         rays = dataclasses.replace(rays, ranges=np.array([14.0]))
-        assert [len(d._map_scan(rays, t)) for _ in range(3)] == [0, 0, 0]
+        assert [len(d.inputs.map_scan(rays, t)) for _ in range(3)] == [0, 0, 0]
         assert (d.known.cells == before).all() and (d.mapper.evidence == evidence).all()
     finally:
         d.store.close()

@@ -1,0 +1,57 @@
+"""RETURNING plans home from where the boat is, drives the route, and keeps station at home;
+no way home is a fault."""
+
+from usvd.control.route import NoRoute
+from usvd.mission.behaviours import Next, ReturnHome
+from usvd.mission.state import MissionState as S
+from usvd.services.planner import Done
+
+from .fake import Fake, route
+
+
+def returning(**kw) -> Fake:
+    return Fake(state=S.RETURNING, pos=(40.0, 0.0), home=(0.0, 0.0), **kw)
+
+
+def test_it_plans_home_then_follows_the_way_home():
+    ctx, b = returning(), ReturnHome()
+    assert b.step(ctx) is None and ctx.planner.plans == [((40.0, 0.0), (0.0, 0.0))]
+    assert b.step(ctx) is None and len(ctx.planner.plans) == 1  # one job at a time
+    ctx.planner.finish(Done(None, route((40.0, 0.0), (0.0, 0.0))))
+    b.step(ctx)
+    assert ctx.adopted == [("rtl", "planned")] and ctx.autopilot.gotos == [(34.0, 0.0)]
+
+
+def test_no_plan_without_a_pose_good_to_drive_on():
+    ctx = returning(ready_to_drive=False)
+    ReturnHome().step(ctx)
+    assert ctx.planner.plans == []
+
+
+def test_home_within_two_capture_radii_keeps_station_there():
+    ctx, b = returning(), ReturnHome()
+    ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
+    ctx.pos = (3.9, 0.0)
+    assert b.step(ctx) == Next(S.IDLE, "home")
+    b.exit(ctx, S.IDLE)
+    assert ctx.route is None and ctx.follower is None
+    assert ctx.autopilot.calls == [("mode", "LOITER")]
+
+
+def test_no_way_home_loiters_and_faults():
+    ctx, b = returning(), ReturnHome()
+    b.step(ctx)
+    ctx.planner.finish(Done(None, error=NoRoute("walled in")))
+    assert b.step(ctx) is None
+    assert ctx.events == [("plan_failed", "no way home: walled in")]
+    assert ctx.autopilot.calls == [("mode", "LOITER")]
+    assert ctx.ended == ["fault: no way home: walled in"]
+
+
+def test_resuming_plans_home_again_from_here_in_rtl_meanwhile():
+    ctx = returning()
+    ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
+    ctx.planner.job = "old"
+    assert ReturnHome().resume(ctx) is None
+    assert ctx.route is None and ctx.planner.job is None
+    assert ctx.autopilot.calls == [("mode", "RTL")]

@@ -1,0 +1,89 @@
+"""TRANSIT drives the carrot along the route, keeps the route up to date with the map,
+arrives in STATION_KEEPING, and re-plans (then fails) when it makes no progress."""
+
+from usvd.control.route import NoRoute
+from usvd.mission.behaviours import Next, Transit
+from usvd.mission.behaviours.transit import STUCK_S, STUCK_TRIES
+from usvd.mission.state import MissionState as S
+from usvd.services.planner import Done
+
+from .fake import Fake, route, task
+
+
+def transit(**kw) -> Fake:
+    ctx = Fake(state=S.TRANSIT, task=task(), **kw)
+    ctx.adopt(route((0.0, 0.0), (50.0, 0.0)), "task_start", "planned")
+    ctx.adopted.clear()
+    return ctx
+
+
+def test_it_steers_for_the_carrot_ahead_on_the_route():
+    ctx = transit(pos=(10.0, 1.0))
+    assert Transit().step(ctx) is None
+    assert ctx.autopilot.gotos == [(16.0, 0.0)]  # 3 capture radii ahead on the path
+
+
+def test_within_the_capture_radius_of_the_point_it_arrives():
+    ctx = transit(pos=(49.0, 0.5))
+    assert Transit().step(ctx) == Next(S.STATION_KEEPING, "arrived")
+    assert ctx.autopilot.gotos == []
+
+
+def test_not_armed_in_guided_it_makes_ready_before_driving():
+    ctx = transit(pos=(10.0, 0.0))
+    ctx.autopilot.driving = False
+    Transit().step(ctx)
+    assert ctx.autopilot.calls == [("drive_ready", "GUIDED and armed")]
+
+
+def test_a_carrot_behind_a_moving_boat_brakes_where_it_is_first():
+    ctx = transit(pos=(10.0, 0.0), speed=1.5, heading_deg=270.0)  # heading west, route east
+    Transit().step(ctx)
+    assert ctx.autopilot.gotos == [(10.0, 0.0)]
+    ctx.speed = 0.3  # slow now: turn round towards the carrot
+    Transit().step(ctx)
+    assert ctx.autopilot.gotos[-1] == (16.0, 0.0)
+
+
+def test_map_changes_go_to_the_planner_and_a_replanned_route_is_adopted():
+    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    b.step(ctx)
+    assert [(leg, pos) for _, pos, leg in ctx.planner.updates] == [(0, (10.0, 0.0))]
+    detour = route((10.0, 0.0), (20.0, 10.0), (50.0, 0.0))
+    ctx.planner.finish(Done(ctx.route, (detour, True)))
+    b.step(ctx)
+    assert ctx.adopted == [("map_changed", "replan")] and ctx.route is detour
+
+
+def test_while_a_slow_update_runs_the_boat_stays_stopped():
+    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    ctx.planner.update(ctx.route, (10.0, 0.0), 0)
+    ctx.planner.slow = True
+    b.step(ctx)
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(10.0, 0.0)]  # the stop, and no carrot meanwhile
+
+
+def test_no_way_to_the_point_any_more_fails_the_task():
+    ctx = transit()
+    ctx.planner.finish(Done(ctx.route, error=NoRoute("blocked")))
+    assert Transit().step(ctx) is None and ctx.ended == ["failed: blocked"]
+
+
+def test_no_progress_re_plans_and_after_the_last_try_fails_the_task():
+    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    for tries in range(1, STUCK_TRIES + 1):
+        ctx.progress = (40.0, None)
+        assert b.step(ctx) is None  # the clock starts
+        ctx.t += STUCK_S
+        nxt = b.step(ctx)
+        assert ctx.stuck == tries and ctx.kinds.count("no_progress") == tries
+        if tries < STUCK_TRIES:
+            assert nxt == Next(S.PLANNING, "no_progress")
+    assert nxt is None and ctx.ended == [f"failed: no progress after {STUCK_TRIES} re-plans"]
+
+
+def test_resuming_plans_again_from_where_the_boat_is():
+    ctx = transit()
+    assert Transit().resume(ctx) == Next(S.PLANNING, "resume")
+    assert ctx.autopilot.calls == [("drive_ready", "GUIDED")]

@@ -1,0 +1,51 @@
+"""SAMPLING: the pump runs for the task's time; then it stops and the sample is recorded."""
+
+from __future__ import annotations
+
+import time
+
+from usvd.mission.behaviours.base import Behaviour, Context, Next, distance_to_task
+from usvd.mission.state import MissionState as S
+
+
+class Sample(Behaviour):
+    """Pumps for the task's `pump_s` (or `mission.pump_s`) on the mission clock; then the
+    pump off, the sample finished in the store, `sample_taken`, and the task done."""
+
+    state = S.SAMPLING
+
+    def enter(self, ctx: Context, why: str) -> None:
+        ctx.visit.pump_since = ctx.now()
+
+    def step(self, ctx: Context) -> Next | None:
+        task, sample_id = ctx.task, ctx.visit.sample_id
+        pump = task.pump_s if task.pump_s is not None else ctx.cfg.pump_s
+        since = ctx.visit.pump_since
+        if since is None or ctx.now() - since < pump:
+            return None
+        e = ctx.estimate
+
+        async def finish():
+            await ctx.pump.switch(False)
+            await ctx.stored(
+                ctx.store.finish_sample,
+                sample_id,
+                ok=True,
+                pump_result=f"relay {ctx.cfg.pump_relay} on for {pump:.0f} s",
+                ended=time.time(),
+            )
+            ctx.samples_taken += 1
+            err = distance_to_task(ctx)
+            ctx.event(
+                "sample_taken",
+                f"sample {sample_id} at {err:.1f} m from the point",
+                task_id=task.task_id,
+                sample_id=sample_id,
+                lat=e.lat,
+                lon=e.lon,
+                error_m=err,
+            )
+            ctx.end_task("sample taken")
+
+        ctx.autopilot.run(finish(), "stop pump")
+        return None

@@ -1,0 +1,71 @@
+"""TRANSIT: follow the route to the task's point, kept up to date with the map."""
+
+from __future__ import annotations
+
+from usvd.mission.behaviours.base import Behaviour, Context, Next
+from usvd.mission.behaviours.follow import drive, held, start_update, take_job, take_update
+from usvd.mission.behaviours.planning import can_plan
+from usvd.mission.state import MissionState as S
+
+STUCK_S = 30.0  # mission seconds without getting 1 m closer -> re-plan
+STUCK_TRIES = 3
+
+
+class Transit(Behaviour):
+    """Drives the follower's carrot (GUIDED, armed); hands the planner the map's changes;
+    arrives in STATION_KEEPING. No progress for STUCK_S re-plans (PLANNING), STUCK_TRIES times
+    fails the task; no way to the point any more fails it too."""
+
+    state = S.TRANSIT
+
+    def step(self, ctx: Context) -> Next | None:
+        done = take_job(ctx)
+        if done is not None and done.error is not None and ctx.task is not None:
+            ctx.event("plan_failed", str(done.error), severity="warning",
+                      task_id=ctx.task.task_id)  # fmt: skip
+            ctx.fail_task(str(done.error))
+            return None
+        if done is not None and done.error is None and done.of is not None:
+            take_update(ctx, done)  # (a fresh plan's answer was for PLANNING, given up)
+        start_update(ctx)
+        pos = ctx.position
+        if pos is None or ctx.follower is None:
+            return None
+        if not ctx.autopilot.driving:
+            # e.g. the autopilot rebooted during a link loss, or a pilot took over
+            ctx.autopilot.drive_ready("GUIDED and armed")
+            return None
+        g = ctx.follower.update(*pos)
+        if self._no_progress(ctx, g.distance_to_goal):
+            return self._stuck(ctx, g.distance_to_goal)
+        if held(ctx):
+            return None  # stopped until the planner's answer is in
+        if g.arrived:
+            return Next(S.STATION_KEEPING, "arrived")
+        drive(ctx, g.target, pos)
+        return None
+
+    def _no_progress(self, ctx: Context, to_goal: float) -> bool:
+        """The boat has not come 1 m closer for STUCK_S (against something the sensor does
+        not see, or a current it cannot beat)."""
+        now = ctx.now()
+        best, since = ctx.progress
+        if to_goal < best - 1.0 or since is None:
+            ctx.progress = (to_goal, now)
+            return False
+        return now - since >= STUCK_S
+
+    def _stuck(self, ctx: Context, to_goal: float) -> Next | None:
+        ctx.stuck += 1
+        ctx.event("no_progress", f"{to_goal:.0f} m to go, no closer for {STUCK_S:.0f} s",
+                  severity="warning", task_id=ctx.task.task_id)  # fmt: skip
+        if ctx.stuck >= STUCK_TRIES:
+            ctx.fail_task(f"no progress after {STUCK_TRIES} re-plans")
+            return None
+        return Next(S.PLANNING, "no_progress") if can_plan(ctx) else None
+
+    def resume(self, ctx: Context) -> Next | None:
+        """Plan again from where the boat is now: the map and the boat moved meanwhile."""
+        ctx.planner.drop()
+        ctx.autopilot.drive_ready("GUIDED")
+        return Next(S.PLANNING, "resume") if can_plan(ctx) else None

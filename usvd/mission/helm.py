@@ -1,0 +1,276 @@
+"""The helm: steps the behaviour of the mission's state and applies what it asks for; the
+current task's lifecycle; the failsafes' and shore verbs' decisions (`usvd.mission.decisions`).
+
+It is the behaviours' context (`usvd.mission.behaviours.base.Context`): the pose from the
+input pipeline, the planner service, the autopilot commands, the store, the pump, telemetry.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import time
+
+from usvd.autopilot import AutopilotLink, CommandError
+from usvd.config import MissionConfig
+from usvd.control.follower import PathFollower
+from usvd.control.route import Route
+from usvd.geo import LocalFrame
+from usvd.messages import CommandRejected
+from usvd.mission.behaviours import Behaviour, Next, all_behaviours
+from usvd.mission.behaviours.base import Visit
+from usvd.mission.decisions import DECISIONS
+from usvd.mission.state import IllegalTransition, Mission
+from usvd.mission.state import MissionState as S
+from usvd.mission.store import MissionStore, StoreError
+from usvd.pump import Pump
+from usvd.services.commands import AutopilotCommands
+from usvd.services.inputs import InputPipeline
+from usvd.services.planner import PlannerService
+from usvd.services.telemetry import Telemetry
+
+LOOKAHEAD_CAPTURES = 3.0  # carrot distance, in capture radii
+
+
+class Helm:
+    """The mission, its current task and visit, the route followed, and who paused it."""
+
+    def __init__(
+        self,
+        cfg: MissionConfig,
+        frame: LocalFrame,
+        inputs: InputPipeline,
+        planner: PlannerService,
+        autopilot: AutopilotCommands,
+        telemetry: Telemetry,
+        store: MissionStore,
+        pump: Pump,
+        link: AutopilotLink,
+    ) -> None:
+        self.cfg, self.frame, self.inputs, self.planner = cfg, frame, inputs, planner
+        self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
+        self.link = link
+        self.mission = Mission(on_transition=telemetry.on_transition, clock=time.time)
+        self.behaviours: dict[S, Behaviour] = {b.state: b for b in all_behaviours()}
+        self.task = None  # the active SampleTask
+        self.halted = False  # after abort / rtl: start no task until `resume`
+        self.visit = Visit()
+        self.route: Route | None = None
+        self.follower: PathFollower | None = None
+        self.progress: tuple[float, float | None] = (math.inf, None)
+        self.stuck = 0
+        self.samples_taken = 0
+        self.paused_by: str | None = None  # the failsafe that paused, to resume when it clears
+        self.event = telemetry.event
+
+    # --- the behaviours' context ------------------------------------------------------------
+    @property
+    def state(self) -> S:
+        return self.mission.state
+
+    @property
+    def estimate(self):
+        return self.inputs.estimate
+
+    @property
+    def position(self) -> tuple[float, float] | None:
+        return self.inputs.position
+
+    @property
+    def home(self) -> tuple[float, float] | None:
+        return self.inputs.home
+
+    @property
+    def ready_to_drive(self) -> bool:
+        return self.inputs.ready_to_drive
+
+    def now(self) -> float:
+        return self.inputs.now()
+
+    def goal(self) -> tuple[float, float]:
+        return self.frame.to_enu(self.task.lat, self.task.lon)
+
+    async def stored(self, fn, *args, **kwargs):
+        """`fn(*args, **kwargs)` on the store, in the default executor (each write an fsync)."""
+        return await asyncio.get_running_loop().run_in_executor(None, lambda: fn(*args, **kwargs))
+
+    # --- arbitration ------------------------------------------------------------------------
+    def step(self) -> None:
+        """One tick of the current state's behaviour (none while paused or while an
+        autopilot action runs or backs off)."""
+        behaviour = self.behaviours.get(self.mission.state)
+        if behaviour is None or self.autopilot.waiting:  # PAUSED, FAULT
+            return
+        nxt = behaviour.step(self)
+        if nxt is not None:
+            self.go(nxt)
+
+    def go(self, nxt: Next) -> None:
+        """Leave the current state's behaviour, move the mission, enter the next one's."""
+        left = self.behaviours.get(self.mission.state)
+        if left is not None:
+            left.exit(self, nxt.state)
+        self.mission.transition(nxt.state, nxt.reason, self.task.task_id if self.task else None)
+        entered = self.behaviours.get(nxt.state)
+        if entered is not None:
+            entered.enter(self, nxt.reason)
+
+    def adopt(self, route: Route, reason: str, kind: str) -> None:
+        """Follow `route` from now on; publish it and say so (`kind`: planned, replan)."""
+        self.telemetry.timer.planned(route.planning_time_s)
+        self.progress = (math.inf, None)
+        self.route = route
+        r = self.cfg.capture_radius_m
+        self.follower = PathFollower(route.waypoints, r, LOOKAHEAD_CAPTURES * r, route.is_clear)
+        task_id = self.task.task_id if self.task else None
+        self.telemetry.publish_path(route, reason, task_id)
+        self.event(
+            kind,
+            f"{route.planner} {route.reason}: {route.length_m:.0f} m "
+            f"in {route.planning_time_s * 1000:.0f} ms",
+            task_id=task_id,
+            reason=reason,
+            planner=route.planner,
+            planner_reason=route.reason,
+            waypoints=len(route.waypoints),
+            **route.counts,
+        )
+
+    # --- the current task -------------------------------------------------------------------
+    def end_task(self, reason: str) -> None:
+        self.task = None
+        self.stuck = 0
+        self.route = self.follower = None
+        self.planner.drop()
+        self.visit = Visit()
+        self.mission.transition(S.IDLE, reason)
+        if self.link.mode != "GUIDED":
+            self.autopilot.mode("GUIDED", "GUIDED")
+
+    def fail_task(self, reason: str) -> None:
+        task = self.task
+        self.event("task_failed", reason, severity="warning", task_id=task.task_id)
+        with contextlib.suppress(StoreError):
+            self.store.mark_failed(task.task_id, reason)
+        self.end_task(f"task {task.task_id} failed: {reason}")
+
+    def fault(self, reason: str) -> None:
+        self.mission.fault(reason)
+
+    def requeue_current(self, reason: str) -> None:
+        """Put the current task back in the queue (pump off if it was pumping)."""
+        task = self.task
+        if task is None:
+            return
+        if self.mission.state == S.SAMPLING or self.mission.resume_to == S.SAMPLING:
+            self.autopilot.relay_off(self.cfg.pump_relay, "pump")
+        with contextlib.suppress(StoreError):
+            self.store.requeue(task.task_id, reason)
+        self.task = None
+        self.route = self.follower = None
+        self.planner.drop()
+        self.visit = Visit()
+
+    def cancelled(self, task_id: str) -> None:
+        """The shore cancelled `task_id`: if it is the current one, stop it."""
+        if self.task is None or self.task.task_id != task_id:
+            return
+        if self.mission.state == S.SAMPLING:
+            self.autopilot.relay_off(self.cfg.pump_relay, "pump")
+        self.planner.drop()
+        if self.mission.state == S.PAUSED:
+            self.mission.resume("task cancelled")
+        self.end_task(f"task {task_id} cancelled")
+
+    def resume(self, reason: str) -> None:
+        """Back to the paused state; its behaviour picks up from there."""
+        state = self.mission.resume(reason).state
+        behaviour = self.behaviours.get(state)
+        nxt = None if behaviour is None else behaviour.resume(self)
+        if nxt is not None:
+            self.go(nxt)
+
+    # --- failsafes (`usvd.mission.decisions`) -----------------------------------------------
+    def failsafe(self, source: str, action: str, why: str) -> None:
+        """Do what `failsafe.on_<source>` says, with an event (the decisions table)."""
+        self.event("failsafe", f"{why}: {action}", severity="warning", source=source, action=action)
+        d = DECISIONS[action]
+        state = self.mission.state
+        if d.to is None or state == S.FAULT:
+            return
+        if d.to == S.PAUSED:
+            if state == S.PAUSED:
+                return
+            self.mission.pause(why)
+            self.paused_by = source if d.clears_itself else None
+            if d.clears_itself and not self.link.connected:
+                return  # the autopilot's own failsafe acts meanwhile; resume when it is back
+            self.autopilot.failsafe_mode(d.mode)
+            return
+        self._halt(why)
+        if self.mission.state != d.to:
+            self.mission.transition(d.to, why)
+        self.autopilot.failsafe_mode(d.mode)
+
+    def _halt(self, why: str) -> None:
+        self.requeue_current(why)
+        self.halted = True  # start no task until the shore says resume
+        if self.mission.state == S.PAUSED:
+            self.mission.resume(why)
+
+    def failsafe_cleared(self, source: str, why: str) -> None:
+        """The cause went away: resume the mission if that failsafe paused it."""
+        if source != "autopilot_link":
+            self.event("failsafe", why, source=source, action="cleared")
+        if self.paused_by == source and self.mission.state == S.PAUSED:
+            self.paused_by = None
+            self.resume(why)
+
+    def taken_over(self, mode: str, ekf_ok: bool) -> None:
+        """The autopilot switched itself to `mode`: stop driving; after its EKF failsafe (no
+        EKF position) go on once it has one, else on the shore's resume."""
+        if self.mission.state in (S.IDLE, S.PAUSED, S.FAULT):
+            return
+        self.mission.pause(f"autopilot switched itself to {mode}")
+        self.paused_by = None if ekf_ok else "autopilot_ekf"
+
+    # --- shore verbs (the decisions table; each awaits its mode) ----------------------------
+    async def verb(self, verb: str, why: str) -> dict:
+        """pause, hold, resume, rtl, abort from the shore; CommandRejected when not now."""
+        state = self.mission.state
+        link = self.link
+        try:
+            if verb in ("pause", "hold"):
+                self.mission.pause(why)
+                self.paused_by = None
+                if link.connected:
+                    await link.set_mode(DECISIONS[verb].mode)
+            elif verb == "resume":
+                if state == S.PAUSED:
+                    self.resume(why)
+                elif not self.halted:
+                    raise CommandRejected(f"nothing to resume in {state.value}")
+                self.halted = False
+            elif verb == "rtl":
+                if state != S.PAUSED and not self.mission.can(S.RETURNING):
+                    raise CommandRejected(f"cannot return home in {state.value}")
+                await link.set_mode(DECISIONS["rtl"].mode)
+                self._halt(why)
+                self.mission.transition(S.RETURNING, why)
+            elif verb == "abort":
+                self.requeue_current(why)
+                self.halted = True
+                if link.connected:
+                    await link.set_mode(DECISIONS["abort"].mode)
+                if self.mission.state == S.PAUSED:
+                    self.mission.resume(why)
+                if self.mission.state != S.IDLE:
+                    self.mission.transition(S.IDLE, why)
+            else:
+                raise CommandRejected(f"unknown command {verb!r}")
+        except IllegalTransition as exc:
+            raise CommandRejected(str(exc)) from None
+        except CommandError as exc:
+            raise CommandRejected(f"autopilot refused: {exc}") from None
+        return {"state": self.mission.state.value}

@@ -1,0 +1,150 @@
+"""The input pipeline: MAVLink messages in, a pose estimate and map changes out.
+
+Every message from the autopilot's reader thread comes here on the loop. Estimator inputs and
+obstacle scans go through a short reorder buffer (GPS fixes are stamped when the fix was made,
+a little before the IMU samples that arrive with them; each component's stamps are mapped onto
+the autopilot's clock by its own clock, `usvd.clocks`) into the pose filter in timestamp order;
+a scan is mapped with the pose at its own time, cut to the configured sensor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from usvd.autopilot import AutopilotLink, RaySet
+from usvd.config import Config
+from usvd.control.failsafe import Outage
+from usvd.estimation import FIX_3D, GpsFix
+from usvd.estimation.feed import REORDER_S, Reorder
+from usvd.estimation.filter import PoseFilter
+from usvd.geo import LocalFrame
+from usvd.grid import OccupancyGrid
+from usvd.obstacles import ScanMapper
+from usvd.scans import scan_rays
+
+LINK_GAP_S = 1.0  # link time jumping this much between two messages: we saw nothing meanwhile
+MAX_MAPPING_HEADING_VAR = math.radians(5.0) ** 2  # scans are mapped only with a settled heading
+
+
+def limit_rays(rays: RaySet, range_m: float, fov_deg: float) -> RaySet:
+    """A scan cut to the configured sensor: nothing beyond `range_m` (a hit there counts as
+    no hit), and, for rays fanned around the bow, nothing outside the `fov_deg` sector."""
+    ranges = rays.ranges
+    if not rays.earth_frame and fov_deg < 360:
+        ranges = np.where(np.abs(rays.angles) <= math.radians(fov_deg) / 2 + 1e-9, ranges, np.nan)
+    return dataclasses.replace(rays, ranges=ranges, max_range=min(rays.max_range, range_m))
+
+
+class InputPipeline:
+    """Messages to the filter and the map; the estimate, the position and home.
+
+    `gps`: the GPS outage timer (fixes are reported to it); `event(kind, message, **kw)`: says
+    what happened (autopilot warnings, estimator re-anchors)."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        frame: LocalFrame,
+        link: AutopilotLink,
+        known: OccupancyGrid,
+        mapper: ScanMapper,
+        gps: Outage,
+        event: Callable[..., None],
+    ) -> None:
+        self.cfg, self.frame, self.link = cfg, frame, link
+        self.known, self.mapper, self.gps, self.event = known, mapper, gps, event
+        self.filter = PoseFilter(frame)
+        self.estimate = None
+        self.home: tuple[float, float] | None = None
+        self._inputs: Reorder = Reorder()  # measurements and scans awaiting the reorder window
+        self._link_seen = 0.0
+
+    def now(self) -> float:
+        """Mission clock: the autopilot's time (stops while the link is down)."""
+        return self.link.clock.now()
+
+    def on_mavlink(self, msg) -> None:
+        """One message from the autopilot (on the loop)."""
+        now = self.link.clock.now()
+        if now - self._link_seen > LINK_GAP_S:  # nothing came for a while (link down)...
+            self.gps.skip(now - self._link_seen)  # ...which is no GPS outage
+        self._link_seen = max(self._link_seen, now)
+        m = self.link.measurement(msg)
+        if isinstance(m, GpsFix) and m.fix_type >= FIX_3D:
+            self.gps.seen(m.t)
+        mtype = msg.get_type()
+        if m is None:
+            m = scan_rays(msg, self.link.clocks.of(msg))
+        if m is not None:
+            self._inputs.push(m.time if isinstance(m, RaySet) else m.t, m)
+        elif mtype == "HOME_POSITION":
+            self.home = self.frame.to_enu(msg.latitude * 1e-7, msg.longitude * 1e-7)
+        elif mtype == "STATUSTEXT" and msg.severity <= 4:  # warning and worse
+            text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+            self.event("autopilot", text.rstrip("\x00"), severity="warning")
+
+    def _feed(self) -> list[np.ndarray]:
+        """Feed inputs older than the reorder window in timestamp order: measurements to the
+        filter, scans to the map with the pose at the scan's own time. Returns changed cells."""
+        changed = []
+        for t, m in self._inputs.pop_until(self.now() - REORDER_S):
+            if isinstance(m, RaySet):
+                cells = self.map_scan(
+                    limit_rays(m, self.cfg.sensor.range_m, self.cfg.sensor.fov_deg), t
+                )
+                if len(cells):
+                    changed.append(cells)
+                continue
+            verdict = self.filter.update(m)
+            if isinstance(m, GpsFix) and self.home is None and verdict.accepted:
+                self.home = self.frame.to_enu(m.lat, m.lon)
+            if verdict.event in ("reanchor", "clock_reset"):
+                self.event("estimator", f"{verdict.kind}: {verdict.event}", severity="warning")
+        return changed
+
+    def map_scan(self, rays: RaySet, t: float) -> np.ndarray:
+        """Apply one scan with the pose the filter gives for its time (not the pose now: at
+        a turn the boat swings tens of degrees within a second). Only with a healthy pose: a
+        dead-reckoned one (no GPS) would write obstacles into the wrong cells, and the learned
+        map is kept across restarts."""
+        f = self.filter
+        if f.time is None or not f.anchored:
+            return np.empty((0, 2), dtype=np.intp)
+        e = f.estimate(max(t, f.time))
+        if e.health != "ok" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
+            return np.empty((0, 2), dtype=np.intp)  # rays would land in the wrong cells
+        return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading)
+
+    def update(self) -> np.ndarray | None:
+        """Feed what is due, refresh the estimate; the cells the scans changed (or None)."""
+        changed = self._feed()
+        f = self.filter
+        if f.time is None or not f.anchored:
+            self.estimate = None
+        else:
+            self.estimate = f.estimate(max(self.now(), f.time))
+        if changed:
+            return np.unique(np.concatenate(changed), axis=0)
+        return None
+
+    @property
+    def position(self) -> tuple[float, float] | None:
+        e = self.estimate
+        if e is None or e.health == "lost":
+            return None
+        return (e.x, e.y)
+
+    @property
+    def ready_to_drive(self) -> bool:
+        """The pose is good enough to map and drive on: healthy filter, settled heading."""
+        e = self.estimate
+        return (
+            e is not None
+            and e.health == "ok"
+            and e.covariance[2, 2] <= MAX_MAPPING_HEADING_VAR
+            and self.link.connected
+        )
