@@ -12,6 +12,12 @@ def can_plan(ctx: Context) -> bool:
     return ctx.task is not None and ctx.planner.running
 
 
+def no_way(ctx: Context, error: Exception) -> None:
+    """No way to the task's point on the known map: say so and fail the task."""
+    ctx.event("plan_failed", str(error), severity="warning", task_id=ctx.task.task_id)
+    ctx.fail_task(str(error))
+
+
 class Planning(Behaviour):
     """Submits a plan (one job at a time, only from a current pose: after a link outage the
     estimate is stale until the autopilot's fixes are in, so it retries every tick), then
@@ -38,9 +44,7 @@ class Planning(Behaviour):
         done = take_job(ctx)
         if done is not None and ctx.task is not None:
             if done.error is not None:
-                ctx.event("plan_failed", str(done.error), severity="warning",
-                          task_id=ctx.task.task_id)  # fmt: skip
-                ctx.fail_task(str(done.error))
+                no_way(ctx, done.error)
                 return None
             if done.of is None:  # a plan (an update's answer is for a route given up)
                 first = self.reason == "task_start"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.behaviours.follow import drive, held, start_update, take_job, take_update
-from usvd.mission.behaviours.planning import can_plan
+from usvd.mission.behaviours.planning import can_plan, no_way
 from usvd.mission.state import MissionState as S
 
 STUCK_S = 30.0  # mission seconds without getting 1 m closer -> re-plan
@@ -21,9 +21,7 @@ class Transit(Behaviour):
     def step(self, ctx: Context) -> Next | None:
         done = take_job(ctx)
         if done is not None and done.error is not None and ctx.task is not None:
-            ctx.event("plan_failed", str(done.error), severity="warning",
-                      task_id=ctx.task.task_id)  # fmt: skip
-            ctx.fail_task(str(done.error))
+            no_way(ctx, done.error)
             return None
         if done is not None and done.error is None and done.of is not None:
             take_update(ctx, done)  # (a fresh plan's answer was for PLANNING, given up)
