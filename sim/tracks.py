@@ -23,7 +23,7 @@ from functools import cached_property
 
 import numpy as np
 
-from sim.autopilot import GUIDED, HOLD, LOITER, SimAutopilot, SimConfig
+from sim.autopilot.vehicle import GUIDED, HOLD, LOITER, SimAutopilot, SimConfig
 from sim.boat import Environment
 from usvd.grid import FREE, OccupancyGrid
 

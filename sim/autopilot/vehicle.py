@@ -1779,7 +1779,3 @@ def main(argv: list[str] | None = None) -> int:
             print(f"dropped {dropped} unsigned or badly signed MAVLink frames", flush=True)
         sim.close()
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
