@@ -23,7 +23,8 @@ from functools import cached_property
 
 import numpy as np
 
-from sim.autopilot.vehicle import GUIDED, HOLD, LOITER, SimAutopilot, SimConfig
+from sim.autopilot import SimAutopilot, SimConfig
+from sim.autopilot.modes import GUIDED, HOLD, LOITER
 from sim.boat import Environment
 from usvd.grid import FREE, OccupancyGrid
 

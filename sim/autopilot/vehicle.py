@@ -53,6 +53,20 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from sim.autopilot.angles import bearing, wrap_pi  # noqa: E402
+from sim.autopilot.guidance import Guidance  # noqa: E402
+from sim.autopilot.modes import (  # noqa: E402
+    AUTO,
+    AUTOPILOT_MODES,
+    GUIDED,
+    HOLD,
+    INITIALISING,
+    LOITER,
+    MANUAL,
+    MODE_NAMES,
+    POSITION_MODES,
+    RTL,
+)
 from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
 from sim.ekf import EkfCheck, SimEkf  # noqa: E402
 from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
@@ -64,20 +78,6 @@ from usvd import mavsign  # noqa: E402
 from usvd.estimation.inputs import FIX_3D  # noqa: E402
 from usvd.geo import LocalFrame  # noqa: E402
 from usvd.grid import FREE, OccupancyGrid, load_grid  # noqa: E402
-
-# --- Rover modes (Rover/mode.h) -----------------------------------------------------------
-MANUAL, HOLD, LOITER, AUTO, RTL, GUIDED, INITIALISING = 0, 4, 5, 10, 11, 15, 16
-MODE_NAMES = {
-    MANUAL: "MANUAL",
-    HOLD: "HOLD",
-    LOITER: "LOITER",
-    AUTO: "AUTO",
-    RTL: "RTL",
-    GUIDED: "GUIDED",
-    INITIALISING: "INITIALISING",
-}
-AUTOPILOT_MODES = (LOITER, AUTO, RTL, GUIDED)  # is_autopilot_mode(): GUIDED_ENABLED flag
-POSITION_MODES = (LOITER, AUTO, RTL, GUIDED)  # requires_position()
 
 # --- SET_POSITION_TARGET type_mask bits --------------------------------------------------
 POS_IGNORE, VEL_IGNORE, ACC_IGNORE = 0x007, 0x038, 0x1C0
@@ -213,15 +213,6 @@ SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # "4.5.7 official"
 GRAVITY = 9.80665
 EARTH_FIELD_NED = (200.0, 0.0, 420.0)  # mGauss
 MAX_OUT_BUFFER = 256 * 1024  # bytes queued per link before stream messages are dropped
-
-
-def wrap_pi(a: float) -> float:
-    return math.remainder(a, 2 * math.pi)
-
-
-def bearing(x0: float, y0: float, x1: float, y1: float) -> float:
-    """Compass bearing (radians, clockwise from north) from (x0, y0) to (x1, y1), ENU metres."""
-    return math.atan2(x1 - x0, y1 - y0)
 
 
 @dataclass
@@ -469,54 +460,6 @@ def open_link(url: str, sysid: int = 1, compid: int = 1) -> Link:
     raise ValueError(f"bad link {url!r}: use tcp:, udpin: or udp:")
 
 
-# --- the controllers Rover runs (AR_AttitudeControl, AR_WPNav, ModeLoiter) ------------------
-class Pilot:
-    """Steering-to-heading and throttle-to-speed controllers with feed-forward, like Rover's
-    AR_AttitudeControl (heading P -> turn-rate PI + FF; speed PI + cruise feed-forward)."""
-
-    def __init__(self, params: dict[str, float], boat: BoatParams) -> None:
-        self.params = params
-        self.rate_ff = 1.0 / abs(boat.steady_turn(0.6, 1.0)[1])  # steering per rad/s (tuned)
-        cruise = params["CRUISE_SPEED"]
-        force = boat.d_u1 * cruise + boat.d_u2 * cruise * cruise
-        self.cruise_throttle = force / boat.max_thrust  # CRUISE_THROTTLE as if tuned
-        self._rate_i = 0.0
-        self._speed_i = 0.0
-
-    def reset(self) -> None:
-        self._rate_i = self._speed_i = 0.0
-
-    def steering_to_heading(self, desired: float, heading: float, rate: float, dt: float) -> float:
-        p = self.params
-        rate_max = math.radians(p["ATC_STR_RAT_MAX"])
-        rate_des = max(-rate_max, min(rate_max, p["ATC_STR_ANG_P"] * wrap_pi(desired - heading)))
-        return self.steering_to_rate(rate_des, rate, dt)
-
-    def steering_to_rate(self, rate_des: float, rate: float, dt: float) -> float:
-        p = self.params
-        err = rate_des - rate
-        self._rate_i = max(-0.3, min(0.3, self._rate_i + p["ATC_STR_RAT_I"] * err * dt))
-        out = self.rate_ff * rate_des + p["ATC_STR_RAT_P"] * err + self._rate_i
-        return max(-1.0, min(1.0, out))
-
-    def throttle_for_speed(self, desired: float, speed: float, dt: float) -> float:
-        p = self.params
-        err = desired - speed
-        self._speed_i = max(-0.3, min(0.3, self._speed_i + p["ATC_SPEED_I"] * err * dt))
-        ff = desired / p["CRUISE_SPEED"] * self.cruise_throttle
-        return max(-1.0, min(1.0, ff + p["ATC_SPEED_P"] * err + self._speed_i))
-
-
-@dataclass
-class Target:
-    """Where the autopilot is going: a destination (ENU metres) and the leg it is on."""
-
-    x: float
-    y: float
-    origin: tuple[float, float]
-    speed: float
-
-
 # --- the simulated vehicle ------------------------------------------------------------------
 class SimAutopilot:
     """Boat + sensors + Rover's modes and MAVLink handling, on one simulated clock.
@@ -557,7 +500,6 @@ class SimAutopilot:
         self.imu = ImuModel(seed=cfg.seed + 13)
         self.compass = HeadingModel(seed=cfg.seed + 17, sigma_rad=math.radians(1.0))
         self._rng = np.random.default_rng(cfg.seed + 19)
-        self.pilot = Pilot(self.params, self.boat.params)
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.links: list[Link] = []
         self.t = 0.0
@@ -569,15 +511,7 @@ class SimAutopilot:
         self.ekf = SimEkf(cfg.ekf_s, seed=cfg.seed + 23)
         self.ekf_check = EkfCheck()
         self.home: tuple[float, float] | None = None  # ENU metres
-        # mode state
-        self.target: Target | None = None  # GUIDED / RTL destination
-        self.loiter_point: tuple[float, float] | None = None
-        self.guided_sub = "loiter"  # "wp", "loiter", "heading", "rate", "stop"
-        self._att_target: tuple[float, float, float] = (0.0, 0.0, 0.0)  # yaw/rate, speed, time
-        self._desired_yaw = heading
-        self._desired_speed = 0.0
-        self._pivoting = False
-        self._reached_sent = True
+        self.guidance = Guidance(self, heading)  # what the current mode does with the boat
         # outputs and payload
         self.throttle = 0.0
         self.steering = 0.0
@@ -743,7 +677,7 @@ class SimAutopilot:
         self._update_gps()
         self._update_ekf()
         self._failsafe_check()
-        self._update_mode(dt)
+        self.throttle, self.steering = self.guidance.update(dt)
         throttle, steering = (self.throttle, self.steering) if self.armed else (0.0, 0.0)
         hit = self.boat.step(dt, throttle, steering)
         if hit is not None:
@@ -847,153 +781,8 @@ class SimAutopilot:
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "Mode change to RTL failed: no home")
             return False
         self.mode = mode
-        self.pilot.reset()
-        self.target = None
-        self._desired_yaw = self.boat.state.heading
-        if mode in (LOITER, GUIDED):
-            self._start_loiter()  # boats enter GUIDED loitering where they are
-        elif mode == RTL:
-            px, py = self.position()
-            self.target = Target(*self.home, (px, py), self.params["WP_SPEED"])
-            self._reached_sent = False
+        self.guidance.enter(mode)
         return True
-
-    def _start_loiter(self, arrived: Target | None = None) -> None:
-        """ModeLoiter::_enter: loiter around the point where the boat would come to a stop.
-
-        On arrival at a destination the stopping point is that of the position controller's
-        shaped path, which ends at the destination: it is not placed beyond it.
-        """
-        px, py = self.position()
-        ve, vn = self.boat.ground_velocity()
-        speed = math.hypot(ve, vn)
-        stop = speed * speed / (2 * self.params["WP_ACCEL"])
-        if arrived is not None and stop >= math.hypot(arrived.x - px, arrived.y - py):
-            px, py = arrived.x, arrived.y
-        elif speed > 0.05:
-            px, py = px + ve / speed * stop, py + vn / speed * stop
-        self.loiter_point = (px, py) if self.ekf_ready else None
-        self.guided_sub = "loiter"
-
-    def _update_mode(self, dt: float) -> None:
-        """Run the current mode's controllers: sets self.throttle and self.steering."""
-        s = self.boat.state
-        if self.mode in (MANUAL, HOLD, INITIALISING) or not self.ekf_ready:
-            self.throttle = self.steering = 0.0  # no RC: MANUAL sits still; HOLD stops motors
-            return
-        if self.mode == LOITER or (self.mode == GUIDED and self.guided_sub == "loiter"):
-            self._loiter(dt)
-        elif self.mode == RTL or (self.mode == GUIDED and self.guided_sub == "wp"):
-            if self._navigate(dt):
-                if not self._reached_sent:
-                    self._reached_sent = True
-                    if self.mode == RTL:
-                        self.statustext(mavlink.MAV_SEVERITY_INFO, "Reached destination")
-                    for link in self.links:
-                        link.send(link.mav.mission_item_reached_encode(0))
-                    self._start_loiter(self.target)
-                self._loiter(dt)
-        elif self.mode == GUIDED and self.guided_sub in ("heading", "rate"):
-            value, speed, stamp = self._att_target
-            if self.t - stamp > self.params["GUID_TIMEOUT"]:
-                timeout = self.params["GUID_TIMEOUT"]
-                self.statustext(
-                    mavlink.MAV_SEVERITY_WARNING,
-                    f"target not received last {timeout:.1f} secs, stopping",
-                )
-                self._start_loiter()
-                self._loiter(dt)
-                return
-            if self.guided_sub == "heading":
-                self.steering = self.pilot.steering_to_heading(value, s.heading, s.r, dt)
-            else:
-                self.steering = self.pilot.steering_to_rate(value, s.r, dt)
-            self.throttle = self.pilot.throttle_for_speed(speed, self._forward_speed(), dt)
-        else:
-            self.throttle = self.steering = 0.0
-
-    def _forward_speed(self) -> float:
-        ve, vn = self.boat.ground_velocity()
-        h = self.boat.state.heading
-        return ve * math.sin(h) + vn * math.cos(h)
-
-    def _drive(self, desired_yaw: float, desired_speed: float, dt: float) -> None:
-        s = self.boat.state
-        self._desired_yaw, self._desired_speed = desired_yaw, desired_speed
-        self.steering = self.pilot.steering_to_heading(desired_yaw, s.heading, s.r, dt)
-        self.throttle = self.pilot.throttle_for_speed(desired_speed, self._forward_speed(), dt)
-
-    def _loiter(self, dt: float) -> None:
-        """ModeLoiter::update: drift inside LOIT_RADIUS, drive back (or reverse) when outside."""
-        if self.loiter_point is None:
-            self._start_loiter()
-        p = self.params
-        px, py = self.position()
-        lx, ly = self.loiter_point
-        dist = math.hypot(lx - px, ly - py)
-        radius = p["LOIT_RADIUS"]
-        if dist <= radius:
-            # slew the speed demand towards zero, keep the heading
-            step = p["WP_ACCEL"] * dt
-            speed = self._desired_speed
-            speed = speed - step if speed > step else speed + step if speed < -step else 0.0
-            self._drive(self._desired_yaw, speed, dt)
-            return
-        speed = min((dist - radius) * p["LOIT_SPEED_GAIN"], p["WP_SPEED"])
-        yaw = bearing(px, py, lx, ly)
-        err = wrap_pi(yaw - self.boat.state.heading)
-        if (abs(err) > math.pi / 2 and p["LOIT_TYPE"] == 0) or p["LOIT_TYPE"] == 2:
-            yaw, speed = wrap_pi(yaw + math.pi), -speed  # back towards the point
-            err = wrap_pi(yaw - self.boat.state.heading)
-        speed *= 1.0 - min(abs(err) / (math.pi / 2), 1.0) * 0.5  # 90 deg error -> half speed
-        self._drive(yaw, speed, dt)
-
-    def _navigate(self, dt: float) -> bool:
-        """AR_WPNav-like: pure pursuit along the leg, slowing to stop at the destination.
-
-        Returns True once within WP_RADIUS of the destination or past it.
-        """
-        tgt = self.target
-        p = self.params
-        px, py = self.position()
-        ox, oy = tgt.origin
-        dx, dy = tgt.x - ox, tgt.y - oy
-        leg = math.hypot(dx, dy)
-        dist = math.hypot(tgt.x - px, tgt.y - py)
-        along = ((px - ox) * dx + (py - oy) * dy) / leg if leg > 1e-6 else leg
-        if dist <= p["WP_RADIUS"] or along >= leg:
-            return True
-        lookahead = max(2.0 * p["WP_RADIUS"], 2.0 * abs(self._forward_speed()))
-        carrot = min(leg, max(0.0, along) + lookahead)
-        cx, cy = (ox + dx / leg * carrot, oy + dy / leg * carrot) if leg > 1e-6 else (tgt.x, tgt.y)
-        yaw = bearing(px, py, cx, cy)
-        speed = min(tgt.speed, max(0.3, math.sqrt(2 * p["WP_ACCEL"] * dist)))
-        err = wrap_pi(yaw - self.boat.state.heading)
-        if self._pivot(err):  # AR_PivotTurn: stop and turn on the spot, then drive on
-            self._drive(yaw, 0.0, dt)
-            return False
-        speed *= 1.0 - min(abs(err) / (math.pi / 2), 1.0) * 0.5
-        self._drive(yaw, speed, dt)
-        return False
-
-    def _pivot(self, err: float) -> bool:
-        """Rover's pivot turn for skid-steering vehicles: begins when the heading error exceeds
-        WP_PIVOT_ANGLE (0 = off), ends once it is within 10 degrees."""
-        angle = math.radians(self.params["WP_PIVOT_ANGLE"])
-        if self.boat.params.propulsion != "differential" or angle <= 0:
-            self._pivoting = False
-        elif abs(err) > angle:
-            self._pivoting = True
-        elif abs(err) < math.radians(10.0):
-            self._pivoting = False
-        return self._pivoting
-
-    def set_destination(self, x: float, y: float, speed: float | None = None) -> None:
-        """ModeGuided::set_desired_location: drive to (x, y) ENU metres, then loiter there."""
-        px, py = self.position()
-        self.target = Target(x, y, (px, py), speed or self.params["WP_SPEED"])
-        self.guided_sub = "wp"
-        self._reached_sent = False
 
     # --- failsafe ------------------------------------------------------------------------------
     def _failsafe_check(self) -> None:
@@ -1220,29 +1009,21 @@ class SimAutopilot:
             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.time_boot_ms * 1000,
         )  # fmt: skip
 
-    def _destination(self) -> tuple[float, float] | None:
-        if self.mode in (RTL, GUIDED) and self.target is not None and self.guided_sub == "wp":
-            return (self.target.x, self.target.y)
-        if self.mode == RTL and self.target is not None:
-            return (self.target.x, self.target.y)
-        if self.mode in (LOITER, GUIDED) and self.guided_sub == "loiter":
-            return self.loiter_point
-        return None
-
     def _nav_controller_output(self):
         if self.mode not in AUTOPILOT_MODES or not self.ekf_ready:
             return None
-        dest = self._destination()
+        g = self.guidance
+        dest = g.destination()
         px, py = self.position()
         dist = math.hypot(dest[0] - px, dest[1] - py) if dest else 0.0
         wp_bearing = math.degrees(bearing(px, py, *dest)) if dest else 0.0
         return mavlink.MAVLink_nav_controller_output_message(
-            0.0, 0.0, int(round(math.degrees(self._desired_yaw))), int(round(wp_bearing)),
-            min(int(dist), 65535), 0.0, self._desired_speed - self._forward_speed(), 0.0,
+            0.0, 0.0, int(round(math.degrees(g.desired_yaw))), int(round(wp_bearing)),
+            min(int(dist), 65535), 0.0, g.desired_speed - g.forward_speed(), 0.0,
         )  # fmt: skip
 
     def _position_target_global_int(self):
-        dest = self._destination()
+        dest = self.guidance.destination()
         if dest is None:
             return None
         lat, lon = self.frame.to_geodetic(*dest)
@@ -1395,7 +1176,7 @@ class SimAutopilot:
                 self.statustext(c.MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
                 return c.MAV_RESULT_FAILED
             self.armed = True
-            self.pilot.reset()
+            self.guidance.pilot.reset()
             self.statustext(c.MAV_SEVERITY_INFO, "Throttle armed")
             return c.MAV_RESULT_ACCEPTED
         if p1 == 0.0:
@@ -1447,8 +1228,8 @@ class SimAutopilot:
             return c.MAV_RESULT_DENIED
         if not (math.isfinite(speed) and speed > 0):
             return c.MAV_RESULT_FAILED
-        if self.mode in (GUIDED, RTL) and self.target is not None:
-            self.target.speed = speed
+        if self.mode in (GUIDED, RTL) and self.guidance.target is not None:
+            self.guidance.target.speed = speed
             return c.MAV_RESULT_ACCEPTED
         if self.mode in (GUIDED, LOITER):
             self.params["WP_SPEED"] = speed
@@ -1474,7 +1255,7 @@ class SimAutopilot:
             return c.MAV_RESULT_FAILED
         x, y = self.frame.to_enu(lat_e7 / 1e7, lon_e7 / 1e7)
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
-        self.set_destination(x, y, speed)
+        self.guidance.set_destination(x, y, speed)
         return c.MAV_RESULT_ACCEPTED
 
     def _set_relay(self, instance: float, setting: float) -> int:
@@ -1553,7 +1334,7 @@ class SimAutopilot:
         if not self.ekf_ready:
             return  # no position estimate: the target cannot be used
         if not pos_ignore:
-            self.set_destination(*self.frame.to_enu(msg.lat_int / 1e7, msg.lon_int / 1e7))
+            self.guidance.set_destination(*self.frame.to_enu(msg.lat_int / 1e7, msg.lon_int / 1e7))
             return
         speed_max = self.params["WP_SPEED"]
         speed = min(math.hypot(msg.vx, msg.vy), speed_max) if not vel_ignore else 0.0
@@ -1563,9 +1344,9 @@ class SimAutopilot:
         if not vel_ignore and (not yaw_ignore or not rate_ignore) and msg.vx < 0:
             speed = -speed
         if not rate_ignore:
-            self.guided_sub, self._att_target = "rate", (msg.yaw_rate, speed, self.t)
+            self.guidance.set_attitude_target("rate", msg.yaw_rate, speed)
         elif not vel_ignore or not yaw_ignore:
-            self.guided_sub, self._att_target = "heading", (yaw, speed, self.t)
+            self.guidance.set_attitude_target("heading", yaw, speed)
 
     # --- parameters (PARAM_* protocol over the simulated parameter table) ---------------------
     def _param_value(self, link: Link, name: str) -> None:

@@ -147,7 +147,7 @@ def drive(truth, route, seed: int, lag_m: float = 0.0, steps: int = 15000) -> np
             g = f.update(x - lag_m * ve / speed, y - lag_m * vn / speed)
             if g.arrived:
                 return np.array(track)
-            sim.set_destination(*g.target)
+            sim.guidance.set_destination(*g.target)
         sim.step()
         track.append((sim.boat.state.x, sim.boat.state.y))
     raise AssertionError(f"not arrived after {steps * 0.02:.0f} s, at {track[-1]}")

@@ -578,7 +578,7 @@ def test_in_process_stepping_is_deterministic_for_a_seed():
                 assert sim.ekf_ready and sim.set_mode(GUIDED)
                 sim.armed = True
                 x, y = sim.position()
-                sim.set_destination(x + 5.0, y + 5.0)
+                sim.guidance.set_destination(x + 5.0, y + 5.0)
             out.append((sim.boat.state.x, sim.boat.state.y))
         return out
 

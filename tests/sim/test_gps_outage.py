@@ -48,7 +48,7 @@ def run_to(sim: SimAutopilot, t: float, record: list) -> None:
 
 def test_an_outage_freezes_gps_time_then_the_ekf_gives_up_and_the_autopilot_holds():
     sim = driving_sim(gps_outages=(OUTAGE,))
-    sim.set_destination(100.0, 100.0)
+    sim.guidance.set_destination(100.0, 100.0)
     rec: list = []
     run_to(sim, OUTAGE[1] + 5.0, rec)
     start, end = OUTAGE
