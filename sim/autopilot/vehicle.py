@@ -53,11 +53,11 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from sim.autopilot.angles import bearing, wrap_pi  # noqa: E402
+from sim.autopilot import streams  # noqa: E402
+from sim.autopilot.angles import bearing  # noqa: E402
 from sim.autopilot.guidance import Guidance  # noqa: E402
 from sim.autopilot.modes import (  # noqa: E402
     AUTO,
-    AUTOPILOT_MODES,
     GUIDED,
     HOLD,
     INITIALISING,
@@ -67,13 +67,14 @@ from sim.autopilot.modes import (  # noqa: E402
     POSITION_MODES,
     RTL,
 )
+from sim.autopilot.telemetry import Telemetry  # noqa: E402
 from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
 from sim.ekf import EkfCheck, SimEkf  # noqa: E402
 from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
 from sim.relays import RELAY_PARAM_RANGES, RELAY_PARAMS, Relays, relay_params  # noqa: E402
 from sim.routing import Router  # noqa: E402
 from sim.scanner import STAMPS, Scanner  # noqa: E402
-from sim.sensors import GpsModel, HeadingModel, ImuModel, body_specific_force  # noqa: E402
+from sim.sensors import GpsModel, HeadingModel, ImuModel  # noqa: E402
 from usvd import mavsign  # noqa: E402
 from usvd.estimation.inputs import FIX_3D  # noqa: E402
 from usvd.geo import LocalFrame  # noqa: E402
@@ -83,24 +84,6 @@ from usvd.grid import FREE, OccupancyGrid, load_grid  # noqa: E402
 POS_IGNORE, VEL_IGNORE, ACC_IGNORE = 0x007, 0x038, 0x1C0
 YAW_IGNORE, YAW_RATE_IGNORE = 0x400, 0x800
 GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)  # MAV_FRAME_GLOBAL*, *_RELATIVE_ALT*, *_TERRAIN_ALT*
-
-# --- EKF_STATUS_REPORT flags --------------------------------------------------------------
-EKF_BEFORE_GPS = (
-    mavlink.EKF_ATTITUDE
-    | mavlink.EKF_VELOCITY_VERT
-    | mavlink.EKF_POS_VERT_ABS
-    | mavlink.EKF_CONST_POS_MODE
-)
-EKF_WITH_GPS = (
-    mavlink.EKF_ATTITUDE
-    | mavlink.EKF_VELOCITY_HORIZ
-    | mavlink.EKF_VELOCITY_VERT
-    | mavlink.EKF_POS_HORIZ_REL
-    | mavlink.EKF_POS_HORIZ_ABS
-    | mavlink.EKF_POS_VERT_ABS
-    | mavlink.EKF_PRED_POS_HORIZ_REL
-    | mavlink.EKF_PRED_POS_HORIZ_ABS
-)
 
 # --- ArduPilot parameters the simulation uses (names and defaults as Rover's) -------------
 ROVER_PARAMS: dict[str, float] = {
@@ -174,44 +157,6 @@ def param_error(name: str, value: float) -> str | None:
     return None
 
 
-# MAV_DATA_STREAM -> messages of Rover's stream groups (GCS_MAVLink_Rover.cpp / GCS.h)
-STREAMS: dict[int, tuple[str, ...]] = {
-    mavlink.MAV_DATA_STREAM_RAW_SENSORS: ("RAW_IMU",),
-    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
-        "SYS_STATUS",
-        "GPS_RAW_INT",
-        "NAV_CONTROLLER_OUTPUT",
-        "POSITION_TARGET_GLOBAL_INT",
-        "RELAY_STATUS",
-    ),
-    mavlink.MAV_DATA_STREAM_RC_CHANNELS: ("SERVO_OUTPUT_RAW",),
-    mavlink.MAV_DATA_STREAM_RAW_CONTROLLER: (),
-    mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
-    mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE", "SIMSTATE"),
-    mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
-    mavlink.MAV_DATA_STREAM_EXTRA3: (
-        "SYSTEM_TIME",
-        "BATTERY_STATUS",
-        "EKF_STATUS_REPORT",
-        "DISTANCE_SENSOR",
-    ),
-}
-# sent only when asked for (SET_MESSAGE_INTERVAL / REQUEST_MESSAGE), or on events
-ON_REQUEST = ("HOME_POSITION", "SCALED_IMU", "AUTOPILOT_VERSION", "HEARTBEAT")
-
-SENSORS = (
-    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | mavlink.MAV_SYS_STATUS_AHRS
-    | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-    | mavlink.MAV_SYS_STATUS_SENSOR_PROXIMITY
-)
-SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255  # "4.5.7 official"
-GRAVITY = 9.80665
-EARTH_FIELD_NED = (200.0, 0.0, 420.0)  # mGauss
 MAX_OUT_BUFFER = 256 * 1024  # bytes queued per link before stream messages are dropped
 
 
@@ -499,7 +444,6 @@ class SimAutopilot:
         )
         self.imu = ImuModel(seed=cfg.seed + 13)
         self.compass = HeadingModel(seed=cfg.seed + 17, sigma_rad=math.radians(1.0))
-        self._rng = np.random.default_rng(cfg.seed + 19)
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
         self.links: list[Link] = []
         self.t = 0.0
@@ -542,6 +486,7 @@ class SimAutopilot:
         if cfg.signing_key is not None:  # a component on a signed network signs too
             mavsign.enable(self.scanner.mav, cfg.signing_key, link_id=1)
         self.router = Router(self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.telemetry = Telemetry(self, cfg.seed + 19)  # what it says on its links
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command_long,
@@ -552,28 +497,6 @@ class SimAutopilot:
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
-        }
-        self._builders: dict[str, Callable[[], mavlink.MAVLink_message | None]] = {
-            "HEARTBEAT": self._heartbeat,
-            "SYS_STATUS": self._sys_status,
-            "GPS_RAW_INT": self._gps_raw_int,
-            "GLOBAL_POSITION_INT": self._global_position_int,
-            "LOCAL_POSITION_NED": self._local_position_ned,
-            "ATTITUDE": self._attitude,
-            "RAW_IMU": self._raw_imu,
-            "SCALED_IMU": self._scaled_imu,
-            "SIMSTATE": self._simstate,
-            "VFR_HUD": self._vfr_hud,
-            "SYSTEM_TIME": self._system_time,
-            "BATTERY_STATUS": self._battery_status,
-            "EKF_STATUS_REPORT": self._ekf_status_report,
-            "DISTANCE_SENSOR": self._distance_sensor,
-            "HOME_POSITION": self._home_position,
-            "NAV_CONTROLLER_OUTPUT": self._nav_controller_output,
-            "POSITION_TARGET_GLOBAL_INT": self._position_target_global_int,
-            "SERVO_OUTPUT_RAW": self._servo_output_raw,
-            "RELAY_STATUS": self._relay_status,
-            "AUTOPILOT_VERSION": self._autopilot_version,
         }
 
     @classmethod
@@ -596,8 +519,8 @@ class SimAutopilot:
         if self.config.signing_key is not None:
             link.signing_key = self.config.signing_key
             link.new_parser()
-        for stream in STREAMS:
-            self._set_stream_rate(link, stream, self.config.stream_rate_hz)
+        for stream in streams.STREAMS:
+            streams.set_stream_rate(link, stream, self.config.stream_rate_hz, self.t)
         link.intervals["HEARTBEAT"] = 1.0
         self.links.append(link)
         return link
@@ -610,13 +533,6 @@ class SimAutopilot:
         for msg in self.scanner.step(self.t, s.x, s.y, s.heading, heard):
             if self.router.check_and_forward(port, msg):
                 self._handle(port, msg)
-
-    def _set_stream_rate(self, link: Link, stream: int, hz: float) -> None:
-        """Set a group's rate and reset its messages' intervals (initialise_message_intervals)."""
-        link.stream_rates[stream] = hz
-        for name in STREAMS[stream]:
-            link.intervals[name] = 1.0 / hz if hz > 0 else 0.0
-            link.next_due[name] = self.t
 
     def close(self) -> None:
         for link in self.links:
@@ -684,7 +600,7 @@ class SimAutopilot:
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"SIM {hit.describe()}")
         self._update_battery(dt, throttle, steering)
         self._scanner_step()
-        self._send_due()
+        self.telemetry.send_due()
 
     # --- boot, GPS, EKF ----------------------------------------------------------------------
     def _timeline(self) -> None:
@@ -723,7 +639,7 @@ class SimAutopilot:
             self.home = self.position()
             self.statustext(mavlink.MAV_SEVERITY_INFO, "Home set")
             for link in self.links:
-                self._send(link, "HOME_POSITION")
+                self.telemetry.send(link, "HOME_POSITION")
         if not self.ekf.origin_set:
             return
         change = self.ekf_check.update(self.t, self.armed, self.ekf.position_ok)
@@ -829,246 +745,9 @@ class SimAutopilot:
         for link in self.links:
             link.send(link.mav.statustext_encode(severity, text.encode()[:50]))
 
-    def _send(self, link: Link, name: str, droppable: bool = False) -> None:
-        build = self._builders.get(name)
-        msg = build() if build else None
-        if msg is not None:
-            link.send(msg, droppable)
-
-    def _send_due(self) -> None:
-        for link in self.links:
-            if not link.connected():
-                continue
-            for name, interval in link.intervals.items():
-                if interval <= 0:
-                    continue
-                due = link.next_due.get(name, self.t)
-                if self.t + 1e-9 >= due:
-                    link.next_due[name] = (
-                        due + interval if due + interval > self.t else (self.t + interval)
-                    )
-                    self._send(link, name, droppable=name != "HEARTBEAT")
-
     @property
     def time_boot_ms(self) -> int:
         return int(self.t * 1000)
-
-    def _heartbeat(self):
-        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self.mode in AUTOPILOT_MODES:
-            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        if self.mode == MANUAL:
-            base |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        if self.armed and self.mode != INITIALISING:
-            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.failsafe or self.ekf_check.failsafe:
-            status = mavlink.MAV_STATE_CRITICAL
-        elif self.mode == INITIALISING:
-            status = mavlink.MAV_STATE_CALIBRATING
-        elif self.mode == HOLD:
-            status = mavlink.MAV_STATE_STANDBY
-        else:
-            status = mavlink.MAV_STATE_ACTIVE
-        return mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_SURFACE_BOAT,
-            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base,
-            self.mode,
-            status,
-            3,
-        )
-
-    def _sys_status(self):
-        health = SENSORS & ~(mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
-        if self.gps_fix is not None:
-            health |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
-        if self.ekf_ready:
-            health |= mavlink.MAV_SYS_STATUS_AHRS
-        return mavlink.MAVLink_sys_status_message(
-            SENSORS, SENSORS, health, 150,
-            int(self.battery_voltage() * 1000), int(self.current_a * 100),
-            int(round(self.battery_remaining() * 100)), 0, 0, 0, 0, 0, 0,
-        )  # fmt: skip
-
-    def _gps_raw_int(self):
-        fix = self.gps_fix
-        if fix is None:
-            return mavlink.MAVLink_gps_raw_int_message(
-                self.time_boot_ms * 1000, 1, 0, 0, 0, 65535, 65535, 0, 0, 4 if self.t > 3 else 0
-            )
-        ve, vn = fix.vel_e or 0.0, fix.vel_n or 0.0
-        cog = math.degrees(math.atan2(ve, vn)) % 360.0
-        h_acc = fix.h_acc_m or 0.0
-        # without a fix: time_usec stays at the last fix, lat/lon still change (as ArduPilot)
-        return mavlink.MAVLink_gps_raw_int_message(
-            int(self._gps_fix_t * 1e6), fix.fix_type,
-            int(round(fix.lat * 1e7)), int(round(fix.lon * 1e7)), 0,
-            int(round(100 * max(0.6, h_acc / 2.0))) if h_acc else 65535, 180,
-            int(round(math.hypot(ve, vn) * 100)), int(round(cog * 100)) % 36000,
-            fix.sats or 0, 0, int(h_acc * 1000), 3000, int((fix.vel_acc or 0) * 1000), 0, 0,
-        )  # fmt: skip
-
-    def _global_position_int(self):
-        hdg = int(round(math.degrees(self.boat.state.heading) * 100)) % 36000
-        if not self.ekf.origin_set:  # ahrs.get_location() fails: ArduPilot sends zeros
-            return mavlink.MAVLink_global_position_int_message(
-                self.time_boot_ms, 0, 0, 0, 0, 0, 0, 0, hdg
-            )
-        lat, lon = self.frame.to_geodetic(*self.position())
-        ve, vn = self.boat.ground_velocity()
-        return mavlink.MAVLink_global_position_int_message(
-            self.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0,
-            int(round(vn * 100)), int(round(ve * 100)), 0, hdg,
-        )  # fmt: skip
-
-    def _local_position_ned(self):
-        if not self.ekf.origin_set:
-            return None
-        px, py = self.position()
-        hx, hy = self.home
-        ve, vn = self.boat.ground_velocity()
-        return mavlink.MAVLink_local_position_ned_message(
-            self.time_boot_ms, py - hy, px - hx, 0.0, vn, ve, 0.0
-        )
-
-    def _attitude(self):
-        s = self.boat.state
-        att = self.compass.measure(self.t, s.heading, *self.boat.attitude)  # AHRS errors in
-        return mavlink.MAVLink_attitude_message(
-            self.time_boot_ms, att.roll_rad, att.pitch_rad, att.heading_rad, 0.0, 0.0, s.r
-        )
-
-    def _imu_fields(self) -> list[int]:
-        s = self.boat.state
-        ax, ay = self.boat.accel_body
-        acc = body_specific_force(ax, ay, *self.boat.attitude) + self._rng.normal(0.0, 0.05, 3)
-        gz = self.imu.measure(self.t, s.r).rate_rad_s
-        gyro = [*self._rng.normal(0.0, 0.002, 2), gz]
-        n, e, d = EARTH_FIELD_NED
-        ch, sh = math.cos(s.heading), math.sin(s.heading)
-        mag = [n * ch + e * sh, -n * sh + e * ch, d]
-        return (
-            [int(round(a / GRAVITY * 1000)) for a in acc]
-            + [int(round(g * 1000)) for g in gyro]
-            + [int(round(m)) for m in mag]
-        )
-
-    def _raw_imu(self):
-        return mavlink.MAVLink_raw_imu_message(self.time_boot_ms * 1000, *self._imu_fields())
-
-    def _scaled_imu(self):
-        return mavlink.MAVLink_scaled_imu_message(self.time_boot_ms, *self._imu_fields())
-
-    def _simstate(self):
-        s = self.boat.state
-        ax, ay = self.boat.accel_body
-        lat, lon = self.frame.to_geodetic(s.x, s.y)
-        return mavlink.MAVLink_simstate_message(
-            0.0, 0.0, wrap_pi(s.heading), ax, ay, -GRAVITY, 0.0, 0.0, s.r,
-            int(round(lat * 1e7)), int(round(lon * 1e7)),
-        )  # fmt: skip
-
-    def _vfr_hud(self):
-        speed = self.boat.speed_over_ground()
-        heading = int(round(math.degrees(self.boat.state.heading))) % 360
-        throttle = int(round(abs(self.throttle) * 100)) if self.armed else 0
-        return mavlink.MAVLink_vfr_hud_message(speed, speed, heading, throttle, 0.0, 0.0)
-
-    def _system_time(self):
-        """AP_RTC is set from the first GPS fix: until then time_unix_usec is 0, as Rover's."""
-        unix = int((self._unix0 + self.t) * 1e6) if self.gps_fix is not None else 0
-        return mavlink.MAVLink_system_time_message(unix, self.time_boot_ms)
-
-    def _battery_status(self):
-        volts = self.battery_voltage()
-        cells = [int(volts / 4 * 1000)] * 4 + [65535] * 6
-        return mavlink.MAVLink_battery_status_message(
-            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LION, 32767, cells,
-            int(self.current_a * 100), int(self.mah_used), -1,
-            int(round(self.battery_remaining() * 100)),
-        )  # fmt: skip
-
-    def _ekf_status_report(self):
-        if self.ekf_ready:
-            return mavlink.MAVLink_ekf_status_report_message(
-                EKF_WITH_GPS, 0.05, self.ekf.pos_horiz_variance(self.t), 0.02, 0.02, 0.0
-            )
-        return mavlink.MAVLink_ekf_status_report_message(EKF_BEFORE_GPS, 0.0, 0.0, 0.01, 0.02, 0.0)
-
-    def _distance_sensor(self):
-        """No rangefinder or proximity sensor is configured (RNGFND1_TYPE 0, PRX1_TYPE 0): Rover
-        accepts the interval and sends no DISTANCE_SENSOR (the scanner is not one of its)."""
-        return None
-
-    def _home_position(self):
-        if self.home is None:
-            return None
-        lat, lon = self.frame.to_geodetic(*self.home)
-        return mavlink.MAVLink_home_position_message(
-            int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0.0, 0.0, 0.0,
-            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.time_boot_ms * 1000,
-        )  # fmt: skip
-
-    def _nav_controller_output(self):
-        if self.mode not in AUTOPILOT_MODES or not self.ekf_ready:
-            return None
-        g = self.guidance
-        dest = g.destination()
-        px, py = self.position()
-        dist = math.hypot(dest[0] - px, dest[1] - py) if dest else 0.0
-        wp_bearing = math.degrees(bearing(px, py, *dest)) if dest else 0.0
-        return mavlink.MAVLink_nav_controller_output_message(
-            0.0, 0.0, int(round(math.degrees(g.desired_yaw))), int(round(wp_bearing)),
-            min(int(dist), 65535), 0.0, g.desired_speed - g.forward_speed(), 0.0,
-        )  # fmt: skip
-
-    def _position_target_global_int(self):
-        dest = self.guidance.destination()
-        if dest is None:
-            return None
-        lat, lon = self.frame.to_geodetic(*dest)
-        return mavlink.MAVLink_position_target_global_int_message(
-            self.time_boot_ms, mavlink.MAV_FRAME_GLOBAL, 0xFFF8,
-            int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 0, 0, 0, 0, 0, 0, 0, 0,
-        )  # fmt: skip
-
-    def _motor_pwm(self) -> tuple[int, int]:
-        """SERVO1 / SERVO3: steering + throttle, or left + right throttle (skid steering)."""
-        if not self.armed:
-            return 1500, 1500
-        if self.boat.params.propulsion == "differential":
-            left, right = self.throttle + self.steering, self.throttle - self.steering
-            scale = max(1.0, abs(left), abs(right))
-            a, b = left / scale, right / scale
-        else:
-            a, b = self.steering, self.throttle
-        return int(1500 + 400 * a), int(1500 + 400 * b)
-
-    def _servo_output_raw(self):
-        pwm = [0] * 16
-        pwm[0], pwm[2] = self._motor_pwm()
-        for channel, value in self.servo_pwm.items():
-            pwm[channel - 1] = value
-        return mavlink.MAVLink_servo_output_raw_message(self.time_boot_ms * 1000, 0, *pwm)
-
-    def _relay_status(self):
-        r = self.relays
-        return mavlink.MAVLink_relay_status_message(
-            self.time_boot_ms, r.on_mask(), r.present_mask()
-        )
-
-    def _autopilot_version(self):
-        caps = (
-            mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-            | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-        )
-        return mavlink.MAVLink_autopilot_version_message(
-            caps, SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0
-        )
 
     # --- messages in ---------------------------------------------------------------------------
     def _for_us(self, msg) -> bool:
@@ -1114,24 +793,17 @@ class SimAutopilot:
     def _after_ack(self, link: Link, command: int, p) -> None:
         """Replies that follow the ACK (ArduPilot queues them; the ACK goes out first)."""
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            name = self._message_name(p[0])
+            name = self.telemetry.message_name(p[0])
             if name:
-                self._send(link, name)
+                self.telemetry.send(link, name)
         elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and p[0] == 1:
-            self._send(link, "AUTOPILOT_VERSION")
+            self.telemetry.send(link, "AUTOPILOT_VERSION")
         elif command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = self._message_name(p[0])
+            name = self.telemetry.message_name(p[0])
             if name:
                 interval = link.intervals.get(name, 0.0)
                 us = int(interval * 1e6) if interval > 0 else -1
                 link.send(link.mav.message_interval_encode(int(p[0]), us))
-
-    def _message_name(self, msg_id: float) -> str | None:
-        if not (math.isfinite(msg_id) and msg_id == int(msg_id)):
-            return None
-        entry = mavlink.mavlink_map.get(int(msg_id))
-        name = entry.msgname if entry is not None else None
-        return name if name in self._builders else None
 
     def _command(self, link: Link, command: int, p, xy, frame: int) -> int:
         """handle_command_int_packet: the MAV_RESULT for one command (both message kinds)."""
@@ -1149,9 +821,13 @@ class SimAutopilot:
         if command == c.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_message_interval(link, p[0], p[1])
         if command == c.MAV_CMD_GET_MESSAGE_INTERVAL:
-            return c.MAV_RESULT_ACCEPTED if self._message_name(p[0]) else c.MAV_RESULT_FAILED
+            return (
+                c.MAV_RESULT_ACCEPTED if self.telemetry.message_name(p[0]) else c.MAV_RESULT_FAILED
+            )
         if command == c.MAV_CMD_REQUEST_MESSAGE:
-            return c.MAV_RESULT_ACCEPTED if self._message_name(p[0]) else c.MAV_RESULT_FAILED
+            return (
+                c.MAV_RESULT_ACCEPTED if self.telemetry.message_name(p[0]) else c.MAV_RESULT_FAILED
+            )
         if command == c.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return c.MAV_RESULT_ACCEPTED
         if command == c.MAV_CMD_DO_CHANGE_SPEED:
@@ -1198,28 +874,13 @@ class SimAutopilot:
 
     def _set_message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
         """GCS_MAVLINK::set_message_interval (interval in microseconds; -1 off, 0 default)."""
-        name = self._message_name(msg_id)
+        name = self.telemetry.message_name(msg_id)
         if name is None and msg_id in mavlink.mavlink_map:  # a message Rover does not send
             self.statustext(mavlink.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id:g})")
             return mavlink.MAV_RESULT_DENIED
         if name is None or not math.isfinite(interval_us):
             return mavlink.MAV_RESULT_FAILED
-        us = int(interval_us)
-        if us == 0:
-            stream = next((s for s, names in STREAMS.items() if name in names), None)
-            if name == "HEARTBEAT":
-                interval = 1.0
-            else:
-                hz = link.stream_rates.get(stream, 0.0) if stream is not None else 0.0
-                interval = 1.0 / hz if hz > 0 else 0.0
-        elif us == -1:
-            interval = 0.0
-        elif us < 1000:
-            interval = 0.001
-        else:
-            interval = min(us, 60_000_000) / 1e6
-        link.intervals[name] = interval
-        link.next_due[name] = self.t
+        streams.set_message_interval(link, name, int(interval_us), self.t)
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _change_speed(self, speed_type: float, speed: float) -> int:
@@ -1288,7 +949,7 @@ class SimAutopilot:
             self.pump_on = on
             self.statustext(mavlink.MAV_SEVERITY_INFO, f"SIM pump {'on' if on else 'off'}")
         for link in self.links:
-            self._send(link, "RELAY_STATUS")
+            self.telemetry.send(link, "RELAY_STATUS")
 
     def _on_set_mode(self, link: Link, msg) -> None:
         if msg.target_system not in (0, self.sysid):
@@ -1301,10 +962,10 @@ class SimAutopilot:
             return
         hz = float(msg.req_message_rate) if msg.start_stop == 1 else 0.0
         if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL:
-            for stream in STREAMS:
-                self._set_stream_rate(link, stream, hz)
-        elif msg.req_stream_id in STREAMS:
-            self._set_stream_rate(link, msg.req_stream_id, hz)
+            for stream in streams.STREAMS:
+                streams.set_stream_rate(link, stream, hz, self.t)
+        elif msg.req_stream_id in streams.STREAMS:
+            streams.set_stream_rate(link, msg.req_stream_id, hz, self.t)
 
     def _on_position_target(self, link: Link, msg) -> None:
         """GCS_MAVLINK_Rover::handle_set_position_target_global_int."""

@@ -41,8 +41,8 @@ def run_to(sim: SimAutopilot, t: float, record: list) -> None:
     """Step to `t`, recording (t, GPS_RAW_INT, EKF flags, mode, texts so far) every step."""
     while sim.t < t - 1e-9:
         sim.step()
-        gps = sim._gps_raw_int()
-        ekf = sim._ekf_status_report()
+        gps = sim.telemetry.gps_raw_int()
+        ekf = sim.telemetry.ekf_status_report()
         record.append((sim.t, gps, ekf.flags, sim.mode, list(sim._last_text)))
 
 

@@ -111,10 +111,10 @@ def test_system_time_has_no_unix_time_before_the_first_gps_fix():
     )
     for _ in range(10):
         sim.step()
-    assert sim._system_time().time_unix_usec == 0
+    assert sim.telemetry.system_time().time_unix_usec == 0
     for _ in range(50):
         sim.step()
-    st = sim._system_time()
+    st = sim.telemetry.system_time()
     assert st.time_unix_usec == pytest.approx((sim._unix0 + 1.2) * 1e6, abs=1e3)
     sent = sim.scanner.step(sim.t + 0.1, 0.0, 0.0, 0.0)  # its next scan, 10 Hz
     scans = [m for m in sent if m.get_type() == "OBSTACLE_DISTANCE"]
