@@ -55,23 +55,23 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from sim.autopilot import streams  # noqa: E402
 from sim.autopilot.angles import bearing  # noqa: E402
+from sim.autopilot.commands import Commands  # noqa: E402
 from sim.autopilot.guidance import Guidance  # noqa: E402
 from sim.autopilot.modes import (  # noqa: E402
     AUTO,
-    GUIDED,
     HOLD,
     INITIALISING,
-    LOITER,
     MANUAL,
     MODE_NAMES,
     POSITION_MODES,
     RTL,
 )
+from sim.autopilot.params import ROVER_PARAMS, param_error  # noqa: E402
 from sim.autopilot.telemetry import Telemetry  # noqa: E402
 from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
 from sim.ekf import EkfCheck, SimEkf  # noqa: E402
 from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
-from sim.relays import RELAY_PARAM_RANGES, RELAY_PARAMS, Relays, relay_params  # noqa: E402
+from sim.relays import Relays, relay_params  # noqa: E402
 from sim.routing import Router  # noqa: E402
 from sim.scanner import STAMPS, Scanner  # noqa: E402
 from sim.sensors import GpsModel, HeadingModel, ImuModel  # noqa: E402
@@ -79,83 +79,6 @@ from usvd import mavsign  # noqa: E402
 from usvd.estimation.inputs import FIX_3D  # noqa: E402
 from usvd.geo import LocalFrame  # noqa: E402
 from usvd.grid import FREE, OccupancyGrid, load_grid  # noqa: E402
-
-# --- SET_POSITION_TARGET type_mask bits --------------------------------------------------
-POS_IGNORE, VEL_IGNORE, ACC_IGNORE = 0x007, 0x038, 0x1C0
-YAW_IGNORE, YAW_RATE_IGNORE = 0x400, 0x800
-GLOBAL_FRAMES = (0, 3, 5, 6, 10, 11)  # MAV_FRAME_GLOBAL*, *_RELATIVE_ALT*, *_TERRAIN_ALT*
-
-# --- ArduPilot parameters the simulation uses (names and defaults as Rover's) -------------
-ROVER_PARAMS: dict[str, float] = {
-    "SYSID_THISMAV": 1,
-    "SYSID_MYGCS": 255,  # the GCS failsafe counts heartbeats from this system id only
-    "WP_SPEED": 2.0,  # m/s
-    "WP_RADIUS": 2.0,  # m
-    "WP_ACCEL": 0.5,  # m/s^2, used to slow down for the destination
-    "WP_PIVOT_ANGLE": 60.0,  # deg: a skid-steering boat turns on the spot beyond this error
-    "LOIT_RADIUS": 2.0,  # m
-    "LOIT_SPEED_GAIN": 0.5,
-    "LOIT_TYPE": 0,  # 0: forward or reverse to the point, 1: forward only
-    "CRUISE_SPEED": 2.0,
-    "GUID_TIMEOUT": 3.0,  # s, velocity / heading targets
-    "ATC_STR_ANG_P": 2.0,
-    "ATC_STR_RAT_MAX": 40.0,  # deg/s
-    "ATC_STR_RAT_P": 0.5,
-    "ATC_STR_RAT_I": 0.2,
-    "ATC_SPEED_P": 0.3,
-    "ATC_SPEED_I": 0.3,
-    "FS_ACTION": 2,  # Hold (the only action simulated)
-    "FS_TIMEOUT": 1.5,  # s
-    "FS_GCS_ENABLE": 0,
-    "FS_GCS_TIMEOUT": 5.0,  # s
-    "FS_EKF_ACTION": 1,  # EKF failsafe: 1 Hold, 0 report only
-    "BATT_CAPACITY": 20000,  # mAh
-    "SIM_GPS1_ENABLE": 1,  # SITL: 0 switches the GPS receiver off (an outage)
-    **RELAY_PARAMS,  # RELAYn_FUNCTION: relay 0 only, as on Rover SITL
-}
-
-# the values each parameter may take here: (lowest, highest, whole numbers only); inside
-# Rover's documented ranges, narrowed where a value would stall or break the simulation
-# (a zero CRUISE_SPEED or BATT_CAPACITY divides by zero; FS_ACTION simulates Hold only)
-PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
-    "SYSID_THISMAV": (1, 255, True),
-    "SYSID_MYGCS": (1, 255, True),
-    "WP_SPEED": (0.1, 100.0, False),
-    "WP_RADIUS": (0.1, 1000.0, False),
-    "WP_ACCEL": (0.1, 100.0, False),
-    "WP_PIVOT_ANGLE": (0.0, 360.0, False),
-    "LOIT_RADIUS": (0.0, 20.0, False),
-    "LOIT_SPEED_GAIN": (0.0, 5.0, False),
-    "LOIT_TYPE": (0, 2, True),
-    "CRUISE_SPEED": (0.1, 100.0, False),
-    "GUID_TIMEOUT": (0.1, 60.0, False),
-    "ATC_STR_ANG_P": (0.1, 10.0, False),
-    "ATC_STR_RAT_MAX": (1.0, 1000.0, False),
-    "ATC_STR_RAT_P": (0.0, 2.0, False),
-    "ATC_STR_RAT_I": (0.0, 2.0, False),
-    "ATC_SPEED_P": (0.0, 2.0, False),
-    "ATC_SPEED_I": (0.0, 2.0, False),
-    "FS_ACTION": (2, 2, True),
-    "FS_TIMEOUT": (0.1, 60.0, False),
-    "FS_GCS_ENABLE": (0, 2, True),
-    "FS_GCS_TIMEOUT": (0.1, 120.0, False),
-    "FS_EKF_ACTION": (0, 1, True),
-    "BATT_CAPACITY": (1, 1_000_000, True),
-    "SIM_GPS1_ENABLE": (0, 1, True),
-    **RELAY_PARAM_RANGES,
-}
-
-
-def param_error(name: str, value: float) -> str | None:
-    """Why `value` cannot be set for parameter `name`, or None when it can."""
-    if name not in PARAM_RANGES:
-        return f"unknown parameter {name}"
-    lo, hi, whole = PARAM_RANGES[name]
-    if not (math.isfinite(value) and lo <= value <= hi) or (whole and value != int(value)):
-        kind = "a whole number" if whole else "a number"
-        return f"{name} must be {kind} in [{lo:g}, {hi:g}], got {value:g}"
-    return None
-
 
 MAX_OUT_BUFFER = 256 * 1024  # bytes queued per link before stream messages are dropped
 
@@ -463,7 +386,7 @@ class SimAutopilot:
         self.servo_pwm: dict[int, int] = {cfg.pump_servo: 1100}
         self.pump_on = False
         # failsafe
-        self._gcs_seen: float | None = None
+        self.gcs_seen: float | None = None
         self._fs_bits = False
         self._fs_start = 0.0
         self.failsafe = False
@@ -487,17 +410,7 @@ class SimAutopilot:
             mavsign.enable(self.scanner.mav, cfg.signing_key, link_id=1)
         self.router = Router(self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.telemetry = Telemetry(self, cfg.seed + 19)  # what it says on its links
-        self._handlers = {
-            "HEARTBEAT": self._on_heartbeat,
-            "COMMAND_LONG": self._on_command_long,
-            "COMMAND_INT": self._on_command_int,
-            "SET_MODE": self._on_set_mode,
-            "REQUEST_DATA_STREAM": self._on_request_data_stream,
-            "SET_POSITION_TARGET_GLOBAL_INT": self._on_position_target,
-            "PARAM_REQUEST_LIST": self._on_param_request_list,
-            "PARAM_REQUEST_READ": self._on_param_request_read,
-            "PARAM_SET": self._on_param_set,
-        }
+        self.commands = Commands(self)  # what it obeys
 
     @classmethod
     def from_world(
@@ -532,7 +445,7 @@ class SimAutopilot:
         heard = self.router.heard_beyond(port)
         for msg in self.scanner.step(self.t, s.x, s.y, s.heading, heard):
             if self.router.check_and_forward(port, msg):
-                self._handle(port, msg)
+                self.commands.handle(port, msg)
 
     def close(self) -> None:
         for link in self.links:
@@ -581,7 +494,7 @@ class SimAutopilot:
                 msgs = []
             for msg in msgs:
                 if self.router.check_and_forward(link, msg):
-                    self._handle(link, msg)
+                    self.commands.handle(link, msg)
         for link in self.links:
             link.flush()
 
@@ -611,7 +524,7 @@ class SimAutopilot:
             self.statustext(mavlink.MAV_SEVERITY_INFO, "Frame: BOAT")
         if not self.armed and self.t >= self._next_prearm:
             self._next_prearm = self.t + 30.0
-            reason = self._arming_blocker()
+            reason = self.arming_blocker()
             if reason:
                 self.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"PreArm: {reason}")
 
@@ -665,7 +578,7 @@ class SimAutopilot:
         """The EKF's position (ENU metres): GPS's, dead-reckoned or held without it."""
         return self.ekf.position(self._gps_xy())
 
-    def _arming_blocker(self) -> str | None:
+    def arming_blocker(self) -> str | None:
         if self.mode == INITIALISING:
             return "System not initialised"
         if self.gps_fix is None or self.gps_fix.fix_type < FIX_3D:
@@ -704,10 +617,10 @@ class SimAutopilot:
     def _failsafe_check(self) -> None:
         """Rover::gcs_failsafe_check + failsafe_trigger (action: Hold)."""
         p = self.params
-        if not p["FS_GCS_ENABLE"] or self._gcs_seen is None:
+        if not p["FS_GCS_ENABLE"] or self.gcs_seen is None:
             on = False
         else:
-            on = self.t - self._gcs_seen >= p["FS_GCS_TIMEOUT"]
+            on = self.t - self.gcs_seen >= p["FS_GCS_TIMEOUT"]
         if on and not self._fs_bits:
             self._fs_start = self.t
         if self.failsafe and not on:
@@ -748,301 +661,6 @@ class SimAutopilot:
     @property
     def time_boot_ms(self) -> int:
         return int(self.t * 1000)
-
-    # --- messages in ---------------------------------------------------------------------------
-    def _for_us(self, msg) -> bool:
-        ts = getattr(msg, "target_system", 0)
-        tc = getattr(msg, "target_component", 0)
-        return ts in (0, self.sysid) and tc in (0, mavlink.MAV_COMP_ID_AUTOPILOT1)
-
-    def _handle(self, link: Link, msg) -> None:
-        handler = self._handlers.get(msg.get_type())
-        if handler is not None:
-            handler(link, msg)
-
-    def _on_heartbeat(self, link: Link, msg) -> None:
-        if msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
-            self._gcs_seen = self.t
-
-    def _ack(self, link: Link, msg, command: int, result: int) -> None:
-        link.send(
-            link.mav.command_ack_encode(
-                command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-            )
-        )
-
-    def _on_command_long(self, link: Link, msg) -> None:
-        if not self._for_us(msg):
-            return
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        if msg.command == mavlink.MAV_CMD_DO_REPOSITION:  # Rover handles it as COMMAND_INT only
-            result = mavlink.MAV_RESULT_UNSUPPORTED
-        else:
-            result = self._command(link, msg.command, p, None, mavlink.MAV_FRAME_GLOBAL)
-        self._ack(link, msg, msg.command, result)
-        self._after_ack(link, msg.command, p)
-
-    def _on_command_int(self, link: Link, msg) -> None:
-        if not self._for_us(msg):
-            return
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        result = self._command(link, msg.command, p, (msg.x, msg.y), msg.frame)
-        self._ack(link, msg, msg.command, result)
-        self._after_ack(link, msg.command, p)
-
-    def _after_ack(self, link: Link, command: int, p) -> None:
-        """Replies that follow the ACK (ArduPilot queues them; the ACK goes out first)."""
-        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            name = self.telemetry.message_name(p[0])
-            if name:
-                self.telemetry.send(link, name)
-        elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES and p[0] == 1:
-            self.telemetry.send(link, "AUTOPILOT_VERSION")
-        elif command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = self.telemetry.message_name(p[0])
-            if name:
-                interval = link.intervals.get(name, 0.0)
-                us = int(interval * 1e6) if interval > 0 else -1
-                link.send(link.mav.message_interval_encode(int(p[0]), us))
-
-    def _command(self, link: Link, command: int, p, xy, frame: int) -> int:
-        """handle_command_int_packet: the MAV_RESULT for one command (both message kinds)."""
-        c = mavlink
-        if command == c.MAV_CMD_COMPONENT_ARM_DISARM:
-            return self._arm_disarm(p[0], p[1])
-        if command == c.MAV_CMD_DO_SET_MODE:
-            return self._set_mode_common(p[0], p[1])
-        if command == c.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return c.MAV_RESULT_ACCEPTED if self.set_mode(RTL) else c.MAV_RESULT_FAILED
-        if command == c.MAV_CMD_MISSION_START:
-            if p[0] != 0 or p[1] != 0:
-                return c.MAV_RESULT_DENIED
-            return c.MAV_RESULT_ACCEPTED if self.set_mode(AUTO) else c.MAV_RESULT_FAILED
-        if command == c.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_message_interval(link, p[0], p[1])
-        if command == c.MAV_CMD_GET_MESSAGE_INTERVAL:
-            return (
-                c.MAV_RESULT_ACCEPTED if self.telemetry.message_name(p[0]) else c.MAV_RESULT_FAILED
-            )
-        if command == c.MAV_CMD_REQUEST_MESSAGE:
-            return (
-                c.MAV_RESULT_ACCEPTED if self.telemetry.message_name(p[0]) else c.MAV_RESULT_FAILED
-            )
-        if command == c.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            return c.MAV_RESULT_ACCEPTED
-        if command == c.MAV_CMD_DO_CHANGE_SPEED:
-            return self._change_speed(p[0], p[1])
-        if command == c.MAV_CMD_DO_REPOSITION:
-            return self._reposition(p, xy, frame)
-        if command == c.MAV_CMD_DO_SET_RELAY:
-            return self._set_relay(p[0], p[1])
-        if command == c.MAV_CMD_DO_SET_SERVO:
-            return self._set_servo(p[0], p[1])
-        return c.MAV_RESULT_UNSUPPORTED
-
-    def _arm_disarm(self, p1: float, p2: float) -> int:
-        """handle_command_component_arm_disarm: param2 2989 arms without the checks, as in
-        ArduPilot (its forced disarm, 21196, is the same as a plain disarm here)."""
-        c = mavlink
-        if p1 == 1.0:
-            if self.armed:
-                return c.MAV_RESULT_ACCEPTED
-            reason = self._arming_blocker()
-            if reason and p2 != 2989.0:  # the magic force-arm value
-                self.statustext(c.MAV_SEVERITY_CRITICAL, f"Arm: {reason}")
-                return c.MAV_RESULT_FAILED
-            self.armed = True
-            self.guidance.pilot.reset()
-            self.statustext(c.MAV_SEVERITY_INFO, "Throttle armed")
-            return c.MAV_RESULT_ACCEPTED
-        if p1 == 0.0:
-            if self.armed:
-                self.armed = False
-                self.statustext(c.MAV_SEVERITY_INFO, "Throttle disarmed")
-            return c.MAV_RESULT_ACCEPTED
-        return c.MAV_RESULT_UNSUPPORTED
-
-    def _set_mode_common(self, base_mode: float, custom_mode: float) -> int:
-        """GCS_MAVLINK::_set_mode_common: only custom modes are accepted."""
-        c = mavlink
-        if not math.isfinite(base_mode) or not math.isfinite(custom_mode):
-            return c.MAV_RESULT_DENIED
-        if int(base_mode) & c.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            ok = custom_mode == int(custom_mode) and self.set_mode(int(custom_mode))
-            return c.MAV_RESULT_ACCEPTED if ok else c.MAV_RESULT_FAILED
-        return c.MAV_RESULT_DENIED
-
-    def _set_message_interval(self, link: Link, msg_id: float, interval_us: float) -> int:
-        """GCS_MAVLINK::set_message_interval (interval in microseconds; -1 off, 0 default)."""
-        name = self.telemetry.message_name(msg_id)
-        if name is None and msg_id in mavlink.mavlink_map:  # a message Rover does not send
-            self.statustext(mavlink.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id:g})")
-            return mavlink.MAV_RESULT_DENIED
-        if name is None or not math.isfinite(interval_us):
-            return mavlink.MAV_RESULT_FAILED
-        streams.set_message_interval(link, name, int(interval_us), self.t)
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _change_speed(self, speed_type: float, speed: float) -> int:
-        c = mavlink
-        if speed_type not in (0, 1):  # climb / descent speeds (and unknown types) make no sense
-            return c.MAV_RESULT_DENIED
-        if not (math.isfinite(speed) and speed > 0):
-            return c.MAV_RESULT_FAILED
-        if self.mode in (GUIDED, RTL) and self.guidance.target is not None:
-            self.guidance.target.speed = speed
-            return c.MAV_RESULT_ACCEPTED
-        if self.mode in (GUIDED, LOITER):
-            self.params["WP_SPEED"] = speed
-            return c.MAV_RESULT_ACCEPTED
-        return c.MAV_RESULT_FAILED
-
-    def _reposition(self, p, xy, frame: int) -> int:
-        """handle_command_int_do_reposition (Rover): GUIDED, or the change-mode flag."""
-        c = mavlink
-        change_mode = (
-            int(p[1]) & c.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE if math.isfinite(p[1]) else 0
-        )
-        if self.mode != GUIDED and not change_mode:
-            return c.MAV_RESULT_DENIED
-        lat_e7, lon_e7 = xy
-        if abs(lat_e7) > 90 * 10**7 or abs(lon_e7) > 180 * 10**7 or (lat_e7 == 0 and lon_e7 == 0):
-            return c.MAV_RESULT_DENIED
-        if frame not in GLOBAL_FRAMES:
-            return c.MAV_RESULT_DENIED
-        if self.mode != GUIDED and not self.set_mode(GUIDED):
-            return c.MAV_RESULT_FAILED
-        if not self.ekf_ready:
-            return c.MAV_RESULT_FAILED
-        x, y = self.frame.to_enu(lat_e7 / 1e7, lon_e7 / 1e7)
-        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
-        self.guidance.set_destination(x, y, speed)
-        return c.MAV_RESULT_ACCEPTED
-
-    def _set_relay(self, instance: float, setting: float) -> int:
-        """handle_command_do_set_relay: FAILED for a relay that is not configured (sim.relays)."""
-        if not self.relays.set(instance, setting):
-            return mavlink.MAV_RESULT_FAILED
-        self._update_pump()
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _set_servo(self, channel: float, pwm: float) -> int:
-        """AP_ServoRelayEvents::do_set_servo: channels 1..16 not driving a motor."""
-        if not (math.isfinite(channel) and channel == int(channel) and math.isfinite(pwm)):
-            return mavlink.MAV_RESULT_FAILED
-        ch = int(channel)
-        if not 1 <= ch <= 16 or not 0 <= pwm <= 65535:
-            return mavlink.MAV_RESULT_FAILED
-        if ch in (1, 3):
-            self.statustext(
-                mavlink.MAV_SEVERITY_INFO, f"ServoRelayEvent: Channel {ch} is already in use"
-            )
-            return mavlink.MAV_RESULT_FAILED
-        self.servo_pwm[ch] = int(pwm)
-        self._update_pump()
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _update_pump(self) -> None:
-        cfg = self.config
-        on = self.relays.is_on(cfg.pump_relay) or self.servo_pwm.get(cfg.pump_servo, 0) >= 1500
-        if on != self.pump_on:
-            self.pump_on = on
-            self.statustext(mavlink.MAV_SEVERITY_INFO, f"SIM pump {'on' if on else 'off'}")
-        for link in self.links:
-            self.telemetry.send(link, "RELAY_STATUS")
-
-    def _on_set_mode(self, link: Link, msg) -> None:
-        if msg.target_system not in (0, self.sysid):
-            return
-        result = self._set_mode_common(msg.base_mode, msg.custom_mode)
-        self._ack(link, msg, mavlink.MAV_CMD_DO_SET_MODE, result)
-
-    def _on_request_data_stream(self, link: Link, msg) -> None:
-        if not self._for_us(msg) or msg.start_stop not in (0, 1):
-            return
-        hz = float(msg.req_message_rate) if msg.start_stop == 1 else 0.0
-        if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL:
-            for stream in streams.STREAMS:
-                streams.set_stream_rate(link, stream, hz, self.t)
-        elif msg.req_stream_id in streams.STREAMS:
-            streams.set_stream_rate(link, msg.req_stream_id, hz, self.t)
-
-    def _on_position_target(self, link: Link, msg) -> None:
-        """GCS_MAVLINK_Rover::handle_set_position_target_global_int."""
-        if not self._for_us(msg) or self.mode != GUIDED:
-            return  # silently ignored outside GUIDED
-        if msg.coordinate_frame not in GLOBAL_FRAMES:
-            return
-        mask = msg.type_mask
-        pos_ignore, vel_ignore = bool(mask & POS_IGNORE), bool(mask & VEL_IGNORE)
-        yaw_ignore, rate_ignore = bool(mask & YAW_IGNORE), bool(mask & YAW_RATE_IGNORE)
-        if not pos_ignore and (abs(msg.lat_int) > 90 * 10**7 or abs(msg.lon_int) > 180 * 10**7):
-            return
-        if not mask & ACC_IGNORE:
-            self.statustext(
-                mavlink.MAV_SEVERITY_INFO,
-                "Ignoring SET_POSITION_TARGET_GLOBAL_INT; set ACC_IGNORE in mask",
-            )
-            return
-        used = ([] if vel_ignore else [msg.vx, msg.vy]) + ([] if yaw_ignore else [msg.yaw])
-        if not all(map(math.isfinite, used + ([] if rate_ignore else [msg.yaw_rate]))):
-            # not Rover (it would feed NaN to its controllers): refused, and said so
-            self.statustext(
-                mavlink.MAV_SEVERITY_WARNING,
-                "Ignoring SET_POSITION_TARGET_GLOBAL_INT; non-finite velocity or yaw",
-            )
-            return
-        if not self.ekf_ready:
-            return  # no position estimate: the target cannot be used
-        if not pos_ignore:
-            self.guidance.set_destination(*self.frame.to_enu(msg.lat_int / 1e7, msg.lon_int / 1e7))
-            return
-        speed_max = self.params["WP_SPEED"]
-        speed = min(math.hypot(msg.vx, msg.vy), speed_max) if not vel_ignore else 0.0
-        yaw = math.atan2(msg.vy, msg.vx) if not vel_ignore else self.boat.state.heading
-        if not yaw_ignore:
-            yaw = msg.yaw
-        if not vel_ignore and (not yaw_ignore or not rate_ignore) and msg.vx < 0:
-            speed = -speed
-        if not rate_ignore:
-            self.guidance.set_attitude_target("rate", msg.yaw_rate, speed)
-        elif not vel_ignore or not yaw_ignore:
-            self.guidance.set_attitude_target("heading", yaw, speed)
-
-    # --- parameters (PARAM_* protocol over the simulated parameter table) ---------------------
-    def _param_value(self, link: Link, name: str) -> None:
-        names = list(self.params)
-        link.send(
-            link.mav.param_value_encode(
-                name.encode(), float(self.params[name]), mavlink.MAV_PARAM_TYPE_REAL32,
-                len(names), names.index(name),
-            )
-        )  # fmt: skip
-
-    def _on_param_request_list(self, link: Link, msg) -> None:
-        if self._for_us(msg):
-            for name in self.params:
-                self._param_value(link, name)
-
-    def _on_param_request_read(self, link: Link, msg) -> None:
-        if not self._for_us(msg):
-            return
-        names = list(self.params)
-        name = msg.param_id if msg.param_index < 0 else None
-        if msg.param_index >= 0 and msg.param_index < len(names):
-            name = names[msg.param_index]
-        if name in self.params:
-            self._param_value(link, name)
-
-    def _on_param_set(self, link: Link, msg) -> None:
-        if not self._for_us(msg) or msg.param_id not in self.params:
-            return
-        error = param_error(msg.param_id, msg.param_value)
-        if error:  # refused: the sender sees why and gets the value that stays
-            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Param write denied ({error})")
-        else:
-            self.params[msg.param_id] = float(msg.param_value)
-        self._param_value(link, msg.param_id)
 
 
 # --- command line (`usvd sim`) ---------------------------------------------------------------
