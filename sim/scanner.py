@@ -40,7 +40,7 @@ class ScannerPort:
 
 class Scanner:
     """Sends HEARTBEAT (1 Hz) and OBSTACLE_DISTANCE scans (`rate_hz`) from its own compid
-    (settings checked by `sim.autopilot.SimConfig`)."""
+    (settings checked by `sim.autopilot.config.SimConfig`)."""
 
     def __init__(
         self,

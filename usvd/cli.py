@@ -13,7 +13,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("usvd.daemon", "run the daemon"),
     "demo": ("sim.demo", "simulated boat + daemon + shore client on an example lake"),
-    "sim": ("sim.autopilot", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
+    "sim": ("sim.autopilot.cli", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
     "shore": ("usvd.shore", "shore-side client: add/cancel samples, watch, list samples"),
     "router": ("usvd.router", "shore-side Zenoh router for a fleet (TLS, access control)"),
     "certs": ("usvd.certs", "fleet certificate authority: `certs init DIR`, `certs issue`"),

@@ -2,6 +2,6 @@
 
 import sys
 
-from sim.autopilot.vehicle import main
+from sim.autopilot.cli import main
 
 sys.exit(main())

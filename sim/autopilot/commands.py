@@ -16,11 +16,12 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.autopilot import streams
+from sim.autopilot.links import Link
 from sim.autopilot.modes import AUTO, GUIDED, LOITER, RTL
 from sim.autopilot.params import param_error
 
 if TYPE_CHECKING:
-    from sim.autopilot.vehicle import Link, SimAutopilot
+    from sim.autopilot.vehicle import SimAutopilot
 
 # SET_POSITION_TARGET type_mask bits, and the frames of a global position
 POS_IGNORE, VEL_IGNORE, ACC_IGNORE = 0x007, 0x038, 0x1C0

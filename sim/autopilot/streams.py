@@ -8,12 +8,9 @@ one per channel; this module is the arithmetic on it, apart from what the messag
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-if TYPE_CHECKING:
-    from sim.autopilot.vehicle import Link
+from sim.autopilot.links import Link
 
 # MAV_DATA_STREAM -> messages of Rover's stream groups (GCS_MAVLink_Rover.cpp / GCS.h); the
 # others (HOME_POSITION, SCALED_IMU, AUTOPILOT_VERSION, HEARTBEAT) are sent only when asked

@@ -16,11 +16,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.autopilot import streams
 from sim.autopilot.angles import bearing, wrap_pi
+from sim.autopilot.links import Link
 from sim.autopilot.modes import AUTOPILOT_MODES, HOLD, INITIALISING, MANUAL
 from sim.sensors import body_specific_force
 
 if TYPE_CHECKING:
-    from sim.autopilot.vehicle import Link, SimAutopilot
+    from sim.autopilot.vehicle import SimAutopilot
 
 # EKF_STATUS_REPORT flags before and with GPS
 EKF_BEFORE_GPS = (

@@ -1,63 +1,28 @@
-"""A simulated ArduPilot Rover (boat frame) that speaks real MAVLink 2 (`usvd sim`).
+"""The simulated Rover itself: boat, sensors, boot / GPS / EKF timeline, mode switching, arming,
+the GCS and EKF failsafes and battery, stepped on one simulated clock while it serves its links.
 
-It behaves, towards a companion computer, the way Rover SITL (`--model motorboat`) does, as
-read in Rover's sources (Rover/GCS_MAVLink_Rover.cpp, mode_guided.cpp, mode_loiter.cpp,
-failsafe.cpp) and libraries/GCS_MAVLink/GCS_Common.cpp:
-
-- TCP server, one client per port (5760 by default; accepts the next client after one leaves),
-  or UDP (`udpin:` waits for a peer, `udp:`/`udpout:` sends to one); ardupilotmega dialect.
-- HEARTBEAT 1 Hz as MAV_TYPE_SURFACE_BOAT / MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode = Rover mode
-  number, base_mode = CUSTOM_MODE_ENABLED | GUIDED_ENABLED (autopilot modes) | SAFETY_ARMED.
-  Boots in INITIALISING (16), then MANUAL; GPS fix after `gps_fix_s`, EKF using GPS after
-  `ekf_s` (EKF_STATUS_REPORT: POS_HORIZ_ABS set, CONST_POS_MODE clear), home set then.
-- Streams in Rover's groups at SRx-like rates; REQUEST_DATA_STREAM sets a group's rate and resets
-  the per-message intervals of that group; MAV_CMD_SET_MESSAGE_INTERVAL sets one message, and
-  is DENIED with "No ap_message for mavlink id (N)" for a message Rover never sends
-  (OBSTACLE_DISTANCE, 330). SYSTEM_TIME's UNIX time is 0 until the first GPS fix.
-- MAVLink routing between its links (`sim.routing`, as ArduPilot's): the forward scanner is a
-  component of its own (`sim.scanner`, compid 158, UNIX-stamped scans by default) on a serial
-  port of the autopilot, and its HEARTBEAT and OBSTACLE_DISTANCE reach the other links only
-  through that forwarding - to a link once something has been heard on it.
-- Every COMMAND_LONG / COMMAND_INT addressed to us gets a COMMAND_ACK with Rover's result codes.
-- GUIDED: SET_POSITION_TARGET_GLOBAL_INT (position only: type_mask 0x0DF8) drives there with the
-  autopilot's own guidance, then station-keeps (boats loiter within LOIT_RADIUS).
-- HOLD stops the motors (the boat drifts), LOITER keeps station, RTL returns home and loiters;
-  the GCS failsafe (FS_GCS_ENABLE, off by default) switches to HOLD.
-
-What is simulated rather than real: the boat (`sim.boat`), GPS / gyro / heading noise
-(`sim.sensors`), the forward range sensor (`sim.obstacle_sensor`, inside the simulated scanner
-component rather than on a real serial port), SIMSTATE (truth), a sampling pump on
-relay 0 / servo 9 (which relays exist: RELAYn_FUNCTION, `sim.relays`), and collisions with the
-truth map (reported as STATUSTEXT "SIM collision").
-Time is simulated: `speedup` runs it faster than the wall clock; every interval, timeout and
-rate in this module is in simulated seconds.
+It owns the state; what it says is `telemetry`, what it obeys `commands`, how it drives in a
+mode `guidance`; the links are `links` and the schedule `streams`.
 """
 
 from __future__ import annotations
 
-import argparse
-import errno
 import math
-import os
 import select
-import signal
-import socket
 import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 
-import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
-
-from sim.autopilot import streams  # noqa: E402
-from sim.autopilot.angles import bearing  # noqa: E402
-from sim.autopilot.commands import Commands  # noqa: E402
-from sim.autopilot.guidance import Guidance  # noqa: E402
-from sim.autopilot.modes import (  # noqa: E402
+from sim.autopilot import streams
+from sim.autopilot.angles import bearing
+from sim.autopilot.commands import Commands
+from sim.autopilot.config import SimConfig
+from sim.autopilot.guidance import Guidance
+from sim.autopilot.links import Link, open_link
+from sim.autopilot.modes import (
     AUTO,
     HOLD,
     INITIALISING,
@@ -66,273 +31,25 @@ from sim.autopilot.modes import (  # noqa: E402
     POSITION_MODES,
     RTL,
 )
-from sim.autopilot.params import ROVER_PARAMS, param_error  # noqa: E402
-from sim.autopilot.telemetry import Telemetry  # noqa: E402
-from sim.boat import Boat, BoatParams, BoatState, Environment  # noqa: E402
-from sim.ekf import EkfCheck, SimEkf  # noqa: E402
-from sim.obstacle_sensor import ObstacleSensor  # noqa: E402
-from sim.relays import Relays, relay_params  # noqa: E402
-from sim.routing import Router  # noqa: E402
-from sim.scanner import STAMPS, Scanner  # noqa: E402
-from sim.sensors import GpsModel, HeadingModel, ImuModel  # noqa: E402
-from usvd import mavsign  # noqa: E402
-from usvd.estimation.inputs import FIX_3D  # noqa: E402
-from usvd.geo import LocalFrame  # noqa: E402
-from usvd.grid import FREE, OccupancyGrid, load_grid  # noqa: E402
-
-MAX_OUT_BUFFER = 256 * 1024  # bytes queued per link before stream messages are dropped
+from sim.autopilot.params import ROVER_PARAMS
+from sim.autopilot.telemetry import Telemetry
+from sim.boat import Boat, BoatParams, BoatState, Environment
+from sim.ekf import EkfCheck, SimEkf
+from sim.obstacle_sensor import ObstacleSensor
+from sim.relays import Relays
+from sim.routing import Router
+from sim.scanner import Scanner
+from sim.sensors import GpsModel, HeadingModel, ImuModel
+from usvd import mavsign
+from usvd.estimation.inputs import FIX_3D
+from usvd.geo import LocalFrame
+from usvd.grid import OccupancyGrid
 
 
-@dataclass
-class SimConfig:
-    """Simulation flags (the ArduPilot parameters live in `SimAutopilot.params`)."""
-
-    speedup: float = 1.0
-    seed: int = 0
-    dt: float = 0.02  # physics and control step (50 Hz, Rover's loop rate)
-    boot_s: float = 1.0  # INITIALISING before MANUAL
-    gps_fix_s: float = 10.0
-    ekf_s: float = 40.0
-    stream_rate_hz: float = 1.0  # initial rate of every stream group (SRx_* defaults)
-    sensor_range_m: float = 30.0
-    sensor_noise_m: float = 0.0
-    disturbances: bool = True  # seeded light current and breeze
-    gps_sigma_m: float = 1.0
-    gps_bias_sigma_m: float = 0.5
-    gps_outages: tuple[tuple[float, float], ...] = ()  # (start, end) s: receiver off
-    pump_relay: int = 0
-    pump_servo: int = 9
-    scanner_stamp: str = "unix"  # the scanner component's time_usec: "unix" or "boot"
-    scanner_rate_hz: float = 10.0
-    scanner_clock_offset_s: float = 0.0  # its UNIX clock minus the GPS's
-    params: dict[str, float] = field(default_factory=dict)  # overrides of ROVER_PARAMS
-    signing_key: bytes | None = None  # MAVLink 2 signing on every link (usvd.mavsign)
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.speedup) and self.speedup > 0):
-            raise ValueError(f"speedup must be a positive number, got {self.speedup}")
-        if not 0 <= self.gps_fix_s <= self.ekf_s:
-            raise ValueError("need 0 <= gps_fix_s <= ekf_s")
-        if not (math.isfinite(self.stream_rate_hz) and self.stream_rate_hz >= 0):
-            raise ValueError(f"stream rate must be >= 0 Hz, got {self.stream_rate_hz}")
-        if self.scanner_stamp not in STAMPS:
-            raise ValueError(f"scanner stamp must be unix or boot, got {self.scanner_stamp!r}")
-        if not (math.isfinite(self.scanner_rate_hz) and self.scanner_rate_hz > 0):
-            raise ValueError(f"scanner rate must be > 0 Hz, got {self.scanner_rate_hz}")
-        if not math.isfinite(self.scanner_clock_offset_s):
-            raise ValueError("the scanner's clock offset must be a finite number")
-        unknown = set(self.params) - set(ROVER_PARAMS)
-        if unknown:
-            raise ValueError(f"unknown parameter(s): {', '.join(sorted(unknown))}")
-        for name, value in self.params.items():
-            error = param_error(name, float(value))
-            if error:
-                raise ValueError(error)
-
-
-# --- links ----------------------------------------------------------------------------------
-class Link:
-    """One MAVLink channel: a socket, its own parser/encoder and its own message intervals."""
-
-    def __init__(self, url: str, sysid: int, compid: int) -> None:
-        self.url = url
-        self.signing_key: bytes | None = None  # MAVLink 2 signing (usvd.mavsign)
-        self.rejected = 0  # frames dropped for a missing / invalid signature, earlier parsers
-        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.new_parser()
-        self.out = bytearray()
-        self.intervals: dict[str, float] = {}  # message name -> seconds (0 = off)
-        self.next_due: dict[str, float] = {}
-        self.stream_rates: dict[int, float] = {}
-
-    def new_parser(self) -> None:
-        """A fresh parser/encoder (a new TCP client), signing with our key if we have one."""
-        if self.signing_key is not None:
-            self.rejected += mavsign.rejected(self.mav)
-        self.mav = mavlink.MAVLink(None, self.mav.srcSystem, self.mav.srcComponent)
-        self.mav.robust_parsing = True
-        if self.signing_key is not None:
-            mavsign.enable(self.mav, self.signing_key)
-
-    # the transport: subclasses
-    def fileno(self) -> int:
-        raise NotImplementedError
-
-    def connected(self) -> bool:
-        raise NotImplementedError
-
-    def read(self) -> bytes:
-        raise NotImplementedError
-
-    def flush(self) -> None:
-        raise NotImplementedError
-
-    def close(self) -> None:
-        raise NotImplementedError
-
-    def has_room(self, droppable: bool = False) -> bool:
-        """Connected, and for telemetry that may be dropped, the peer is keeping up (else it
-        is dropped, as on a full UART)."""
-        return self.connected() and not (droppable and len(self.out) > MAX_OUT_BUFFER)
-
-    def send(self, msg: mavlink.MAVLink_message, droppable: bool = False) -> None:
-        if self.has_room(droppable):
-            self.send_bytes(msg.pack(self.mav))
-
-    def send_bytes(self, data: bytes, droppable: bool = False) -> None:
-        """Write a packed message (a forwarded one keeps its sender's ids and sequence)."""
-        if not self.has_room(droppable):
-            return
-        self.out += data
-        if len(self.out) > 4 * MAX_OUT_BUFFER:
-            self.out.clear()
-
-    def wants_write(self) -> bool:
-        return bool(self.out) and self.connected()
-
-
-class TcpServerLink(Link):
-    """`tcp:HOST:PORT`: a listening socket serving one client at a time (the SITL convention)."""
-
-    def __init__(self, host: str, port: int, sysid: int, compid: int) -> None:
-        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.server.bind((host, port))
-        self.server.listen(1)
-        self.server.setblocking(False)
-        self.host, self.port = self.server.getsockname()[:2]
-        super().__init__(f"tcp:{self.host}:{self.port}", sysid, compid)
-        self.client: socket.socket | None = None
-
-    def fileno(self) -> int:
-        return self.client.fileno() if self.client else self.server.fileno()
-
-    def connected(self) -> bool:
-        return self.client is not None
-
-    def read(self) -> bytes:
-        if self.client is None:
-            try:
-                self.client, _ = self.server.accept()
-            except OSError:
-                return b""
-            self.client.setblocking(False)
-            self.client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self.out.clear()
-            self.new_parser()
-            return b""
-        try:
-            data = self.client.recv(65536)
-        except BlockingIOError:
-            return b""
-        except OSError:
-            data = b""
-        if not data:
-            self._drop_client()
-        return data
-
-    def _drop_client(self) -> None:
-        if self.client is not None:
-            self.client.close()
-        self.client = None
-        self.out.clear()
-
-    def flush(self) -> None:
-        if self.client is None or not self.out:
-            return
-        try:
-            sent = self.client.send(self.out)
-        except BlockingIOError:
-            return
-        except OSError:
-            self._drop_client()
-            return
-        del self.out[:sent]
-
-    def close(self) -> None:
-        self._drop_client()
-        self.server.close()
-
-
-class UdpLink(Link):
-    """`udpin:HOST:PORT` waits for a peer and answers the last sender; `udp:`/`udpout:`
-    sends to HOST:PORT from an ephemeral port (the SITL `--out` convention)."""
-
-    def __init__(self, kind: str, host: str, port: int, sysid: int, compid: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        if kind == "udpin":
-            self.sock.bind((host, port))
-            self.peer: tuple[str, int] | None = None
-            self.host, self.port = self.sock.getsockname()[:2]
-        else:
-            self.sock.bind(("0.0.0.0" if host not in ("127.0.0.1", "localhost") else host, 0))
-            self.peer = (host, port)
-            self.host, self.port = host, port
-        super().__init__(f"{kind}:{self.host}:{self.port}", sysid, compid)
-        self.kind = kind
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    def connected(self) -> bool:
-        return self.peer is not None
-
-    def read(self) -> bytes:
-        chunks = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:  # ICMP port unreachable from a peer that went away
-                break
-            if self.kind == "udpin":
-                self.peer = addr[:2]
-            chunks.append(data)
-        return b"".join(chunks)
-
-    def flush(self) -> None:
-        """Datagrams go out as they are sent: nothing is queued."""
-
-    def send_bytes(self, data: bytes, droppable: bool = False) -> None:
-        if self.peer is None:
-            return
-        try:
-            self.sock.sendto(data, self.peer)
-        except BlockingIOError:
-            pass  # datagram dropped, as on a busy radio
-        except OSError as exc:
-            if exc.errno not in (errno.ECONNREFUSED, errno.EHOSTUNREACH):
-                raise
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-def open_link(url: str, sysid: int = 1, compid: int = 1) -> Link:
-    """Open `tcp:HOST:PORT`, `udpin:HOST:PORT`, `udp:HOST:PORT` or `udpout:HOST:PORT`."""
-    try:
-        kind, host, port_s = url.split(":")
-        port = int(port_s)
-    except ValueError:
-        raise ValueError(
-            f"bad link {url!r}: use tcp:HOST:PORT, udpin:HOST:PORT or udp:HOST:PORT"
-        ) from None
-    if not 0 <= port <= 65535:
-        raise ValueError(f"bad port in {url!r}")
-    if kind in ("tcp", "tcpin"):
-        return TcpServerLink(host, port, sysid, compid)
-    if kind in ("udpin", "udp", "udpout"):
-        return UdpLink("udpin" if kind == "udpin" else "udp", host, port, sysid, compid)
-    raise ValueError(f"bad link {url!r}: use tcp:, udpin: or udp:")
-
-
-# --- the simulated vehicle ------------------------------------------------------------------
 class SimAutopilot:
     """Boat + sensors + Rover's modes and MAVLink handling, on one simulated clock.
 
-    Use in-process with `add_link()` and `run()` (or `step()`), or through `main()` (`usvd sim`).
+    Use in-process with `add_link()` and `run()` (or `step()`), or through `usvd sim` (`cli`).
     """
 
     def __init__(
@@ -661,181 +378,3 @@ class SimAutopilot:
     @property
     def time_boot_ms(self) -> int:
         return int(self.t * 1000)
-
-
-# --- command line (`usvd sim`) ---------------------------------------------------------------
-def _pair(text: str) -> tuple[float, float]:
-    try:
-        a, b = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected two numbers A,B, got {text!r}") from None
-    return a, b
-
-
-def _outage(text: str) -> tuple[float, float]:
-    """AT_S:DURATION_S -> (start, end) simulated seconds."""
-    try:
-        at, duration = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected AT_S:DURATION_S, got {text!r}") from None
-    if not (math.isfinite(at) and math.isfinite(duration) and at >= 0 and duration > 0):
-        raise argparse.ArgumentTypeError(f"need AT_S >= 0 and DURATION_S > 0, got {text!r}")
-    return at, at + duration
-
-
-def _param(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    if not sep or name not in ROVER_PARAMS:
-        known = ", ".join(ROVER_PARAMS)
-        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with NAME one of {known}")
-    try:
-        return name, float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{name}: {value!r} is not a number") from None
-
-
-def _relays(text: str) -> tuple[int, ...]:
-    try:
-        instances = tuple(int(v) for v in text.split(",") if v.strip())
-        relay_params(instances)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected relay numbers like 0,2: {exc}") from None
-    return instances
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="usvd sim",
-        description="Simulated boat + ArduPilot Rover autopilot serving MAVLink 2.",
-    )
-    src = ap.add_mutually_exclusive_group()
-    src.add_argument("--world", default="paper30", help="paper30, paper80 or lake:SIZE:SEED")
-    src.add_argument("--truth", metavar="FILE", help="truth chart file (ASCII, .png, .npy, .map)")
-    ap.add_argument("--resolution", type=float, default=1.0, help="cell size of --truth, m")
-    ap.add_argument("--start", type=_pair, metavar="ROW,COL", help="start cell (with --truth)")
-    ap.add_argument("--heading", type=float, help="initial heading, degrees from north")
-    ap.add_argument(
-        "--home", type=_pair, default=(47.0, 8.0), metavar="LAT,LON", help="chart datum"
-    )
-    ap.add_argument(
-        "--listen", action="append", metavar="URL",
-        help="tcp:HOST:PORT (port 0 = any free port), udpin:HOST:PORT or udp:HOST:PORT; "
-        "repeat for more links (default tcp:127.0.0.1:5760)",
-    )  # fmt: skip
-    ap.add_argument("--speedup", type=float, default=1.0)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--gps-fix-after", type=float, default=10.0, metavar="S")
-    ap.add_argument("--ekf-after", type=float, default=40.0, metavar="S")
-    ap.add_argument(
-        "--gps-outage", type=_outage, action="append", default=[], metavar="AT_S:DURATION_S",
-        help="GPS receiver off from AT_S for DURATION_S simulated seconds (repeatable); "
-        "as SIM_GPS1_ENABLE=0 on SITL, which --param / PARAM_SET also do",
-    )  # fmt: skip
-    ap.add_argument("--stream-rate", type=float, default=1.0, metavar="HZ")
-    ap.add_argument("--calm", action="store_true", help="no current or wind")
-    ap.add_argument("--sensor-range", type=float, default=30.0, metavar="M")
-    ap.add_argument(
-        "--scanner-stamp", choices=STAMPS, default="unix",
-        help="the scanner component's OBSTACLE_DISTANCE.time_usec: UNIX-epoch (default, as "
-        "companion lidar drivers do) or its time since boot",
-    )  # fmt: skip
-    ap.add_argument("--scanner-rate", type=float, default=10.0, metavar="HZ")
-    ap.add_argument(
-        "--scanner-clock-offset", type=float, default=0.0, metavar="S",
-        help="the scanner computer's UNIX clock minus GPS time (unix stamps)",
-    )  # fmt: skip
-    ap.add_argument("--propulsion", choices=("differential", "rudder"), default="differential")
-    ap.add_argument("--fs-gcs-enable", action="store_true", help="FS_GCS_ENABLE=1")
-    ap.add_argument("--fs-gcs-sysid", type=int, metavar="ID", help="SYSID_MYGCS (default 255)")
-    ap.add_argument(
-        "--relays", type=_relays, default=(0,), metavar="N,N",
-        help="relay instances that exist (RELAYn_FUNCTION=1; default 0, as Rover SITL; "
-        "'' for none); DO_SET_RELAY for any other is FAILED",
-    )  # fmt: skip
-    ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
-    ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
-    ap.add_argument(
-        "--signing-key-file", metavar="FILE",
-        help="MAVLink 2 signing: sign what we send, drop and count unsigned/invalid frames",
-    )  # fmt: skip
-    return ap
-
-
-def _start_cell(grid: OccupancyGrid) -> tuple[int, int]:
-    """The free cell nearest the chart's centre."""
-    free = np.argwhere(grid.cells == FREE)
-    if free.size == 0:
-        raise ValueError("the truth chart has no free cell to start in")
-    centre = (np.array(grid.shape) - 1) / 2
-    r, c = free[np.argmin(np.hypot(*(free - centre).T))]
-    return int(r), int(c)
-
-
-def make_sim(args: argparse.Namespace) -> SimAutopilot:
-    """The simulator `usvd sim` ARGS describe; ValueError naming a flag that makes no sense."""
-    for flag, value in (("--heading", args.heading), ("--duration", args.duration)):
-        if value is not None and not math.isfinite(value):
-            raise ValueError(f"{flag} must be a finite number, got {value}")
-    if args.duration is not None and args.duration <= 0:
-        raise ValueError(f"--duration must be positive, got {args.duration}")
-    params = {**relay_params(args.relays), **dict(args.param)}
-    if args.fs_gcs_enable:
-        params["FS_GCS_ENABLE"] = 1
-    if args.fs_gcs_sysid is not None:
-        params["SYSID_MYGCS"] = args.fs_gcs_sysid
-    config = SimConfig(
-        speedup=args.speedup,
-        seed=args.seed,
-        gps_fix_s=args.gps_fix_after,
-        ekf_s=args.ekf_after,
-        gps_outages=tuple(args.gps_outage),
-        stream_rate_hz=args.stream_rate,
-        sensor_range_m=args.sensor_range,
-        scanner_stamp=args.scanner_stamp,
-        scanner_rate_hz=args.scanner_rate,
-        scanner_clock_offset_s=args.scanner_clock_offset,
-        disturbances=not args.calm,
-        params=params,
-        signing_key=mavsign.signing_key(args.signing_key_file) if args.signing_key_file else None,
-    )
-    boat = BoatParams(propulsion=args.propulsion)
-    if args.truth:
-        truth = load_grid(args.truth, resolution=args.resolution)
-        cell = tuple(int(v) for v in args.start) if args.start else _start_cell(truth)
-        if not (0 <= cell[0] < truth.shape[0] and 0 <= cell[1] < truth.shape[1]):
-            raise ValueError(f"start cell {cell} is off the {truth.shape} chart")
-        if truth.cells[cell] != FREE:
-            raise ValueError(f"start cell {cell} is not free water")
-        heading = math.radians(args.heading or 0.0)
-        sim = SimAutopilot(truth, truth.cell_to_xy(*cell), heading, args.home, config, boat)
-    else:
-        from sim.world import get_world
-
-        sim = SimAutopilot.from_world(get_world(args.world), args.home, config, boat_params=boat)
-        if args.heading is not None:
-            sim.boat.state.heading = math.radians(args.heading) % (2 * math.pi)
-    return sim
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`usvd sim`: serve the simulated boat until SIGINT / SIGTERM (or --duration)."""
-    args = build_parser().parse_args(argv)
-    try:
-        sim = make_sim(args)
-        for url in args.listen or ["tcp:127.0.0.1:5760"]:
-            link = sim.add_link(url)
-            verb = "listening on" if not link.url.startswith("udp:") else "sending to"
-            print(f"{verb} {link.url}", flush=True)
-    except (ValueError, OSError) as exc:
-        print(f"usvd sim: {exc}", file=sys.stderr)
-        return 2
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: sim.stop())
-    try:
-        sim.run(args.duration)
-    finally:
-        if sim.config.signing_key is not None:
-            dropped = sum(lk.rejected + mavsign.rejected(lk.mav) for lk in sim.links)
-            print(f"dropped {dropped} unsigned or badly signed MAVLink frames", flush=True)
-        sim.close()
-    return 0

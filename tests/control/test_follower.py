@@ -127,7 +127,8 @@ def drive(truth, route, seed: int, lag_m: float = 0.0, steps: int = 15000) -> np
     """The simulated Rover (`sim.autopilot`, in process, in its seeded current and breeze) in
     GUIDED, given the follower's target at 10 Hz from the autopilot's own position estimate
     (`lag_m` behind it along the course); the boat's true track until it arrives."""
-    from sim.autopilot import GUIDED, SimAutopilot, SimConfig
+    from sim.autopilot import SimAutopilot, SimConfig
+    from sim.autopilot.modes import GUIDED
 
     (x0, y0), (x1, y1) = route.waypoints[0], route.waypoints[1]
     sim = SimAutopilot(

@@ -552,7 +552,7 @@ def test_udpin_answers_the_peer_that_speaks_first(start_sim):
     ],
 )
 def test_bad_command_lines_are_refused(args, message, capsys):
-    from sim.autopilot import main
+    from sim.autopilot.cli import main
 
     try:
         code = main(args)
@@ -564,7 +564,8 @@ def test_bad_command_lines_are_refused(args, message, capsys):
 
 def test_in_process_stepping_is_deterministic_for_a_seed():
     """The core class runs without sockets too; a seed fixes noise and disturbances."""
-    from sim.autopilot import GUIDED, SimAutopilot, SimConfig
+    from sim.autopilot import SimAutopilot, SimConfig
+    from sim.autopilot.modes import GUIDED
     from sim.world import get_world
 
     def track(seed: int) -> list[tuple[float, float]]:

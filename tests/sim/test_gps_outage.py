@@ -9,8 +9,10 @@ import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim.autopilot import GUIDED, HOLD, SimAutopilot, SimConfig, mavlink
+from sim.autopilot import SimAutopilot, SimConfig
+from sim.autopilot.modes import GUIDED, HOLD
 from sim.ekf import CHECK_ITERATIONS, DEAD_RECKON_S, EkfCheck, SimEkf
 from tests.sim.test_autopilot import FAST, HOME, open_lake, start_sim
 from usvd.grid import FREE, OBSTACLE, OccupancyGrid

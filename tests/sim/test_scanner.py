@@ -130,7 +130,7 @@ def test_a_unix_clock_offset_moves_unix_stamps_only():
 
 
 def test_a_bad_scanner_rate_on_the_command_line_is_refused(capsys):
-    from sim.autopilot import main
+    from sim.autopilot.cli import main
 
     assert main(["--scanner-rate", "0", "--listen", "tcp:127.0.0.1:0"]) == 2
     assert "scanner rate must be > 0 Hz" in capsys.readouterr().err
