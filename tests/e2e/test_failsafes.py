@@ -154,7 +154,8 @@ def test_gps_lost_in_transit_pauses_the_autopilot_holds_by_itself_and_the_task_c
     texts = [e["message"] for e in events(shore, "autopilot", since)]
     assert any("EKF failsafe!" in t for t in texts), texts
     assert state(shore) == "paused"  # it waits for the GPS, not for the shore
-    assert shore.latest_status()["mode"] == "HOLD"
+    # the status is published at its own rate: the event can come before it says HOLD
+    assert shore.wait(lambda: shore.latest_status()["mode"] == "HOLD", 10)
 
     gcs.param_set("SIM_GPS1_ENABLE", 1)  # the fix comes back
     assert shore.wait(lambda: sampled(shore, "gps1"), 150), [
