@@ -121,7 +121,7 @@ def drive(
 
     def go() -> None:
         if not loiter and nxt < len(pts):
-            sim.set_destination(*pts[nxt], speed=speed)
+            sim.guidance.set_destination(*pts[nxt], speed=speed)
 
     go()
     n = int(duration_s * RATE_HZ)
