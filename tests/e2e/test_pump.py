@@ -100,7 +100,8 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     assert shore.wait(lambda: (shore.latest_status() or {}).get("current_task") == "b", 60)
     set_param(gcs_port, "RELAY6_FUNCTION", 1)
     assert shore.wait(lambda: shore.kinds("pump_relay") and pump().get("present") is True, 30)
-    [found] = shore.kinds("pump_relay")
+    # (the start-up's "not present" event is heard too when the shore subscribed before it)
+    [found] = [e for e in shore.kinds("pump_relay") if " is present " in e["message"]]
     assert found["severity"] == "info"
     assert (
         found["message"]
