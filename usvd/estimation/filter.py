@@ -293,9 +293,9 @@ class PoseFilter:
         return out
 
     # --- time ------------------------------------------------------------------------------
-    @property
-    def _q(self) -> np.ndarray:
-        return self._q_plain if self._ekf.accel is None else self._q_imu
+    def _q(self, accel: float | tuple[float, float] | None) -> np.ndarray:
+        """Q per second, with or without an accelerometer driving the speed."""
+        return self._q_plain if accel is None else self._q_imu
 
     def predict_to(self, t: float) -> None:
         """Advance the state to time `t` (never backwards) in sub-steps of <= max_step_s."""
@@ -311,7 +311,7 @@ class PoseFilter:
         for span, accel in self._spans(self._time, t):
             n = max(1, math.ceil(span / self.config.max_step_s - 1e-9))
             ekf.accel = accel
-            ekf.dt, ekf.Q = span / n, self._q * (span / n)
+            ekf.dt, ekf.Q = span / n, self._q(accel) * (span / n)
             for _ in range(n):
                 ekf.predict()
         self._time = t
@@ -633,7 +633,7 @@ class PoseFilter:
                 raise ValueError(f"estimate: t={t} is not finite or before the filter's time")
             for span, accel in self._spans(self._time, t):
                 n = math.ceil(span / self.config.max_step_s - 1e-9)
-                q = (self._q_plain if accel is None else self._q_imu) * (span / n)
+                q = self._q(accel) * (span / n)
                 for _ in range(n):
                     st, f = transition(st, span / n, self._process, accel)
                     p = f @ p @ f.T + q
