@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "config": ("usvd.config", "configuration tools: `config check FILE`"),
     "samples": ("usvd.samples", "sample records: `samples export`"),
     "plan": ("usvd.plan", "plan a path on a chart file and print or draw it"),
+    "chart": ("usvd.charts.cli", "chart files: `chart check FILE`, `chart show FILE --png OUT`"),
 }
 
 # `usvd bench NAME` -> sim.bench_NAME.main(argv)
