@@ -45,7 +45,7 @@ def config(tmp_path, chart=None, **extra):
 
 
 def test_open_water_chart_is_centred_on_the_datum(tmp_path):
-    g = load_chart(config(tmp_path))
+    g = load_chart(config(tmp_path)).grid
     assert (g.cells == FREE).all() and g.resolution == 2.0
     assert g.cell_to_xy(0, 0)[0] == pytest.approx(-g.cell_to_xy(*[s - 1 for s in g.shape])[0])
 

@@ -248,9 +248,12 @@ class ZenohConfig(_Section):
 class ChartConfig(_Section):
     """The lake chart and where it sits on the Earth."""
 
-    file: str = Field("", description="chart file (.txt/.map/.png/.npy); empty = open water")
-    datum_lat: float = Field(-35.363261, ge=-90, le=90, allow_inf_nan=False)
-    datum_lon: float = Field(149.165230, ge=-180, le=180, allow_inf_nan=False)
+    file: str = Field(
+        "",
+        description="GeoJSON/GeoPackage/Shapefile/.plan or .txt/.map/.png/.npy; empty = open water",
+    )
+    datum_lat: float | None = Field(None, ge=-90, le=90, allow_inf_nan=False)
+    datum_lon: float | None = Field(None, ge=-180, le=180, allow_inf_nan=False)
     resolution_m: PositiveFloat = 1.0
     origin_x_m: float = Field(0.0, allow_inf_nan=False, description="east of datum, cell (0,0)")
     origin_y_m: float = Field(0.0, allow_inf_nan=False, description="north of datum, cell (0,0)")
@@ -266,9 +269,20 @@ class ChartConfig(_Section):
             raise ValueError(f"chart file not found: {v}")
         return v
 
+    @model_validator(mode="after")
+    def _datum_pair(self) -> ChartConfig:
+        if (self.datum_lat is None) != (self.datum_lon is None):
+            raise ValueError("chart.datum_lat and chart.datum_lon are set together or not at all")
+        return self
+
     @property
     def path(self) -> Path | None:
         return Path(self.file) if self.file else None
+
+    @property
+    def datum(self) -> tuple[float, float] | None:
+        """The datum set (lat, lon), or None: a GIS chart's centre, else SITL's home."""
+        return None if self.datum_lat is None else (self.datum_lat, self.datum_lon)
 
 
 class ApfConfig(_Section):
@@ -544,7 +558,7 @@ def to_toml(config: Config) -> str:
     out: list[str] = []
 
     def table(prefix: str, data: dict[str, Any]) -> None:
-        scalars = {k: v for k, v in data.items() if not isinstance(v, dict)}
+        scalars = {k: v for k, v in data.items() if not isinstance(v, dict) and v is not None}
         tables = {k: v for k, v in data.items() if isinstance(v, dict)}
         if prefix:
             out.append(f"\n[{prefix}]")
@@ -557,6 +571,21 @@ def to_toml(config: Config) -> str:
 
 
 # --- `usvd config ...` -------------------------------------------------------------------------
+def check_chart(config: Config, source: str) -> None:
+    """Read and rasterise `chart.file` as the daemon will: a ConfigError naming `chart.file`
+    (with the file's feature and reason) when it is not a usable chart."""
+    from usvd.charts import load_chart
+    from usvd.grid import ChartError
+
+    c = config.chart
+    if c.path is None:
+        return
+    try:
+        load_chart(c.path, c.resolution_m, datum=c.datum, origin=(c.origin_x_m, c.origin_y_m))
+    except ChartError as exc:
+        raise ConfigError(source, [ConfigIssue("chart.file", str(exc))]) from None
+
+
 def main(argv: list[str]) -> int:
     """`usvd config check FILE` | `usvd config show [FILE] [overrides]`."""
     parser = argparse.ArgumentParser(prog="usvd config", description=__doc__.splitlines()[0])
@@ -569,7 +598,7 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     try:
         if args.action == "check":
-            load_config(args.file)
+            check_chart(load_config(args.file), args.file)
             print(f"{args.file}: OK")
         else:
             print(to_toml(load_config(args.file, overrides_from_args(args))), end="")

@@ -38,12 +38,13 @@ import numpy as np
 from usvd import sdnotify
 from usvd.autopilot import AutopilotLink
 from usvd.bus import ShoreBus
+from usvd.charts import SITL_HOME, Chart
+from usvd.charts import load_chart as read_chart
 from usvd.claim import VesselIdClash
 from usvd.config import Config, ConfigError, add_override_args, load_config, overrides_from_args
 from usvd.control.failsafe import Outage
 from usvd.control.route import warm_up
-from usvd.geo import LocalFrame
-from usvd.grid import FREE, OccupancyGrid, load_grid
+from usvd.grid import FREE, ChartError, OccupancyGrid
 from usvd.mapstore import MapMemory, chart_identity
 from usvd.mavsign import signing_key
 from usvd.mission import MissionStore, TaskStatus
@@ -61,14 +62,19 @@ from usvd.waits import PLANNER, Wait, WaitLog, in_daemon_thread
 log = logging.getLogger("usvd")
 
 
-def load_chart(cfg: Config) -> OccupancyGrid:
-    """The chart as the daemon's starting map: the file, or open water around the datum."""
+def load_chart(cfg: Config) -> Chart:
+    """The chart as the daemon's starting map: the file (a GIS file's grid cached in the state
+    directory), or open water around the datum."""
     c = cfg.chart
     if c.path is not None:
-        return load_grid(c.path, c.resolution_m, (c.origin_x_m, c.origin_y_m))
+        return read_chart(
+            c.path, c.resolution_m, datum=c.datum, origin=(c.origin_x_m, c.origin_y_m),
+            cache_dir=cfg.state_path() / "charts",
+        )  # fmt: skip
     n = max(2, int(round(c.open_water_size_m / c.resolution_m)))
     half = (n - 1) * c.resolution_m / 2
-    return OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), c.resolution_m, (-half, -half))
+    grid = OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), c.resolution_m, (-half, -half))
+    return Chart(grid, c.datum or SITL_HOME)
 
 
 class Daemon:
@@ -76,12 +82,13 @@ class Daemon:
 
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
-        self.frame = LocalFrame(cfg.chart.datum_lat, cfg.chart.datum_lon)
-        self.chart = load_chart(cfg)
+        charted = load_chart(cfg)
+        self.frame = charted.frame
+        self.chart = charted.grid
         self.known = self.chart.copy()
         self.mapper = ScanMapper(self.chart)
         self.store = MissionStore.open(cfg.state_path())
-        chart_id = chart_identity(self.chart, (cfg.chart.datum_lat, cfg.chart.datum_lon))
+        chart_id = chart_identity(self.chart, charted.datum)
         self.memory = MapMemory.open(
             cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file
         )
@@ -240,7 +247,11 @@ async def _serve(cfg: Config) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
-    daemon = Daemon(cfg)
+    try:
+        daemon = Daemon(cfg)
+    except ChartError as exc:  # a chart file that is no chart: a config error, not a traceback
+        print(f"usvd run: chart.file: {exc}", file=sys.stderr)
+        return 2
     try:
         await daemon.run(stop)
     except VesselIdClash as exc:  # raised before the mission starts

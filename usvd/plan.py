@@ -13,8 +13,9 @@ import argparse
 import json
 import sys
 
+from usvd.charts import load_chart
 from usvd.control.route import ALGORITHMS, DEFAULT_CLEARANCE, NoRoute, RoutePlanner
-from usvd.grid import ChartError, OccupancyGrid, load_grid
+from usvd.grid import ChartError, OccupancyGrid
 from usvd.planning.clearance import Clearance
 
 
@@ -54,7 +55,9 @@ def draw(grid: OccupancyGrid, waypoints, path: str) -> None:
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="usvd plan", description=__doc__.splitlines()[0])
-    parser.add_argument("chart", help="chart file (.txt ASCII, .map, .png, .npy)")
+    parser.add_argument(
+        "chart", help="chart: GeoJSON, GeoPackage, Shapefile, QGC .plan, .txt, .map, .png, .npy"
+    )
     parser.add_argument("--start", type=_point, required=True, help="X,Y metres (east, north)")
     parser.add_argument("--goal", type=_point, required=True, help="X,Y metres (east, north)")
     parser.add_argument("--resolution", type=float, default=1.0, help="metres per cell")
@@ -68,11 +71,16 @@ def main(argv: list[str]) -> int:
         help="cost of a metre at the safety margin, in metres of open water, minus 1",
     )  # fmt: skip
     parser.add_argument("--planner", choices=ALGORITHMS, default="hybrid")
+    parser.add_argument(
+        "--datum", type=_point, metavar="LAT,LON", help="a GIS chart's datum (default: its centre)"
+    )
+    parser.add_argument("--cache-dir", metavar="DIR", help="keep a GIS chart's grid here")
     parser.add_argument("--png", metavar="FILE", help="draw the chart and route to FILE")
     parser.add_argument("--json", action="store_true", help="print the route as JSON")
     args = parser.parse_args(argv)
     try:
-        grid = load_grid(args.chart, args.resolution)
+        chart = load_chart(args.chart, args.resolution, datum=args.datum, cache_dir=args.cache_dir)
+        grid = chart.grid
         clearance = Clearance(args.clearance, args.clearance_weight)
         route = RoutePlanner(args.planner, args.safety, clearance=clearance).plan(
             grid, args.start, args.goal

@@ -34,6 +34,28 @@ class Wait:
 PLANNER = Wait("planner", "the planner's compiled code to load", "planner loaded")
 
 
+@dataclass(frozen=True)
+class OffChart:
+    """The autopilot's GPS puts the boat `distance_m` off the chart (at `lat`, `lon`): the
+    chart (`chart`: its file, or open water) and its `datum` belong to another place."""
+
+    distance_m: float
+    lat: float
+    lon: float
+    chart: str
+    datum: tuple[float, float]
+
+    @property
+    def text(self) -> str:
+        d = self.distance_m
+        far = f"{d / 1000:.1f} km" if d >= 1000 else f"{d:.0f} m"
+        return (
+            f"a GPS position on the chart: the GPS puts the boat at {self.lat:.6f}, "
+            f"{self.lon:.6f}, {far} off the chart ({self.chart}, datum {self.datum[0]:.6f}, "
+            f"{self.datum[1]:.6f}); set chart.datum_lat/lon or chart.file for this water"
+        )
+
+
 def blocker(
     *,
     url: str,
@@ -45,14 +67,18 @@ def blocker(
     pose_ok: bool,
     armed: bool,
     arm_text: str | None,
+    off_chart: OffChart | None = None,
 ) -> Wait | None:
     """The first thing in the start-up chain that is not there yet, or None.
 
     `task_id`: a task waiting to start (None when there is none, or one is under way);
-    `arm_text`: the autopilot's latest word on arming (a refusal's STATUSTEXT).
+    `arm_text`: the autopilot's latest word on arming (a refusal's STATUSTEXT);
+    `off_chart`: the GPS puts the boat off the chart (no pose there will ever do).
     """
     if not connected:
         return Wait("autopilot", f"the autopilot at {url} (no HEARTBEAT)", "autopilot answered")
+    if off_chart is not None:
+        return Wait("off_chart", off_chart.text, "GPS position on the chart")
     if not ekf_ok:
         if ekf_flags is None:
             seen = "no EKF_STATUS_REPORT yet"

@@ -21,7 +21,10 @@ from sim.boat import BoatParams
 from sim.relays import relay_params
 from sim.scanner import STAMPS
 from usvd import mavsign
-from usvd.grid import FREE, OccupancyGrid, load_grid
+from usvd.charts import is_gis, load_chart
+from usvd.grid import FREE, ChartError, OccupancyGrid
+
+HOME = (47.0, 8.0)  # the datum of the built-in worlds and picture charts
 
 
 def _pair(text: str) -> tuple[float, float]:
@@ -70,13 +73,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--world", default="paper30", help="paper30, paper80 or lake:SIZE:SEED")
-    src.add_argument("--truth", metavar="FILE", help="truth chart file (ASCII, .png, .npy, .map)")
+    src.add_argument(
+        "--truth", metavar="FILE",
+        help="truth chart file: GeoJSON, GeoPackage, Shapefile, QGC .plan, or ASCII/.png/.npy/.map",
+    )  # fmt: skip
     ap.add_argument("--resolution", type=float, default=1.0, help="cell size of --truth, m")
+    ap.add_argument("--cache-dir", metavar="DIR", help="keep a GIS --truth's grid here")
     ap.add_argument("--start", type=_pair, metavar="ROW,COL", help="start cell (with --truth)")
     ap.add_argument("--heading", type=float, help="initial heading, degrees from north")
     ap.add_argument(
-        "--home", type=_pair, default=(47.0, 8.0), metavar="LAT,LON", help="chart datum"
-    )
+        "--home", type=_pair, metavar="LAT,LON",
+        help=f"chart datum (default: a GIS --truth's centre, as the daemon's; else {HOME})",
+    )  # fmt: skip
     ap.add_argument(
         "--listen", action="append", metavar="URL",
         help="tcp:HOST:PORT (port 0 = any free port), udpin:HOST:PORT or udp:HOST:PORT; "
@@ -159,19 +167,25 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
         signing_key=mavsign.signing_key(args.signing_key_file) if args.signing_key_file else None,
     )
     boat = BoatParams(propulsion=args.propulsion)
+    home = args.home
     if args.truth:
-        truth = load_grid(args.truth, resolution=args.resolution)
+        chart = load_chart(
+            args.truth, args.resolution, datum=home or (None if is_gis(args.truth) else HOME),
+            cache_dir=args.cache_dir,
+        )  # fmt: skip
+        truth, home = chart.grid, chart.datum
         cell = tuple(int(v) for v in args.start) if args.start else _start_cell(truth)
         if not (0 <= cell[0] < truth.shape[0] and 0 <= cell[1] < truth.shape[1]):
             raise ValueError(f"start cell {cell} is off the {truth.shape} chart")
         if truth.cells[cell] != FREE:
             raise ValueError(f"start cell {cell} is not free water")
         heading = math.radians(args.heading or 0.0)
-        sim = SimAutopilot(truth, truth.cell_to_xy(*cell), heading, args.home, config, boat)
+        sim = SimAutopilot(truth, truth.cell_to_xy(*cell), heading, home, config, boat)
     else:
         from sim.world import get_world
 
-        sim = SimAutopilot.from_world(get_world(args.world), args.home, config, boat_params=boat)
+        world = get_world(args.world)
+        sim = SimAutopilot.from_world(world, home or HOME, config, boat_params=boat)
         if args.heading is not None:
             sim.boat.state.heading = math.radians(args.heading) % (2 * math.pi)
     return sim
@@ -186,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
             link = sim.add_link(url)
             verb = "listening on" if not link.url.startswith("udp:") else "sending to"
             print(f"{verb} {link.url}", flush=True)
+    except ChartError as exc:
+        print(f"usvd sim: --truth {exc}", file=sys.stderr)
+        return 1
     except (ValueError, OSError) as exc:
         print(f"usvd sim: {exc}", file=sys.stderr)
         return 2

@@ -45,14 +45,18 @@ class Chart:
         return self.zones[k - 1] if k else None
 
     def distance_off_m(self, lat: float, lon: float) -> float:
-        """Metres from (lat, lon) to the chart's rectangle (0 on it), along the Earth: the
-        point is placed by its geodesic distance and bearing from the chart's centre, so the
-        figure holds for a boat on another continent as well as one just off the edge."""
-        g = self.grid
-        h, w = g.shape
-        cx, cy = g.cell_to_xy((h - 1) / 2, (w - 1) / 2)
-        clat, clon = self.frame.to_geodetic(cx, cy)
-        az, _, dist = _GEOD.inv(clon, clat, lon, lat)
-        dx, dy = dist * math.sin(math.radians(az)), dist * math.cos(math.radians(az))
-        half_w, half_h = w * g.resolution / 2, h * g.resolution / 2
-        return math.hypot(max(abs(dx) - half_w, 0.0), max(abs(dy) - half_h, 0.0))
+        """Metres from (lat, lon) to the chart (0 on it): `distance_off_m` of its grid."""
+        return distance_off_m(self.grid, self.frame, lat, lon)
+
+
+def distance_off_m(grid: OccupancyGrid, frame: LocalFrame, lat: float, lon: float) -> float:
+    """Metres from (lat, lon) to the rectangle `grid` covers around `frame`'s datum (0 on it),
+    along the Earth: the point is placed by its geodesic distance and bearing from the grid's
+    centre, so the figure holds for a boat on another continent as for one just off the edge."""
+    h, w = grid.shape
+    cx, cy = grid.cell_to_xy((h - 1) / 2, (w - 1) / 2)
+    clat, clon = frame.to_geodetic(cx, cy)
+    az, _, dist = _GEOD.inv(clon, clat, lon, lat)
+    dx, dy = dist * math.sin(math.radians(az)), dist * math.cos(math.radians(az))
+    half_w, half_h = w * grid.resolution / 2, h * grid.resolution / 2
+    return math.hypot(max(abs(dx) - half_w, 0.0), max(abs(dy) - half_h, 0.0))

@@ -8,6 +8,7 @@ is the one given, else ArduPilot SITL's home, and its cell (0, 0) sits at `origi
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from usvd.charts import cache
@@ -15,6 +16,8 @@ from usvd.charts.chart import SITL_HOME, Chart
 from usvd.charts.raster import rasterise
 from usvd.charts.shapes import file_digest, is_gis, read_shapes
 from usvd.grid import ChartError, load_grid
+
+log = logging.getLogger("usvd")
 
 
 def load_chart(
@@ -41,5 +44,8 @@ def load_chart(
     if problems or chart is None:
         raise ChartError(path, "; ".join(problems))
     if key is not None:
-        cache.save(Path(cache_dir), key, chart)
+        try:
+            cache.save(Path(cache_dir), key, chart)
+        except OSError as exc:  # a read-only state directory costs time, not the chart
+            log.warning("chart cache %s not written: %s", cache_dir, exc)
     return chart

@@ -13,8 +13,10 @@ import numpy as np
 
 from usvd.autopilot import AutopilotLink
 from usvd.bus import ShoreBus
+from usvd.charts.chart import distance_off_m
 from usvd.config import Config
 from usvd.control.route import Route
+from usvd.estimation import FIX_2D
 from usvd.geo import LocalFrame
 from usvd.grid import OBSTACLE, OccupancyGrid
 from usvd.messages import (
@@ -31,7 +33,7 @@ from usvd.messages import (
 )
 from usvd.mission import MissionState, Transition
 from usvd.pump import Pump
-from usvd.waits import WaitLog, blocker
+from usvd.waits import OffChart, WaitLog, blocker
 
 log = logging.getLogger("usvd")
 
@@ -162,7 +164,6 @@ class Telemetry:
         self._delta_base = self.known.version
 
     def map_snapshot(self) -> MapSnapshot:
-        c = self.cfg.chart
         return MapSnapshot.from_cells(
             self.known.cells,
             revealed=self.known.cells != self.chart.cells,
@@ -171,8 +172,8 @@ class Telemetry:
             resolution_m=self.known.resolution,
             origin_x_m=self.known.origin[0],
             origin_y_m=self.known.origin[1],
-            datum_lat=c.datum_lat,
-            datum_lon=c.datum_lon,
+            datum_lat=self.frame.lat0,
+            datum_lon=self.frame.lon0,
         )
 
     # --- pose, status, path -------------------------------------------------------------------
@@ -253,6 +254,18 @@ class Telemetry:
         )
 
     # --- what the daemon waits for ------------------------------------------------------------
+    def _off_chart(self, gps) -> OffChart | None:
+        """How far off the chart the autopilot's GPS fix (GPS_RAW_INT) puts the boat, if it
+        does (a datum or chart for another lake)."""
+        if gps is None or gps.fix_type < FIX_2D or (gps.lat == 0 and gps.lon == 0):
+            return None
+        lat, lon = gps.lat * 1e-7, gps.lon * 1e-7
+        d = distance_off_m(self.chart, self.frame, lat, lon)
+        if d <= 0:
+            return None
+        chart = self.cfg.chart.file or "open water"
+        return OffChart(d, lat, lon, chart, (self.frame.lat0, self.frame.lon0))
+
     def say_waits(self, helm, ready_to_drive: bool) -> None:
         """Say what the daemon waits for (looked up once a second), and what is known of the
         pump relay."""
@@ -267,6 +280,8 @@ class Telemetry:
         idle = helm.mission.state == MissionState.IDLE and not helm.halted
         if idle and link.connected and link.ekf_ok:
             waiting = helm.store.next_task()
+        before = self.waits.current
+        off_chart = self._off_chart(gps)
         self.waits.update(
             blocker(
                 url=link.url,
@@ -278,8 +293,15 @@ class Telemetry:
                 pose_ok=ready_to_drive,
                 armed=link.armed,
                 arm_text=next((x for _, _, x in reversed(link.statustexts) if "Arm" in x), None),
+                off_chart=off_chart,
             )
         )
+        if off_chart is not None and (before is None or before.key != "off_chart"):
+            self.event(
+                "off_chart", off_chart.text, severity="error",
+                distance_m=round(off_chart.distance_m, 1), lat=off_chart.lat, lon=off_chart.lon,
+                keys=["chart.datum_lat", "chart.datum_lon", "chart.file"],
+            )  # fmt: skip
         said = self.pump.check(link.connected)
         if said is not None:
             fine, text = said
