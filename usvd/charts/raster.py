@@ -66,10 +66,14 @@ def rasterise(
         if f.role == "nogo":
             nogo_m.append((f, g))
     net = water_m.difference(shapely.union_all(blocked)) if blocked else water_m
-    x0, y0, x1, y1 = water_m.bounds
+    # to the millimetre: an edge on a cell boundary gives one grid whatever the CRS's rounding
+    x0, y0, x1, y1 = (round(v, 3) for v in water_m.bounds)
     r = float(resolution)
-    origin = ((math.floor(x0 / r) - 1) * r, (math.floor(y0 / r) - 1) * r)
-    shape = (int(math.ceil((y1 - origin[1]) / r)) + 2, int(math.ceil((x1 - origin[0]) / r)) + 2)
+    origin = ((math.floor(x0 / r + 0.5) - 1) * r, (math.floor(y0 / r + 0.5) - 1) * r)
+    shape = (
+        math.floor((y1 - origin[1]) / r + 0.5) + 2,
+        math.floor((x1 - origin[0]) / r + 0.5) + 2,
+    )
     free = inside(net, shape, r, origin) if not net.is_empty else np.zeros(shape, dtype=bool)
     if not free.any():
         problems.append(f"no water: no {r:g} m cell lies wholly in water")

@@ -116,7 +116,8 @@ def _read_layer(shapes: ChartShapes, path: Path, layer: str, several: bool) -> N
             return
     where = f"layer {layer!r} " if several else ""
     fields = {str(n): v for n, v in zip(meta["fields"], values, strict=True)}
-    to_wgs84, crs_name, crs_problem = _transformer(meta.get("crs"))
+    prj = path.with_suffix(".prj")
+    to_wgs84, crs_name, crs_problem = _transformer(meta.get("crs"), prj if prj.is_file() else None)
     if crs_name not in shapes.crs:
         shapes.crs.append(crs_name)
     if crs_problem:
@@ -137,8 +138,11 @@ def _read_layer(shapes: ChartShapes, path: Path, layer: str, several: bool) -> N
         shapes.features.append(Feature(label, role, geom, None if name is None else str(name)))
 
 
-def _transformer(crs_text: str | None):
-    """(transform to WGS84 lon/lat or None for WGS84 itself, the CRS's name, problem)."""
+def _transformer(crs_text: str | None, prj: Path | None):
+    """(transform to WGS84 lon/lat or None for WGS84 itself, the CRS's name, problem);
+    `prj`: a Shapefile's .prj, when there is one."""
+    if not crs_text and prj is not None:
+        return None, "unknown", f"unknown CRS: GDAL cannot read {prj.name} as a CRS"
     if not crs_text:
         return None, "none declared", "the file declares no CRS (a Shapefile needs its .prj)"
     try:
