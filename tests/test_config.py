@@ -285,3 +285,22 @@ def test_usvd_run_refuses_an_open_listener(capsys):
     assert main(["--zenoh-listen", "tcp/0.0.0.0:7447"]) == 2
     err = capsys.readouterr().err
     assert "zenoh.listen tcp/0.0.0.0:7447: not loopback" in err and "zenoh.insecure" in err
+
+
+def test_config_check_reads_the_chart_file_and_names_its_problem(tmp_path, capsys):
+    chart = tmp_path / "lake.gpkg"
+    chart.write_bytes(b"garbage" * 1000)
+    f = tmp_path / "c.toml"
+    f.write_text(f'[chart]\nfile = "{chart}"\n')
+    assert cfg.main(["check", str(f)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"{f}: 1 error(s)\n  chart.file: {chart}: not a GIS file GDAL can read")
+
+
+def test_the_datum_is_set_whole_or_not_at_all():
+    assert load_config().chart.datum is None
+    assert load_config(None, {"chart.datum_lat": 47.0, "chart.datum_lon": 8.0}).chart.datum == (
+        47.0, 8.0,
+    )  # fmt: skip
+    with pytest.raises(ConfigError, match="set together or not at all"):
+        load_config(None, {"chart.datum_lat": 47.0})

@@ -283,3 +283,13 @@ def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
         assert (d.known.cells == before).all() and (d.mapper.evidence == evidence).all()
     finally:
         d.store.close()
+
+
+def test_a_chart_file_that_is_no_chart_stops_the_daemon_as_a_config_error(tmp_path, capsys):
+    from usvd.daemon import _serve
+
+    bad = tmp_path / "lake.geojson"
+    bad.write_text('{"type": "FeatureCollection", "features": []}')
+    cfg = load_config(None, {"chart.file": str(bad), "state_dir": str(tmp_path / "state")})
+    assert asyncio.run(_serve(cfg)) == 2
+    assert capsys.readouterr().err == f"usvd run: chart.file: {bad}: no polygon features\n"

@@ -74,3 +74,20 @@ def test_plan_with_a_negative_clearance_fails_cleanly(tmp_path, capsys):
     args = ["plan", str(chart), "--start", "2,5", "--goal", "17,5", "--clearance", "-1"]
     assert main(args) == 1
     assert "non-negative" in capsys.readouterr().err
+
+
+def test_plan_on_a_gis_lake_goes_round_its_islands(tmp_path, capsys):
+    args = ["plan", "examples/lake.geojson", "--resolution", "4", "--json",
+            "--start=-250,0", "--goal=200,-60", "--cache-dir", str(tmp_path)]  # fmt: skip
+    assert main(args) == 0
+    route = json.loads(capsys.readouterr().out)
+    assert route["length_m"] > 450 and len(route["waypoints"]) >= 3  # not the straight line
+    assert list(tmp_path.glob("chart-*.npz"))
+
+
+def test_plan_on_a_broken_gis_chart_exits_1_naming_file_and_feature(tmp_path, capsys):
+    bad = tmp_path / "lake.plan"
+    bad.write_text('{"fileType": "Plan", "geoFence": {"polygons": [{"polygon": []}]}}')
+    assert main(["plan", str(bad), "--start", "0,0", "--goal", "1,1"]) == 1
+    err = capsys.readouterr().err
+    assert err == f"usvd plan: {bad}: geoFence polygon 0: a polygon needs 3 or more points, has 0\n"

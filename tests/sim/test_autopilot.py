@@ -539,7 +539,6 @@ def test_udpin_answers_the_peer_that_speaks_first(start_sim):
     "args, message",
     [
         (["--listen", "bogus"], "bad link"),
-        (["--truth", "/nonexistent/lake.txt"], "no such file"),
         (["--speedup", "0"], "speedup"),
         (["--param", "NOT_A_PARAM=1"], "NAME=VALUE"),
         (["--param", "CRUISE_SPEED=0"], "CRUISE_SPEED must be a number in [0.1, 100]"),
@@ -612,3 +611,23 @@ def test_relays_flag_says_which_relays_exist(start_sim):
     assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 0, 1) == 4
     assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 2, 1) == 0
     assert c.wait("RELAY_STATUS", lambda m: m.on == 0b100)
+
+
+def test_a_gis_truth_that_is_no_chart_exits_1_naming_file_and_feature(tmp_path, capsys):
+    import json
+
+    from sim.autopilot.cli import main
+
+    bad = tmp_path / "lake.geojson"
+    point = {
+        "type": "Feature",
+        "properties": {},
+        "geometry": {"type": "Point", "coordinates": [8, 47]},
+    }
+    bad.write_text(json.dumps({"type": "FeatureCollection", "features": [point]}))
+    assert main(["--truth", str(bad)]) == 1
+    assert capsys.readouterr().err == (
+        f"usvd sim: --truth {bad}: feature 0: not a polygon but a Point\n"
+    )
+    assert main(["--truth", "/nonexistent/lake.txt"]) == 1  # a picture chart's errors too
+    assert capsys.readouterr().err == "usvd sim: --truth /nonexistent/lake.txt: no such file\n"

@@ -14,7 +14,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pyproj
 import shapely
+import shapely.ops
 from shapely.geometry.base import BaseGeometry
 
 from usvd.charts.chart import Chart
@@ -24,6 +26,7 @@ from usvd.grid import FREE, OBSTACLE, OccupancyGrid
 from usvd.polygons import inside, touched
 
 MAX_DATUM_KM = 20.0  # a datum farther from the water is for another lake
+_GEOD = pyproj.Geod(ellps="WGS84")
 
 
 def centre(shapes: ChartShapes) -> tuple[float, float]:
@@ -34,6 +37,13 @@ def centre(shapes: ChartShapes) -> tuple[float, float]:
 
 def _local(geom: BaseGeometry, frame: LocalFrame) -> BaseGeometry:
     return shapely.transform(geom, lambda xy: np.column_stack(frame.to_enu(xy[:, 1], xy[:, 0])))
+
+
+def _km_to(point: tuple[float, float], water: BaseGeometry) -> float:
+    """Kilometres along the Earth from (lat, lon) to the nearest water (nearest in degrees:
+    a figure for a message, not a measurement)."""
+    near = shapely.ops.nearest_points(shapely.Point(point[1], point[0]), water)[1]
+    return _GEOD.inv(point[1], point[0], near.x, near.y)[2] / 1000
 
 
 def rasterise(
@@ -48,7 +58,7 @@ def rasterise(
     frame = LocalFrame(*datum)
     water_m = shapely.union_all([_local(f.geom, frame) for f in water])
     problems = []
-    off = shapely.Point(0.0, 0.0).distance(water_m) / 1000
+    off = _km_to(datum, shapely.union_all([f.geom for f in water]))
     if off > MAX_DATUM_KM:
         problems.append(
             f"the datum ({datum[0]:.6f}, {datum[1]:.6f}) lies {off:.1f} km from the water "
