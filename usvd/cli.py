@@ -33,6 +33,7 @@ BENCHES: dict[str, str] = {
     "daemon": "control-loop period and shore latency of the running daemon",
     "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
     "tls": "status round trip shore -> boat -> shore over plain TCP and mutual TLS",
+    "chart": "a 5 km x 3 km GIS lake at 2 m: first load and cached load",
 }
 
 
