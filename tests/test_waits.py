@@ -5,12 +5,13 @@ SIGTERM in each of those waits, is tested over real processes in tests/e2e/test_
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import threading
 
 import pytest
 
-from usvd.waits import WaitLog, blocker, in_daemon_thread
+from usvd.waits import OffChart, WaitLog, blocker, in_daemon_thread
 
 URL = "tcp:127.0.0.1:5760"
 UP = dict(url=URL, connected=True, ekf_ok=True, ekf_flags=0x3FF, gps_fix=3,
@@ -31,6 +32,18 @@ def test_the_first_missing_step_is_named():
     arming = blocker(**task | {"arm_text": "PreArm: GPS 1: Bad fix"})
     assert arming.text == "the autopilot to arm for task t7: PreArm: GPS 1: Bad fix"
     assert blocker(**task | {"armed": True}) is None
+
+
+def test_a_gps_fix_off_the_chart_is_named_with_its_distance_and_the_keys_to_fix():
+    off = OffChart(16_556_712.0, 47.0011, 8.0016, "open water", (-35.363261, 149.16523))
+    wait = blocker(**UP | {"ekf_ok": False, "task_id": "t1", "pose_ok": False, "off_chart": off})
+    assert (wait.key, wait.text) == ("off_chart", (
+        "a GPS position on the chart: the GPS puts the boat at 47.001100, 8.001600, 16556.7 km "
+        "off the chart (open water, datum -35.363261, 149.165230); set chart.datum_lat/lon or "
+        "chart.file for this water"
+    ))  # fmt: skip
+    assert "320 m off the chart" in dataclasses.replace(off, distance_m=320.4).text
+    assert blocker(**UP | {"connected": False, "off_chart": off}).key == "autopilot"
 
 
 def test_a_wait_is_logged_when_it_begins_every_4_s_and_when_it_ends(caplog):

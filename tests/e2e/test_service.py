@@ -5,11 +5,14 @@ processes: the daemon, and the simulator or another boat where one is needed."""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
 import time
 from datetime import datetime
+
+import pytest
 
 from sim.demo import free_port
 from tests.test_claim import holder_of, second_daemon
@@ -116,3 +119,32 @@ def test_sigterm_while_an_older_claim_holds_the_vessel_id_stops_it_at_once(tmp_p
             assert stop_time(proc) <= STOP_WITHIN_S
         assert "already claimed" not in log.read_text()  # stopped, not refused
         assert holder.proc.poll() is None
+
+
+def test_a_boat_whose_gps_puts_it_off_the_chart_is_told_how_far_and_which_keys(
+    make_stack, small_lake
+):
+    # the simulator's lake lies at 47.0, 8.0 (as `usvd sim --world lake:100:7`), the daemon's
+    # datum is ArduPilot SITL's home (its default): the GPS puts the boat 16 557 km away
+    # the first fix 40 s (wall) after the start, when the shore listens: the event is said then
+    args = ["--home=47.0,8.0", "--gps-fix-after", "400", "--ekf-after", "440"]
+    stack = make_stack(small_lake, sim_args=args)
+    stack.start_sim()
+    stack.start_daemon()
+    shore = make_stack.shore(stack)
+    assert shore.wait(lambda: shore.latest_status() is not None, 60)
+    assert not shore.kinds("off_chart"), "the GPS fix came before the shore listened"
+    assert shore.wait(lambda: shore.kinds("off_chart"), 120), shore.latest_status()
+    (event,) = shore.kinds("off_chart")
+    assert event["severity"] == "error" and event["data"]["distance_m"] == pytest.approx(
+        16_556_700, rel=1e-3
+    )
+    assert event["data"]["keys"] == ["chart.datum_lat", "chart.datum_lon", "chart.file"]
+    said = "a GPS position on the chart: the GPS puts the boat at 47.0"
+    assert shore.wait(lambda: shore.latest_status()["waiting_for"].startswith(said), 10)
+    waiting = shore.latest_status()["waiting_for"]
+    assert re.search(r", 1655\d\.\d km off the chart \(.*chart\.npy, datum -35\.363261,", waiting)
+    assert waiting.endswith("; set chart.datum_lat/lon or chart.file for this water")
+    lines = wait_lines(stack, "waiting for a GPS position on the chart", 2, timeout_s=30)
+    assert said_every(lines) <= SAID_EVERY_S
+    assert not log_lines(stack, "waiting for a settled pose estimate")
