@@ -293,3 +293,18 @@ def test_a_chart_file_that_is_no_chart_stops_the_daemon_as_a_config_error(tmp_pa
     cfg = load_config(None, {"chart.file": str(bad), "state_dir": str(tmp_path / "state")})
     assert asyncio.run(_serve(cfg)) == 2
     assert capsys.readouterr().err == f"usvd run: chart.file: {bad}: no polygon features\n"
+
+
+def test_a_gis_chart_places_the_daemon_at_its_centre_and_names_its_nogo_zone(tmp_path):
+    d = Daemon(load_config(None, {"chart.file": "examples/lake.geojson",
+                                  "state_dir": str(tmp_path / "state")}))  # fmt: skip
+    try:
+        lat, lon = d.frame.lat0, d.frame.lon0
+        assert 46.99 < lat < 47.01 and 7.99 < lon < 8.01  # the lake's centre, not SITL's home
+        snap = d.telemetry.map_snapshot()
+        assert (snap.datum_lat, snap.datum_lon) == (lat, lon)
+        zone = np.argwhere(d.charted.nogo > 0)[0]
+        with pytest.raises(CommandRejected, match=r"in no-go zone 'bathing beach' \(feature 1\)"):
+            d.shore.check_point(*d.frame.to_geodetic(*d.known.cell_to_xy(*zone)))
+    finally:
+        d.store.close()

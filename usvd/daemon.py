@@ -82,13 +82,13 @@ class Daemon:
 
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
-        charted = load_chart(cfg)
-        self.frame = charted.frame
-        self.chart = charted.grid
+        self.charted = load_chart(cfg)  # the chart with its datum and no-go layer
+        self.frame = self.charted.frame
+        self.chart = self.charted.grid
         self.known = self.chart.copy()
         self.mapper = ScanMapper(self.chart)
         self.store = MissionStore.open(cfg.state_path())
-        chart_id = chart_identity(self.chart, charted.datum)
+        chart_id = chart_identity(self.chart, self.charted.datum)
         self.memory = MapMemory.open(
             cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file
         )
@@ -121,7 +121,9 @@ class Daemon:
             self.telemetry, self.store, self.pump, self.link,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
-        self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore)
+        self.shore = ShoreVerbs(
+            self.frame, self.known, self.helm, self.watch.shore, self.charted.zone_at
+        )
         self.bus: ShoreBus | None = None
 
     def _map_changed(self, cells: np.ndarray) -> None:

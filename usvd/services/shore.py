@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -21,8 +22,17 @@ from usvd.mission.store import StoreError
 class ShoreVerbs:
     """The handlers the shore bus calls, on the loop."""
 
-    def __init__(self, frame: LocalFrame, known: OccupancyGrid, helm: Helm, shore: Outage) -> None:
+    def __init__(
+        self,
+        frame: LocalFrame,
+        known: OccupancyGrid,
+        helm: Helm,
+        shore: Outage,
+        zone_at: Callable[[int, int], str | None] = lambda r, c: None,
+    ) -> None:
+        """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`)."""
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
+        self.zone_at = zone_at
         self.store = helm.store
         self._labels: tuple[int, np.ndarray] | None = None
 
@@ -44,6 +54,8 @@ class ShoreVerbs:
         h, w = self.known.shape
         if not (0 <= r < h and 0 <= c < w):
             raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is off the chart")
+        if (zone := self.zone_at(r, c)) is not None:
+            raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is in no-go zone {zone}")
         if self.known.cells[r, c] == OBSTACLE:
             raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is on land or an obstacle")
         labels = self._water_labels()
