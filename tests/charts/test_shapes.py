@@ -136,3 +136,17 @@ def test_every_problem_of_a_file_is_listed_once(tmp_path):
     bowtie = Polygon([(8.0, 47.0), (8.002, 47.001), (8.002, 47.0), (8.0, 47.001)])
     path = features(tmp_path / "two.geojson", [bowtie, Point(8, 47), LAKE])
     assert [p.split(":")[0] for p in read_shapes(path).problems] == ["feature 0", "feature 1"]
+
+
+def test_a_geopackage_of_several_layers_names_the_layer_too(tmp_path):
+    path = write(tmp_path / "lake.gpkg", layer="lake")
+    pyogrio.raw.write(
+        path, geometry=shapely.to_wkb(np.array([Point(8, 47)], dtype=object)),
+        field_data=[], fields=[], geometry_type="Point", crs="EPSG:4326", layer="buoys",
+    )  # fmt: skip
+    assert error_of(path) == f"{path}: layer 'buoys' feature 0: not a polygon but a Point"
+    shapes = read_shapes(path)
+    assert [f.label for f in shapes.features] == [
+        "layer 'lake' feature 0",
+        "layer 'lake' feature 1",
+    ]

@@ -51,7 +51,7 @@ def rasterise(
 ) -> tuple[Chart | None, list[str]]:
     """The chart of the file's features, and the problems found on the way (no water, a land
     or no-go feature off the water, a datum far away). None when there is no chart at all."""
-    water = [f for f in shapes.of("water")]
+    water = shapes.of("water")
     if not water:
         return None, ["no water: no polygon without usvd = 'land' / 'nogo'"]
     datum = centre(shapes) if datum is None else datum

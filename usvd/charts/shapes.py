@@ -116,17 +116,17 @@ def _read_layer(shapes: ChartShapes, path: Path, layer: str, several: bool) -> N
             return
     where = f"layer {layer!r} " if several else ""
     fields = {str(n): v for n, v in zip(meta["fields"], values, strict=True)}
-    prj = path.with_suffix(".prj")
-    to_wgs84, crs_name, crs_problem = _transformer(meta.get("crs"), prj if prj.is_file() else None)
+    prj = path.with_suffix(".prj") if path.suffix.lower() == ".shp" else None
+    to_wgs84, crs_name, crs_problem = _transformer(meta.get("crs"), prj)
     if crs_name not in shapes.crs:
         shapes.crs.append(crs_name)
     if crs_problem:
         shapes.problems.append(f"{where}{crs_problem}".strip())
         return
-    for i, wkb in enumerate(wkbs):
+    none = [None] * len(wkbs)
+    roles, names = fields.get("usvd", none), fields.get("name", none)
+    for i, (wkb, role, name) in enumerate(zip(wkbs, roles, names, strict=True)):
         label = f"{where}feature {i}"
-        role = fields.get("usvd", [None] * len(wkbs))[i]
-        name = fields.get("name", [None] * len(wkbs))[i]
         geom, problem = _polygon_of(wkb)
         if problem is None:
             role, problem = _role(role)
@@ -140,11 +140,12 @@ def _read_layer(shapes: ChartShapes, path: Path, layer: str, several: bool) -> N
 
 def _transformer(crs_text: str | None, prj: Path | None):
     """(transform to WGS84 lon/lat or None for WGS84 itself, the CRS's name, problem);
-    `prj`: a Shapefile's .prj, when there is one."""
-    if not crs_text and prj is not None:
+    `prj`: where a Shapefile's CRS would be (None for other formats)."""
+    if not crs_text and prj is not None and prj.is_file():
         return None, "unknown", f"unknown CRS: GDAL cannot read {prj.name} as a CRS"
     if not crs_text:
-        return None, "none declared", "the file declares no CRS (a Shapefile needs its .prj)"
+        needs = " (a Shapefile needs its .prj)" if prj is not None else ""
+        return None, "none declared", f"the file declares no CRS{needs}"
     try:
         crs = pyproj.CRS.from_user_input(crs_text)
     except pyproj.exceptions.CRSError as exc:
