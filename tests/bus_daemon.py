@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from usvd.bus import BusHandlers, ShoreBus, wait_for
+from usvd.charts import SITL_HOME
 from usvd.claim import VesselIdClash
 from usvd.config import load_config
 from usvd.messages import (
@@ -159,8 +160,8 @@ async def main(argv: list[str]) -> int:
             resolution_m=1.0,
             origin_x_m=0.0,
             origin_y_m=0.0,
-            datum_lat=config.chart.datum_lat,
-            datum_lon=config.chart.datum_lon,
+            datum_lat=(config.chart.datum or SITL_HOME)[0],
+            datum_lon=(config.chart.datum or SITL_HOME)[1],
         )
 
     def samples():
