@@ -71,6 +71,23 @@ def _print_summary(path: str, s: dict, explicit_datum: bool) -> None:
         print(f"  {k:<12} {v}")
 
 
+def _degree_ticks(ax, frame, extent) -> None:
+    """Ticks at round longitudes (x) and latitudes (y) through the datum, labelled in degrees."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator
+
+    lat0, lon0 = frame.lat0, frame.lon0
+    lons = [frame.to_geodetic(x, 0.0)[1] for x in extent[:2]]
+    lats = [frame.to_geodetic(0.0, y)[0] for y in extent[2:]]
+    tick_lons = [v for v in MaxNLocator(6).tick_values(*lons) if lons[0] <= v <= lons[1]]
+    tick_lats = [v for v in MaxNLocator(6).tick_values(*lats) if lats[0] <= v <= lats[1]]
+    xs = {frame.to_enu(lat0, v)[0]: v for v in tick_lons}
+    ys = {frame.to_enu(v, lon0)[1]: v for v in tick_lats}
+    ax.xaxis.set_major_locator(FixedLocator(list(xs)))
+    ax.yaxis.set_major_locator(FixedLocator(list(ys)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{frame.to_geodetic(x, 0.0)[1]:.4f}°"))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{frame.to_geodetic(0.0, y)[0]:.4f}°"))
+
+
 def show(chart: Chart, out: str, title: str) -> None:
     """The chart to a PNG: water, land, no-go zones, unknown; lat/lon axes, a scale bar."""
     import matplotlib
@@ -78,7 +95,6 @@ def show(chart: Chart, out: str, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
-    from matplotlib.ticker import FuncFormatter
     from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
     g, frame = chart.grid, chart.frame
@@ -92,8 +108,7 @@ def show(chart: Chart, out: str, title: str) -> None:
     fig, ax = plt.subplots(figsize=(8, max(3.0, 8 * h / w) + 0.6))
     ax.imshow(shade, cmap=cmap, vmin=0, vmax=3, origin="lower", extent=extent,
               interpolation="nearest")  # fmt: skip
-    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{frame.to_geodetic(x, 0.0)[1]:.4f}°"))
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{frame.to_geodetic(0.0, y)[0]:.4f}°"))
+    _degree_ticks(ax, frame, extent)
     ax.set_xlabel("longitude (east)")
     ax.set_ylabel("latitude (north)")
     span = (extent[1] - extent[0]) / 5
