@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import functools
 import logging
 import os
 import signal
@@ -80,9 +81,10 @@ def load_chart(cfg: Config) -> Chart:
 class Daemon:
     """The wiring: autopilot link, input pipeline, map, planner, helm, store and shore bus."""
 
-    def __init__(self, cfg: Config) -> None:
+    def __init__(self, cfg: Config, charted: Chart | None = None) -> None:
+        """`charted`: the chart already loaded (`load_chart(cfg)`), else it is loaded here."""
         self.cfg = cfg
-        self.charted = load_chart(cfg)  # the chart with its datum and no-go layer
+        self.charted = charted or load_chart(cfg)  # the chart with its datum and no-go layer
         self.frame = self.charted.frame
         self.chart = self.charted.grid
         self.known = self.chart.copy()
@@ -249,8 +251,15 @@ async def _serve(cfg: Config) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
+    # a GIS chart's first rasterising takes seconds: off the loop, and SIGTERM still stops it
+    job = in_daemon_thread(functools.partial(load_chart, cfg))
+    stopped = asyncio.ensure_future(stop.wait())
+    await asyncio.wait({job, stopped}, return_when=asyncio.FIRST_COMPLETED)
+    stopped.cancel()
+    if stop.is_set():
+        return 0
     try:
-        daemon = Daemon(cfg)
+        daemon = Daemon(cfg, job.result())
     except ChartError as exc:  # a chart file that is no chart: a config error, not a traceback
         print(f"usvd run: chart.file: {exc}", file=sys.stderr)
         return 2
