@@ -72,7 +72,20 @@ CREATE UNIQUE INDEX IF NOT EXISTS one_ok_sample_per_task ON samples (task_id)
 _MIGRATIONS = (
     # how the pump was confirmed on (usvd.pump); records from before it say 'unconfirmed'
     "ALTER TABLE samples ADD COLUMN confirmed_by TEXT NOT NULL DEFAULT 'unconfirmed'",
+    # the visiting order (usvd.campaign.ordering); arrival order (seq) until one is computed
+    "ALTER TABLE tasks ADD COLUMN ord INTEGER NOT NULL DEFAULT 0",
+    "UPDATE tasks SET ord = seq",
+    # the campaign a task came with ('' for a single `sample add`), and the campaigns loaded
+    "ALTER TABLE tasks ADD COLUMN campaign TEXT NOT NULL DEFAULT ''",
+    "CREATE TABLE campaigns (name TEXT PRIMARY KEY, cruise_speed_m_s REAL,"
+    " return_home INTEGER NOT NULL, keep_order INTEGER NOT NULL, stations INTEGER NOT NULL,"
+    " loaded REAL NOT NULL)",
 )
+
+# queue order: the active task, a task put back at the front, then by priority, then the
+# visiting order (`set_order`), then arrival
+_QUEUE_ORDER = "status='active' DESC, front DESC, priority DESC, ord, seq"
+_FIELDS = ("lat", "lon", "depth_m", "hold_s", "pump_s", "priority")
 
 
 class TaskStatus(str, Enum):
@@ -120,6 +133,20 @@ class SampleTask:
     updated: float
     attempts: int
     note: str
+    ord: int = 0  # place in the visiting order (within its priority)
+    campaign: str = ""  # the campaign it came with, '' for a single point
+
+
+@dataclass(frozen=True)
+class CampaignRecord:
+    """A campaign loaded as a whole (`put_tasks`): what its file said about all its stations."""
+
+    name: str
+    cruise_speed_m_s: float | None
+    return_home: bool
+    keep_order: bool
+    stations: int
+    loaded: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -227,6 +254,52 @@ class MissionStore:
         An active task cannot be changed (cancel it first); a done task cannot be re-put; a
         cancelled / failed one is queued again at the back.
         """
+        task = dict(depth_m=depth_m, hold_s=hold_s, pump_s=pump_s, priority=priority)
+        with self._tx() as db:
+            return self._put(db, task_id, lat, lon, **task)
+
+    def put_tasks(
+        self, tasks: list[dict[str, Any]], campaign: CampaignRecord, order: list[str] | None = None
+    ) -> list[PutResult]:
+        """A campaign's tasks (dicts of `put_task`'s arguments), all in one transaction or none:
+        a StoreError for one (its message names the task) leaves the store as it was. Putting
+        the same tasks again changes nothing, whatever their status (done, cancelled and failed
+        ones with the same fields stay as they are). `order`: the queued task ids in visiting
+        order (`set_order`), committed with them."""
+        with self._tx() as db:
+            results = [self._put(db, campaign=campaign.name, again=True, **t) for t in tasks]
+            db.execute(
+                "INSERT OR REPLACE INTO campaigns (name, cruise_speed_m_s, return_home,"
+                " keep_order, stations, loaded) VALUES (?,?,?,?,?,?)",
+                (
+                    campaign.name,
+                    campaign.cruise_speed_m_s,
+                    int(campaign.return_home),
+                    int(campaign.keep_order),
+                    campaign.stations,
+                    self._clock(),
+                ),
+            )
+            if order is not None:
+                self._set_order(db, order)
+            return results
+
+    def _put(
+        self,
+        db: sqlite3.Connection,
+        task_id: str,
+        lat: float,
+        lon: float,
+        *,
+        depth_m: float | None = None,
+        hold_s: float | None = None,
+        pump_s: float | None = None,
+        priority: int = 0,
+        campaign: str = "",
+        again: bool = False,
+    ) -> PutResult:
+        """`put_task` inside a transaction; `again`: a finished task with the same fields is
+        left as it is (a campaign loaded again) instead of requeued or refused."""
         if not isinstance(task_id, str) or not task_id:
             raise StoreError("task_id must be a non-empty string")
         _finite("lat", lat, -90, 90)
@@ -240,40 +313,73 @@ class MissionStore:
             raise StoreError(f"priority {priority} out of the 64-bit integer range")
         fields = (lat, lon, depth_m, hold_s, pump_s, priority)
         now = self._clock()
-        with self._tx() as db:
-            row = db.execute("SELECT * FROM tasks WHERE task_id = ?", (task_id,)).fetchone()
-            if row is None:
-                db.execute(
-                    "INSERT INTO tasks (task_id, lat, lon, depth_m, hold_s, pump_s, priority,"
-                    " seq, status, created, updated) VALUES (?,?,?,?,?,?,?,"
-                    " (SELECT COALESCE(MAX(seq), 0) + 1 FROM tasks), 'queued', ?, ?)",
-                    (task_id, *fields, now, now),
-                )
-                return PutResult.ADDED
-            status = TaskStatus(row["status"])
-            same = tuple(row[k] for k in ("lat", "lon", "depth_m", "hold_s", "pump_s", "priority"))
-            if status == TaskStatus.ACTIVE:
-                if same == fields:
-                    return PutResult.UNCHANGED
-                raise TaskConflict(f"task {task_id} is active: cancel it before changing it")
-            if status == TaskStatus.DONE:
-                raise TaskConflict(f"task {task_id} is already done: use a new task id")
-            if status == TaskStatus.QUEUED:
-                if same == fields:
-                    return PutResult.UNCHANGED
-                db.execute(
-                    "UPDATE tasks SET lat=?, lon=?, depth_m=?, hold_s=?, pump_s=?, priority=?,"
-                    " updated=? WHERE task_id=?",
-                    (*fields, now, task_id),
-                )
-                return PutResult.UPDATED
+        row = db.execute("SELECT * FROM tasks WHERE task_id = ?", (task_id,)).fetchone()
+        if row is None:
+            db.execute(
+                "INSERT INTO tasks (task_id, lat, lon, depth_m, hold_s, pump_s, priority,"
+                " seq, ord, campaign, status, created, updated) VALUES (?,?,?,?,?,?,?,"
+                " (SELECT COALESCE(MAX(seq), 0) + 1 FROM tasks),"
+                " (SELECT COALESCE(MAX(ord), 0) + 1 FROM tasks), ?, 'queued', ?, ?)",
+                (task_id, *fields, campaign, now, now),
+            )
+            return PutResult.ADDED
+        status = TaskStatus(row["status"])
+        same = tuple(row[k] for k in _FIELDS) == fields
+        if same and (again or status in (TaskStatus.ACTIVE, TaskStatus.QUEUED)):
+            return PutResult.UNCHANGED
+        if status == TaskStatus.ACTIVE:
+            raise TaskConflict(f"task {task_id} is active: cancel it before changing it")
+        if status == TaskStatus.DONE:
+            raise TaskConflict(f"task {task_id} is already done: use a new task id")
+        if status == TaskStatus.QUEUED:
             db.execute(
                 "UPDATE tasks SET lat=?, lon=?, depth_m=?, hold_s=?, pump_s=?, priority=?,"
-                " updated=?, status='queued', front=0, note='',"
-                " seq=(SELECT MAX(seq) + 1 FROM tasks) WHERE task_id=?",
+                " updated=? WHERE task_id=?",
                 (*fields, now, task_id),
             )
-            return PutResult.REQUEUED
+            return PutResult.UPDATED
+        db.execute(
+            "UPDATE tasks SET lat=?, lon=?, depth_m=?, hold_s=?, pump_s=?, priority=?,"
+            " updated=?, status='queued', front=0, note='',"
+            " seq=(SELECT MAX(seq) + 1 FROM tasks), ord=(SELECT MAX(ord) + 1 FROM tasks)"
+            " WHERE task_id=?",
+            (*fields, now, task_id),
+        )
+        return PutResult.REQUEUED
+
+    def set_order(self, task_ids: list[str]) -> None:
+        """The visiting order: `task_ids` (queued ones; others are ignored) in this order, within
+        their priority. Queued tasks not named keep their places after them."""
+        with self._tx() as db:
+            self._set_order(db, task_ids)
+
+    def _set_order(self, db: sqlite3.Connection, task_ids: list[str]) -> None:
+        named = set(task_ids)
+        rest = [
+            r[0]
+            for r in db.execute(
+                f"SELECT task_id FROM tasks WHERE status='queued' ORDER BY {_QUEUE_ORDER}"
+            )
+            if r[0] not in named
+        ]
+        db.executemany(
+            "UPDATE tasks SET ord=? WHERE task_id=?",
+            [(i, t) for i, t in enumerate([*task_ids, *rest], start=1)],
+        )
+
+    def campaigns(self) -> list[CampaignRecord]:
+        """The campaigns loaded, oldest first."""
+        rows = self._read("SELECT * FROM campaigns ORDER BY loaded, name")
+        return [
+            CampaignRecord(
+                **{
+                    **dict(r),
+                    "return_home": bool(r["return_home"]),
+                    "keep_order": bool(r["keep_order"]),
+                }
+            )
+            for r in rows
+        ]
 
     def cancel_task(self, task_id: str, reason: str = "cancelled") -> TaskStatus:
         """Cancel a queued or active task; returns the status it had (cancelling a cancelled
@@ -295,8 +401,8 @@ class MissionStore:
     def next_task(self) -> SampleTask | None:
         """The active task if there is one, else the head of the queue (not marked)."""
         rows = self._read(
-            "SELECT * FROM tasks WHERE status IN ('active','queued') ORDER BY"
-            " status='active' DESC, front DESC, priority DESC, seq LIMIT 1"
+            f"SELECT * FROM tasks WHERE status IN ('active','queued') ORDER BY {_QUEUE_ORDER}"
+            " LIMIT 1"
         )
         return _task(rows[0]) if rows else None
 
@@ -360,7 +466,7 @@ class MissionStore:
         if statuses:
             sql += f" WHERE status IN ({','.join('?' * len(statuses))})"
             args = tuple(TaskStatus(s).value for s in statuses)
-        sql += " ORDER BY status='active' DESC, front DESC, priority DESC, seq"
+        sql += f" ORDER BY {_QUEUE_ORDER}"
         return [_task(r) for r in self._read(sql, args)]
 
     def queue_length(self) -> int:
