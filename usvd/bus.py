@@ -44,6 +44,7 @@ from usvd.messages import (
     SCHEMA,
     TASK_ID,
     VERBS,
+    CampaignCommand,
     CancelCommand,
     CommandRejected,
     EmptyCommand,
@@ -79,6 +80,7 @@ class BusHandlers:
     samples: Callable[[], MaybeAsync] | None = None  # rpc/samples: e.g. {"samples": [...]}
     on_shore_presence: Callable[[int], None] | None = None  # number of shore tokens alive
     tasks: Callable[[], MaybeAsync] | None = None  # rpc/tasks: e.g. {"tasks": [...]}
+    on_campaign: Callable[[CampaignCommand], MaybeAsync] | None = None  # rpc/campaign_load
 
 
 def zenoh_config(
@@ -405,7 +407,7 @@ class ShoreBus:
         try:
             result = await work
         except CommandRejected as e:
-            self._reject(key, e.reason, query)
+            self._reject(key, e.reason, query, **e.data)
             return
         except Exception as e:  # noqa: BLE001 - handler bug: tell shore, keep running
             log.exception("handler failed for %s", key)
@@ -467,6 +469,10 @@ class ShoreBus:
             if cmd.task_id is None:
                 cmd = cmd.model_copy(update={"task_id": uuid.uuid4().hex[:12]})
             return {"task_id": cmd.task_id, **await self._call(h.on_sample, cmd)}
+        if verb == "campaign_load":
+            if h.on_campaign is None:
+                raise CommandRejected("campaigns are not handled by this daemon")
+            return await self._call(h.on_campaign, parse_command(CampaignCommand, payload))
         if verb == "sample_cancel":
             cmd = parse_command(CancelCommand, payload)
             return {"task_id": cmd.task_id, **await self._call(h.on_cancel, cmd)}
@@ -487,13 +493,21 @@ class ShoreBus:
         else:
             self._reply(query, self.keys.map, snap)
 
-    def _reject(self, key: str, reason: str, query: zenoh.Query | None = None) -> None:
-        """A refused command: an `events` entry naming key and reason; the rpc error reply."""
+    def _reject(
+        self, key: str, reason: str, query: zenoh.Query | None = None, **data: Any
+    ) -> None:
+        """A refused command: an `events` entry naming key and reason (and `data`); the rpc
+        error reply with them."""
         self.publish_event(
-            "command_rejected", f"{key}: {reason}", severity="warning", key=key, reason=reason
+            "command_rejected",
+            f"{key}: {reason}",
+            severity="warning",
+            key=key,
+            reason=reason,
+            **data,
         )
         if query is not None:
-            self._reply(query, key, RpcReply(ok=False, error=reason))
+            self._reply(query, key, RpcReply(ok=False, error=reason, **data))
 
     def _reply(self, query: zenoh.Query, key: str | None, msg: BaseModel) -> None:
         """Reply on `key` (rpc errors too: an RpcReply with ok=false), then drop the query.

@@ -320,6 +320,20 @@ class MissionConfig(_Section):
     pump_attempts: int = Field(3, ge=1, le=100, description="pump starts before the task fails")
 
 
+class CampaignConfig(_Section):
+    """Ordering the queue over water (`usvd.campaign`)."""
+
+    order_time_s: PositiveFloat = Field(
+        1.0, description="the routing solver's time limit for 100 stations (scaled by count)"
+    )
+    matrix_cells: int = Field(
+        62_500, ge=100, description="distances are searched on blocks of at most this many cells"
+    )
+    reorder_interval_s: PositiveFloat = Field(
+        30.0, description="re-order for revealed obstacles at most this often"
+    )
+
+
 class FailsafeConfig(_Section):
     """What the mission does when a link or the GPS goes away."""
 
@@ -351,6 +365,7 @@ class Config(_Section):
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
     sensor: SensorConfig = Field(default_factory=SensorConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
+    campaign: CampaignConfig = Field(default_factory=CampaignConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)
     loop: LoopConfig = Field(default_factory=LoopConfig)
 

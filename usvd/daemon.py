@@ -52,6 +52,7 @@ from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.inputs import InputPipeline
+from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
 from usvd.services.shore import ShoreVerbs
 from usvd.services.telemetry import Telemetry
@@ -114,7 +115,8 @@ class Daemon:
             self.telemetry, self.store, self.pump, self.link,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
-        self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore)
+        self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
+        self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore, self.order)
         self.bus: ShoreBus | None = None
 
     def _map_changed(self, cells: np.ndarray) -> None:
@@ -131,6 +133,7 @@ class Daemon:
         self.watch.check()
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
         self.helm.step()
+        self.order.map_changed(t)  # revealed obstacles: re-order, rate-limited
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
         self.memory.flush(self._loop, t)
         self.notifier.watchdog()
@@ -155,6 +158,7 @@ class Daemon:
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
+            self.order.request("restart")
         event("map", self.restored.message, cells=self.restored.cells)
         # ready: serving the shore; what it still waits for (the autopilot, its EKF, ...)
         # is said in the log, the status and STATUS= (usvd.waits)
@@ -206,6 +210,7 @@ class Daemon:
             await self.bus.close()
         await self.link.close()
         self.planner.close()
+        self.order.close()
         await self.memory.close()
         self.store.close()
         self.notifier.close()

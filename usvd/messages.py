@@ -26,17 +26,19 @@ from usvd.grid import OccupancyGrid
 SCHEMA = 1
 VERBS = ("pause", "resume", "hold", "rtl", "abort")
 READ_VERBS = ("samples", "tasks")  # rpc verbs that only read: no command_accepted event
-RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", *READ_VERBS)
+RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", "campaign_load", *READ_VERBS)
 TASK_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 INT64 = (-(2**63), 2**63 - 1)  # what the task store (SQLite INTEGER) can hold
 
 
 class CommandRejected(ValueError):
-    """A command that changes nothing; `reason` is what the sender is told."""
+    """A command that changes nothing; `reason` is what the sender is told, `data` more of it
+    for the rpc reply (e.g. the refused stations of a campaign)."""
 
-    def __init__(self, reason: str) -> None:
+    def __init__(self, reason: str, **data: Any) -> None:
         super().__init__(reason)
         self.reason = reason
+        self.data = data
 
 
 @dataclass(frozen=True)
@@ -175,6 +177,26 @@ class VerbCommand(_In):
     reason: Annotated[str, Field(max_length=200)] | None = None
 
 
+class CampaignStation(SampleCommand):
+    """One station of `rpc/campaign_load`: a sampling point with its id, and where it is in
+    the file it came from (line, `features[i]`, `mission.items[i]`) for the boat's answer."""
+
+    task_id: TaskId
+    where: Annotated[str, Field(max_length=200)] = ""
+
+
+class CampaignCommand(_In):
+    """Payload of `rpc/campaign_load`: a campaign's stations (parsed on the shore side by
+    `usvd.campaign.files`), loaded all at once or not at all."""
+
+    name: TaskId
+    file: Annotated[str, Field(max_length=300)] = ""
+    stations: Annotated[list[CampaignStation], Field(min_length=1, max_length=1000)]
+    keep_order: bool = False
+    cruise_speed_m_s: Annotated[float, Field(gt=0, le=50, allow_inf_nan=False)] | None = None
+    return_home: bool = False
+
+
 class EmptyCommand(_In):
     """Payload of read-only rpc verbs (`samples`, `tasks`)."""
 
@@ -193,6 +215,21 @@ class RpcReply(BaseModel):
 
     def to_json(self) -> bytes:
         return self.model_dump_json(by_alias=True, exclude_none=True, fallback=_jsonable).encode()
+
+
+class QueuePlanMsg(BaseModel):
+    """The queue's plan in `rpc/tasks`: what is left of the visiting order, planned on the
+    boat's map. Bottles and battery left are filled by the resources' accounting when the
+    boat has it (None: not known)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    distance_m: float | None = Field(None, description="planned distance over water left")
+    time_s: float | None = Field(None, description="driving at cruise speed, holds and pumping")
+    planned_at: float | None = Field(None, description="when the order was computed (UNIX s)")
+    reason: str | None = Field(None, description="why it was last ordered")
+    keep_order: bool = False
+    bottles_left: int | None = None
+    battery_pct_left: float | None = None
 
 
 # --- telemetry (boat -> shore) -----------------------------------------------------------------

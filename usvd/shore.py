@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import os
 import queue
@@ -27,6 +28,7 @@ from typing import Any
 import zenoh
 
 from usvd.bus import rpc_call, zenoh_config
+from usvd.campaign.files import CampaignFileError, read_campaign
 from usvd.config import LOOPBACK_LISTEN, Config, ConfigError, ZenohConfig, load_config
 from usvd.messages import VERBS, keys
 
@@ -202,6 +204,71 @@ def print_samples(reply: dict[str, Any]) -> int:
     return 0
 
 
+def campaign_payload(
+    path: str, name: str | None, keep_order: bool, partial: bool
+) -> dict[str, Any]:
+    """The `rpc/campaign_load` payload of a campaign file (CampaignFileError if it has a
+    problem); warnings go to stderr."""
+    c = read_campaign(path, name, partial)
+    for w in c.warnings:
+        print(f"usvd shore: warning: {w}", file=sys.stderr)
+    stations = [
+        {k: v for k, v in dataclasses.asdict(s).items() if v is not None} for s in c.stations
+    ]
+    payload = {
+        "name": c.name,
+        "file": str(path)[-300:],
+        "stations": stations,
+        "keep_order": keep_order,
+        "return_home": c.return_home,
+    }
+    if c.cruise_speed_m_s is not None:
+        payload["cruise_speed_m_s"] = c.cruise_speed_m_s
+    return payload
+
+
+def load_campaign(call, path: str, name: str | None, keep_order: bool, partial: bool) -> int:
+    """`campaign load`: read the file here, send the stations; each refused one on stderr."""
+    try:
+        payload = campaign_payload(path, name, keep_order, partial)
+    except CampaignFileError as e:
+        for line in str(e).splitlines():
+            print(f"usvd shore: {line}", file=sys.stderr)
+        return 1
+    reply = call("campaign_load", payload)
+    if not reply.get("ok"):
+        for r in reply.get("refused") or []:
+            print(
+                f"usvd shore: {path}: {r['where']} ({r['task_id']}): {r['reason']}", file=sys.stderr
+            )
+    return _print_reply(reply)
+
+
+def print_campaign(reply: dict[str, Any]) -> int:
+    """`campaign status`: the queue in visiting order, then what is left."""
+    if not reply.get("ok") or "tasks" not in reply:
+        return _print_reply(reply)
+    n = 0
+    for t in reply["tasks"]:
+        todo = t.get("status") in ("queued", "active")
+        n += todo
+        print(
+            f"{(str(n) if todo else '-'):>4} {t.get('task_id')!s:<20} {t.get('status')!s:<9} "
+            f"{_fmt(t.get('lat'), '.6f')} {_fmt(t.get('lon'), '.6f')} "
+            f"leg={_fmt(t.get('leg_m'), '.0f')} m  {t.get('campaign') or ''}"
+        )
+    plan = reply.get("plan") or {}
+    left = plan.get("time_s")
+    print(
+        f"{n} station(s) to visit: {_fmt(plan.get('distance_m'), '.0f')} m over water, "
+        f"about {_fmt(None if left is None else left / 60, '.0f')} min left "
+        f"(bottles left {_fmt(plan.get('bottles_left'))}, "
+        f"battery left {_fmt(plan.get('battery_pct_left'), '.0f')} %); "
+        f"ordered: {plan.get('reason') or '-'}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="usvd shore",
@@ -224,6 +291,18 @@ def build_parser() -> argparse.ArgumentParser:
     add.add_argument("--priority", type=int, default=0)
     cancel = ssub.add_parser("cancel", help="cancel a sampling point")
     cancel.add_argument("task_id")
+    camp = sub.add_parser("campaign", help="load a campaign file; the queue in visiting order")
+    csub = camp.add_subparsers(dest="campaign_command", required=True)
+    load = csub.add_parser(
+        "load", help="load a .plan, .waypoints, GeoJSON or CSV station list (all or nothing)"
+    )
+    load.add_argument("file")
+    load.add_argument("--name", help="campaign name (default: the file's name)")
+    load.add_argument("--keep-order", action="store_true", help="visit in the file's order")
+    load.add_argument(
+        "--partial", action="store_true", help="skip .plan commands usvd does not do (warning)"
+    )
+    csub.add_parser("status", help="the stations in visiting order, distance and time left")
     w = sub.add_parser("watch", help="print live status, path and events")
     w.add_argument("--duration", type=float, help="stop after this many seconds")
     w.add_argument("--pose", action="store_true", help="also print every pose (10 Hz)")
@@ -277,6 +356,10 @@ def _run(session: zenoh.Session, vessel_id: str, args: argparse.Namespace) -> in
         return _print_reply(call("sample_add", {k: v for k, v in payload.items() if v is not None}))
     if args.command == "sample":
         return _print_reply(call("sample_cancel", {"task_id": args.task_id}))
+    if args.command == "campaign" and args.campaign_command == "load":
+        return load_campaign(call, args.file, args.name, args.keep_order, args.partial)
+    if args.command == "campaign":
+        return print_campaign(call("tasks"))
     if args.command == "watch":
         return watch(session, vessel_id, args.duration, args.pose)
     if args.command == "samples":

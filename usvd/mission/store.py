@@ -134,6 +134,7 @@ class SampleTask:
     attempts: int
     note: str
     ord: int = 0  # place in the visiting order (within its priority)
+    front: bool = False  # put back at the queue front (requeued, resumed after a restart)
     campaign: str = ""  # the campaign it came with, '' for a single point
 
 
@@ -602,7 +603,7 @@ def _require_active(db: sqlite3.Connection, task_id: str) -> None:
 
 def _task(row: sqlite3.Row) -> SampleTask:
     d = dict(row)
-    d.pop("front")
+    d["front"] = bool(d["front"])
     d["status"] = TaskStatus(d["status"])
     return SampleTask(**d)
 

@@ -1,6 +1,7 @@
-"""The shore's verbs and queries (`usvd.bus.BusHandlers`): sampling points in and out of the
-durable queue, checked against the chart first; mission verbs (decided by the helm); the
-queue and the samples. Every verb counts as shore contact."""
+"""The shore's verbs and queries (`usvd.bus.BusHandlers`): sampling points and campaigns in and
+out of the durable queue, checked against the chart first and kept in visiting order
+(`usvd.services.ordering`); mission verbs (decided by the helm); the queue and the samples.
+Every verb counts as shore contact."""
 
 from __future__ import annotations
 
@@ -10,20 +11,38 @@ import time
 import numpy as np
 
 from usvd.bus import BusHandlers
+from usvd.campaign.queue import Stop
 from usvd.control.failsafe import Outage
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid
-from usvd.messages import CancelCommand, CommandRejected, SampleCommand, VerbCommand
+from usvd.messages import (
+    CampaignCommand,
+    CancelCommand,
+    CommandRejected,
+    SampleCommand,
+    VerbCommand,
+)
 from usvd.mission.helm import Helm
-from usvd.mission.store import StoreError
+from usvd.mission.store import CampaignRecord, PutResult, StoreError
+from usvd.services.ordering import QueueOrder
+
+CHANGED = (PutResult.ADDED, PutResult.UPDATED, PutResult.REQUEUED)
 
 
 class ShoreVerbs:
     """The handlers the shore bus calls, on the loop."""
 
-    def __init__(self, frame: LocalFrame, known: OccupancyGrid, helm: Helm, shore: Outage) -> None:
+    def __init__(
+        self,
+        frame: LocalFrame,
+        known: OccupancyGrid,
+        helm: Helm,
+        shore: Outage,
+        order: QueueOrder | None = None,
+    ) -> None:
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
         self.store = helm.store
+        self.order = order
         self._labels: tuple[int, np.ndarray] | None = None
 
     def handlers(self, map_snapshot) -> BusHandlers:
@@ -35,6 +54,7 @@ class ShoreVerbs:
             map_snapshot=map_snapshot,
             samples=self.samples,
             tasks=self.tasks,
+            on_campaign=self.campaign_load,
         )
 
     def check_point(self, lat: float, lon: float) -> None:
@@ -43,9 +63,14 @@ class ShoreVerbs:
         r, c = self.known.cell_of(x, y)
         h, w = self.known.shape
         if not (0 <= r < h and 0 <= c < w):
-            raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is off the chart")
+            raise CommandRejected(
+                f"point ({lat:.6f}, {lon:.6f}) is off the chart{self._swapped(lat, lon)}"
+            )
         if self.known.cells[r, c] == OBSTACLE:
-            raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is on land or an obstacle")
+            raise CommandRejected(
+                f"point ({lat:.6f}, {lon:.6f}) is on land, an obstacle or a no-go zone"
+                f"{self._swapped(lat, lon)}"
+            )
         labels = self._water_labels()
         origin = self.helm.position or self.helm.home
         if origin is None:
@@ -53,6 +78,16 @@ class ShoreVerbs:
         o = self.known.cell_of(*origin)
         if 0 <= o[0] < h and 0 <= o[1] < w and labels[o] and labels[r, c] != labels[o]:
             raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) cannot be reached by water")
+
+    def _swapped(self, lat: float, lon: float) -> str:
+        """A hint when the point read the other way round (lat <-> lon) lies on the water."""
+        if not (-90 <= lon <= 90):
+            return ""
+        r, c = self.known.cell_of(*self.frame.to_enu(lon, lat))
+        h, w = self.known.shape
+        if 0 <= r < h and 0 <= c < w and self.known.cells[r, c] != OBSTACLE:
+            return f" (lat and lon swapped? ({lon:.6f}, {lat:.6f}) is on the water)"
+        return ""
 
     def _water_labels(self) -> np.ndarray:
         """Connected water (FREE or UNKNOWN, 4-connected) of the known map, cached per version."""
@@ -82,7 +117,78 @@ class ShoreVerbs:
         except StoreError as exc:
             raise CommandRejected(str(exc)) from None
         self.helm.event("task", f"task {task_id} {result.value}", task_id=task_id)
+        if result in CHANGED:
+            self._reorder("task_added")
         return {"task_id": task_id, "result": result.value}
+
+    def _reorder(self, reason: str) -> None:
+        if self.order is not None:
+            self.order.request(reason)
+
+    async def campaign_load(self, cmd: CampaignCommand) -> dict:
+        """A campaign: every station checked (off the chart, on land or in a no-go zone,
+        unreachable over water from the boat) and all committed in one transaction in visiting
+        order, or none (the refusal names each refused station, where it is in the file and
+        why). Loading it again changes nothing."""
+        self.shore.seen(time.monotonic())
+        if self.order is None:
+            raise CommandRejected("campaigns are not handled by this daemon")
+        refused: dict[str, str] = {}
+        stops = []
+        for i, st in enumerate(cmd.stations):
+            try:
+                self.check_point(st.lat, st.lon)
+            except CommandRejected as exc:
+                refused[st.task_id] = exc.reason
+                continue
+            x, y = self.frame.to_enu(st.lat, st.lon)
+            chain = cmd.name if cmd.keep_order else None
+            stops.append(Stop(st.task_id, x, y, st.priority, 2**62 + i, False, chain))
+        plan = None
+        if stops:
+            plan, generation = await self.order.plan_with(stops, cmd.keep_order, cmd.return_home)
+            refused.update(
+                {t: why for t, why in plan.refused.items() if t in {s.task_id for s in stops}}
+            )
+        if refused:
+            where = {st.task_id: st.where for st in cmd.stations}
+            rows = [{"task_id": t, "where": where[t], "reason": why} for t, why in refused.items()]
+            text = "; ".join(
+                f"{r['where'] or r['task_id']} ({r['task_id']}): {r['reason']}" for r in rows
+            )
+            raise CommandRejected(
+                f"{len(rows)} of {len(cmd.stations)} stations refused, nothing loaded: {text}",
+                refused=rows,
+            )
+        tasks = [st.model_dump(exclude={"schema_version", "where"}) for st in cmd.stations]
+        record = CampaignRecord(
+            cmd.name, cmd.cruise_speed_m_s, cmd.return_home, cmd.keep_order, len(tasks)
+        )
+        try:
+            results = await self.helm.stored(self.store.put_tasks, tasks, record, plan.order)
+        except StoreError as exc:
+            raise CommandRejected(f"nothing loaded: {exc}") from None
+        if cmd.cruise_speed_m_s is not None:
+            self.helm.autopilot.cruise_speed_m_s = cmd.cruise_speed_m_s
+        counts = {r.value: sum(1 for x in results if x == r) for r in PutResult}
+        if not self.order.adopt(plan, f"campaign {cmd.name} loaded", generation):
+            self._reorder("queue changed while the campaign was planned")
+        self.helm.event(
+            "campaign",
+            f"campaign {cmd.name}: {len(tasks)} stations ("
+            + ", ".join(f"{n} {k}" for k, n in counts.items() if n)
+            + f"), {plan.distance_m:.0f} m planned",
+            campaign=cmd.name,
+            **counts,
+        )
+        return {
+            "campaign": cmd.name,
+            "stations": len(tasks),
+            **counts,
+            "order": plan.order,
+            "planned_distance_m": plan.distance_m,
+            "previous_distance_m": plan.previous_m,
+        }
 
     async def sample_cancel(self, cmd: CancelCommand) -> dict:
         self.shore.seen(time.monotonic())
@@ -93,17 +199,28 @@ class ShoreVerbs:
             raise CommandRejected(str(exc)) from None
         self.helm.cancelled(task_id)
         self.helm.event("task", f"task {task_id} cancelled", task_id=task_id)
+        self._reorder("task_cancelled")
         return {"task_id": task_id, "was": before.value}
 
     async def verb(self, verb: str, cmd: VerbCommand) -> dict:
         self.shore.seen(time.monotonic())
-        return await self.helm.verb(verb, cmd.reason or f"{verb} from shore")
+        out = await self.helm.verb(verb, cmd.reason or f"{verb} from shore")
+        if verb == "resume":
+            self._reorder("resume")
+        return out
 
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)
         return {"samples": [dataclasses.asdict(r) for r in records]}
 
     async def tasks(self) -> dict:
-        """rpc/tasks: every task in queue order (active first), with its status and note."""
+        """rpc/tasks: every task in queue order, which is the visiting order (active first),
+        with its status, note and planned leg (`leg_m`, metres over water into it); `plan`:
+        the distance and time left (`usvd.messages.QueuePlanMsg`)."""
         tasks = await self.helm.stored(self.store.tasks)
-        return {"tasks": [{**dataclasses.asdict(t), "status": t.status.value} for t in tasks]}
+        legs, plan = self.order.left(tasks) if self.order is not None else ({}, None)
+        rows = [
+            {**dataclasses.asdict(t), "status": t.status.value, "leg_m": legs.get(t.task_id)}
+            for t in tasks
+        ]
+        return {"tasks": rows, "plan": None if plan is None else plan.model_dump()}

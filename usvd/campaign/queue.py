@@ -1,0 +1,150 @@
+"""The boat's queue as an ordering problem: which stops can be reached over water, and the
+order that visits them in the least distance (`usvd.campaign.ordering`).
+
+Plain data in and out (local metres, an `OccupancyGrid`); the daemon's ordering service
+(`usvd.services.ordering`) runs `plan_queue` in an executor. The map is the planner's: the
+known map with obstacles inflated by the safety distance, UNKNOWN passable. A stop inside the
+safety margin (on water) is reached from the nearest clear cell, as the route planner does, and
+that last bit of way is added to its distances.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from usvd.campaign.ordering import order_stations, path_length, water_distances
+from usvd.grid import OBSTACLE, OccupancyGrid
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A queued task as the ordering sees it. `chain`: stops with the same chain keep their
+    `seq` order (a campaign loaded with --keep-order); `front`: put back at the queue front."""
+
+    task_id: str
+    x: float
+    y: float
+    priority: int = 0
+    seq: int = 0
+    front: bool = False
+    chain: str | None = None
+
+
+@dataclass
+class QueuePlan:
+    """Stops in visiting order, the leg into each (metres), and the planned distances: of this
+    order, and of `previous` (the order given, e.g. the queue's before) on the same map."""
+
+    order: list[str]
+    legs_m: dict[str, float]
+    distance_m: float
+    previous_m: float
+    refused: dict[str, str] = field(default_factory=dict)  # task id -> why
+
+
+def plan_queue(
+    known: OccupancyGrid,
+    safety_m: float,
+    stops: Sequence[Stop],
+    start_xy: tuple[float, float] | None,
+    end_xy: tuple[float, float] | None = None,
+    *,
+    previous: Sequence[str] = (),
+    keep_order: bool = False,
+    time_limit_s: float = 1.0,
+    max_cells: int = 62_500,
+) -> QueuePlan:
+    """Order `stops` from `start_xy` (the boat, or the point it is heading to) to `end_xy`
+    (home, when it will go home). Stops that cannot be reached over water from the start (from
+    the first stop without a start) are left out and named in `refused`. `previous`: the ids in
+    the queue's current order (for the old distance). `keep_order`: no solver, the `previous`
+    order (then arrival), e.g. to cost it."""
+    blocked = known.inflated(safety_m).cells == OBSTACLE
+    h, w = blocked.shape
+    refused: dict[str, str] = {}
+    if blocked.all():
+        return QueuePlan(
+            [], {}, 0.0, 0.0, {s.task_id: "no water clear of obstacles" for s in stops}
+        )
+    labels, _ = ndimage.label(~blocked)
+    _, nearest = ndimage.distance_transform_edt(blocked, return_indices=True)
+
+    def place(xy: tuple[float, float]) -> tuple[tuple[int, int], float] | None:
+        """The clear cell a point is reached from, and the way from there to the point."""
+        r, c = known.cell_of(*xy)
+        if not (0 <= r < h and 0 <= c < w) or known.cells[r, c] == OBSTACLE:
+            return None
+        cell = (int(nearest[0][r, c]), int(nearest[1][r, c]))
+        cx, cy = known.cell_to_xy(*cell)
+        return cell, math.hypot(xy[0] - cx, xy[1] - cy)
+
+    ends = [xy for xy in (start_xy, end_xy) if xy is not None]
+    placed_ends = [place(xy) for xy in ends]
+    kept: list[tuple[Stop, tuple[int, int], float]] = []
+    for s in stops:
+        p = place((s.x, s.y))
+        if p is None:
+            refused[s.task_id] = "off the chart, on land or in a no-go zone"
+        else:
+            kept.append((s, *p))
+    origin = placed_ends[0] if start_xy is not None and placed_ends[0] is not None else None
+    if origin is None and kept:
+        origin = (kept[0][1], 0.0)
+    if origin is not None:
+        home = labels[origin[0]]
+        for s, cell, _ in kept:
+            if labels[cell] != home:
+                what = "the boat" if start_xy is not None else f"station {kept[0][0].task_id}"
+                refused[s.task_id] = f"cannot be reached over water from {what}"
+        kept = [k for k in kept if k[0].task_id not in refused]
+    if not kept:
+        return QueuePlan([], {}, 0.0, 0.0, refused)
+
+    nodes = [origin, *((cell, off) for _, cell, off in kept)]
+    end = None
+    if end_xy is not None and placed_ends[-1] is not None and labels[placed_ends[-1][0]] == home:
+        nodes.append(placed_ends[-1])
+        end = len(nodes) - 1
+    cells = np.array([n[0] for n in nodes])
+    off = np.array([n[1] for n in nodes])
+    dist = water_distances(blocked, cells, known.resolution, max_cells)
+    dist = dist + off[:, None] + off[None, :]
+    np.fill_diagonal(dist, 0.0)
+
+    index = {s.task_id: i + 1 for i, (s, _, _) in enumerate(kept)}
+    rank = {t: k for k, t in enumerate(previous)}
+    seq = {s.task_id: s.seq for s, _, _ in kept}
+    by_previous = sorted(index, key=lambda t: (rank.get(t, len(rank)), seq[t]))
+
+    def group_key(s: Stop) -> tuple[bool, int]:
+        return (not s.front, -s.priority)
+
+    keys = sorted({group_key(s) for s, _, _ in kept})
+    groups = [
+        [index[t] for t in by_previous if group_key(kept[index[t] - 1][0]) == k] for k in keys
+    ]
+    if keep_order:
+        order = [n for g in groups for n in g]
+    else:
+        chains: dict[str, list[int]] = {}
+        for s, _, _ in sorted(kept, key=lambda k: k[0].seq):
+            if s.chain is not None:
+                chains.setdefault(f"{s.chain}/{group_key(s)}", []).append(index[s.task_id])
+        result = order_stations(dist, groups, 0, end, list(chains.values()), time_limit_s)
+        order = result.order
+    ids = {i: t for t, i in index.items()}
+    tail = [end] if end is not None else []
+    path = [0, *order, *tail]
+    legs = {ids[b]: float(dist[a, b]) for a, b in zip(path, path[1:], strict=False) if b in ids}
+    return QueuePlan(
+        [ids[i] for i in order],
+        legs,
+        path_length(dist, path),
+        path_length(dist, [0, *[n for g in groups for n in g], *tail]),
+        refused,
+    )
