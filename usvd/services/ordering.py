@@ -160,8 +160,8 @@ class QueueOrder:
             if t.status == TaskStatus.ACTIVE and h.position is not None:
                 x, y = self.frame.to_enu(t.lat, t.lon)
                 legs[t.task_id] = math.hypot(x - h.position[0], y - h.position[1])
-            elif plan is not None and t.task_id in plan.legs:
-                legs[t.task_id] = plan.legs[t.task_id]
+            elif plan is not None and t.task_id in plan.legs_m:
+                legs[t.task_id] = plan.legs_m[t.task_id]
         known = len(legs) == len(todo)
         distance = sum(legs.values()) if known else None
         speed = h.autopilot.cruise_speed_m_s

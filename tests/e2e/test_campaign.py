@@ -1,0 +1,130 @@
+"""A campaign loaded into a real daemon (`usvd run`) over a real Zenoh session, with
+`usvd shore campaign load`: one bad station refuses all, loading again changes nothing, the
+queue is in the computed order, and adding or cancelling a station re-orders it (an event with
+the old and new planned distance). No autopilot: the daemon waits for one, the queue stays."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sim.demo import Stack
+from sim.world import from_art
+from tests.bus_daemon import free_port
+from tests.e2e.conftest import shore_of
+
+LAKE = """
+##############################
+#............................#
+#..S.........................#
+#............................#
+#.......#######..............#
+#.......#.....#.....###......#
+#.......#.....#.....###......#
+#.......#.....#..............#
+#.......#.....#..............#
+#.......#######..........G...#
+#............................#
+#............................#
+##############################
+"""
+ROWS = 13
+
+
+def cell(line: int, col: int) -> tuple[int, int]:
+    """(row, col) of the drawing's line (0 = top) and column."""
+    return (ROWS - 1 - line, col)
+
+
+@pytest.fixture(scope="module")
+def boat(tmp_path_factory):
+    world = from_art("ring", LAKE, resolution=5.0)
+    stack = Stack(tmp_path_factory.mktemp("campaign"), world, vessel_id="camp")
+    stack.start_daemon(mavlink_port=free_port())  # nobody there: the daemon waits
+    shore = shore_of(stack)
+    try:
+        assert shore.rpc("tasks", timeout_s=90)["ok"], "the daemon did not answer"
+        yield stack, shore
+    finally:
+        shore.close()
+        stack.close()
+
+
+def load(stack, path, *flags):
+    cmd = [sys.executable, "-m", "usvd.cli", "shore", "--vessel-id", stack.vessel_id,
+           "--connect", f"tcp/127.0.0.1:{stack.zenoh_port}", "--timeout", "30",
+           "campaign", "load", str(path), *flags]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=stack.workdir)
+
+
+def csv_of(stack, rows):
+    lines = ["id,lat,lon,hold_s"]
+    for tid, c in rows:
+        lat, lon = stack.cell_latlon(c)
+        lines.append(f"{tid},{lat:.8f},{lon:.8f},5")
+    return "\n".join(lines) + "\n"
+
+
+WATER = [("w1", cell(2, 3)), ("w2", cell(10, 26)), ("w3", cell(2, 26)), ("w4", cell(10, 3)),
+         ("w5", cell(6, 17))]  # fmt: skip
+
+
+def queue(shore):
+    reply = shore.rpc("tasks")
+    assert reply["ok"], reply
+    return reply
+
+
+def test_one_bad_station_refuses_the_whole_campaign(boat, tmp_path):
+    stack, shore = boat
+    bad = [*WATER[:2], ("rock", cell(5, 21)), WATER[2], ("pond", cell(6, 11)), *WATER[3:]]
+    path = tmp_path / "bad.csv"
+    path.write_text(csv_of(stack, bad))
+    r = load(stack, path)
+    assert r.returncode == 1, r.stdout
+    assert f"{path}: line 4 (rock): point (" in r.stderr and "is on land" in r.stderr
+    assert f"{path}: line 6 (pond): cannot be reached over water" in r.stderr
+    assert "2 of 7 stations refused, nothing loaded" in r.stderr
+    assert queue(shore)["tasks"] == []
+
+
+def test_a_campaign_loads_in_the_computed_order_and_again_changes_nothing(boat, tmp_path):
+    stack, shore = boat
+    path = tmp_path / "lake.csv"
+    path.write_text(csv_of(stack, WATER))
+    r = load(stack, path)
+    assert r.returncode == 0, r.stderr
+    reply = json.loads(r.stdout)
+    assert reply["added"] == 5 and sorted(reply["order"]) == [t for t, _ in WATER]
+    assert reply["planned_distance_m"] <= reply["previous_distance_m"]
+    q = queue(shore)
+    assert [t["task_id"] for t in q["tasks"]] == reply["order"]  # the queue IS the order
+    assert q["plan"]["distance_m"] == pytest.approx(reply["planned_distance_m"])
+    assert q["plan"]["time_s"] > 5 * 5 and q["plan"]["bottles_left"] is None
+    assert shore.wait(lambda: shore.kinds("campaign"), 10)
+
+    again = load(stack, path)
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["unchanged"] == 5
+    assert queue(shore)["tasks"] == q["tasks"]  # not a field, not a place changed
+
+
+def test_adding_and_cancelling_a_station_re_orders_the_queue(boat):
+    stack, shore = boat
+    before = len(shore.kinds("queue_reordered"))
+    lat, lon = stack.cell_latlon(cell(3, 15))
+    assert shore.rpc("sample_add", {"task_id": "mid", "lat": lat, "lon": lon})["ok"]
+
+    def reordered(reason):
+        return [e for e in shore.kinds("queue_reordered")[before:] if e["reason"] == reason]
+
+    assert shore.wait(lambda: reordered("task_added"), 30), shore.kinds("queue_reordered")
+    [ev] = reordered("task_added")
+    assert ev["data"]["new_distance_m"] <= ev["data"]["old_distance_m"]
+    order = [t["task_id"] for t in queue(shore)["tasks"]]
+    assert order == ev["data"]["order"] and "mid" in order
+    assert shore.rpc("sample_cancel", {"task_id": order[0]})["ok"]
+    assert shore.wait(lambda: reordered("task_cancelled"), 30)
