@@ -32,6 +32,7 @@ BENCHES: dict[str, str] = {
     "daemon": "control-loop period and shore latency of the running daemon",
     "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
     "tls": "status round trip shore -> boat -> shore over plain TCP and mutual TLS",
+    "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
 }
 
 

@@ -327,7 +327,7 @@ class CampaignConfig(_Section):
         1.0, description="the routing solver's time limit for 100 stations (scaled by count)"
     )
     matrix_cells: int = Field(
-        62_500, ge=100, description="distances are searched on blocks of at most this many cells"
+        40_000, ge=100, description="distances are searched on blocks of at most this many cells"
     )
     reorder_interval_s: PositiveFloat = Field(
         30.0, description="re-order for revealed obstacles at most this often"

@@ -8,11 +8,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from sim.demo import Stack
-from sim.world import from_art
+from sim.demo import DEMO_LAKE, Stack
+from sim.world import from_art, random_lake
 from tests.bus_daemon import free_port
 from tests.e2e.conftest import shore_of
 
@@ -32,6 +33,7 @@ LAKE = """
 ##############################
 """
 ROWS = 13
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def cell(line: int, col: int) -> tuple[int, int]:
@@ -128,3 +130,26 @@ def test_adding_and_cancelling_a_station_re_orders_the_queue(boat):
     assert order == ev["data"]["order"] and "mid" in order
     assert shore.rpc("sample_cancel", {"task_id": order[0]})["ok"]
     assert shore.wait(lambda: reordered("task_cancelled"), 30)
+
+
+def test_the_shipped_examples_load_on_the_demo_lake_and_keep_order_keeps_the_file_order(tmp_path):
+    size, seed, res = DEMO_LAKE
+    stack = Stack(tmp_path, random_lake(size, seed, resolution=res), vessel_id="demo-camp")
+    stack.start_daemon(mavlink_port=free_port())
+    shore = shore_of(stack)
+    try:
+        assert shore.rpc("tasks", timeout_s=90)["ok"], "the daemon did not answer"
+        r = load(stack, EXAMPLES / "demo-lake.plan")
+        assert r.returncode == 0, r.stderr
+        plan = json.loads(r.stdout)
+        assert plan["added"] == 10 and plan["campaign"] == "demo-lake"
+        r = load(stack, EXAMPLES / "demo-lake-stations.csv", "--keep-order")
+        assert r.returncode == 0, r.stderr
+        ids = [t["task_id"] for t in queue(shore)["tasks"]]
+        # st-05 has priority 1: first; the rest one run among the plan's stations, in file order
+        assert ids[0] == "st-05"
+        kept = [i for i in ids if i.startswith("st-")]
+        assert kept == ["st-05", "st-01", "st-02", "st-03", "st-04", "st-06", "st-07", "st-08"]
+    finally:
+        shore.close()
+        stack.close()

@@ -173,7 +173,7 @@ def coarse_factor(shape: tuple[int, int], max_cells: int) -> int:
 
 
 def water_distances(
-    blocked: np.ndarray, cells: np.ndarray, resolution: float, max_cells: int = 62_500
+    blocked: np.ndarray, cells: np.ndarray, resolution: float, max_cells: int = 40_000
 ) -> np.ndarray:
     """The (K, K) matrix of distances in metres between K free (row, col) cells of `blocked`
     (True = keep out), inf where there is no way; symmetric, zero diagonal.

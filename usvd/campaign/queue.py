@@ -57,7 +57,7 @@ def plan_queue(
     previous: Sequence[str] = (),
     keep_order: bool = False,
     time_limit_s: float = 1.0,
-    max_cells: int = 62_500,
+    max_cells: int = 40_000,
 ) -> QueuePlan:
     """Order `stops` from `start_xy` (the boat, or the point it is heading to) to `end_xy`
     (home, when it will go home). Stops that cannot be reached over water from the start (from
