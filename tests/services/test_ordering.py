@@ -74,7 +74,7 @@ def test_revealed_obstacles_re_order_the_queue_at_most_every_interval(tmp_path, 
     assert changed[0] > 5 * 70 and changed[1] < changed[0]  # east first now costs the way round
     # on the open map again: west first would be 30 + 50 m, east first 20 + 50 m (distances
     # are the old order's and the new one's on the map as it is now)
-    assert back[0] == approx(80.0, abs=5) and back[1] == approx(70.0, abs=3)
+    assert back == (approx(80.0, abs=1), approx(70.0, abs=1))
     assert d.order.plan.distance_m == approx(back[1], abs=1)
 
 

@@ -5,7 +5,7 @@ Plain data in and out (local metres, an `OccupancyGrid`); the daemon's ordering 
 (`usvd.services.ordering`) runs `plan_queue` in an executor. The map is the planner's: the
 known map with obstacles inflated by the safety distance, UNKNOWN passable. A stop inside the
 safety margin (on water) is reached from the nearest clear cell, as the route planner does, and
-that last bit of way is added to its distances.
+that last bit of way is added to its distances (other stops are taken at their cell's centre).
 """
 
 from __future__ import annotations
@@ -79,6 +79,8 @@ def plan_queue(
         r, c = known.cell_of(*xy)
         if not (0 <= r < h and 0 <= c < w) or known.cells[r, c] == OBSTACLE:
             return None
+        if not blocked[r, c]:
+            return (r, c), 0.0
         cell = (int(nearest[0][r, c]), int(nearest[1][r, c]))
         cx, cy = known.cell_to_xy(*cell)
         return cell, math.hypot(xy[0] - cx, xy[1] - cy)
@@ -105,16 +107,13 @@ def plan_queue(
     if not kept:
         return QueuePlan([], {}, 0.0, 0.0, refused)
 
-    nodes = [origin, *((cell, off) for _, cell, off in kept)]
+    first = start_xy if start_xy is not None else (kept[0][0].x, kept[0][0].y)
+    nodes = [(*origin, first), *((cell, off, (s.x, s.y)) for s, cell, off in kept)]
     end = None
     if end_xy is not None and placed_ends[-1] is not None and labels[placed_ends[-1][0]] == home:
-        nodes.append(placed_ends[-1])
+        nodes.append((*placed_ends[-1], end_xy))
         end = len(nodes) - 1
-    cells = np.array([n[0] for n in nodes])
-    off = np.array([n[1] for n in nodes])
-    dist = water_distances(blocked, cells, known.resolution, max_cells)
-    dist = dist + off[:, None] + off[None, :]
-    np.fill_diagonal(dist, 0.0)
+    dist = _distances(known, blocked, nodes, max_cells)
 
     index = {s.task_id: i + 1 for i, (s, _, _) in enumerate(kept)}
     rank = {t: k for k, t in enumerate(previous)}
@@ -148,3 +147,21 @@ def plan_queue(
         path_length(dist, [0, *[n for g in groups for n in g], *tail]),
         refused,
     )
+
+
+def _distances(known: OccupancyGrid, blocked: np.ndarray, nodes, max_cells: int) -> np.ndarray:
+    """Metres between the nodes (clear cell, way from it to the point, the point): between
+    the points themselves where the line between their cells is clear, else over the cells
+    plus each point's way to its clear cell."""
+    cells = np.array([n[0] for n in nodes])
+    off = np.array([n[1] for n in nodes])
+    pts = np.array([n[2] for n in nodes], dtype=float)
+    d = water_distances(blocked, cells, known.resolution, max_cells)
+    centres = cells[:, ::-1] * known.resolution
+    straight = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
+    at_cell = off == 0
+    clear = np.isclose(d, straight) & at_cell[:, None] & at_cell[None, :]
+    exact = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+    d = np.where(clear, exact, d + off[:, None] + off[None, :])
+    np.fill_diagonal(d, 0.0)
+    return d
