@@ -10,6 +10,7 @@ import pytest
 
 from usvd.grid import OccupancyGrid
 from usvd.messages import (
+    CampaignCommand,
     CommandRejected,
     EventMsg,
     MapDelta,
@@ -148,3 +149,20 @@ def test_map_snapshot_carries_the_revealed_mask_when_given():
         origin_x_m=0.0, origin_y_m=0.0, datum_lat=0.0, datum_lon=0.0,
     )  # fmt: skip
     assert bare.revealed is None and not bare.to_revealed().any()
+
+
+def test_a_campaign_payload_is_checked_station_by_station():
+    good = {
+        "name": "lake",
+        "stations": [{"task_id": "a", "lat": 47.0, "lon": 8.0, "where": "line 2"}],
+    }
+    cmd = parse_command(CampaignCommand, json.dumps(good).encode())
+    assert cmd.stations[0].where == "line 2" and not cmd.keep_order
+    for bad, reason in [
+        ({**good, "stations": []}, "stations: List should have at least 1 item"),
+        ({**good, "stations": [{"lat": 47.0, "lon": 8.0}]}, "stations.0.task_id: Field required"),
+        ({**good, "name": "a/b"}, "name: String should match pattern"),
+        ({**good, "cruise_speed_m_s": 0}, "cruise_speed_m_s: Input should be greater than 0"),
+    ]:
+        with pytest.raises(CommandRejected, match=reason):
+            parse_command(CampaignCommand, json.dumps(bad).encode())
