@@ -493,9 +493,7 @@ class ShoreBus:
         else:
             self._reply(query, self.keys.map, snap)
 
-    def _reject(
-        self, key: str, reason: str, query: zenoh.Query | None = None, **data: Any
-    ) -> None:
+    def _reject(self, key: str, reason: str, query: zenoh.Query | None = None, **data: Any) -> None:
         """A refused command: an `events` entry naming key and reason (and `data`); the rpc
         error reply with them."""
         self.publish_event(

@@ -283,3 +283,29 @@ def test_mark_failed_ends_the_task_and_the_queue_moves_on(store):
     assert store.next_task().task_id == "b"
     with pytest.raises(TaskConflict, match="task a is failed"):
         store.mark_failed("a", "again")
+
+
+def test_a_campaign_is_put_whole_or_not_at_all_and_again_changes_nothing(tmp_path):
+    from usvd.mission.store import CampaignRecord
+
+    with MissionStore.open(tmp_path) as s:
+        s.put_task("old", 1.0, 2.0)
+        s.mark_active("old")
+        camp = CampaignRecord("lake", 2.5, True, False, 3)
+        tasks = [dict(task_id=t, lat=1.0, lon=2.0 + k) for k, t in enumerate(("a", "b", "old"))]
+        with pytest.raises(StoreError, match="task old is active"):
+            s.put_tasks(tasks, camp)  # "old" changes under an active task: none of them
+        assert [t.task_id for t in s.tasks()] == ["old"] and s.campaigns() == []
+        tasks[2] = dict(task_id="c", lat=1.0, lon=4.0)
+        assert {r.value for r in s.put_tasks(tasks, camp, order=["c", "a", "b"])} == {"added"}
+        assert [t.task_id for t in s.tasks()] == ["old", "c", "a", "b"]  # active, then the order
+        assert s.get_task("a").cruise_speed_m_s == 2.5 and s.get_task("a").campaign == "lake"
+        s.mark_failed("old", "x")
+        s.mark_active("c")
+        finish = s.begin_sample("c", lat=1.0, lon=4.0, x=0.0, y=0.0, cov=[[1, 0], [0, 1]])
+        s.finish_sample(finish, True, "ok")
+        before = s.tasks()
+        assert {r.value for r in s.put_tasks(tasks, camp, order=["c", "a", "b"])} == {"unchanged"}
+        assert s.tasks() == before  # done stays done, nothing moved
+        s.set_order(["b", "a"])
+        assert [t.task_id for t in s.tasks("queued")] == ["b", "a"]

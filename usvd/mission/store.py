@@ -86,6 +86,11 @@ _MIGRATIONS = (
 # visiting order (`set_order`), then arrival
 _QUEUE_ORDER = "status='active' DESC, front DESC, priority DESC, ord, seq"
 _FIELDS = ("lat", "lon", "depth_m", "hold_s", "pump_s", "priority")
+# a task with its campaign's cruise speed
+_TASKS = (
+    "SELECT tasks.*, campaigns.cruise_speed_m_s FROM tasks"
+    " LEFT JOIN campaigns ON campaigns.name = tasks.campaign"
+)
 
 
 class TaskStatus(str, Enum):
@@ -135,6 +140,7 @@ class SampleTask:
     note: str
     ord: int = 0  # place in the visiting order (within its priority)
     front: bool = False  # put back at the queue front (requeued, resumed after a restart)
+    cruise_speed_m_s: float | None = None  # its campaign's (DO_CHANGE_SPEED), None: the default
     campaign: str = ""  # the campaign it came with, '' for a single point
 
 
@@ -402,8 +408,7 @@ class MissionStore:
     def next_task(self) -> SampleTask | None:
         """The active task if there is one, else the head of the queue (not marked)."""
         rows = self._read(
-            f"SELECT * FROM tasks WHERE status IN ('active','queued') ORDER BY {_QUEUE_ORDER}"
-            " LIMIT 1"
+            f"{_TASKS} WHERE status IN ('active','queued') ORDER BY {_QUEUE_ORDER} LIMIT 1"
         )
         return _task(rows[0]) if rows else None
 
@@ -455,14 +460,14 @@ class MissionStore:
             return self._get(self._db, task_id)
 
     def _get(self, db: sqlite3.Connection, task_id: str) -> SampleTask:
-        row = db.execute("SELECT * FROM tasks WHERE task_id=?", (task_id,)).fetchone()
+        row = db.execute(f"{_TASKS} WHERE task_id=?", (task_id,)).fetchone()
         if row is None:
             raise UnknownTask(f"no task {task_id}")
         return _task(row)
 
     def tasks(self, *statuses: TaskStatus | str) -> list[SampleTask]:
         """Tasks (all, or those with the given statuses) in queue order."""
-        sql = "SELECT * FROM tasks"
+        sql = _TASKS
         args: tuple = ()
         if statuses:
             sql += f" WHERE status IN ({','.join('?' * len(statuses))})"

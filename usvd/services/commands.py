@@ -28,7 +28,7 @@ class AutopilotCommands:
         event: Callable[..., None],
     ) -> None:
         self.link, self.frame, self.event = link, frame, event
-        self.cruise_speed_m_s = cruise_speed_m_s
+        self.default_speed_m_s = self.cruise_speed_m_s = cruise_speed_m_s
         self.action: asyncio.Task | None = None
         self._failures = 0
         self.retry_at = 0.0  # time.monotonic() before which no new action starts
@@ -64,6 +64,11 @@ class AutopilotCommands:
     def driving(self) -> bool:
         """Armed in GUIDED: targets are followed."""
         return self.link.armed and self.link.mode == "GUIDED"
+
+    def speed_for(self, speed_m_s: float | None) -> None:
+        """The cruise speed `prepare` asks for from now on: a task's (its campaign's), or the
+        configured one (None)."""
+        self.cruise_speed_m_s = speed_m_s or self.default_speed_m_s
 
     async def prepare(self) -> None:
         """GUIDED, armed, cruise speed: ready to drive."""

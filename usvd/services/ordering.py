@@ -151,7 +151,7 @@ class QueueOrder:
     # --- what is left -------------------------------------------------------------------------
     def left(self, tasks: list[SampleTask]) -> tuple[dict[str, float], QueuePlanMsg]:
         """The legs of the tasks still to do (queued and active) and the plan of what is left:
-        distance over water and time (at cruise speed, with holds and pumping)."""
+        distance over water and time (at each one's cruise speed, with holds and pumping)."""
         m, h = self.cfg.mission, self.helm
         plan = self.plan
         legs: dict[str, float] = {}
@@ -164,11 +164,12 @@ class QueueOrder:
                 legs[t.task_id] = plan.legs_m[t.task_id]
         known = len(legs) == len(todo)
         distance = sum(legs.values()) if known else None
-        speed = h.autopilot.cruise_speed_m_s
+        driving = sum(legs.get(t.task_id, 0.0) / (t.cruise_speed_m_s or m.cruise_speed_m_s)
+                      for t in todo)  # fmt: skip
         stays = sum((t.hold_s or m.hold_still_s) + (t.pump_s or m.pump_s) for t in todo)
         msg = QueuePlanMsg(
             distance_m=distance,
-            time_s=None if distance is None else distance / speed + stays,
+            time_s=None if distance is None else driving + stays,
             planned_at=self.planned_at,
             reason=self.reason,
         )

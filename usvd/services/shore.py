@@ -168,8 +168,6 @@ class ShoreVerbs:
             results = await self.helm.stored(self.store.put_tasks, tasks, record, plan.order)
         except StoreError as exc:
             raise CommandRejected(f"nothing loaded: {exc}") from None
-        if cmd.cruise_speed_m_s is not None:
-            self.helm.autopilot.cruise_speed_m_s = cmd.cruise_speed_m_s
         counts = {r.value: sum(1 for x in results if x == r) for r in PutResult}
         if not self.order.adopt(plan, f"campaign {cmd.name} loaded", generation):
             self._reorder("queue changed while the campaign was planned")

@@ -26,7 +26,7 @@ def estimate(x: float, y: float, speed: float = 0.0, heading_deg: float = 0.0):
 
 def task(task_id: str = "t1", hold_s: float | None = None, pump_s: float | None = None):
     return SimpleNamespace(task_id=task_id, lat=0.0, lon=0.0, depth_m=0.5, hold_s=hold_s,
-                           pump_s=pump_s)  # fmt: skip
+                           pump_s=pump_s, cruise_speed_m_s=None)  # fmt: skip
 
 
 class Autopilot:
@@ -49,6 +49,9 @@ class Autopilot:
     def close(self) -> None:
         for _, coro in self.actions:
             coro.close()
+
+    def speed_for(self, speed_m_s: float | None) -> None:
+        self.calls.append(("speed_for", speed_m_s))
 
     async def prepare(self) -> None:
         self.calls.append(("prepare",))

@@ -11,7 +11,7 @@ def test_the_next_queued_task_is_made_ready_marked_active_and_planned():
     assert Idle().step(ctx) is None
     assert [what for what, _ in ctx.autopilot.actions] == ["start task t1"]
     ctx.autopilot.run_actions()
-    assert ctx.autopilot.calls == [("prepare",)]
+    assert ctx.autopilot.calls == [("speed_for", None), ("prepare",)]  # no campaign speed
     assert ctx.store.calls == [("mark_active", "t1")] and ctx.task.task_id == "t1"
     assert ctx.went == [Next(S.PLANNING, "task_start")]
 

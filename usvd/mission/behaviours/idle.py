@@ -20,6 +20,7 @@ class Idle(Behaviour):
             return None
 
         async def start():
+            ctx.autopilot.speed_for(task.cruise_speed_m_s)  # its campaign's, else the default
             await ctx.autopilot.prepare()
             ctx.task = await ctx.stored(ctx.store.mark_active, task.task_id)
             ctx.go(Next(S.PLANNING, "task_start"))
