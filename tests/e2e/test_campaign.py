@@ -55,11 +55,16 @@ def boat(tmp_path_factory):
         stack.close()
 
 
-def load(stack, path, *flags):
+def campaign(stack, *args):
+    """`usvd shore campaign ...` against the daemon."""
     cmd = [sys.executable, "-m", "usvd.cli", "shore", "--vessel-id", stack.vessel_id,
            "--connect", f"tcp/127.0.0.1:{stack.zenoh_port}", "--timeout", "30",
-           "campaign", "load", str(path), *flags]  # fmt: skip
+           "campaign", *args]  # fmt: skip
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=stack.workdir)
+
+
+def load(stack, path, *flags):
+    return campaign(stack, "load", str(path), *flags)
 
 
 def csv_of(stack, rows):
@@ -107,6 +112,13 @@ def test_a_campaign_loads_in_the_computed_order_and_again_changes_nothing(boat, 
     assert q["plan"]["distance_m"] == pytest.approx(reply["planned_distance_m"])
     assert q["plan"]["time_s"] > 5 * 5 and q["plan"]["bottles_left"] is None
     assert shore.wait(lambda: shore.kinds("campaign"), 10)
+    status = campaign(stack, "status")
+    assert status.returncode == 0, status.stderr
+    *rows, summary = status.stdout.splitlines()
+    assert [r.split()[:3] for r in rows] == [
+        [str(n), t, "queued"] for n, t in enumerate(reply["order"], 1)
+    ]
+    assert summary.startswith(f"5 station(s) to visit: {reply['planned_distance_m']:.0f} m")
 
     again = load(stack, path)
     assert again.returncode == 0, again.stderr
