@@ -32,6 +32,8 @@ from usvd.campaign.files import CampaignFileError, read_campaign
 from usvd.config import LOOPBACK_LISTEN, Config, ConfigError, ZenohConfig, load_config
 from usvd.messages import VERBS, keys
 
+CAMPAIGN_TIMEOUT_S = 60.0  # `campaign load` waits at least this long for the boat's answer
+
 
 def add_session_args(p: argparse.ArgumentParser) -> None:
     """The flags of every shore command that opens a Zenoh session (this one, `serve`)."""
@@ -341,7 +343,9 @@ def main(argv: list[str]) -> int:
 
 def _run(session: zenoh.Session, vessel_id: str, args: argparse.Namespace) -> int:
     def call(verb: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
-        return rpc_call(session, vessel_id, verb, payload, timeout_s=args.timeout)
+        # a campaign is checked and ordered on the boat first: seconds for hundreds of stations
+        timeout = max(args.timeout, CAMPAIGN_TIMEOUT_S) if verb == "campaign_load" else args.timeout
+        return rpc_call(session, vessel_id, verb, payload, timeout_s=timeout)
 
     if args.command == "sample" and args.sample_command == "add":
         payload = {

@@ -26,6 +26,7 @@ from usvd.messages import QueuePlanMsg
 from usvd.mission.store import MissionStore, SampleTask, TaskStatus
 
 MIN_ORDER_S = 0.1
+MAX_ORDER_FACTOR = 5.0  # a queue of hundreds of stations is ordered in at most 5 x order_time_s
 
 
 class QueueOrder:
@@ -69,7 +70,9 @@ class QueueOrder:
         return {c.name for c in cs if c.keep_order}, any(c.return_home for c in cs)
 
     def _time_limit(self, n: int) -> float:
-        return max(MIN_ORDER_S, self.cfg.campaign.order_time_s * n / 100)
+        """The solver's time: `order_time_s` per 100 stations, within [0.1 s, 5 x that]."""
+        t = self.cfg.campaign.order_time_s
+        return min(max(MIN_ORDER_S, t * n / 100), MAX_ORDER_FACTOR * t)
 
     async def run(self, fn, *args, **kwargs):
         """`fn` in the ordering thread."""
