@@ -126,7 +126,7 @@ def test_a_campaign_loads_in_the_computed_order_and_again_changes_nothing(boat, 
     assert queue(shore)["tasks"] == q["tasks"]  # not a field, not a place changed
 
 
-def test_adding_and_cancelling_a_station_re_orders_the_queue(boat):
+def test_adding_and_cancelling_a_station_re_orders_the_queue(boat, tmp_path):
     stack, shore = boat
     before = len(shore.kinds("queue_reordered"))
     lat, lon = stack.cell_latlon(cell(3, 15))
@@ -140,8 +140,18 @@ def test_adding_and_cancelling_a_station_re_orders_the_queue(boat):
     assert ev["data"]["new_distance_m"] <= ev["data"]["old_distance_m"]
     order = [t["task_id"] for t in queue(shore)["tasks"]]
     assert order == ev["data"]["order"] and "mid" in order
-    assert shore.rpc("sample_cancel", {"task_id": order[0]})["ok"]
+    gone = next(t for t in order if t.startswith("w"))
+    assert shore.rpc("sample_cancel", {"task_id": gone})["ok"]
     assert shore.wait(lambda: reordered("task_cancelled"), 30)
+    assert gone not in reordered("task_cancelled")[-1]["data"]["order"]
+
+    path = tmp_path / "lake.csv"  # the campaign again: the cancelled station stays cancelled
+    path.write_text(csv_of(stack, WATER))
+    r = load(stack, path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["unchanged"] == 5 and gone not in json.loads(r.stdout)["order"]
+    tasks = {t["task_id"]: t["status"] for t in queue(shore)["tasks"]}
+    assert tasks[gone] == "cancelled" and sum(s == "queued" for s in tasks.values()) == 5
 
 
 def test_the_shipped_examples_load_on_the_demo_lake_and_keep_order_keeps_the_file_order(tmp_path):

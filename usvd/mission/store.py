@@ -85,7 +85,7 @@ _MIGRATIONS = (
 # queue order: the active task, a task put back at the front, then by priority, then the
 # visiting order (`set_order`), then arrival
 _QUEUE_ORDER = "status='active' DESC, front DESC, priority DESC, ord, seq"
-_FIELDS = ("lat", "lon", "depth_m", "hold_s", "pump_s", "priority")
+TASK_FIELDS = ("lat", "lon", "depth_m", "hold_s", "pump_s", "priority")
 # a task with its campaign's cruise speed
 _TASKS = (
     "SELECT tasks.*, campaigns.cruise_speed_m_s FROM tasks"
@@ -331,7 +331,7 @@ class MissionStore:
             )
             return PutResult.ADDED
         status = TaskStatus(row["status"])
-        same = tuple(row[k] for k in _FIELDS) == fields
+        same = tuple(row[k] for k in TASK_FIELDS) == fields
         if same and (again or status in (TaskStatus.ACTIVE, TaskStatus.QUEUED)):
             return PutResult.UNCHANGED
         if status == TaskStatus.ACTIVE:

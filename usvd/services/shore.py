@@ -17,16 +17,32 @@ from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid
 from usvd.messages import (
     CampaignCommand,
+    CampaignStation,
     CancelCommand,
     CommandRejected,
     SampleCommand,
     VerbCommand,
 )
 from usvd.mission.helm import Helm
-from usvd.mission.store import CampaignRecord, PutResult, StoreError
+from usvd.mission.store import (
+    TASK_FIELDS,
+    CampaignRecord,
+    PutResult,
+    SampleTask,
+    StoreError,
+    TaskStatus,
+)
 from usvd.services.ordering import QueueOrder
 
 CHANGED = (PutResult.ADDED, PutResult.UPDATED, PutResult.REQUEUED)
+
+
+def _stays(task: SampleTask | None, st: CampaignStation) -> bool:
+    """A station loaded before whose task is active, done, cancelled or failed with the same
+    fields: loading the campaign again leaves it as it is."""
+    if task is None or task.status == TaskStatus.QUEUED:
+        return False
+    return all(getattr(task, f) == getattr(st, f) for f in TASK_FIELDS)
 
 
 class ShoreVerbs:
@@ -133,9 +149,16 @@ class ShoreVerbs:
         self.shore.seen(time.monotonic())
         if self.order is None:
             raise CommandRejected("campaigns are not handled by this daemon")
+        ids = [st.task_id for st in cmd.stations]
+        twice = sorted({t for t in ids if ids.count(t) > 1})
+        if twice:
+            raise CommandRejected(f"station ids given more than once: {', '.join(twice)}")
+        known = {t.task_id: t for t in await self.helm.stored(self.store.tasks)}
         refused: dict[str, str] = {}
         stops = []
         for i, st in enumerate(cmd.stations):
+            if _stays(known.get(st.task_id), st):
+                continue  # loaded before and no longer queued: left as it is, not ordered
             try:
                 self.check_point(st.lat, st.lon)
             except CommandRejected as exc:
@@ -143,13 +166,12 @@ class ShoreVerbs:
                 continue
             x, y = self.frame.to_enu(st.lat, st.lon)
             chain = cmd.name if cmd.keep_order else None
+            # after every queued task in arrival order (seq), in the file's order
             stops.append(Stop(st.task_id, x, y, st.priority, 2**62 + i, False, chain))
-        plan = None
-        if stops:
-            plan, generation = await self.order.plan_with(stops, cmd.keep_order, cmd.return_home)
-            refused.update(
-                {t: why for t, why in plan.refused.items() if t in {s.task_id for s in stops}}
-            )
+        plan, generation = await self.order.plan_with(stops, cmd.keep_order, cmd.return_home)
+        refused.update(
+            {t: why for t, why in plan.refused.items() if t in {s.task_id for s in stops}}
+        )
         if refused:
             where = {st.task_id: st.where for st in cmd.stations}
             rows = [{"task_id": t, "where": where[t], "reason": why} for t, why in refused.items()]
