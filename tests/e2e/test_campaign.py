@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.demo import DEMO_LAKE, Stack
+from sim.demo import DEMO_LAKE, Stack, pick_points
 from sim.world import from_art, random_lake
 from tests.bus_daemon import free_port
 from tests.e2e.conftest import shore_of
@@ -175,3 +175,24 @@ def test_the_shipped_examples_load_on_the_demo_lake_and_keep_order_keeps_the_fil
     finally:
         shore.close()
         stack.close()
+
+
+def test_the_simulated_boat_samples_a_campaign_in_the_computed_order(make_stack, small_lake):
+    stack = make_stack(small_lake, extra={"campaign.reorder_interval_s": 3600.0})
+    stack.start_sim()
+    stack.start_daemon()
+    shore = make_stack.shore(stack)
+    assert shore.wait(lambda: (shore.latest_status() or {}).get("pose"), 90), "no pose"
+    cells = pick_points(small_lake, 5, clearance_m=small_lake.safety_m + 4.0, seed=4)
+    path = stack.workdir / "five.csv"
+    path.write_text(csv_of(stack, [(f"p{i}", c) for i, c in enumerate(cells)]))
+    r = load(stack, path)
+    assert r.returncode == 0, r.stderr
+    reply = json.loads(r.stdout)
+    assert reply["planned_distance_m"] <= reply["previous_distance_m"]
+
+    done = shore.wait(lambda: len(shore.kinds("sample_taken")) == 5, 300)
+    assert done, [e["message"] for e in shore.events if e["severity"] != "info"][-10:]
+    ok = sorted((s for s in shore.rpc("samples")["samples"] if s["status"] == "ok"),
+                key=lambda s: s["started"])  # fmt: skip
+    assert [s["task_id"] for s in ok] == reply["order"]  # visited in the solver's order
