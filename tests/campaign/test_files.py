@@ -161,6 +161,10 @@ def test_geojson_points_with_their_properties(tmp_path):
         "features[0]: hold_s -3 is out of range [0, 86400]",
         "features[1]: geometry LineString, expected a Point",
     ]
+    doc["crs"] = {"type": "name", "properties": {"name": "urn:ogc:def:crs:EPSG::2056"}}
+    assert problems(write(tmp_path, "ch.geojson", doc)) == [
+        "crs: declares 'urn:ogc:def:crs:EPSG::2056': GeoJSON stations must be WGS84 lon/lat"
+    ]
 
 
 def test_csv_with_a_header_and_optional_columns(tmp_path):

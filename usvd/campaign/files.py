@@ -331,6 +331,11 @@ class _Reader:
             return
         if isinstance(doc, dict) and doc.get("type") == "Feature":
             doc = {"type": "FeatureCollection", "features": [doc]}
+        crs = doc.get("crs") if isinstance(doc, dict) else None
+        name = str((crs or {}).get("properties", {}).get("name", "")) if crs else ""
+        if crs and not any(k in name.upper() for k in ("CRS84", "4326")):
+            self.problem("crs", f"declares {name or crs!r}: GeoJSON stations must be WGS84 lon/lat")
+            return
         feats = doc.get("features") if isinstance(doc, dict) else None
         if not isinstance(feats, list):
             self.problem("", "not GeoJSON: no FeatureCollection with a features list")
