@@ -94,14 +94,15 @@ def plan_queue(
             refused[s.task_id] = "off the chart, on land or in a no-go zone"
         else:
             kept.append((s, *p))
-    origin = placed_ends[0] if start_xy is not None and placed_ends[0] is not None else None
-    if origin is None and kept:
-        origin = (kept[0][1], 0.0)
+    origin = placed_ends[0] if start_xy is not None else None
+    what = "the boat"
+    if origin is None and kept:  # no start, or the boat is off the chart / on land
+        origin, what = (kept[0][1], 0.0), f"station {kept[0][0].task_id}"
+        start_xy = None
     if origin is not None:
         home = labels[origin[0]]
         for s, cell, _ in kept:
             if labels[cell] != home:
-                what = "the boat" if start_xy is not None else f"station {kept[0][0].task_id}"
                 refused[s.task_id] = f"cannot be reached over water from {what}"
         kept = [k for k in kept if k[0].task_id not in refused]
     if not kept:
