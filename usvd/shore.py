@@ -32,7 +32,8 @@ from usvd.campaign.files import CampaignFileError, read_campaign
 from usvd.config import LOOPBACK_LISTEN, Config, ConfigError, ZenohConfig, load_config
 from usvd.messages import VERBS, keys
 
-CAMPAIGN_TIMEOUT_S = 60.0  # `campaign load` waits at least this long for the boat's answer
+RPC_TIMEOUT_S = 5.0  # default --timeout
+CAMPAIGN_TIMEOUT_S = 60.0  # default --timeout of `campaign load`
 
 
 def add_session_args(p: argparse.ArgumentParser) -> None:
@@ -279,7 +280,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--vessel-id", help="vessel id (default: from --config, else usv1)")
     add_session_args(p)
-    p.add_argument("--timeout", type=float, default=5.0, help="rpc timeout, seconds")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        help=f"rpc timeout, seconds (default 5; campaign load: {CAMPAIGN_TIMEOUT_S:g})",
+    )
     sub = p.add_subparsers(dest="command", required=True)
     sample = sub.add_parser("sample", help="add or cancel a sampling point")
     ssub = sample.add_subparsers(dest="sample_command", required=True)
@@ -343,9 +348,13 @@ def main(argv: list[str]) -> int:
 
 def _run(session: zenoh.Session, vessel_id: str, args: argparse.Namespace) -> int:
     def call(verb: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
+        return rpc_call(session, vessel_id, verb, payload, timeout_s=timeout_of(verb))
+
+    def timeout_of(verb: str) -> float:
         # a campaign is checked and ordered on the boat first: seconds for hundreds of stations
-        timeout = max(args.timeout, CAMPAIGN_TIMEOUT_S) if verb == "campaign_load" else args.timeout
-        return rpc_call(session, vessel_id, verb, payload, timeout_s=timeout)
+        if args.timeout is not None:
+            return args.timeout
+        return CAMPAIGN_TIMEOUT_S if verb == "campaign_load" else RPC_TIMEOUT_S
 
     if args.command == "sample" and args.sample_command == "add":
         payload = {
@@ -369,13 +378,16 @@ def _run(session: zenoh.Session, vessel_id: str, args: argparse.Namespace) -> in
     if args.command == "samples":
         return print_samples(call("samples"))
     if args.command == "status":
-        for reply in session.get(keys(vessel_id).status, timeout=args.timeout):
+        for reply in session.get(keys(vessel_id).status, timeout=timeout_of("status")):
             if reply.ok is not None:
                 print(reply.ok.payload.to_string(), flush=True)
                 return 0
             print(f"usvd shore: {reply.err.payload.to_string()}", file=sys.stderr)
             return 1
-        print(f"usvd shore: no status from {vessel_id} within {args.timeout} s", file=sys.stderr)
+        print(
+            f"usvd shore: no status from {vessel_id} within {timeout_of('status')} s",
+            file=sys.stderr,
+        )
         return 1
     reason = {"reason": args.reason} if args.reason else {}
     return _print_reply(call(args.command, reason))
