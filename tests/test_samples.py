@@ -9,13 +9,24 @@ import pytest
 
 from usvd import samples
 from usvd.mission.store import MissionStore, TaskStatus
+from usvd.timebase import Stamp
 
 COV = [[0.5, 0.1], [0.1, 0.4]]
 
 
+class Clock:
+    """The store's clock: `at` seconds of UTC from the GPS, the mission clock 1000 s behind."""
+
+    at = 1_700_000_000.0
+
+    def __call__(self) -> Stamp:
+        return Stamp(self.at - 1_699_999_000.0, self.at, "gps")
+
+
 @pytest.fixture
 def state(tmp_path):
-    with MissionStore.open(tmp_path) as s:
+    clock = Clock()
+    with MissionStore.open(tmp_path, clock=clock) as s:
         s.put_task("a", 47.1, 8.1)
         s.put_task("b", 47.2, 8.2)
         s.mark_active("a")
@@ -26,12 +37,13 @@ def state(tmp_path):
             x=1.5,
             y=-2.5,
             cov=COV,
-            started=1_700_000_000.0,
             confirmed_by="ack+relay_status",
         )
-        s.finish_sample(sid, True, "relay 0 on 30 s", ended=1_700_000_030.5)
+        clock.at += 30.5
+        s.finish_sample(sid, True, "relay 0 on 30 s")
         s.mark_active("b")
-        s.begin_sample("b", lat=47.2, lon=8.2, x=3.0, y=4.0, cov=COV, started=1_700_000_100.0)
+        clock.at += 69.5
+        s.begin_sample("b", lat=47.2, lon=8.2, x=3.0, y=4.0, cov=COV)
     return tmp_path  # b is left pumping, as if the daemon were running
 
 
@@ -49,6 +61,8 @@ def test_export_geojson_and_csv(state, tmp_path, capsys):
     p = f0["properties"]
     assert (p["task_id"], p["status"], p["duration_s"], p["cov"]) == ("a", "ok", 30.5, COV)
     assert p["started_utc"] == "2023-11-14T22:13:20.000+00:00"
+    assert (p["started_utc_source"], p["ended_utc_source"]) == ("gps", "gps")
+    assert p["started_mission_s"] == 1000.0
     rows = list(csv.DictReader(cs.open()))
     assert [r["task_id"] for r in rows] == ["a", "b"]
     assert rows[0]["cov_xy"] == "0.1" and rows[0]["x"] == "1.5"

@@ -35,7 +35,7 @@ import time
 
 import numpy as np
 
-from usvd import sdnotify
+from usvd import sdnotify, timebase
 from usvd.autopilot import AutopilotLink
 from usvd.bus import ShoreBus
 from usvd.claim import VesselIdClash
@@ -59,6 +59,9 @@ from usvd.services.watch import FailsafeWatch
 from usvd.waits import PLANNER, Wait, WaitLog, in_daemon_thread
 
 log = logging.getLogger("usvd")
+
+STARTUP_CONFIRM_S = 3.0  # at start-up, RELAY_STATUS must show the pump off within this
+SHUTDOWN_OFF_S = 1.0  # at shutdown, the pump off (ACK and RELAY_STATUS) within this: SIGTERM
 
 
 def load_chart(cfg: Config) -> OccupancyGrid:
@@ -95,13 +98,18 @@ class Daemon:
             heartbeat_timeout=m.heartbeat_timeout_s,
             signing_key=signing_key(m.signing_key_file) if m.signing_key_file else None,
         )
+        # every record's and message's time: the mission clock, and UTC with its source
+        self.time = timebase.DEFAULT
+        self.time.mission = lambda: self.link.clock.now() or None
         self.pump = Pump(self.link, cfg.mission.pump_relay)
+        self._pump_safe: asyncio.Task | None = None  # the start-up switch-off
         self.notifier = sdnotify.Notifier()
         self.waits = WaitLog(log, on_change=self._wait_changed)
         self.telemetry = Telemetry(
             cfg, self.frame, self.chart, self.known, self.link, self.pump, self.waits
         )
         event = self.telemetry.event
+        self.pump.event = event
         gps = Outage(cfg.failsafe.gps_lost_timeout_s)
         self.inputs = InputPipeline(cfg, self.frame, self.link, self.known, self.mapper, gps, event)
         router = make_router(cfg, self.chart.resolution)
@@ -122,30 +130,58 @@ class Daemon:
         self.telemetry.map_changed(cells)
         self.planner.map_changed(cells, following=self.helm.route is not None)
 
+    def _on_mavlink(self, msg) -> None:
+        """The autopilot's SYSTEM_TIME with a UNIX time (its GPS's): UTC for every stamp."""
+        t = msg.get_type() == "SYSTEM_TIME" and msg.time_unix_usec
+        if t and self.link.clocks.is_autopilot(msg):
+            self.time.gps_time(t * 1e-6)
+
+    def _on_link(self, up: bool) -> None:
+        """The first link: the pump relay off before anything else commands the autopilot (a
+        previous run may have died pumping; ArduPilot keeps a relay as it was last set)."""
+        if up and self._pump_safe is None:
+            self._pump_safe = asyncio.ensure_future(
+                self.pump.switch_off("start-up", STARTUP_CONFIRM_S)
+            )
+
     def _tick(self, t: float) -> None:
         """One control-loop tick (monotonic time `t`)."""
         self.telemetry.timer.tick(t)
+        jump = self.time.check_jump()
+        if jump is not None:
+            self.telemetry.event(
+                "clock_jump",
+                f"the system clock jumped {jump:+.1f} s (records keep their order and "
+                f"durations; UTC now from {self.time.now().utc_source})",
+                severity="warning",
+                jump_s=jump,
+            )
         cells = self.inputs.update()
         if cells is not None:
             self._map_changed(cells)
         self.watch.check()
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
-        self.helm.step()
+        if not self.link.connected or (self._pump_safe is not None and self._pump_safe.done()):
+            self.helm.step()
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
         self.memory.flush(self._loop, t)
         self.notifier.watchdog()
 
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
+        # the link first: the pump relay is switched off on its first heartbeat (`_on_link`,
+        # before the watch's callbacks command anything), while the planner warms up
+        self.link.subscribe(self._on_mavlink)
+        self.link.subscribe(self.inputs.on_mavlink)
+        self.link.on_link(self._on_link)
+        self.link.on_link(self.watch.on_link)
+        await self.link.start()
         # load the planner's compiled code before the loop ticks (a first call holds the GIL
         # for a while, seconds when numba compiles)
         if not await self._unless_stopped(in_daemon_thread(warm_up), stop, PLANNER):
             await self.close()
             return
         self.planner.loop = self._loop
-        self.link.subscribe(self.inputs.on_mavlink)
-        self.link.on_link(self.watch.on_link)
-        await self.link.start()
         self.bus = ShoreBus(self.cfg, self.shore.handlers(self.telemetry.map_snapshot))
         if not await self._unless_stopped(self.bus.start(), stop):  # e.g. a vessel-id claim
             await self.close()
@@ -200,8 +236,12 @@ class Daemon:
         self.notifier.status(f"waiting for {text}" if text else "running")
 
     async def close(self) -> None:
-        """Shut down in order: commands, shore, autopilot link, planner, map memory, store."""
+        """Shut down in order: commands, the pump off, shore, autopilot link, planner, map
+        memory, store."""
         self.commands.cancel()
+        if self.link.connected:  # whatever the exit: nothing left running that nobody controls
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self.pump.switch_off("shutdown", SHUTDOWN_OFF_S), 1.2)
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()

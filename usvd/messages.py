@@ -13,14 +13,14 @@ from __future__ import annotations
 import base64
 import json
 import re
-import time
 import zlib
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from usvd import timebase
 from usvd.grid import OccupancyGrid
 
 SCHEMA = 1
@@ -128,6 +128,25 @@ class _Out(BaseModel):
     def to_json(self) -> bytes:
         """The payload bytes (UTF-8 JSON, `schema` included)."""
         return self.model_dump_json(by_alias=True, fallback=_jsonable).encode()
+
+
+class _Stamped(_Out):
+    """A message stamped when it is made (`usvd.timebase`): `time` is UTC seconds from
+    `time_source` (gps, system, or system_unsynced: not to be believed), `mission_time` the
+    mission clock (the autopilot's time; null before it gave one)."""
+
+    time: float = 0.0
+    time_source: str = ""
+    mission_time: float | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _stamp(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "time" not in data:
+            t = timebase.DEFAULT.now()
+            data = {"time": t.utc, "time_source": t.utc_source, "mission_time": t.mission_s,
+                    **data}  # fmt: skip
+        return data
 
 
 def _jsonable(v: Any) -> Any:
@@ -263,11 +282,10 @@ class ClockHealth(BaseModel):
     by_arrival: dict[str, int] = Field(default_factory=dict)
 
 
-class StatusMsg(_Out):
+class StatusMsg(_Stamped):
     """`usv/<v>/status` (~2 Hz, and answered by the status queryable)."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     mission_state: str
     resume_to: str | None = None
     mode: str | None = Field(None, description="autopilot mode name, e.g. GUIDED")
@@ -295,11 +313,10 @@ class Waypoint(BaseModel):
     y: float
 
 
-class PathMsg(_Out):
+class PathMsg(_Stamped):
     """`usv/<v>/path`, on every (re)plan."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     task_id: str | None = None
     reason: str = Field(description="why it was planned: task_start, map_changed, resume, ...")
     planner: str
@@ -314,12 +331,11 @@ class PathMsg(_Out):
     waypoints: list[Waypoint]
 
 
-class EventMsg(_Out):
+class EventMsg(_Stamped):
     """`usv/<v>/events`: state changes, samples, obstacles, re-plans, rejected commands,
     faults."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     seq: int = 0
     kind: str = Field(description="e.g. command_rejected, command_accepted, state, sample_taken")
     severity: Literal["info", "warning", "error"] = "info"
@@ -330,14 +346,13 @@ class EventMsg(_Out):
     data: dict[str, Any] = Field(default_factory=dict)
 
 
-class MapSnapshot(_Out):
+class MapSnapshot(_Stamped):
     """`usv/<v>/map` queryable reply: the whole grid, zlib-compressed uint8 cells, base64.
 
     `cells[row, col]` with the conventions of `usvd.grid` (row 0 = south edge).
     """
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     version: int
     rows: int
     cols: int
@@ -399,11 +414,10 @@ def _pack(a: np.ndarray) -> str:
     return base64.b64encode(zlib.compress(data, 6)).decode("ascii")
 
 
-class MapDelta(_Out):
+class MapDelta(_Stamped):
     """`usv/<v>/map/delta`: cells that changed since `base_version` (now at `version`)."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     base_version: int
     version: int
     rows: list[int]

@@ -9,12 +9,21 @@ ArduPilot answers DO_SET_RELAY with FAILED for a relay whose RELAYn_FUNCTION is 
 (n = instance + 1); RELAY_STATUS `present` shows the relays that have a function at all. So the
 daemon can tell, once the first RELAY_STATUS is in, whether the configured relay exists, and
 says so (`check`), while the authority on a start is the autopilot's answer to the command.
+
+The relay is the daemon's from start to stop, because ArduPilot keeps a relay as it was last
+set, whoever set it and whether or not they are still there: `switch_off` at start-up (before
+anything else commands the autopilot: a previous run may have died pumping) and at shutdown,
+and `enforce_off` every tick, which switches it off whenever RELAY_STATUS shows it on while the
+mission does not want it (cancel, abort, rtl, a failsafe, leaving the station in any state).
+Each switch-off is said as a `pump_off` event.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -25,15 +34,17 @@ from usvd.messages import PumpStatus
 CONFIRM_TIMEOUT_S = 3.0  # after the ACK, RELAY_STATUS must show the relay switched within this
 STREAM_STALE_S = 5.0  # no RELAY_STATUS for this long: the autopilot does not stream it (now)
 NO_STATUS_AFTER_S = 10.0  # link up this long without one: say the pump is confirmed by ACK only
+OFF_RETRY_S = 2.0  # RELAY_STATUS still shows the relay on this long after a switch-off: again
 
 
 class PumpFailed(RuntimeError):
     """The pump did not switch; the message is the autopilot's answer (a refusal, no ACK, or
     a RELAY_STATUS that does not show the relay switched)."""
 
-    def __init__(self, relay: int, on: bool, answer: str) -> None:
+    def __init__(self, relay: int, on: bool, answer: str, refused: bool = False) -> None:
         super().__init__(f"relay {relay} {'on' if on else 'off'}: {answer}")
         self.relay, self.on, self.answer = relay, on, answer
+        self.refused = refused  # the autopilot answered no: the relay did not switch
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,9 @@ class Pump:
         self._news = asyncio.Event()
         self._up_since: float | None = None
         self._said: tuple | None = None  # what `check` last reported
+        self._off_since = -math.inf  # when `enforce_off` last switched it off
+        self._off_job: asyncio.Task | None = None
+        self.event: Callable[..., None] = _log_event  # telemetry's, once the daemon wires it
         link.subscribe(self._on_message)
 
     def _on_message(self, msg) -> None:
@@ -136,25 +150,66 @@ class Pump:
         Raises PumpFailed naming the autopilot's answer when it refuses or does not answer,
         or when its RELAY_STATUS does not show the relay switched within the timeout.
         """
+        return await self._switch(on, self.confirm_timeout_s, wait_for_stream=False)
+
+    async def _switch(self, on: bool, timeout_s: float, wait_for_stream: bool) -> str:
+        """`switch`; with `wait_for_stream`, a RELAY_STATUS is waited for (up to `timeout_s`)
+        even when none has come yet (the link just came up)."""
         try:
             await self.link.set_relay(self.relay, on)
         except CommandError as exc:
-            raise PumpFailed(self.relay, on, str(exc)) from None
-        if not self.streams:
+            refused = exc.result != "no COMMAND_ACK"
+            raise PumpFailed(self.relay, on, str(exc), refused) from None
+        if not (self.streams or wait_for_stream):
             return "ack"
         seen = self._count  # only a RELAY_STATUS that arrives after the ACK counts
-        deadline = self.clock() + self.confirm_timeout_s
+        deadline = self.clock() + timeout_s
         while (left := deadline - self.clock()) > 0:
             news = self._news
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(news.wait(), left)
             if self._count > seen and self.is_on == on:
                 return "ack+relay_status"
+        if self._count == seen and wait_for_stream and not self.streams:
+            return "ack"  # no RELAY_STATUS at all: the ACK is all there is
         shown = (
             "no RELAY_STATUS came"
             if self._count == seen
             else f"RELAY_STATUS shows it {'on' if self.is_on else 'off'}"
         )
-        raise PumpFailed(
-            self.relay, on, f"accepted, but {shown} {self.confirm_timeout_s:g} s after the ACK"
-        )
+        raise PumpFailed(self.relay, on, f"accepted, but {shown} {timeout_s:g} s after the ACK")
+
+    # --- the relay is ours from start to stop ---------------------------------------------------
+    async def switch_off(self, why: str, timeout_s: float) -> str | None:
+        """Switch the relay off and say so (`pump_off` event), waiting up to `timeout_s` for a
+        RELAY_STATUS to confirm it; how it was confirmed, or None when it could not be (the
+        reason is in the event). For start-up and shutdown, when nothing may be left running."""
+        try:
+            how = await self._switch(False, timeout_s, wait_for_stream=True)
+        except PumpFailed as exc:
+            severity = "info" if exc.refused and self.present is False else "warning"
+            self.event("pump_off", f"{why}: pump relay off failed: {exc}", severity=severity,
+                       relay=self.relay, answer=exc.answer)  # fmt: skip
+            return None
+        self.event("pump_off", f"{why}: pump relay {self.relay} off ({how})",
+                   relay=self.relay, confirmed_by=how)  # fmt: skip
+        return how
+
+    def enforce_off(self, wanted: bool, state: str) -> None:
+        """Once a tick: RELAY_STATUS shows the relay on while the mission (in `state`) does not
+        want it on: switch it off (again after OFF_RETRY_S while it still shows on)."""
+        if wanted or not (self.streams and self.is_on):
+            return
+        if self._off_job is not None and not self._off_job.done():
+            return
+        if self.clock() - self._off_since < OFF_RETRY_S:
+            return
+        self._off_since = self.clock()
+        why = f"RELAY_STATUS shows the pump on in {state}"
+        self._off_job = asyncio.ensure_future(self.switch_off(why, self.confirm_timeout_s))
+
+
+def _log_event(kind: str, message: str = "", severity: str = "info", **data) -> None:
+    logging.getLogger(__name__).log(
+        logging.WARNING if severity == "warning" else logging.INFO, "%s: %s", kind, message
+    )

@@ -3,7 +3,9 @@ or CSV.
 
 Reads the store without recovery, so it is safe while the daemon runs (a task it is working on
 stays active). Every record is exported, failed and interrupted ones too, with its status, unless
-`--ok-only`.
+`--ok-only`, in the order the samples were begun. Each UTC time says where it came from
+(`*_utc_source`: gps, system, system_unsynced - a clock not to be believed - or unknown, for
+records from before usvd kept it); `duration_s` is the mission clock's (`usvd.timebase`).
 """
 
 from __future__ import annotations
@@ -32,7 +34,10 @@ CSV_FIELDS = [
     "cov_yy",
     "depth_m",
     "started_utc",
+    "started_utc_source",
     "ended_utc",
+    "ended_utc_source",
+    "started_mission_s",
     "duration_s",
     "pump_result",
     "confirmed_by",
@@ -61,8 +66,11 @@ def record_row(r: SampleRecord) -> dict[str, Any]:
         "cov_yy": cov[1][1],
         "depth_m": r.depth_m,
         "started_utc": _iso(r.started),
+        "started_utc_source": r.started_source,
         "ended_utc": _iso(r.ended),
-        "duration_s": None if r.ended is None else round(r.ended - r.started, 3),
+        "ended_utc_source": None if r.ended is None else r.ended_source,
+        "started_mission_s": r.started_mission,
+        "duration_s": None if r.duration_s is None else round(r.duration_s, 3),
         "pump_result": r.pump_result,
         "confirmed_by": r.confirmed_by,
     }
@@ -130,7 +138,7 @@ def main(argv: list[str]) -> int:
         for r in records:
             row = record_row(r)
             print(
-                f"{row['started_utc']}  {r.task_id:<16} {r.status:<11} "
+                f"{row['started_utc']} ({r.started_source})  {r.task_id:<16} {r.status:<11} "
                 f"{r.lat:.7f} {r.lon:.7f}  {row['duration_s'] or '-':>7} s  {r.pump_result}"
             )
         print(f"{len(records)} sample record(s)")

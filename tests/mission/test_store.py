@@ -283,3 +283,75 @@ def test_mark_failed_ends_the_task_and_the_queue_moves_on(store):
     assert store.next_task().task_id == "b"
     with pytest.raises(TaskConflict, match="task a is failed"):
         store.mark_failed("a", "again")
+
+
+class ShiftedClock:
+    """A Pi's clocks: a wall clock the test sets and jumps, a monotonic clock and the mission
+    clock (the autopilot's) that only go forward; the kernel says the wall clock is unsynced."""
+
+    def __init__(self, wall: float) -> None:
+        self.wall, self.mono = wall, 1000.0
+
+    def advance(self, s: float) -> None:
+        self.wall += s
+        self.mono += s
+
+    def timebase(self):
+        from usvd.timebase import TimeBase
+
+        return TimeBase(
+            mission=lambda: self.mono - 900.0,
+            wall=lambda: self.wall,
+            mono=lambda: self.mono,
+            synced=lambda: False,
+        )
+
+
+@pytest.mark.parametrize("jump_s", [-2 * 365 * 86400.0, 86400.0])
+def test_a_wall_clock_jump_mid_mission_leaves_samples_in_order_and_durations_right(
+    tmp_path, jump_s
+):
+    """Two samples, the second pumping across a -2 year or +1 day jump of the system clock:
+    listed in the order taken, each lasting what it pumped (30 s), every UTC flagged as the
+    unsynced system clock; the jump itself is seen against the monotonic clock."""
+    clock = ShiftedClock(wall=1_800_000_000.0)
+    tb = clock.timebase()
+    with MissionStore.open(tmp_path, clock=tb.now) as s:
+        for task_id in ("a", "b"):
+            s.put_task(task_id, 1.0, 2.0)
+        durations = []
+        for task_id in ("a", "b"):
+            s.mark_active(task_id)
+            sid = s.begin_sample(task_id, lat=1.0, lon=2.0, x=0.0, y=0.0, cov=COV)
+            clock.advance(10.0)
+            if task_id == "b":
+                assert tb.check_jump() is None
+                clock.wall += jump_s  # NTP or the GPS sets the clock mid-pump
+                assert tb.check_jump() == pytest.approx(jump_s)
+            clock.advance(20.0)
+            durations.append(s.finish_sample(sid, True, "pumped").duration_s)
+            clock.advance(60.0)
+        records = s.samples()
+        assert [r.task_id for r in records] == ["a", "b"]
+        assert durations == [30.0, 30.0] and [r.duration_s for r in records] == [30.0, 30.0]
+        assert {(r.started_source, r.ended_source) for r in records} == {
+            ("system_unsynced", "system_unsynced")
+        }
+        assert records[1].started_mission - records[0].started_mission == 90.0
+        assert records[1].ended - records[1].started == pytest.approx(30.0 + jump_s)
+        [a, b] = s.tasks()
+        assert (a.created_source, b.updated_source) == ("system_unsynced", "system_unsynced")
+        assert b.updated_mission - a.created_mission == 120.0  # b ended 2 min after a came
+
+
+def test_utc_comes_from_the_autopilots_gps_once_it_gave_one(tmp_path):
+    """SYSTEM_TIME's UNIX time (ArduPilot's, from its GPS) is carried on by the monotonic
+    clock: the wall clock's jumps do not move it."""
+    clock = ShiftedClock(wall=1_000_000_000.0)  # 2001: a Pi that booted without a clock
+    tb = clock.timebase()
+    assert tb.now().utc_source == "system_unsynced"
+    tb.gps_time(1_800_000_000.0)
+    clock.advance(5.0)
+    clock.wall += 3600.0
+    t = tb.now()
+    assert (t.utc, t.utc_source, t.mission_s) == (1_800_000_005.0, "gps", 105.0)

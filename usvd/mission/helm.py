@@ -10,8 +10,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
 
+from usvd import timebase
 from usvd.autopilot import AutopilotLink, CommandError
 from usvd.config import MissionConfig
 from usvd.control.follower import PathFollower
@@ -51,7 +51,7 @@ class Helm:
         self.cfg, self.frame, self.inputs, self.planner = cfg, frame, inputs, planner
         self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
         self.link = link
-        self.mission = Mission(on_transition=telemetry.on_transition, clock=time.time)
+        self.mission = Mission(on_transition=telemetry.on_transition, clock=timebase.DEFAULT.utc)
         self.behaviours: dict[S, Behaviour] = {b.state: b for b in all_behaviours()}
         self.task = None  # the active SampleTask
         self.halted = False  # after abort / rtl: start no task until `resume`
@@ -98,7 +98,8 @@ class Helm:
     # --- arbitration ------------------------------------------------------------------------
     def step(self) -> None:
         """One tick of the current state's behaviour (none while paused or while an
-        autopilot action runs or backs off)."""
+        autopilot action runs or backs off); first, the pump off unless it should run."""
+        self.pump.enforce_off(self.pumping, self.mission.state.value)
         behaviour = self.behaviours.get(self.mission.state)
         if behaviour is None or self.autopilot.waiting:  # PAUSED, FAULT
             return
@@ -115,6 +116,22 @@ class Helm:
         entered = self.behaviours.get(nxt.state)
         if entered is not None:
             entered.enter(self, nxt.reason)
+
+    @property
+    def pumping(self) -> bool:
+        """The mission wants the pump on: sampling (paused in it too: the boat keeps station),
+        or starting it at the station."""
+        m = self.mission
+        return (
+            m.state == S.SAMPLING
+            or (m.state == S.PAUSED and m.resume_to == S.SAMPLING)
+            or (m.state == S.STATION_KEEPING and self.autopilot.waiting)
+        )
+
+    def _pump_off(self) -> None:
+        """Switch the pump off when it runs or may run (sampling, or RELAY_STATUS shows it)."""
+        if self.pumping or self.pump.is_on:
+            self.autopilot.relay_off(self.cfg.pump_relay, "pump off")
 
     def adopt(self, route: Route, reason: str, kind: str) -> None:
         """Follow `route` from now on; publish it and say so (`kind`: planned, replan)."""
@@ -163,8 +180,7 @@ class Helm:
         task = self.task
         if task is None:
             return
-        if self.mission.state == S.SAMPLING or self.mission.resume_to == S.SAMPLING:
-            self.autopilot.relay_off(self.cfg.pump_relay, "pump")
+        self._pump_off()
         with contextlib.suppress(StoreError):
             self.store.requeue(task.task_id, reason)
         self.task = None
@@ -176,8 +192,7 @@ class Helm:
         """The shore cancelled `task_id`: if it is the current one, stop it."""
         if self.task is None or self.task.task_id != task_id:
             return
-        if self.mission.state == S.SAMPLING:
-            self.autopilot.relay_off(self.cfg.pump_relay, "pump")
+        self._pump_off()
         self.planner.drop()
         if self.mission.state == S.PAUSED:
             self.mission.resume("task cancelled")

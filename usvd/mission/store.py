@@ -9,6 +9,12 @@ the queue; a sample left `pumping` is marked `interrupted` (the task will be sam
 and the interrupted record stays as evidence). `finish_sample` writes the record and marks
 its task done in one transaction, so a sample is never taken twice for one task.
 
+Times (`usvd.timebase`): each of `created`, `updated`, `started`, `ended` is UTC seconds with
+`<name>_source` (gps, system, system_unsynced; 'unknown' for records from before it) and
+`<name>_mission`, the mission clock then. Records are listed in insertion order (rowid; tasks
+in queue order), never by a time, and a sample's duration is its mission-clock time: a Pi's
+clock that is set or jumps mid-mission reorders and stretches nothing.
+
 Calls block for a few milliseconds (an fsync): from asyncio, run them in an executor.
 """
 
@@ -18,7 +24,6 @@ import json
 import math
 import sqlite3
 import threading
-import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -28,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from usvd.messages import INT64, CommandRejected
+from usvd.timebase import DEFAULT, Stamp
 
 DB_NAME = "usvd.sqlite3"
 
@@ -72,6 +78,15 @@ CREATE UNIQUE INDEX IF NOT EXISTS one_ok_sample_per_task ON samples (task_id)
 _MIGRATIONS = (
     # how the pump was confirmed on (usvd.pump); records from before it say 'unconfirmed'
     "ALTER TABLE samples ADD COLUMN confirmed_by TEXT NOT NULL DEFAULT 'unconfirmed'",
+    # the mission clock and the UTC's source beside each time (usvd.timebase); records from
+    # before them have no mission time and a UTC from an unknown system clock
+    *(
+        f"ALTER TABLE {table} ADD COLUMN {col}_{kind}"
+        + (" REAL" if kind == "mission" else " TEXT NOT NULL DEFAULT 'unknown'")
+        for table, cols in (("tasks", ("created", "updated")), ("samples", ("started", "ended")))
+        for col in cols
+        for kind in ("mission", "source")
+    ),
 )
 
 
@@ -120,6 +135,10 @@ class SampleTask:
     updated: float
     attempts: int
     note: str
+    created_mission: float | None = None
+    created_source: str = "unknown"
+    updated_mission: float | None = None
+    updated_source: str = "unknown"
 
 
 @dataclass(frozen=True)
@@ -141,6 +160,19 @@ class SampleRecord:
     # how the pump was known to run: "ack" (COMMAND_ACK), "ack+relay_status" (and RELAY_STATUS
     # showed the relay on); "unconfirmed" for records made before usvd confirmed it
     confirmed_by: str = "unconfirmed"
+    started_mission: float | None = None  # the mission clock (usvd.timebase)
+    started_source: str = "unknown"  # where `started` (UTC) came from: gps, system, ...
+    ended_mission: float | None = None
+    ended_source: str = "unknown"
+
+    @property
+    def duration_s(self) -> float | None:
+        """How long it pumped, on the mission clock (the UTC difference for old records)."""
+        if self.ended is None:
+            return None
+        if self.started_mission is not None and self.ended_mission is not None:
+            return self.ended_mission - self.started_mission
+        return self.ended - self.started
 
 
 def _finite(name: str, v: float | None, lo: float = -math.inf, hi: float = math.inf) -> None:
@@ -155,7 +187,7 @@ def _finite(name: str, v: float | None, lo: float = -math.inf, hi: float = math.
 class MissionStore:
     """Tasks and samples in one SQLite file; safe across threads and processes."""
 
-    def __init__(self, path: str | Path, clock: Callable[[], float] = time.time) -> None:
+    def __init__(self, path: str | Path, clock: Callable[[], Stamp] = DEFAULT.now) -> None:
         self.path = Path(path)
         self._clock = clock
         self._lock = threading.Lock()
@@ -175,11 +207,13 @@ class MissionStore:
             db.execute(f"PRAGMA user_version = {max(version, len(_MIGRATIONS))}")
 
     @classmethod
-    def open(cls, state_dir: str | Path, recover: bool = True) -> MissionStore:
+    def open(
+        cls, state_dir: str | Path, recover: bool = True, clock: Callable[[], Stamp] = DEFAULT.now
+    ) -> MissionStore:
         """Open (creating) `state_dir/usvd.sqlite3`; with `recover`, run crash recovery."""
         state_dir = Path(state_dir)
         state_dir.mkdir(parents=True, exist_ok=True)
-        store = cls(state_dir / DB_NAME)
+        store = cls(state_dir / DB_NAME, clock)
         if recover:
             store.recover()
         return store
@@ -210,6 +244,11 @@ class MissionStore:
         with self._lock:
             return self._db.execute(sql, args).fetchall()
 
+    def _now(self) -> tuple[float, float | None, str]:
+        """(UTC, mission clock, UTC's source): `<name>=?, <name>_mission=?, <name>_source=?`."""
+        t = self._clock()
+        return t.utc, t.mission_s, t.utc_source
+
     # --- tasks ---------------------------------------------------------------------------------
     def put_task(
         self,
@@ -239,15 +278,16 @@ class MissionStore:
         if not INT64[0] <= priority <= INT64[1]:
             raise StoreError(f"priority {priority} out of the 64-bit integer range")
         fields = (lat, lon, depth_m, hold_s, pump_s, priority)
-        now = self._clock()
+        now = self._now()
         with self._tx() as db:
             row = db.execute("SELECT * FROM tasks WHERE task_id = ?", (task_id,)).fetchone()
             if row is None:
                 db.execute(
                     "INSERT INTO tasks (task_id, lat, lon, depth_m, hold_s, pump_s, priority,"
-                    " seq, status, created, updated) VALUES (?,?,?,?,?,?,?,"
-                    " (SELECT COALESCE(MAX(seq), 0) + 1 FROM tasks), 'queued', ?, ?)",
-                    (task_id, *fields, now, now),
+                    " seq, status, created, created_mission, created_source, updated,"
+                    " updated_mission, updated_source) VALUES (?,?,?,?,?,?,?,"
+                    " (SELECT COALESCE(MAX(seq), 0) + 1 FROM tasks), 'queued', ?,?,?, ?,?,?)",
+                    (task_id, *fields, *now, *now),
                 )
                 return PutResult.ADDED
             status = TaskStatus(row["status"])
@@ -263,15 +303,16 @@ class MissionStore:
                     return PutResult.UNCHANGED
                 db.execute(
                     "UPDATE tasks SET lat=?, lon=?, depth_m=?, hold_s=?, pump_s=?, priority=?,"
-                    " updated=? WHERE task_id=?",
-                    (*fields, now, task_id),
+                    " updated=?, updated_mission=?, updated_source=? WHERE task_id=?",
+                    (*fields, *now, task_id),
                 )
                 return PutResult.UPDATED
             db.execute(
                 "UPDATE tasks SET lat=?, lon=?, depth_m=?, hold_s=?, pump_s=?, priority=?,"
-                " updated=?, status='queued', front=0, note='',"
+                " updated=?, updated_mission=?, updated_source=?, status='queued', front=0,"
+                " note='',"
                 " seq=(SELECT MAX(seq) + 1 FROM tasks) WHERE task_id=?",
-                (*fields, now, task_id),
+                (*fields, *now, task_id),
             )
             return PutResult.REQUEUED
 
@@ -285,9 +326,9 @@ class MissionStore:
                 raise TaskConflict(f"task {task_id} is {status.value}: nothing to cancel")
             if status != TaskStatus.CANCELLED:
                 db.execute(
-                    "UPDATE tasks SET status='cancelled', front=0, note=?, updated=?"
-                    " WHERE task_id=?",
-                    (reason, self._clock(), task_id),
+                    "UPDATE tasks SET status='cancelled', front=0, note=?,"
+                    " updated=?, updated_mission=?, updated_source=? WHERE task_id=?",
+                    (reason, *self._now(), task_id),
                 )
                 self._interrupt_pumping(db, task_id, f"task cancelled: {reason}")
             return status
@@ -312,9 +353,9 @@ class MissionStore:
             if other is not None:
                 raise TaskConflict(f"task {other['task_id']} is already active")
             db.execute(
-                "UPDATE tasks SET status='active', front=0, attempts=attempts+1, updated=?"
-                " WHERE task_id=?",
-                (self._clock(), task_id),
+                "UPDATE tasks SET status='active', front=0, attempts=attempts+1,"
+                " updated=?, updated_mission=?, updated_source=? WHERE task_id=?",
+                (*self._now(), task_id),
             )
             return self._get(db, task_id)
 
@@ -327,8 +368,9 @@ class MissionStore:
         with self._tx() as db:
             _require_active(db, task_id)
             db.execute(
-                "UPDATE tasks SET status='queued', front=1, note=?, updated=? WHERE task_id=?",
-                (reason, self._clock(), task_id),
+                "UPDATE tasks SET status='queued', front=1, note=?, updated=?, updated_mission=?,"
+                " updated_source=? WHERE task_id=?",
+                (reason, *self._now(), task_id),
             )
             self._interrupt_pumping(db, task_id, f"requeued: {reason}")
 
@@ -338,8 +380,9 @@ class MissionStore:
             if current not in (TaskStatus.ACTIVE, TaskStatus.QUEUED):
                 raise TaskConflict(f"task {task_id} is {current.value}")
             db.execute(
-                "UPDATE tasks SET status=?, front=0, note=?, updated=? WHERE task_id=?",
-                (status.value, note, self._clock(), task_id),
+                "UPDATE tasks SET status=?, front=0, note=?, updated=?, updated_mission=?,"
+                " updated_source=? WHERE task_id=?",
+                (status.value, note, *self._now(), task_id),
             )
             self._interrupt_pumping(db, task_id, note)
 
@@ -371,18 +414,19 @@ class MissionStore:
     def recover(self) -> list[str]:
         """After a crash: active tasks go to the queue front, pumping samples become
         interrupted. Returns the ids of the tasks put back."""
-        now = self._clock()
+        now = self._now()
         with self._tx() as db:
             ids = [r[0] for r in db.execute("SELECT task_id FROM tasks WHERE status='active'")]
             db.execute(
                 "UPDATE tasks SET status='queued', front=1, note='resumed after restart',"
-                " updated=? WHERE status='active'",
-                (now,),
+                " updated=?, updated_mission=?, updated_source=? WHERE status='active'",
+                now,
             )
+            # the mission clock may have restarted with the autopilot: no end time on it
             db.execute(
-                "UPDATE samples SET status='interrupted', ended=?,"
+                "UPDATE samples SET status='interrupted', ended=?, ended_source=?,"
                 " pump_result='interrupted by daemon restart' WHERE status='pumping'",
-                (now,),
+                (now[0], now[2]),
             )
         return ids
 
@@ -397,14 +441,12 @@ class MissionStore:
         y: float,
         cov: Any,
         depth_m: float | None = None,
-        started: float | None = None,
         confirmed_by: str = "unconfirmed",
     ) -> str:
         """Record that pumping started for the active task, where the boat is (position and its
         covariance) and how the pump was confirmed on. Returns the new unique sample id."""
         for name, v in (("lat", lat), ("lon", lon), ("x", x), ("y", y), ("depth_m", depth_m)):
             _finite(name, v)
-        _finite("started", started)
         if not isinstance(confirmed_by, str) or not confirmed_by:
             raise StoreError(f"confirmed_by must be a non-empty string, got {confirmed_by!r}")
         try:
@@ -419,7 +461,8 @@ class MissionStore:
             self._interrupt_pumping(db, task_id, "superseded by a new sample attempt")
             db.execute(
                 "INSERT INTO samples (sample_id, task_id, lat, lon, x, y, cov, depth_m, started,"
-                " confirmed_by, status) VALUES (?,?,?,?,?,?,?,?,?,?, 'pumping')",
+                " started_mission, started_source, confirmed_by, status)"
+                " VALUES (?,?,?,?,?,?,?,?, ?,?,?, ?, 'pumping')",
                 (
                     sample_id,
                     task_id,
@@ -429,15 +472,13 @@ class MissionStore:
                     y,
                     json.dumps(cov_list),
                     depth_m,
-                    self._clock() if started is None else started,
+                    *self._now(),
                     confirmed_by,
                 ),
             )
         return sample_id
 
-    def finish_sample(
-        self, sample_id: str, ok: bool, pump_result: str, ended: float | None = None
-    ) -> SampleRecord:
+    def finish_sample(self, sample_id: str, ok: bool, pump_result: str) -> SampleRecord:
         """Close a pumping sample. ok=True also marks its task done (same transaction);
         ok=False leaves the task active for the daemon to retry or fail."""
         with self._tx() as db:
@@ -448,35 +489,58 @@ class MissionStore:
                 raise StoreError(f"no sample {sample_id}")
             if row["status"] != "pumping":
                 raise TaskConflict(f"sample {sample_id} is {row['status']}, not pumping")
-            now = self._clock() if ended is None else ended
+            now = self._now()
             db.execute(
-                "UPDATE samples SET status=?, ended=?, pump_result=? WHERE sample_id=?",
-                ("ok" if ok else "failed", now, pump_result, sample_id),
+                "UPDATE samples SET status=?, ended=?, ended_mission=?, ended_source=?,"
+                " pump_result=? WHERE sample_id=?",
+                ("ok" if ok else "failed", *now, pump_result, sample_id),
             )
             if ok:
                 db.execute(
-                    "UPDATE tasks SET status='done', note=?, updated=? WHERE task_id=?",
-                    (f"sample {sample_id}", now, row["task_id"]),
+                    "UPDATE tasks SET status='done', note=?, updated=?, updated_mission=?,"
+                    " updated_source=? WHERE task_id=?",
+                    (f"sample {sample_id}", *now, row["task_id"]),
                 )
             return _sample(
                 db.execute("SELECT * FROM samples WHERE sample_id=?", (sample_id,)).fetchone()
             )
 
     def samples(self, task_id: str | None = None) -> list[SampleRecord]:
-        """Sample records (all, or one task's) in the order they were started."""
+        """Sample records (all, or one task's) in the order they were begun (insertion order:
+        a clock set or jumping between two samples reorders nothing)."""
         if task_id is None:
-            rows = self._read("SELECT * FROM samples ORDER BY started, rowid")
+            rows = self._read("SELECT * FROM samples ORDER BY rowid")
         else:
-            rows = self._read(
-                "SELECT * FROM samples WHERE task_id=? ORDER BY started, rowid", (task_id,)
-            )
+            rows = self._read("SELECT * FROM samples WHERE task_id=? ORDER BY rowid", (task_id,))
         return [_sample(r) for r in rows]
+
+    def confirm_sample(self, sample_id: str, confirmed_by: str) -> None:
+        """The pump of a pumping sample is known to run now, confirmed by `confirmed_by`."""
+        with self._tx() as db:
+            db.execute(
+                "UPDATE samples SET confirmed_by=? WHERE sample_id=? AND status='pumping'",
+                (confirmed_by, sample_id),
+            )
+
+    def withdraw_sample(self, sample_id: str, why: str, pump_ran: bool) -> None:
+        """A pumping sample whose pump start did not come to a sample: deleted when no pump
+        ran (the autopilot refused the relay), else kept as 'failed' saying `why`."""
+        with self._tx() as db:
+            if not pump_ran:
+                db.execute("DELETE FROM samples WHERE sample_id=? AND status='pumping'",
+                           (sample_id,))  # fmt: skip
+                return
+            db.execute(
+                "UPDATE samples SET status='failed', ended=?, ended_mission=?, ended_source=?,"
+                " pump_result=? WHERE sample_id=? AND status='pumping'",
+                (*self._now(), why, sample_id),
+            )
 
     def _interrupt_pumping(self, db: sqlite3.Connection, task_id: str, why: str) -> None:
         db.execute(
-            "UPDATE samples SET status='interrupted', ended=?, pump_result=?"
-            " WHERE task_id=? AND status='pumping'",
-            (self._clock(), why, task_id),
+            "UPDATE samples SET status='interrupted', ended=?, ended_mission=?, ended_source=?,"
+            " pump_result=? WHERE task_id=? AND status='pumping'",
+            (*self._now(), why, task_id),
         )
 
 

@@ -135,6 +135,12 @@ class Store:
     def finish_sample(self, sample_id, **kw):
         self.calls.append(("finish_sample", sample_id, kw["ok"], kw["pump_result"]))
 
+    def confirm_sample(self, sample_id, confirmed_by):
+        self.calls.append(("confirm_sample", sample_id, confirmed_by))
+
+    def withdraw_sample(self, sample_id, why, pump_ran):
+        self.calls.append(("withdraw_sample", sample_id, pump_ran))
+
 
 CFG = MissionConfig(capture_radius_m=2.0, hold_still_s=10.0, pump_s=30.0, pump_relay=5,
                     pump_attempts=2)  # fmt: skip

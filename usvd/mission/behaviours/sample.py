@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 from usvd.mission.behaviours.base import Behaviour, Context, Next, distance_to_task
 from usvd.mission.state import MissionState as S
 
@@ -32,7 +30,6 @@ class Sample(Behaviour):
                 sample_id,
                 ok=True,
                 pump_result=f"relay {ctx.cfg.pump_relay} on for {pump:.0f} s",
-                ended=time.time(),
             )
             ctx.samples_taken += 1
             err = distance_to_task(ctx)

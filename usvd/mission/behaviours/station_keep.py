@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 from usvd.mission.behaviours.base import Behaviour, Context, Next, distance_to_task
 from usvd.mission.state import MissionState as S
 from usvd.pump import PumpFailed
@@ -14,9 +12,12 @@ PUMP_RETRY_S = 2.0  # after a pump start that failed, try again this much later 
 
 class StationKeep(Behaviour):
     """Holds for the task's `hold_s` (or `mission.hold_still_s`); drifting more than
-    DRIFT_CAPTURES capture radii off the point goes back to TRANSIT. Then the pump: a sample
-    exists only once the pump is known to run (`usvd.pump`), and it goes to SAMPLING. A pump
-    start that fails is tried again PUMP_RETRY_S later, `mission.pump_attempts` times in all."""
+    DRIFT_CAPTURES capture radii off the point goes back to TRANSIT. Then the pump: the sample
+    record ('pumping', confirmed_by 'pending') is written before the relay command, so a crash
+    in between leaves evidence for recovery; it is confirmed once the pump is known to run
+    (`usvd.pump`), and the mission goes to SAMPLING. A start the autopilot refused withdraws
+    the record (no pump ran); one that may have run leaves it 'failed'. A failed start is
+    tried again PUMP_RETRY_S later, `mission.pump_attempts` times in all."""
 
     state = S.STATION_KEEPING
 
@@ -46,16 +47,9 @@ class StationKeep(Behaviour):
         e = ctx.estimate
 
         async def begin():
-            try:
-                how = await ctx.pump.switch(True)
-            except PumpFailed as exc:
-                self.pump_failed(ctx, task.task_id, exc)
-                return
-            if ctx.task is not task or ctx.state != S.STATION_KEEPING:
-                await ctx.pump.switch(False)  # cancelled or paused meanwhile
-                return
             here = ctx.estimate or e
-            ctx.visit.sample_id = await ctx.stored(
+            # the record first: a crash from here on leaves a 'pumping' record as evidence
+            sample_id = await ctx.stored(
                 ctx.store.begin_sample,
                 task.task_id,
                 lat=here.lat,
@@ -64,9 +58,21 @@ class StationKeep(Behaviour):
                 y=here.y,
                 cov=here.covariance[:2, :2],
                 depth_m=task.depth_m,
-                started=time.time(),
-                confirmed_by=how,
+                confirmed_by="pending",
             )
+            try:
+                how = await ctx.pump.switch(True)
+            except PumpFailed as exc:
+                await ctx.stored(ctx.store.withdraw_sample, sample_id, str(exc), not exc.refused)
+                self.pump_failed(ctx, task.task_id, exc)
+                return
+            if ctx.task is not task or ctx.state != S.STATION_KEEPING:
+                await ctx.pump.switch(False)  # cancelled or paused meanwhile
+                await ctx.stored(ctx.store.withdraw_sample, sample_id, "stopped while the pump"
+                                 f" started ({ctx.state.value})", True)  # fmt: skip
+                return
+            await ctx.stored(ctx.store.confirm_sample, sample_id, how)
+            ctx.visit.sample_id = sample_id
             ctx.go(Next(S.SAMPLING, f"held still, pump on ({how})"))
 
         ctx.autopilot.run(begin(), "start pump")
@@ -81,7 +87,7 @@ class StationKeep(Behaviour):
         limit = ctx.cfg.pump_attempts
         ctx.event("pump_failed", f"pump start {n}/{limit}: {exc}", severity="warning",
                   task_id=task_id, relay=exc.relay, answer=exc.answer, attempt=n)  # fmt: skip
-        if exc.answer.startswith("accepted"):  # the relay may be on: switch it off
+        if not exc.refused:  # accepted or unanswered: the relay may be on, switch it off
             ctx.autopilot.relay_off(exc.relay, "pump off")
         if n >= limit:
             ctx.fail_task(f"pump did not start in {n} attempts: {exc}")
