@@ -218,9 +218,12 @@ class AutopilotLink:
         command_timeout: float = 1.0,
         command_retries: int = 3,
         signing_key: bytes | None = None,
+        signing_state: mavsign.SigningState | None = None,
     ) -> None:
         self.url = url
         self.signing_key = signing_key  # MAVLink 2 signing (usvd.mavsign); None = unsigned
+        # the stream timestamps, kept across reconnects (and, in a file, restarts): no replays
+        self.signing_state = signing_state or mavsign.SigningState()
         self._rejected_before = 0  # unsigned / badly signed frames dropped by closed connections
         self.source_system, self.source_component, self.baud = source_system, source_component, baud
         self.heartbeat_timeout = heartbeat_timeout
@@ -289,6 +292,7 @@ class AutopilotLink:
         for fut in self._acks.values():
             if not fut.done():
                 fut.cancel()
+        self.signing_state.close()
 
     async def wait_connected(self, timeout: float | None = None) -> None:
         """Wait for the autopilot's heartbeat (raises TimeoutError)."""
@@ -334,7 +338,7 @@ class AutopilotLink:
                 delay = min(delay * 2, 2.0)
                 continue
             if self.signing_key is not None:
-                mavsign.enable(conn.mav, self.signing_key)
+                mavsign.enable(conn.mav, self.signing_key, state=self.signing_state)
             # pymavlink prints and swallows TCP EOF/reset; take those hooks to reconnect cleanly
             if hasattr(conn, "handle_eof"):
                 conn.handle_eof = self._reconnect.set
@@ -350,8 +354,12 @@ class AutopilotLink:
             self._reconnect.clear()
             with self._write_lock:
                 self._conn = conn
+            synced = time.monotonic()
             try:
                 while not (self._stop.is_set() or self._reconnect.is_set()):
+                    if self.signing_key is not None and time.monotonic() - synced >= 1.0:
+                        self.signing_state.sync(conn.mav)
+                        synced = time.monotonic()
                     if not conn.select(0.2):
                         continue
                     batch = []
@@ -369,6 +377,8 @@ class AutopilotLink:
                 with self._write_lock:
                     self._conn = None
                     self._rejected_before += mavsign.rejected(conn.mav)
+                    if self.signing_key is not None:
+                        self.signing_state.sync(conn.mav)
                 with contextlib.suppress(OSError):
                     conn.close()
             if not self._stop.is_set():
@@ -422,6 +432,9 @@ class AutopilotLink:
                 self._ekf_event.clear()
         elif mtype == "SYSTEM_TIME":
             self.clocks.of(msg).system_time(msg.time_unix_usec, msg.time_boot_ms)
+            conn = self._conn
+            if conn is not None and self.clocks.is_autopilot(msg):
+                mavsign.follow_utc(conn.mav, msg.time_unix_usec)  # signing starts from it
         for handler in self._subscribers:
             try:
                 handler(msg)

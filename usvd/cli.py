@@ -11,7 +11,7 @@ import sys
 
 # sub-command -> module whose main(argv) runs it
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("usvd.daemon", "run the daemon"),
+    "run": ("usvd.pump_off_first", "run the daemon (the pump relay off first)"),
     "demo": ("sim.demo", "simulated boat + daemon + shore client on an example lake"),
     "sim": ("sim.autopilot.cli", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
     "shore": ("usvd.shore", "shore-side client: add/cancel samples, watch, list samples"),

@@ -24,7 +24,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from usvd.mavsign import signing_key
+from usvd.mavsign import key_file_problem, read_key
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -82,7 +82,9 @@ class MavlinkConfig(_Section):
     source_component: int = Field(191, ge=1, le=255, description="MAV_COMP_ID_ONBOARD_COMPUTER")
     heartbeat_timeout_s: PositiveFloat = Field(3.0, description="autopilot link lost after this")
     signing_key_file: str = Field(
-        "", description="MAVLink 2 signing key (64 hex digits or a passphrase); empty = unsigned"
+        "",
+        description="MAVLink 2 signing key: 64 hex digits (a passphrase only with a warning),"
+        " mode 0600; empty = unsigned",
     )
 
     @field_validator("signing_key_file")
@@ -91,7 +93,10 @@ class MavlinkConfig(_Section):
         if v:
             if not Path(v).is_file():
                 raise ValueError(f"file not found: {v}")
-            signing_key(v)  # ValueError: empty
+            problem = key_file_problem(v)
+            if problem:
+                raise ValueError(problem)
+            read_key(v)  # ValueError: empty, hex digits of another length
         return v
 
     @field_validator("url")
@@ -556,6 +561,13 @@ def to_toml(config: Config) -> str:
     return "\n".join(out).lstrip("\n") + "\n"
 
 
+def config_warnings(cfg: Config) -> list[str]:
+    """What is allowed but weak (a signing passphrase instead of a key), as sentences."""
+    f = cfg.mavlink.signing_key_file
+    warning = read_key(f).warning if f else None
+    return [f"mavlink.signing_key_file: {warning}"] if warning else []
+
+
 # --- `usvd config ...` -------------------------------------------------------------------------
 def main(argv: list[str]) -> int:
     """`usvd config check FILE` | `usvd config show [FILE] [overrides]`."""
@@ -569,7 +581,9 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     try:
         if args.action == "check":
-            load_config(args.file)
+            cfg = load_config(args.file)
+            for warning in config_warnings(cfg):
+                print(f"{args.file}: warning: {warning}", file=sys.stderr)
             print(f"{args.file}: OK")
         else:
             print(to_toml(load_config(args.file, overrides_from_args(args))), end="")

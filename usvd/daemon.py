@@ -45,7 +45,7 @@ from usvd.control.route import warm_up
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OccupancyGrid, load_grid
 from usvd.mapstore import MapMemory, chart_identity
-from usvd.mavsign import signing_key
+from usvd.mavsign import STATE_FILE, SigningState, read_key
 from usvd.mission import MissionStore, TaskStatus
 from usvd.mission.helm import Helm
 from usvd.obstacles import ScanMapper
@@ -90,13 +90,17 @@ class Daemon:
         )
         self.restored = self.memory.restore()
         m = cfg.mavlink
+        key = read_key(m.signing_key_file) if m.signing_key_file else None
+        if key is not None and key.warning:
+            log.warning("mavlink.signing_key_file: %s", key.warning)
         self.link = AutopilotLink(
             m.url,
             source_system=m.source_system,
             source_component=m.source_component,
             baud=m.baud,
             heartbeat_timeout=m.heartbeat_timeout_s,
-            signing_key=signing_key(m.signing_key_file) if m.signing_key_file else None,
+            signing_key=key.key if key is not None else None,
+            signing_state=SigningState(cfg.state_path() / STATE_FILE) if key else None,
         )
         # every record's and message's time: the mission clock, and UTC with its source
         self.time = timebase.DEFAULT

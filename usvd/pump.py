@@ -204,8 +204,11 @@ class Pump:
             return
         if self.clock() - self._off_since < OFF_RETRY_S:
             return
+        self.request_off(f"RELAY_STATUS shows the pump on in {state}")
+
+    def request_off(self, why: str) -> None:
+        """Switch the relay off now, off the caller's tick (`switch_off`, with its event)."""
         self._off_since = self.clock()
-        why = f"RELAY_STATUS shows the pump on in {state}"
         self._off_job = asyncio.ensure_future(self.switch_off(why, self.confirm_timeout_s))
 
 

@@ -7,6 +7,7 @@ MAVLink client on another simulator port, as a ground station, where the operato
 from __future__ import annotations
 
 import signal
+import threading
 import time
 
 import numpy as np
@@ -122,3 +123,135 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     stack.daemon.send_signal(signal.SIGTERM)
     assert stack.daemon.wait(15) == 0
     assert time.monotonic() - t0 <= 2.0
+
+
+class RelayWatch:
+    """The autopilot's own RELAY_STATUS, read on a second simulator port by a MAVLink client
+    of its own (as a ground station): what the relay really does, whoever controls it."""
+
+    def __init__(self, port: int) -> None:
+        self.m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=254)
+        assert self.m.wait_heartbeat(timeout=30), "no heartbeat on the simulator's second port"
+        self.m.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+            mavlink.MAVLINK_MSG_ID_RELAY_STATUS, 100_000, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+        self.reports: list[tuple[float, bool]] = []  # (monotonic, relay 0 on)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            msg = self.m.recv_match(type="RELAY_STATUS", blocking=True, timeout=0.2)
+            if msg is not None:
+                self.reports.append((time.monotonic(), bool(msg.on & 1)))
+
+    def on(self) -> bool | None:
+        return self.reports[-1][1] if self.reports else None
+
+    def off_since(self, t0: float) -> float | None:
+        """When RELAY_STATUS first showed the relay off after `t0` (monotonic), if it did."""
+        return next((t for t, on in self.reports if t >= t0 and not on), None)
+
+    def switch(self, on: bool) -> None:
+        """DO_SET_RELAY from this client: someone else switches the pump."""
+        self.m.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_DO_SET_RELAY, 0, 0, 1 if on else 0, 0, 0, 0, 0, 0
+        )
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.m.close()
+
+
+def test_the_pump_relay_is_the_daemons_from_start_to_stop(make_stack, small_lake):
+    """kill -9 while pumping: the relay stays on with nobody in control (ArduPilot keeps it),
+    until the restarted daemon switches it off within 5 s and samples the task again, once.
+    SIGTERM while pumping: off before the daemon exits. Cancel while pumping, and a relay
+    someone switched on while the boat keeps station: off, each said as a `pump_off` event."""
+    gcs_port = free_port()
+    stack = make_stack(
+        small_lake,
+        mission={"pump_s": 100.0},  # 10 s of wall time at x10: time to kill it pumping
+        sim_args=["--listen", f"tcp:127.0.0.1:{gcs_port}"],
+    )
+    stack.start_sim()
+    relay = RelayWatch(gcs_port)
+    try:
+        stack.start_daemon()
+        shore = make_stack.shore(stack)
+        assert shore.wait(lambda: shore.latest_status() is not None, 60)
+        a, b, c, d = points_near_the_start(small_lake, 4)
+
+        def add(task_id, cell, **extra):
+            lat, lon = stack.cell_latlon(cell)
+            reply = shore.rpc("sample_add", {"task_id": task_id, "lat": lat, "lon": lon, **extra})
+            assert reply["ok"], reply
+
+        def state():
+            return (shore.latest_status() or {}).get("mission_state")
+
+        def log() -> str:
+            return (stack.workdir / "daemon.log").read_text()
+
+        # --- kill -9 while pumping ------------------------------------------------------------
+        add("a", a)
+        assert shore.wait(lambda: state() == "sampling" and relay.on(), 240), state()
+        stack.daemon.send_signal(signal.SIGKILL)
+        assert stack.daemon.wait(10) == -signal.SIGKILL
+        killed = time.monotonic()
+        time.sleep(2.0)
+        assert relay.off_since(killed) is None  # nobody switches it off: the danger
+        restarted = time.monotonic()
+        stack.start_daemon()
+        assert shore.wait(lambda: relay.off_since(restarted) is not None, 20)
+        off_after_s = relay.off_since(restarted) - restarted
+        print(f"relay off {off_after_s:.2f} s after the restart")
+        assert off_after_s <= 5.0
+        assert shore.wait(lambda: "pump_off: start-up: pump relay 0 off (ack+relay_status)"
+                          in log(), 10)  # fmt: skip
+        assert shore.wait(lambda: [e for e in shore.kinds("sample_taken")
+                                   if e["task_id"] == "a"], 240)  # fmt: skip
+        by_task = [(r["task_id"], r["status"]) for r in shore.rpc("samples")["samples"]]
+        assert by_task == [("a", "interrupted"), ("a", "ok")]  # sampled again, once
+        assert relay.on() is False
+
+        # --- cancel while pumping -------------------------------------------------------------
+        add("b", b)
+        assert shore.wait(lambda: state() == "sampling" and relay.on(), 240), state()
+        cancelled = time.monotonic()
+        assert shore.rpc("sample_cancel", {"task_id": "b"})["ok"]
+        assert shore.wait(lambda: relay.off_since(cancelled) is not None, 5)
+        assert shore.wait(lambda: [e for e in shore.kinds("pump_off")
+                                   if "task b cancelled" in e["message"]], 5)  # fmt: skip
+
+        # --- someone switches the relay on while the boat keeps station -----------------------
+        add("c", c, hold_s=200.0)
+        assert shore.wait(lambda: state() == "station_keeping", 240), state()
+        relay.switch(True)
+        assert shore.wait(lambda: relay.on(), 5)
+        switched = time.monotonic()
+        assert shore.wait(lambda: relay.off_since(switched) is not None, 5)
+        [said] = [e for e in shore.kinds("pump_off") if "station_keeping" in e["message"]]
+        assert said["message"] == (
+            "RELAY_STATUS shows the pump on in station_keeping: pump relay 0 off (ack+relay_status)"
+        )
+        assert shore.rpc("sample_cancel", {"task_id": "c"})["ok"]
+
+        # --- SIGTERM while pumping -------------------------------------------------------------
+        add("d", d)
+        assert shore.wait(lambda: state() == "sampling" and relay.on(), 240), state()
+        stopped = time.monotonic()
+        stack.daemon.send_signal(signal.SIGTERM)
+        assert stack.daemon.wait(15) == 0
+        exited = time.monotonic()
+        assert exited - stopped <= 2.0
+        assert "pump_off: shutdown: pump relay 0 off (ack+relay_status)" in log()
+        off = relay.off_since(stopped)
+        assert off is not None and off <= exited + 0.1, (off, exited)
+        time.sleep(1.0)
+        assert relay.on() is False
+    finally:
+        relay.close()

@@ -128,10 +128,10 @@ class Helm:
             or (m.state == S.STATION_KEEPING and self.autopilot.waiting)
         )
 
-    def _pump_off(self) -> None:
+    def _pump_off(self, why: str) -> None:
         """Switch the pump off when it runs or may run (sampling, or RELAY_STATUS shows it)."""
         if self.pumping or self.pump.is_on:
-            self.autopilot.relay_off(self.cfg.pump_relay, "pump off")
+            self.pump.request_off(why)
 
     def adopt(self, route: Route, reason: str, kind: str) -> None:
         """Follow `route` from now on; publish it and say so (`kind`: planned, replan)."""
@@ -180,7 +180,7 @@ class Helm:
         task = self.task
         if task is None:
             return
-        self._pump_off()
+        self._pump_off(f"task {task.task_id} put back: {reason}")
         with contextlib.suppress(StoreError):
             self.store.requeue(task.task_id, reason)
         self.task = None
@@ -192,7 +192,7 @@ class Helm:
         """The shore cancelled `task_id`: if it is the current one, stop it."""
         if self.task is None or self.task.task_id != task_id:
             return
-        self._pump_off()
+        self._pump_off(f"task {task_id} cancelled")
         self.planner.drop()
         if self.mission.state == S.PAUSED:
             self.mission.resume("task cancelled")
