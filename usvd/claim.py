@@ -1,11 +1,17 @@
 """One vessel id, one daemon: a liveliness claim under `usv/<vessel_id>/claim/`.
 
-Before the daemon declares anything else it declares the liveliness token
-`usv/<v>/claim/<start_ms>-<zid>` and asks which claims are alive. A claim that started earlier
-(start time, then Zenoh session id) wins: the newcomer waits up to `wait_s` for it to go away -
-a daemon restarted after a crash may still see its old self until the router's lease drops it -
-and then refuses with `VesselIdClash`, naming the session that holds the id. Later claims are
-the other side's problem: they refuse themselves; the holder is told through `on_newcomer`.
+No wall clock decides who holds the id (a Raspberry Pi's clock can be years off at boot): the
+daemon holding it wins, whenever it started. Before the daemon declares anything else:
+
+1. it declares `usv/<v>/claim/wait-<zid>` (so a holder hears of it and says so in its log);
+2. it asks which claims `usv/<v>/claim/<zid>` are alive. While one is, it waits up to `wait_s`
+   - a daemon restarted after a crash may still see its old self until the router's lease
+   drops it - and then refuses with `VesselIdClash` (logged), naming the session that holds
+   the id;
+3. when there is none it declares its own claim and asks once more: two daemons that started
+   together both see each other then, and the one with the larger Zenoh session id gives way.
+
+The holder never gives way: it logs each newcomer (`on_newcomer` tells the daemon too).
 """
 
 from __future__ import annotations
@@ -13,7 +19,6 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from datetime import datetime, timezone
 
 import zenoh
 
@@ -21,25 +26,23 @@ from usvd.messages import Keys
 
 log = logging.getLogger(__name__)
 
+WAITING = "wait-"  # the prefix of a newcomer's claim name: it does not hold the id
+
 
 class VesselIdClash(RuntimeError):
     """Another daemon holds this vessel id."""
 
 
-def _order(key: str) -> tuple[int, str]:
-    """(start_ms, zid) from a claim key; malformed names sort last (they never win)."""
-    name = key.rsplit("/", 1)[-1]
-    ms, _, zid = name.partition("-")
-    return (int(ms), zid) if ms.isdigit() else (2**63, name)
+def _name(key: str) -> str:
+    return key.rsplit("/", 1)[-1]
 
 
 def describe(key: str) -> str:
-    """'Zenoh session ZID, claimed at UTC time' for a claim key."""
-    ms, zid = _order(key)
-    if ms >= 2**63:
-        return f"claim {key}"
-    at = datetime.fromtimestamp(ms / 1000, tz=timezone.utc).isoformat(timespec="seconds")
-    return f"Zenoh session {zid}, claimed at {at}"
+    """'Zenoh session ZID' (waiting for the id: 'Zenoh session ZID, waiting') for a claim key."""
+    name = _name(key)
+    if name.startswith(WAITING):
+        return f"Zenoh session {name[len(WAITING) :]}, waiting for the id"
+    return f"Zenoh session {name}"
 
 
 class VesselClaim:
@@ -47,40 +50,55 @@ class VesselClaim:
 
     def __init__(self, session: zenoh.Session, keys: Keys, wait_s: float) -> None:
         self.session, self.keys, self.wait_s = session, keys, wait_s
-        self.key = keys.claim(f"{int(time.time() * 1000)}-{session.zid()}")
+        self.zid = str(session.zid())
+        self.key = keys.claim(self.zid)
         self._token: zenoh.LivelinessToken | None = None
         self._watch: zenoh.Subscriber | None = None
 
-    def _alive(self) -> list[str]:
+    def _holders(self) -> list[str]:
+        """Claims alive now, other than ours, of daemons that hold (not wait for) the id."""
         replies = self.session.liveliness().get(self.keys.claim_all, timeout=1.0)
-        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+        keys = (str(r.ok.key_expr) for r in replies if r.ok is not None)
+        return sorted(k for k in keys if k != self.key and not _name(k).startswith(WAITING))
+
+    def _refuse(self, holder: str) -> VesselIdClash:
+        self.release()
+        v = self.keys.prefix.split("/", 1)[1]
+        text = (
+            f"vessel id {v!r} is already claimed by another daemon ({describe(holder)});"
+            " refusing to start the mission: give each boat its own vessel_id"
+        )
+        log.error("%s", text)
+        return VesselIdClash(text)
 
     def acquire(self, on_newcomer: Callable[[str], None] | None = None) -> None:
-        """Hold the claim or raise VesselIdClash (after waiting `wait_s` for an older one)."""
-        self._token = self.session.liveliness().declare_token(self.key)
-        mine = _order(self.key)
-        deadline = time.monotonic() + self.wait_s
-        while True:
-            older = sorted(k for k in self._alive() if k != self.key and _order(k) < mine)
-            if not older:
-                break
-            if time.monotonic() >= deadline:
-                self.release()
-                v = self.keys.prefix.split("/", 1)[1]
-                raise VesselIdClash(
-                    f"vessel id {v!r} is already claimed by another daemon ({describe(older[0])});"
-                    f" refusing to start the mission: give each boat its own vessel_id"
-                )
-            log.info("vessel id claimed by %s; waiting for it to go", describe(older[0]))
-            time.sleep(0.5)
-        if on_newcomer is not None:
+        """Hold the claim or raise VesselIdClash (after waiting `wait_s` for a holder)."""
+        waiting = self.session.liveliness().declare_token(self.keys.claim(WAITING + self.zid))
+        try:
+            deadline = time.monotonic() + self.wait_s
+            while holders := self._holders():
+                if time.monotonic() >= deadline:
+                    raise self._refuse(holders[0])
+                log.info("vessel id claimed by %s; waiting for it to go", describe(holders[0]))
+                time.sleep(0.5)
+            self._token = self.session.liveliness().declare_token(self.key)
+            rivals = [k for k in self._holders() if _name(k) < self.zid]
+            if rivals:  # started together with us: the smaller session id holds the id
+                raise self._refuse(rivals[0])
+        finally:
+            waiting.undeclare()
 
-            def seen(sample: zenoh.Sample) -> None:
-                key = str(sample.key_expr)
-                if sample.kind == zenoh.SampleKind.PUT and key != self.key:
+        def seen(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            if sample.kind == zenoh.SampleKind.PUT and key != self.key:
+                log.warning(
+                    "vessel id clash: %s claims our vessel id; it must not start (we hold it)",
+                    describe(key),
+                )
+                if on_newcomer is not None:
                     on_newcomer(key)
 
-            self._watch = self.session.liveliness().declare_subscriber(self.keys.claim_all, seen)
+        self._watch = self.session.liveliness().declare_subscriber(self.keys.claim_all, seen)
 
     def release(self) -> None:
         """Undeclare the claim (and stop watching for newcomers)."""
