@@ -17,8 +17,8 @@ import zenoh
 
 from tests.bus_daemon import Boat, free_port
 from tests.test_access import write_config
+from usvd import messages
 from usvd.claim import VesselClaim, VesselIdClash, describe
-from usvd.messages import Keys
 
 
 def test_a_claim_names_its_session_and_whether_it_holds_or_waits():
@@ -41,7 +41,7 @@ def test_the_holder_wins_and_both_log_the_clash(caplog):
     """Two real Zenoh sessions: the holder keeps the id, the newcomer waits and refuses; the
     holder's log says a newcomer came, the newcomer's that the id is held."""
     port = free_port()
-    keys = Keys("clash")
+    keys = messages.keys("clash")
     with session(port, True) as a, session(port, False) as b:
         holder = VesselClaim(a, keys, wait_s=1.0)
         holder.acquire()

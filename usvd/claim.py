@@ -17,6 +17,7 @@ The holder never gives way: it logs each newcomer (`on_newcomer` tells the daemo
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 
@@ -80,7 +81,9 @@ class VesselClaim:
                 if time.monotonic() >= deadline:
                     raise self._refuse(holders[0])
                 log.info("vessel id claimed by %s; waiting for it to go", describe(holders[0]))
-                time.sleep(0.5)
+                # (not time.sleep: under libfaketime, which the tests use to shift the wall
+                # clock, its absolute monotonic deadline fails with EINVAL)
+                threading.Event().wait(0.5)
             self._token = self.session.liveliness().declare_token(self.key)
             rivals = [k for k in self._holders() if _name(k) < self.zid]
             if rivals:  # started together with us: the smaller session id holds the id
