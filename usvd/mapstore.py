@@ -12,9 +12,9 @@ without touching a task).
   starts over for the chart in use.
 - Once a second (`flush`, from the event loop) the grid and the evidence are compared with what
   was last written (one numpy comparison of the whole grid, about a millisecond for 10^6
-  cells) and the changed cells go to a writer thread as one transaction with the version. A
-  `kill -9` loses only what changed since the last commit: at most about a second. `close`
-  writes the rest.
+  cells) and the changed cells go to a writer thread as one transaction with the version,
+  committed with `synchronous=FULL` (on disk when it returns). A `kill -9` or a power cut loses
+  only what changed since the last commit: at most about a second. `close` writes the rest.
 """
 
 from __future__ import annotations
@@ -250,7 +250,10 @@ class MapMemory:
 def _connect(path: Path) -> sqlite3.Connection:
     db = sqlite3.connect(path, timeout=10.0, check_same_thread=False)
     db.execute("PRAGMA journal_mode=WAL")
-    db.execute("PRAGMA synchronous=NORMAL")  # WAL: a commit survives kill -9 without an fsync
+    # FULL: each commit is on disk when it returns (a WAL fsync), so a power cut - not only a
+    # kill -9 - loses at most the last second's changes (NORMAL kept them in the OS's cache
+    # until a checkpoint). The writes run in a worker thread once a second.
+    db.execute("PRAGMA synchronous=FULL")
     db.executescript(_SCHEMA_SQL)
     return db
 
