@@ -119,19 +119,21 @@ class Helm:
 
     @property
     def pumping(self) -> bool:
-        """The mission wants the pump on: sampling (paused in it too: the boat keeps station),
-        or starting it at the station."""
+        """The mission wants the pump on: sampling, or starting it at the station (not paused:
+        a pause stops the pump, and the point is sampled again after it)."""
         m = self.mission
-        return (
-            m.state == S.SAMPLING
-            or (m.state == S.PAUSED and m.resume_to == S.SAMPLING)
-            or (m.state == S.STATION_KEEPING and self.autopilot.waiting)
-        )
+        return m.state == S.SAMPLING or (m.state == S.STATION_KEEPING and self.autopilot.waiting)
 
     def _pump_off(self, why: str) -> None:
         """Switch the pump off when it runs or may run (sampling, or RELAY_STATUS shows it)."""
         if self.pumping or self.pump.is_on:
             self.pump.request_off(why)
+
+    def _pause(self, why: str) -> None:
+        """Pause the mission; a pause while sampling stops the pump (`Sample.resume`)."""
+        self.mission.pause(why)
+        if self.mission.resume_to == S.SAMPLING:
+            self.pump.request_off(f"paused while sampling: {why}")
 
     def adopt(self, route: Route, reason: str, kind: str) -> None:
         """Follow `route` from now on; publish it and say so (`kind`: planned, replan)."""
@@ -217,7 +219,7 @@ class Helm:
         if d.to == S.PAUSED:
             if state == S.PAUSED:
                 return
-            self.mission.pause(why)
+            self._pause(why)
             self.paused_by = source if d.clears_itself else None
             if d.clears_itself and not self.link.connected:
                 return  # the autopilot's own failsafe acts meanwhile; resume when it is back
@@ -247,7 +249,7 @@ class Helm:
         EKF position) go on once it has one, else on the shore's resume."""
         if self.mission.state in (S.IDLE, S.PAUSED, S.FAULT):
             return
-        self.mission.pause(f"autopilot switched itself to {mode}")
+        self._pause(f"autopilot switched itself to {mode}")
         self.paused_by = None if ekf_ok else "autopilot_ekf"
 
     # --- shore verbs (the decisions table; each awaits its mode) ----------------------------
@@ -257,7 +259,7 @@ class Helm:
         link = self.link
         try:
             if verb in ("pause", "hold"):
-                self.mission.pause(why)
+                self._pause(why)
                 self.paused_by = None
                 if link.connected:
                     await link.set_mode(DECISIONS[verb].mode)

@@ -1,7 +1,7 @@
 """SAMPLING pumps for the pump time on the mission clock, then stops the pump, records the
 sample and ends the task."""
 
-from usvd.mission.behaviours import Sample
+from usvd.mission.behaviours import Next, Sample
 from usvd.mission.state import MissionState as S
 
 from .fake import Fake, task
@@ -35,3 +35,11 @@ def test_the_tasks_own_pump_time_counts():
     b.step(ctx)
     assert len(ctx.autopilot.actions) == 1
     ctx.autopilot.close()
+
+
+def test_after_a_pause_the_point_is_sampled_again():
+    """A pause stopped the pump (the helm switches it off): back to the point, a new sample."""
+    ctx = sampling()
+    assert Sample().resume(ctx) == Next(
+        S.PLANNING, "resume: the pump stopped in the pause, sampling again"
+    )

@@ -8,12 +8,18 @@ from usvd.mission.state import MissionState as S
 
 class Sample(Behaviour):
     """Pumps for the task's `pump_s` (or `mission.pump_s`) on the mission clock; then the
-    pump off, the sample finished in the store, `sample_taken`, and the task done."""
+    pump off, the sample finished in the store, `sample_taken`, and the task done. A pause
+    stops the pump: after it the point is visited and sampled again."""
 
     state = S.SAMPLING
 
     def enter(self, ctx: Context, why: str) -> None:
         ctx.visit.pump_since = ctx.now()
+
+    def resume(self, ctx: Context) -> Next | None:
+        """A pause stopped the pump (the helm): to the point again and a new sample there (its
+        record supersedes the interrupted one)."""
+        return Next(S.PLANNING, "resume: the pump stopped in the pause, sampling again")
 
     def step(self, ctx: Context) -> Next | None:
         task, sample_id = ctx.task, ctx.visit.sample_id
