@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 
@@ -87,7 +88,10 @@ def main(argv: list[str]) -> int:
         except ConfigError:
             cfg = None  # the daemon says what is wrong
         if cfg is not None:
+            # SIGTERM meanwhile: a clean stop (the daemon's own handlers are not set yet)
+            previous = signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
             print(f"usvd run: start-up, before the daemon: {switch_off(cfg)}", file=sys.stderr)
+            signal.signal(signal.SIGTERM, previous)
     from usvd import daemon
 
     return daemon.main(argv)
