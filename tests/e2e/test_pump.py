@@ -234,7 +234,12 @@ def test_the_pump_relay_is_the_daemons_from_start_to_stop(make_stack, small_lake
         assert shore.wait(lambda: relay.on(), 5)
         switched = time.monotonic()
         assert shore.wait(lambda: relay.off_since(switched) is not None, 5)
-        [said] = [e for e in shore.kinds("pump_off") if "station_keeping" in e["message"]]
+
+        def said_at_station():  # the event follows RELAY_STATUS showing it off
+            return [e for e in shore.kinds("pump_off") if "station_keeping" in e["message"]]
+
+        assert shore.wait(said_at_station, 5), [e["message"] for e in shore.kinds("pump_off")]
+        [said] = said_at_station()
         assert said["message"] == (
             "RELAY_STATUS shows the pump on in station_keeping: pump relay 0 off (ack+relay_status)"
         )
