@@ -154,6 +154,10 @@ class RelayWatch:
         """When RELAY_STATUS first showed the relay off after `t0` (monotonic), if it did."""
         return next((t for t, on in self.reports if t >= t0 and not on), None)
 
+    def on_since(self, t0: float) -> float | None:
+        """When RELAY_STATUS first showed the relay on after `t0`, if it did."""
+        return next((t for t, on in self.reports if t >= t0 and on), None)
+
     def switch(self, on: bool) -> None:
         """DO_SET_RELAY from this client: someone else switches the pump."""
         self.m.mav.command_long_send(
@@ -230,10 +234,11 @@ def test_the_pump_relay_is_the_daemons_from_start_to_stop(make_stack, small_lake
         # --- someone switches the relay on while the boat keeps station -----------------------
         add("c", c, hold_s=200.0)
         assert shore.wait(lambda: state() == "station_keeping", 240), state()
-        relay.switch(True)
-        assert shore.wait(lambda: relay.on(), 5)
         switched = time.monotonic()
-        assert shore.wait(lambda: relay.off_since(switched) is not None, 5)
+        relay.switch(True)
+        assert shore.wait(lambda: relay.on_since(switched) is not None, 5)
+        on = relay.on_since(switched)
+        assert shore.wait(lambda: relay.off_since(on) is not None, 5)
 
         def said_at_station():  # the event follows RELAY_STATUS showing it off
             return [e for e in shore.kinds("pump_off") if "station_keeping" in e["message"]]
