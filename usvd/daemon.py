@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from usvd import sdnotify
+from usvd import sdnotify, timebase
 from usvd.autopilot import AutopilotLink
 from usvd.bus import ShoreBus
 from usvd.charts import SITL_HOME, Chart
@@ -47,13 +47,14 @@ from usvd.control.failsafe import Outage
 from usvd.control.route import warm_up
 from usvd.grid import FREE, ChartError, OccupancyGrid
 from usvd.mapstore import MapMemory, chart_identity
-from usvd.mavsign import signing_key
+from usvd.mavsign import STATE_FILE, SigningState, read_key
 from usvd.mission import MissionStore, TaskStatus
 from usvd.mission.helm import Helm
 from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.inputs import InputPipeline
+from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
 from usvd.services.shore import ShoreVerbs
 from usvd.services.telemetry import Telemetry
@@ -61,6 +62,9 @@ from usvd.services.watch import FailsafeWatch
 from usvd.waits import PLANNER, Wait, WaitLog, in_daemon_thread
 
 log = logging.getLogger("usvd")
+
+STARTUP_CONFIRM_S = 3.0  # at start-up, RELAY_STATUS must show the pump off within this
+SHUTDOWN_OFF_S = 1.0  # at shutdown, the pump off (ACK and RELAY_STATUS) within this: SIGTERM
 
 
 def load_chart(cfg: Config) -> Chart:
@@ -96,21 +100,30 @@ class Daemon:
         )
         self.restored = self.memory.restore()
         m = cfg.mavlink
+        key = read_key(m.signing_key_file) if m.signing_key_file else None
+        if key is not None and key.warning:
+            log.warning("mavlink.signing_key_file: %s", key.warning)
         self.link = AutopilotLink(
             m.url,
             source_system=m.source_system,
             source_component=m.source_component,
             baud=m.baud,
             heartbeat_timeout=m.heartbeat_timeout_s,
-            signing_key=signing_key(m.signing_key_file) if m.signing_key_file else None,
+            signing_key=key.key if key is not None else None,
+            signing_state=SigningState(cfg.state_path() / STATE_FILE) if key else None,
         )
+        # every record's and message's time: the mission clock, and UTC with its source
+        self.time = timebase.DEFAULT
+        self.time.mission = lambda: self.link.clock.now() or None
         self.pump = Pump(self.link, cfg.mission.pump_relay)
+        self._pump_safe: asyncio.Task | None = None  # the start-up switch-off
         self.notifier = sdnotify.Notifier()
         self.waits = WaitLog(log, on_change=self._wait_changed)
         self.telemetry = Telemetry(
             cfg, self.frame, self.chart, self.known, self.link, self.pump, self.waits
         )
         event = self.telemetry.event
+        self.pump.event = event
         gps = Outage(cfg.failsafe.gps_lost_timeout_s)
         self.inputs = InputPipeline(cfg, self.frame, self.link, self.known, self.mapper, gps, event)
         router = make_router(cfg, self.chart.resolution)
@@ -123,8 +136,9 @@ class Daemon:
             self.telemetry, self.store, self.pump, self.link,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
+        self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
         self.shore = ShoreVerbs(
-            self.frame, self.known, self.helm, self.watch.shore, self.charted.zone_at
+            self.frame, self.known, self.helm, self.watch.shore, self.order, self.charted.zone_at
         )
         self.bus: ShoreBus | None = None
 
@@ -133,30 +147,59 @@ class Daemon:
         self.telemetry.map_changed(cells)
         self.planner.map_changed(cells, following=self.helm.route is not None)
 
+    def _on_mavlink(self, msg) -> None:
+        """The autopilot's SYSTEM_TIME with a UNIX time (its GPS's): UTC for every stamp."""
+        t = msg.get_type() == "SYSTEM_TIME" and msg.time_unix_usec
+        if t and self.link.clocks.is_autopilot(msg):
+            self.time.gps_time(t * 1e-6)
+
+    def _on_link(self, up: bool) -> None:
+        """The first link: the pump relay off before anything else commands the autopilot (a
+        previous run may have died pumping; ArduPilot keeps a relay as it was last set)."""
+        if up and self._pump_safe is None:
+            self._pump_safe = asyncio.ensure_future(
+                self.pump.switch_off("start-up", STARTUP_CONFIRM_S)
+            )
+
     def _tick(self, t: float) -> None:
         """One control-loop tick (monotonic time `t`)."""
         self.telemetry.timer.tick(t)
+        jump = self.time.check_jump()
+        if jump is not None:
+            self.telemetry.event(
+                "clock_jump",
+                f"the system clock jumped {jump:+.1f} s (records keep their order and "
+                f"durations; UTC now from {self.time.now().utc_source})",
+                severity="warning",
+                jump_s=jump,
+            )
         cells = self.inputs.update()
         if cells is not None:
             self._map_changed(cells)
         self.watch.check()
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
-        self.helm.step()
+        if not self.link.connected or (self._pump_safe is not None and self._pump_safe.done()):
+            self.helm.step()
+        self.order.map_changed(t)  # revealed obstacles: re-order, rate-limited
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
         self.memory.flush(self._loop, t)
         self.notifier.watchdog()
 
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
+        # the link first: the pump relay is switched off on its first heartbeat (`_on_link`,
+        # before the watch's callbacks command anything), while the planner warms up
+        self.link.subscribe(self._on_mavlink)
+        self.link.subscribe(self.inputs.on_mavlink)
+        self.link.on_link(self._on_link)
+        self.link.on_link(self.watch.on_link)
+        await self.link.start()
         # load the planner's compiled code before the loop ticks (a first call holds the GIL
         # for a while, seconds when numba compiles)
         if not await self._unless_stopped(in_daemon_thread(warm_up), stop, PLANNER):
             await self.close()
             return
         self.planner.loop = self._loop
-        self.link.subscribe(self.inputs.on_mavlink)
-        self.link.on_link(self.watch.on_link)
-        await self.link.start()
         self.bus = ShoreBus(self.cfg, self.shore.handlers(self.telemetry.map_snapshot))
         if not await self._unless_stopped(self.bus.start(), stop):  # e.g. a vessel-id claim
             await self.close()
@@ -166,6 +209,7 @@ class Daemon:
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
+            self.order.request("restart")
         event("map", self.restored.message, cells=self.restored.cells)
         # ready: serving the shore; what it still waits for (the autopilot, its EKF, ...)
         # is said in the log, the status and STATUS= (usvd.waits)
@@ -211,12 +255,17 @@ class Daemon:
         self.notifier.status(f"waiting for {text}" if text else "running")
 
     async def close(self) -> None:
-        """Shut down in order: commands, shore, autopilot link, planner, map memory, store."""
+        """Shut down in order: commands, the pump off, shore, autopilot link, planner, map
+        memory, store."""
         self.commands.cancel()
+        if self.link.connected:  # whatever the exit: nothing left running that nobody controls
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self.pump.switch_off("shutdown", SHUTDOWN_OFF_S), 1.2)
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()
         self.planner.close()
+        self.order.close()
         await self.memory.close()
         self.store.close()
         self.notifier.close()

@@ -13,30 +13,32 @@ from __future__ import annotations
 import base64
 import json
 import re
-import time
 import zlib
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from usvd import timebase
 from usvd.grid import OccupancyGrid
 
 SCHEMA = 1
 VERBS = ("pause", "resume", "hold", "rtl", "abort")
 READ_VERBS = ("samples", "tasks")  # rpc verbs that only read: no command_accepted event
-RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", *READ_VERBS)
+RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", "campaign_load", *READ_VERBS)
 TASK_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 INT64 = (-(2**63), 2**63 - 1)  # what the task store (SQLite INTEGER) can hold
 
 
 class CommandRejected(ValueError):
-    """A command that changes nothing; `reason` is what the sender is told."""
+    """A command that changes nothing; `reason` is what the sender is told, `data` more of it
+    for the rpc reply (e.g. the refused stations of a campaign)."""
 
-    def __init__(self, reason: str) -> None:
+    def __init__(self, reason: str, **data: Any) -> None:
         super().__init__(reason)
         self.reason = reason
+        self.data = data
 
 
 @dataclass(frozen=True)
@@ -130,6 +132,25 @@ class _Out(BaseModel):
         return self.model_dump_json(by_alias=True, fallback=_jsonable).encode()
 
 
+class _Stamped(_Out):
+    """A message stamped when it is made (`usvd.timebase`): `time` is UTC seconds from
+    `time_source` (gps, system, or system_unsynced: not to be believed), `mission_time` the
+    mission clock (the autopilot's time; null before it gave one)."""
+
+    time: float = 0.0
+    time_source: str = ""
+    mission_time: float | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _stamp(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "time" not in data:
+            t = timebase.DEFAULT.now()
+            data = {"time": t.utc, "time_source": t.utc_source, "mission_time": t.mission_s,
+                    **data}  # fmt: skip
+        return data
+
+
 def _jsonable(v: Any) -> Any:
     """numpy scalars / arrays and other strays in `data` fields, made JSON-friendly."""
     if isinstance(v, np.generic):
@@ -175,6 +196,26 @@ class VerbCommand(_In):
     reason: Annotated[str, Field(max_length=200)] | None = None
 
 
+class CampaignStation(SampleCommand):
+    """One station of `rpc/campaign_load`: a sampling point with its id, and where it is in
+    the file it came from (line, `features[i]`, `mission.items[i]`) for the boat's answer."""
+
+    task_id: TaskId
+    where: Annotated[str, Field(max_length=200)] = ""
+
+
+class CampaignCommand(_In):
+    """Payload of `rpc/campaign_load`: a campaign's stations (parsed on the shore side by
+    `usvd.campaign.files`), loaded all at once or not at all."""
+
+    name: TaskId
+    file: Annotated[str, Field(max_length=300)] = ""
+    stations: Annotated[list[CampaignStation], Field(min_length=1, max_length=1000)]
+    keep_order: bool = False
+    cruise_speed_m_s: Annotated[float, Field(gt=0, le=50, allow_inf_nan=False)] | None = None
+    return_home: bool = False
+
+
 class EmptyCommand(_In):
     """Payload of read-only rpc verbs (`samples`, `tasks`)."""
 
@@ -193,6 +234,21 @@ class RpcReply(BaseModel):
 
     def to_json(self) -> bytes:
         return self.model_dump_json(by_alias=True, exclude_none=True, fallback=_jsonable).encode()
+
+
+class QueuePlanMsg(BaseModel):
+    """The queue's plan in `rpc/tasks`: what is left of the visiting order, planned on the
+    boat's map. Bottles and battery left are filled by the resources' accounting when the
+    boat has it (None: not known)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    distance_m: float | None = Field(None, description="planned distance over water left")
+    time_s: float | None = Field(None, description="driving at cruise speed, holds and pumping")
+    planned_at: float | None = Field(None, description="when the order was computed (UNIX s)")
+    reason: str | None = Field(None, description="why it was last ordered")
+    keep_order: bool = False
+    bottles_left: int | None = None
+    battery_pct_left: float | None = None
 
 
 # --- telemetry (boat -> shore) -----------------------------------------------------------------
@@ -263,11 +319,10 @@ class ClockHealth(BaseModel):
     by_arrival: dict[str, int] = Field(default_factory=dict)
 
 
-class StatusMsg(_Out):
+class StatusMsg(_Stamped):
     """`usv/<v>/status` (~2 Hz, and answered by the status queryable)."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     mission_state: str
     resume_to: str | None = None
     mode: str | None = Field(None, description="autopilot mode name, e.g. GUIDED")
@@ -295,11 +350,10 @@ class Waypoint(BaseModel):
     y: float
 
 
-class PathMsg(_Out):
+class PathMsg(_Stamped):
     """`usv/<v>/path`, on every (re)plan."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     task_id: str | None = None
     reason: str = Field(description="why it was planned: task_start, map_changed, resume, ...")
     planner: str
@@ -314,12 +368,11 @@ class PathMsg(_Out):
     waypoints: list[Waypoint]
 
 
-class EventMsg(_Out):
+class EventMsg(_Stamped):
     """`usv/<v>/events`: state changes, samples, obstacles, re-plans, rejected commands,
     faults."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     seq: int = 0
     kind: str = Field(description="e.g. command_rejected, command_accepted, state, sample_taken")
     severity: Literal["info", "warning", "error"] = "info"
@@ -330,14 +383,13 @@ class EventMsg(_Out):
     data: dict[str, Any] = Field(default_factory=dict)
 
 
-class MapSnapshot(_Out):
+class MapSnapshot(_Stamped):
     """`usv/<v>/map` queryable reply: the whole grid, zlib-compressed uint8 cells, base64.
 
     `cells[row, col]` with the conventions of `usvd.grid` (row 0 = south edge).
     """
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     version: int
     rows: int
     cols: int
@@ -399,11 +451,10 @@ def _pack(a: np.ndarray) -> str:
     return base64.b64encode(zlib.compress(data, 6)).decode("ascii")
 
 
-class MapDelta(_Out):
+class MapDelta(_Stamped):
     """`usv/<v>/map/delta`: cells that changed since `base_version` (now at `version`)."""
 
     vessel_id: str
-    time: float = Field(default_factory=time.time)
     base_version: int
     version: int
     rows: list[int]

@@ -10,8 +10,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
 
+from usvd import timebase
 from usvd.autopilot import AutopilotLink, CommandError
 from usvd.config import MissionConfig
 from usvd.control.follower import PathFollower
@@ -51,7 +51,7 @@ class Helm:
         self.cfg, self.frame, self.inputs, self.planner = cfg, frame, inputs, planner
         self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
         self.link = link
-        self.mission = Mission(on_transition=telemetry.on_transition, clock=time.time)
+        self.mission = Mission(on_transition=telemetry.on_transition, clock=timebase.DEFAULT.utc)
         self.behaviours: dict[S, Behaviour] = {b.state: b for b in all_behaviours()}
         self.task = None  # the active SampleTask
         self.halted = False  # after abort / rtl: start no task until `resume`
@@ -98,7 +98,8 @@ class Helm:
     # --- arbitration ------------------------------------------------------------------------
     def step(self) -> None:
         """One tick of the current state's behaviour (none while paused or while an
-        autopilot action runs or backs off)."""
+        autopilot action runs or backs off); first, the pump off unless it should run."""
+        self.pump.enforce_off(self.pumping, self.mission.state.value)
         behaviour = self.behaviours.get(self.mission.state)
         if behaviour is None or self.autopilot.waiting:  # PAUSED, FAULT
             return
@@ -115,6 +116,24 @@ class Helm:
         entered = self.behaviours.get(nxt.state)
         if entered is not None:
             entered.enter(self, nxt.reason)
+
+    @property
+    def pumping(self) -> bool:
+        """The mission wants the pump on: sampling, or starting it at the station (not paused:
+        a pause stops the pump, and the point is sampled again after it)."""
+        m = self.mission
+        return m.state == S.SAMPLING or (m.state == S.STATION_KEEPING and self.autopilot.waiting)
+
+    def _pump_off(self, why: str) -> None:
+        """Switch the pump off when it runs or may run (sampling, or RELAY_STATUS shows it)."""
+        if self.pumping or self.pump.is_on:
+            self.pump.request_off(why)
+
+    def _pause(self, why: str) -> None:
+        """Pause the mission; a pause while sampling stops the pump (`Sample.resume`)."""
+        self.mission.pause(why)
+        if self.mission.resume_to == S.SAMPLING:
+            self.pump.request_off(f"paused while sampling: {why}")
 
     def adopt(self, route: Route, reason: str, kind: str) -> None:
         """Follow `route` from now on; publish it and say so (`kind`: planned, replan)."""
@@ -163,8 +182,7 @@ class Helm:
         task = self.task
         if task is None:
             return
-        if self.mission.state == S.SAMPLING or self.mission.resume_to == S.SAMPLING:
-            self.autopilot.relay_off(self.cfg.pump_relay, "pump")
+        self._pump_off(f"task {task.task_id} put back: {reason}")
         with contextlib.suppress(StoreError):
             self.store.requeue(task.task_id, reason)
         self.task = None
@@ -176,8 +194,7 @@ class Helm:
         """The shore cancelled `task_id`: if it is the current one, stop it."""
         if self.task is None or self.task.task_id != task_id:
             return
-        if self.mission.state == S.SAMPLING:
-            self.autopilot.relay_off(self.cfg.pump_relay, "pump")
+        self._pump_off(f"task {task_id} cancelled")
         self.planner.drop()
         if self.mission.state == S.PAUSED:
             self.mission.resume("task cancelled")
@@ -202,7 +219,7 @@ class Helm:
         if d.to == S.PAUSED:
             if state == S.PAUSED:
                 return
-            self.mission.pause(why)
+            self._pause(why)
             self.paused_by = source if d.clears_itself else None
             if d.clears_itself and not self.link.connected:
                 return  # the autopilot's own failsafe acts meanwhile; resume when it is back
@@ -232,7 +249,7 @@ class Helm:
         EKF position) go on once it has one, else on the shore's resume."""
         if self.mission.state in (S.IDLE, S.PAUSED, S.FAULT):
             return
-        self.mission.pause(f"autopilot switched itself to {mode}")
+        self._pause(f"autopilot switched itself to {mode}")
         self.paused_by = None if ekf_ok else "autopilot_ekf"
 
     # --- shore verbs (the decisions table; each awaits its mode) ----------------------------
@@ -242,7 +259,7 @@ class Helm:
         link = self.link
         try:
             if verb in ("pause", "hold"):
-                self.mission.pause(why)
+                self._pause(why)
                 self.paused_by = None
                 if link.connected:
                     await link.set_mode(DECISIONS[verb].mode)
