@@ -206,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="usvd shore",
         description=__doc__.splitlines()[0],
-        epilog="usvd shore serve --http HOST:PORT ...: the web dashboard (usvd shore serve -h)",
+        epilog="usvd shore serve --http HOST:PORT ...: the web dashboard (usvd shore serve -h); "
+        "usvd shore passwd FILE USER: a dashboard login (--http-auth FILE)",
     )
     p.add_argument("--vessel-id", help="vessel id (default: from --config, else usv1)")
     add_session_args(p)
@@ -240,6 +241,10 @@ def main(argv: list[str]) -> int:
         from usvd.dashboard.server import main as serve
 
         return serve(argv[1:])
+    if argv[:1] == ["passwd"]:
+        from usvd.dashboard.passwords import main as passwd
+
+        return passwd(argv[1:])
     args = build_parser().parse_args(argv)
     # the config's rules (a vessel id is one key chunk: no '/' or wildcards; closed by default)
     overrides = {"vessel_id": args.vessel_id} if args.vessel_id is not None else None

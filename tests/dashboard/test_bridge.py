@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import re
 import socket
 import time
 import zlib
@@ -46,24 +47,47 @@ async def publishing(port: int):
 
 
 @contextlib.asynccontextmanager
-async def dashboard(zenoh_port: int, http_port: int = 0):
-    """`usvd shore serve` in this loop, connected to the boat's port; yields its URL."""
+async def dashboard(zenoh_port: int, http_port: int = 0, login: str | None = None, **serve_kw):
+    """`usvd shore serve` in this loop, connected to the boat's port; yields an HTTP client
+    that loaded the page as a browser does (its token cookie and header, its Origin), with
+    `login` ("user:password") as HTTP basic authentication."""
     config = load_config(
         None, {"zenoh.connect": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh.multicast_scouting": False}
     )
     stop, urls = asyncio.Event(), []
     task = asyncio.create_task(
-        serve(config, "127.0.0.1", http_port, stale_after_s=STALE_S, stop=stop, ready=urls.append)
+        serve(config, "127.0.0.1", http_port, stale_after_s=STALE_S, stop=stop, ready=urls.append,
+              **serve_kw)  # fmt: skip
     )
     try:
         await until(lambda: urls or task.done(), 20)
         if task.done():
             task.result()
-        async with aiohttp.ClientSession(urls[0]) as http:
+        auth = {} if login is None else {"Authorization": basic(login)}
+        async with page_client(urls[0], auth) as http:
             yield http
     finally:
         stop.set()
         await task
+
+
+@contextlib.asynccontextmanager
+async def page_client(url: str, headers: dict[str, str] | None = None):
+    """An aiohttp client that got the page at `url`: its cookie, its token and its Origin (and
+    `headers`) on every request."""
+    headers = {"Origin": url.rstrip("/"), **(headers or {})}
+    jar = aiohttp.CookieJar(unsafe=True)  # cookies from an IP address, as a browser keeps them
+    async with aiohttp.ClientSession(url, cookie_jar=jar, headers=headers) as http:
+        async with http.get("/") as r:
+            assert r.status == 200, await r.text()
+            token = re.search(r'name="usvd-token" content="([^"]+)"', await r.text()).group(1)
+        http.headers["X-Usvd-Token"] = token
+        yield http
+
+
+def basic(login: str) -> str:
+    """An HTTP basic Authorization header for "user:password"."""
+    return "Basic " + base64.b64encode(login.encode()).decode()
 
 
 async def until(predicate, timeout_s: float, step_s: float = 0.05):

@@ -1,7 +1,8 @@
 """`usvd shore serve`: the dashboard's web server (aiohttp) in front of one `Bridge`.
 
     usvd shore serve [--connect ENDPOINT ...] [--listen ENDPOINT ...] [--mode peer|client]
-        [--no-multicast-scouting] [--config FILE] --http HOST:PORT
+        [--no-multicast-scouting] [--config FILE] --http HOST:PORT [--allow-host NAME ...]
+        [--http-auth PASSWORD_FILE]
 
 Routes: `/` the page (and `/static/`), `/ws` the feed (first a snapshot of the whole fleet,
 then every change; a browser too far behind is dropped and reconnects to a fresh snapshot),
@@ -9,8 +10,11 @@ then every change; a browser too far behind is dropped and reconnects to a fresh
 `POST /api/vessels/<v>/rpc/<verb>` the page's actions: the JSON body goes to the boat's
 `rpc/<verb>` and the boat's reply comes back (a sampling point may be given in chart metres,
 `x`/`y`, converted here with the boat's own datum). A body that is not a JSON object, or a
-verb the boats do not have, is refused here and nothing is sent. A POST from a page of another
-origin is refused (no authentication: serve on loopback or a trusted network).
+verb the boats do not have, is refused here and nothing is sent.
+
+Every request passes `usvd.dashboard.guard` first: Host and Origin on the allowlist, the page
+token on every POST and on the feed, a Content-Security-Policy on every response, and the login
+when `--http-auth` is given (required for an address beyond loopback: refused at start).
 """
 
 from __future__ import annotations
@@ -31,6 +35,9 @@ from aiohttp import WSCloseCode, WSMsgType, web
 
 from usvd.config import Config, ConfigError
 from usvd.dashboard.bridge import Bridge
+from usvd.dashboard.guard import TOKEN_COOKIE, Guard, is_loopback
+from usvd.dashboard.passwords import PasswordFileError
+from usvd.dashboard.passwords import load as load_passwords
 from usvd.dashboard.state import Fleet, pack_layers
 from usvd.messages import RPC_VERBS, CommandRejected, parse_json
 from usvd.shore import add_session_args, open_session, shore_config
@@ -39,23 +46,27 @@ STATIC = Path(__file__).with_name("static")
 FEED_BEHIND_MAX = 5000  # feed messages a browser may lag before it is dropped
 BRIDGE = web.AppKey("bridge", Bridge)
 CHARTS = web.AppKey("charts", dict)
+GUARD = web.AppKey("guard", Guard)
+TOKEN_SLOT = "{{usvd-token}}"
+MAX_METRES = 1e7  # a point given in chart metres beyond this (10,000 km) is refused
 
 
 def _error(status: int, text: str) -> web.Response:
     return web.json_response({"schema": 1, "ok": False, "error": text}, status=status)
 
 
-@web.middleware
-async def _same_origin(request: web.Request, handler: Callable) -> web.StreamResponse:
-    """Refuse a POST sent by a page of another origin (a browser always names it)."""
-    origin = request.headers.get("Origin")
-    if request.method == "POST" and origin and origin != f"{request.scheme}://{request.host}":
-        return _error(403, f"cross-origin request from {origin} refused")
-    return await handler(request)
-
-
-async def _index(request: web.Request) -> web.FileResponse:
-    return web.FileResponse(STATIC / "index.html")
+async def _index(request: web.Request) -> web.Response:
+    """The page, with its token in it and in its cookie (`usvd.dashboard.guard`): a new one
+    unless the browser has one (so that a second tab does not void the first one's)."""
+    guard = request.app[GUARD]
+    token = request.cookies.get(TOKEN_COOKIE)
+    if not guard.token_ok(token):
+        token = guard.new_token()
+    html = (STATIC / "index.html").read_text().replace(TOKEN_SLOT, token)
+    response = web.Response(text=html, content_type="text/html")
+    response.headers["Cache-Control"] = "no-store"
+    guard.set_token(response, token)
+    return response
 
 
 async def _fleet(request: web.Request) -> web.Response:
@@ -84,10 +95,24 @@ def _to_latlon(bridge: Bridge, vessel_id: str, payload: dict[str, Any]) -> None:
     x, y = payload.pop("x", None), payload.pop("y", None)
     if not all(isinstance(a, (int, float)) and math.isfinite(a) for a in (x, y)):
         raise CommandRejected("x and y must both be finite numbers (metres east, north)")
+    if max(abs(x), abs(y)) > MAX_METRES:
+        raise CommandRejected(f"x and y must be within {MAX_METRES:g} m of the chart's datum")
     v = bridge.fleet.vessels.get(vessel_id)
     if v is None or v.chart is None:
         raise CommandRejected(f"no map of {vessel_id!r} yet to place x, y on")
     payload["lat"], payload["lon"] = v.chart.frame.to_geodetic(float(x), float(y))
+
+
+def _finite(value: Any, where: str = "payload") -> None:
+    """Refuse a number JSON can carry but the boat cannot use (1e999 parses to inf)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise CommandRejected(f"{where}: numbers must be finite")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _finite(v, str(k))
+    elif isinstance(value, list):
+        for v in value:
+            _finite(v, where)
 
 
 async def _action(request: web.Request) -> web.Response:
@@ -97,6 +122,7 @@ async def _action(request: web.Request) -> web.Response:
     bridge = request.app[BRIDGE]
     try:
         payload = parse_json(await request.read(), allow_empty=True)
+        _finite(payload)
         if verb == "sample_add" and ("x" in payload or "y" in payload):
             _to_latlon(bridge, vessel_id, payload)
     except CommandRejected as e:
@@ -141,10 +167,11 @@ async def _feed(request: web.Request) -> web.WebSocketResponse:
     return ws
 
 
-def make_app(bridge: Bridge) -> web.Application:
-    """The aiohttp application serving `bridge`'s fleet."""
-    app = web.Application(middlewares=[_same_origin])
+def make_app(bridge: Bridge, guard: Guard) -> web.Application:
+    """The aiohttp application serving `bridge`'s fleet behind `guard`."""
+    app = web.Application(middlewares=[guard.middleware])
     app[BRIDGE] = bridge
+    app[GUARD] = guard
     app[CHARTS] = {}
     app.router.add_get("/", _index)
     app.router.add_static("/static/", STATIC)
@@ -172,19 +199,27 @@ async def serve(
     rpc_timeout_s: float = 10.0,
     stop: asyncio.Event | None = None,
     ready: Callable[[str], None] | None = None,
+    allow_hosts: tuple[str, ...] = (),
+    users: dict[str, str] | None = None,
 ) -> None:
-    """Open the Zenoh session, serve until `stop` is set; `ready(url)` once listening."""
+    """Open the Zenoh session, serve until `stop` is set; `ready(url)` once listening.
+    `allow_hosts` and `users` (a password file's) as in `usvd.dashboard.guard`."""
+    if users is None and not is_loopback(host):
+        raise ValueError(f"--http {host} is beyond loopback: it needs --http-auth PASSWORD_FILE")
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
     session = await loop.run_in_executor(None, open_session, config.zenoh)
     bridge = Bridge(session, Fleet(stale_after_s), rpc_timeout_s=rpc_timeout_s)
-    runner = web.AppRunner(make_app(bridge), access_log=None)
+    runner = web.AppRunner(make_app(bridge, Guard(host, port, allow_hosts, users)),
+                           access_log=None)  # fmt: skip
     try:
         await bridge.start()
         await runner.setup()
         site = web.TCPSite(runner, host, port)
         await site.start()
         bound = runner.addresses[0]
+        if port == 0:  # the guard checks the port browsers name: the one we got
+            runner.app[GUARD].port = bound[1]
         shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
         if ready is not None:
             ready(f"http://{shown}:{bound[1]}/")
@@ -206,7 +241,20 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         type=parse_http,
         metavar="HOST:PORT",
-        help="serve the page here (port 0: any free one); no login: loopback or a trusted LAN",
+        help="serve the page here (port 0: any free one); beyond loopback needs --http-auth",
+    )
+    p.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a name browsers may reach the page by, besides the bound address and localhost "
+        "(repeat); any other Host or Origin is refused (DNS rebinding)",
+    )
+    p.add_argument(
+        "--http-auth",
+        metavar="PASSWORD_FILE",
+        help="HTTP basic login against this file (usvd shore passwd FILE USER)",
     )
     p.add_argument(
         "--stale-after", type=float, default=3.0, help="a boat silent this long is stale (s)"
@@ -222,6 +270,19 @@ def main(argv: list[str]) -> int:
     except ConfigError as e:
         print(e, file=sys.stderr)
         return 1
+    host, port = args.http
+    users = None
+    if args.http_auth:
+        try:
+            users = load_passwords(args.http_auth)
+        except PasswordFileError as e:
+            print(f"usvd shore serve: --http-auth: {e}", file=sys.stderr)
+            return 1
+    elif not is_loopback(host):
+        print(f"usvd shore serve: --http {host}:{port} is beyond loopback and has no login: "
+              "give --http-auth PASSWORD_FILE (usvd shore passwd FILE USER)",
+              file=sys.stderr)  # fmt: skip
+        return 1
 
     async def run() -> None:
         stop = asyncio.Event()
@@ -230,11 +291,14 @@ def main(argv: list[str]) -> int:
             loop.add_signal_handler(sig, stop.set)
         await serve(
             config,
-            *args.http,
+            host,
+            port,
             stale_after_s=args.stale_after,
             rpc_timeout_s=args.rpc_timeout,
             stop=stop,
             ready=lambda url: print(f"dashboard on {url}", flush=True),
+            allow_hosts=tuple(args.allow_host),
+            users=users,
         )
 
     try:
@@ -243,7 +307,7 @@ def main(argv: list[str]) -> int:
         print(f"usvd shore serve: cannot open the Zenoh session: {e}", file=sys.stderr)
         return 1
     except OSError as e:
-        where = f"{args.http[0]}:{args.http[1]}"
+        where = f"{host}:{port}"
         print(f"usvd shore serve: cannot serve on {where}: {e}", file=sys.stderr)
         return 1
     return 0

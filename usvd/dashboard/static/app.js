@@ -15,6 +15,8 @@ const TASK_COLOUR = {
 };
 const GPS_FIX = ["no GPS", "no fix", "2D", "3D", "DGPS", "RTK float", "RTK fixed", "static", "PPP"];
 const EVENTS_SHOWN = 100;
+// the page's token (usvd.dashboard.guard): sent with every action, beside its cookie
+const TOKEN = document.querySelector('meta[name="usvd-token"]').content;
 const TRACK_STEP_M = 0.5;
 
 const vessels = new Map();
@@ -520,7 +522,9 @@ class Vessel {
     let reply;
     try {
       const res = await fetch(`/api/vessels/${encodeURIComponent(this.id)}/rpc/${verb}`, {
-        method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(payload),
+        method: "POST",
+        headers: { "Content-Type": "application/json", "X-Usvd-Token": TOKEN },
+        body: JSON.stringify(payload),
       });
       reply = await res.json();
     } catch (err) {
