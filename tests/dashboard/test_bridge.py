@@ -56,8 +56,15 @@ async def dashboard(zenoh_port: int, http_port: int = 0, login: str | None = Non
     )
     stop, urls = asyncio.Event(), []
     task = asyncio.create_task(
-        serve(config, "127.0.0.1", http_port, stale_after_s=STALE_S, stop=stop, ready=urls.append,
-              **serve_kw)  # fmt: skip
+        serve(
+            config,
+            "127.0.0.1",
+            http_port,
+            stale_after_s=STALE_S,
+            stop=stop,
+            ready=urls.append,
+            **serve_kw,
+        )  # fmt: skip
     )
     try:
         await until(lambda: urls or task.done(), 20)

@@ -11,7 +11,7 @@ import aiohttp
 import pytest
 
 from tests.bus_daemon import free_port
-from tests.dashboard.test_bridge import boat, dashboard, eventually, page_client, run
+from tests.dashboard.test_bridge import boat, dashboard, eventually, run
 from usvd.dashboard import passwords
 from usvd.dashboard.guard import CSP, TOKEN_HEADER
 from usvd.dashboard.server import main as serve_main
@@ -106,9 +106,11 @@ def test_a_login_is_needed_when_a_password_file_is_given(tmp_path):
 
     async def main():
         port = free_port()
-        async with dashboard(port, users=users, login="alice:correct horse") as http:
-            async with http.get("/api/fleet") as r:  # the page loaded (page_client checks)
-                assert r.status == 200
+        async with (
+            dashboard(port, users=users, login="alice:correct horse") as http,
+            http.get("/api/fleet") as r,  # the page loaded (page_client checks)
+        ):
+            assert r.status == 200
         for login in ("alice:wrong one", "mallory:correct horse", "alice"):
             with pytest.raises(AssertionError, match="login required"):
                 async with dashboard(port, users=users, login=login):

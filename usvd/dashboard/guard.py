@@ -5,9 +5,10 @@
   localhost, 127.0.0.1, [::1], and the names given with `--allow-host`), and so is the Origin
   (same names, our port) whenever a browser sends one - always on a WebSocket and a POST.
 - A per-page token: the page (`/`) is served with a token (fresh unless the browser's cookie
-  has one) in an HttpOnly, SameSite=Strict cookie and in a `<meta name="usvd-token">`; every POST must carry the cookie and the same
-  token in the `X-Usvd-Token` header, and the feed (`/ws`) the cookie. Tokens are HMACs under
-  a key made at start, so nothing is stored and a restart invalidates old pages (they reload).
+  has one) in an HttpOnly, SameSite=Strict cookie and in a `<meta name="usvd-token">`; every
+  POST must carry the cookie and the same token in the `X-Usvd-Token` header, and the feed
+  (`/ws`) the cookie. Tokens are HMACs under a key made at start, so nothing is stored; after
+  a restart the page asks `/api/token` (same origin only: nobody else can read the answer).
 - A Content-Security-Policy allowing nothing but this origin's own script, style and
   connections: no inline script, no foreign origin, no framing.
 - Optional HTTP basic authentication (`--http-auth FILE`, `usvd.dashboard.passwords`):
@@ -60,9 +61,8 @@ def is_loopback(host: str) -> bool:
 
 
 def _refuse(status: int, text: str, headers: dict[str, str] | None = None) -> web.Response:
-    return web.json_response(
-        {"schema": 1, "ok": False, "error": text}, status=status, headers={**HEADERS, **(headers or {})}
-    )
+    body = {"schema": 1, "ok": False, "error": text}
+    return web.json_response(body, status=status, headers={**HEADERS, **(headers or {})})
 
 
 def _split_host(value: str) -> tuple[str, int | None]:

@@ -6,11 +6,12 @@
 
 Routes: `/` the page (and `/static/`), `/ws` the feed (first a snapshot of the whole fleet,
 then every change; a browser too far behind is dropped and reconnects to a fresh snapshot),
-`/api/fleet` the same snapshot once, `/api/vessels/<v>/chart` a boat's map for the page, and
-`POST /api/vessels/<v>/rpc/<verb>` the page's actions: the JSON body goes to the boat's
-`rpc/<verb>` and the boat's reply comes back (a sampling point may be given in chart metres,
-`x`/`y`, converted here with the boat's own datum). A body that is not a JSON object, or a
-verb the boats do not have, is refused here and nothing is sent.
+`/api/fleet` the same snapshot once, `/api/token` the page's token (after a restart),
+`/api/vessels/<v>/chart` a boat's map for the page, and `POST /api/vessels/<v>/rpc/<verb>`
+the page's actions: the JSON body goes to the boat's `rpc/<verb>` and the boat's reply comes
+back (a sampling point may be given in chart metres, `x`/`y`, converted here with the boat's
+own datum). A body that is not a JSON object, has a non-finite number, or a verb the boats do
+not have, is refused here (400 / 404) and nothing is sent.
 
 Every request passes `usvd.dashboard.guard` first: Host and Origin on the allowlist, the page
 token on every POST and on the feed, a Content-Security-Policy on every response, and the login
@@ -55,17 +56,31 @@ def _error(status: int, text: str) -> web.Response:
     return web.json_response({"schema": 1, "ok": False, "error": text}, status=status)
 
 
-async def _index(request: web.Request) -> web.Response:
-    """The page, with its token in it and in its cookie (`usvd.dashboard.guard`): a new one
-    unless the browser has one (so that a second tab does not void the first one's)."""
+def _page_token(request: web.Request, response: web.Response) -> str:
+    """The browser's token (`usvd.dashboard.guard`), in the response's cookie: a new one unless
+    its cookie has a valid one (so that a second tab does not void the first one's)."""
     guard = request.app[GUARD]
     token = request.cookies.get(TOKEN_COOKIE)
     if not guard.token_ok(token):
         token = guard.new_token()
-    html = (STATIC / "index.html").read_text().replace(TOKEN_SLOT, token)
-    response = web.Response(text=html, content_type="text/html")
-    response.headers["Cache-Control"] = "no-store"
     guard.set_token(response, token)
+    response.headers["Cache-Control"] = "no-store"
+    return token
+
+
+async def _index(request: web.Request) -> web.Response:
+    """The page, with its token in it and in its cookie."""
+    response = web.Response(content_type="text/html")
+    response.text = (
+        (STATIC / "index.html").read_text().replace(TOKEN_SLOT, _page_token(request, response))
+    )
+    return response
+
+
+async def _token(request: web.Request) -> web.Response:
+    """The token again, for a page whose server restarted (its old token is void)."""
+    response = web.Response(content_type="application/json")
+    response.text = json.dumps({"schema": 1, "token": _page_token(request, response)})
     return response
 
 
@@ -177,6 +192,7 @@ def make_app(bridge: Bridge, guard: Guard) -> web.Application:
     app.router.add_static("/static/", STATIC)
     app.router.add_get("/ws", _feed)
     app.router.add_get("/api/fleet", _fleet)
+    app.router.add_get("/api/token", _token)
     app.router.add_get("/api/vessels/{vessel}/chart", _chart)
     app.router.add_post("/api/vessels/{vessel}/rpc/{verb}", _action)
     return app

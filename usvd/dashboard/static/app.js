@@ -16,7 +16,7 @@ const TASK_COLOUR = {
 const GPS_FIX = ["no GPS", "no fix", "2D", "3D", "DGPS", "RTK float", "RTK fixed", "static", "PPP"];
 const EVENTS_SHOWN = 100;
 // the page's token (usvd.dashboard.guard): sent with every action, beside its cookie
-const TOKEN = document.querySelector('meta[name="usvd-token"]').content;
+let TOKEN = document.querySelector('meta[name="usvd-token"]').content;
 const TRACK_STEP_M = 0.5;
 
 const vessels = new Map();
@@ -592,6 +592,16 @@ const HANDLERS = {
 };
 
 let backoff = 500;
+async function refreshToken() {
+  // a restarted server voids the old token: ask for ours again (and its cookie)
+  try {
+    const res = await fetch("/api/token", { cache: "no-store" });
+    if (res.ok) TOKEN = (await res.json()).token;
+  } catch (err) {
+    // the server is down: the next attempt asks again
+  }
+}
+
 function connect() {
   const badge = document.getElementById("feed");
   const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
@@ -608,7 +618,7 @@ function connect() {
   ws.onclose = () => {
     badge.textContent = "bridge disconnected: reconnecting";
     badge.className = "badge closed";
-    setTimeout(connect, backoff);
+    setTimeout(() => refreshToken().then(connect), backoff);
     backoff = Math.min(backoff * 2, 5000);
   };
 }
