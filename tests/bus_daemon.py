@@ -31,6 +31,7 @@ from usvd.config import load_config
 from usvd.messages import (
     CancelCommand,
     CommandRejected,
+    LinkHealth,
     MapSnapshot,
     SampleCommand,
     StatusMsg,
@@ -195,6 +196,7 @@ async def main(argv: list[str]) -> int:
                     time=time.time(),
                     mission_state="idle",
                     queue_length=n,
+                    links=LinkHealth(shore_reads_refused=bus.reads_refused),
                 )
             )
             with contextlib.suppress(asyncio.TimeoutError):

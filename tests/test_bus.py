@@ -56,6 +56,7 @@ def link(tmp_path_factory):
     port = free_port()
     state = tmp_path_factory.mktemp("boat")
     boat = Boat(state, port, V)
+    boat.port = port
     shore = None
     try:
         assert boat.wait_line(lambda x: x == "READY"), boat.lines
@@ -344,3 +345,46 @@ def test_access_control_is_on_the_boat_session_only_when_asked():
     acl = json.loads(zenoh_config(ZenohConfig(), access_scope="usv/b").get_json("access_control"))
     assert acl["enabled"] and acl["default_permission"] == "deny"
     assert json.loads(zenoh_config(ZenohConfig()).get_json("access_control/enabled")) is False
+
+
+def test_a_flood_of_reads_is_rate_limited_counted_and_never_delays_a_command(link):
+    """A viewer floods reads (no source id); the operator's verbs and her own reads (rpc_call
+    gives her source id) are answered meanwhile; refusals are counted in status, not events."""
+    import threading
+
+    from sim.flood import flood_reads, timed_verbs
+
+    boat, shore = link
+    viewer = Shore(boat.port)
+    stop = threading.Event()
+    result = {}
+    events_before = len(shore.events)
+    flood = threading.Thread(target=lambda: result.update(f=flood_reads(viewer.session, V, stop)))
+    flood.start()
+    try:
+        time.sleep(1.0)  # the flood is on
+        timed = timed_verbs(shore.session, V, ["pause", "resume", "pause", "resume"], 0.2)
+        mine = rpc_call(shore.session, V, "tasks")
+    finally:
+        stop.set()
+        flood.join(30)
+        viewer.close()
+    f = result["f"]
+    assert f.sent > 200 and f.refused > 0, f
+    assert f.ok < f.sent and "too many reads" in " ".join(f.errors), f
+    assert all(reply["ok"] for _, _, reply in timed), timed
+    assert max(dt for _, dt, _ in timed) < 1.0, timed
+    assert mine["ok"], mine  # her own reads have a bucket of their own
+    # every verb is an event; no refused read is
+    time.sleep(0.5)
+    new = shore.events[events_before:]
+    assert not [
+        e
+        for e in new
+        if "rpc/samples" in (e.get("key") or "")
+        or "rpc/tasks" in (e.get("key") or "")
+        or (e.get("key") or "").endswith("/map")
+    ]
+    [reply] = list(shore.session.get(K.status, timeout=5.0))
+    refused = json.loads(reply.ok.payload.to_bytes())["links"]["shore_reads_refused"]
+    assert refused >= f.refused - 64, (refused, f)  # (the last replies may be in flight)

@@ -6,7 +6,13 @@ asyncio loop.
 
 Threading: Zenoh runs callbacks on its own threads. They never block: each sample or query is
 handed to the asyncio loop (`call_soon_threadsafe`) into one queue, drained in arrival order by
-one task, so a PUT then DELETE of the same task are handled in that order. Handlers run on the
+one task, so a PUT then DELETE of the same task are handled in that order. Reads (`map`,
+`rpc/samples`, `rpc/tasks`) have a queue and a task of their own, so a viewer flooding reads
+never delays an operator's command: each sender is rate-limited on the Zenoh thread already
+(`READ_RATE_HZ`, `READ_BURST`; the sender is the querier's source id when its query carries one,
+as `rpc_call`'s do - Zenoh does not authenticate it - else one shared "anonymous" bucket), and
+a read refused (rate, a full read queue, a bad payload) gets an error reply and is counted
+(`reads_refused`, in status `links.shore_reads_refused`), never an event. Handlers run on the
 loop (a handler may be a coroutine function; the store commit it awaits in an executor happens
 before the rpc reply is sent, so an acknowledged task is durable). A query is replied from the
 loop after the handler decided; zenoh-python allows replying from any thread while the Query
@@ -24,6 +30,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import inspect
+import itertools
 import json
 import logging
 import time
@@ -59,6 +66,7 @@ from usvd.messages import (
     keys,
     parse_command,
 )
+from usvd.ratelimit import TokenBuckets
 from usvd.waits import in_daemon_thread
 
 log = logging.getLogger(__name__)
@@ -125,7 +133,9 @@ def zenoh_config(
     return c
 
 
-_QUERIES = ("rpc", "map")  # hand-over kinds that carry a Query to reply to
+_QUERIES = ("rpc", "map", "read")
+_READS = ("map", "read")  # hand-over kinds that carry a Query to reply to
+ANONYMOUS = "anonymous"  # the read bucket of queriers that give no source id
 
 
 def _payload(x: zenoh.Sample | zenoh.Query) -> bytes:
@@ -137,6 +147,9 @@ class ShoreBus:
     """The boat's Zenoh session. `await start()`, publish from the loop, `await close()`."""
 
     QUEUE_MAX = 1000
+    READS_MAX = 64  # reads waiting for the loop; more are refused (counted)
+    READ_RATE_HZ = 20.0  # reads per second per sender, after a burst of
+    READ_BURST = 40
     CLOSE_WAIT_S = 5.0
 
     def __init__(
@@ -155,6 +168,11 @@ class ShoreBus:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._queue: asyncio.Queue | None = None
         self._worker: asyncio.Task | None = None
+        self._reads: asyncio.Queue | None = None
+        self._reader: asyncio.Task | None = None
+        self._read_buckets = TokenBuckets(self.READ_RATE_HZ, self.READ_BURST)
+        self.reads_refused = 0  # reads refused: rate, full read queue, bad payload
+        self._read_keys = {self.keys.rpc(v) for v in READ_VERBS}
         self._pending: set[zenoh.Query] = set()
         self._status: bytes | None = None
         self._event_seq = 0
@@ -167,6 +185,7 @@ class ShoreBus:
         """Open the session (in an executor: it may take a moment) and declare everything."""
         self._loop = self._loop or asyncio.get_running_loop()
         self._queue = asyncio.Queue(self.QUEUE_MAX)
+        self._reads = asyncio.Queue(self.READS_MAX)
         zc = zenoh_config(
             self.config.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope=self.keys.prefix
         )
@@ -191,6 +210,7 @@ class ShoreBus:
             s.liveliness().declare_token(k.alive),
         ]
         self._worker = self._loop.create_task(self._drain(), name="shore-bus")
+        self._reader = self._loop.create_task(self._drain_reads(), name="shore-bus-reads")
         return self
 
     async def close(self) -> None:
@@ -214,13 +234,18 @@ class ShoreBus:
                 self._worker.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await self._worker
-        while self._queue is not None and not self._queue.empty():
-            item = self._queue.get_nowait()
-            if item is None:
-                continue
-            kind, key, obj = item
-            if kind in _QUERIES:
-                self._reply(obj, key, RpcReply(ok=False, error="daemon shutting down"))
+        if self._reader is not None:
+            self._reader.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._reader
+        for q in (self._queue, self._reads):
+            while q is not None and not q.empty():
+                item = q.get_nowait()
+                if item is None:
+                    continue
+                kind, key, obj = item
+                if kind in _QUERIES:
+                    self._reply(obj, key, RpcReply(ok=False, error="daemon shutting down"))
         for q in list(self._pending):
             self._reply(q, str(q.key_expr), RpcReply(ok=False, error="daemon shutting down"))
         for p in self._publishers.values():
@@ -316,10 +341,25 @@ class ShoreBus:
         self._hand_over(kind, str(sample.key_expr), _payload(sample))
 
     def _on_rpc_query(self, query: zenoh.Query) -> None:
-        self._hand_over("rpc", str(query.key_expr), query)
+        key = str(query.key_expr)
+        if key in self._read_keys:
+            self._on_read("read", key, query)
+        else:
+            self._hand_over("rpc", key, query)
 
     def _on_map_query(self, query: zenoh.Query) -> None:
-        self._hand_over("map", str(query.key_expr), query)
+        self._on_read("map", str(query.key_expr), query)
+
+    def _on_read(self, kind: str, key: str, query: zenoh.Query) -> None:
+        """A read: refused here when its sender is over its rate, else to the read queue."""
+        info = query.source_info
+        sender = ANONYMOUS if info is None else str(info.source_id.zid)
+        if self._read_buckets.allow(sender):
+            self._hand_over(kind, key, query)
+            return
+        self.reads_refused += 1  # one Zenoh thread at a time per query; a lost count is harmless
+        self._reply(query, key, RpcReply(ok=False, error=(
+            f"too many reads: {self.READ_RATE_HZ:g} a second per sender")))  # fmt: skip
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         with query:
@@ -365,6 +405,13 @@ class ShoreBus:
             return
         if kind in _QUERIES:
             self._pending.add(obj)
+        if kind in _READS:
+            try:
+                self._reads.put_nowait((kind, key, obj))
+            except asyncio.QueueFull:
+                self.reads_refused += 1
+                self._reply(obj, key, RpcReply(ok=False, error="daemon busy: read queue full"))
+            return
         try:
             self._queue.put_nowait((kind, key, obj))
         except asyncio.QueueFull:
@@ -377,14 +424,40 @@ class ShoreBus:
                 return
             kind, key, obj = item
             try:
-                if kind == "map":
-                    await self._reply_map(obj)
-                elif kind == "rpc":
+                if kind == "rpc":
                     await self._handle_rpc(key, obj)
                 else:
                     await self._handle_cmd(kind, key, obj)
             except Exception:  # noqa: BLE001 - a bug in one command must not stop the bus
                 log.exception("handling %s %s", kind, key)
+
+    async def _drain_reads(self) -> None:
+        """The read queue, one at a time, beside the commands' (`_drain`)."""
+        while True:
+            kind, key, query = await self._reads.get()
+            try:
+                if kind == "map":
+                    await self._reply_map(query)
+                else:
+                    await self._handle_read(key, query)
+            except Exception:  # noqa: BLE001 - a bug in one read must not stop the reads
+                log.exception("handling read %s", key)
+                self._reply(query, key, RpcReply(ok=False, error="internal error"))
+
+    async def _handle_read(self, key: str, query: zenoh.Query) -> None:
+        """`rpc/samples` or `rpc/tasks`: the listing, or an error reply counted (no event)."""
+        verb = key.rpartition("/")[2]
+        try:
+            parse_command(EmptyCommand, _payload(query), allow_empty=True)
+            read = self.handlers.samples if verb == "samples" else self.handlers.tasks
+            if read is None:
+                raise CommandRejected(f"{verb} listing not available")
+            result = await self._call(read)
+        except CommandRejected as e:
+            self.reads_refused += 1
+            self._reply(query, key, RpcReply(ok=False, error=e.reason))
+            return
+        self._reply(query, key, RpcReply(ok=True, **result))
 
     async def _call(self, fn: Callable[..., MaybeAsync], *args: Any) -> dict[str, Any]:
         out = fn(*args)
@@ -398,7 +471,6 @@ class ShoreBus:
         work: Awaitable[dict[str, Any]],
         what: str,
         query: zenoh.Query | None = None,
-        announce: bool = True,
     ) -> None:
         """Await a command's validation and handler; publish the event (accepted or rejected,
         naming key and reason) and, for an rpc, send the reply."""
@@ -411,10 +483,9 @@ class ShoreBus:
             log.exception("handler failed for %s", key)
             self._reject(key, f"internal error: {type(e).__name__}: {e}", query)
             return
-        if announce:
-            self.publish_event(
-                "command_accepted", what, key=key, task_id=result.get("task_id"), result=result
-            )
+        self.publish_event(
+            "command_accepted", what, key=key, task_id=result.get("task_id"), result=result
+        )
         if query is not None:
             self._reply(query, key, RpcReply(ok=True, **result))
 
@@ -450,11 +521,10 @@ class ShoreBus:
         return await self._call(self.handlers.on_command, parts[0], cmd)
 
     async def _handle_rpc(self, key: str, query: zenoh.Query) -> None:
-        """A get on `rpc/<verb>`: validate, call the handler, reply (and event, unless the verb
-        only reads)."""
+        """A get on `rpc/<verb>` (not a read): validate, call the handler, reply and event."""
         verb = key[len(self.keys.prefix) + len("/rpc/") :]
         work = self._dispatch_rpc(key, verb, _payload(query))
-        await self._settle(key, work, f"rpc {verb}", query, announce=verb not in READ_VERBS)
+        await self._settle(key, work, f"rpc {verb}", query)
 
     async def _dispatch_rpc(self, key: str, verb: str, payload: bytes) -> dict[str, Any]:
         if not key.startswith(f"{self.keys.prefix}/rpc/") or any(c in key for c in "*$"):
@@ -470,12 +540,6 @@ class ShoreBus:
         if verb == "sample_cancel":
             cmd = parse_command(CancelCommand, payload)
             return {"task_id": cmd.task_id, **await self._call(h.on_cancel, cmd)}
-        if verb in READ_VERBS:
-            parse_command(EmptyCommand, payload, allow_empty=True)
-            read = h.samples if verb == "samples" else h.tasks
-            if read is None:
-                raise CommandRejected(f"{verb} listing not available")
-            return await self._call(read)
         cmd = parse_command(VerbCommand, payload, allow_empty=True)
         return await self._call(h.on_command, verb, cmd)
 
@@ -513,6 +577,22 @@ class ShoreBus:
 
 
 # --- the shore side (used by `usvd shore` and tests) ---------------------------------------------
+_SOURCE_IDS: dict[str, zenoh.EntityGlobalId] = {}
+_SOURCE_SN = itertools.count(1)
+
+
+def source_info(session: zenoh.Session) -> zenoh.SourceInfo:
+    """This session's source id for a query, so the boat rate-limits its reads apart from
+    others' (`ShoreBus._on_read`); Zenoh sends one only when the querier gives it."""
+    zid = str(session.zid())
+    sid = _SOURCE_IDS.get(zid)
+    if sid is None:
+        querier = session.declare_querier("usv/_source")  # only for an entity id of ours
+        sid = _SOURCE_IDS[zid] = querier.id
+        querier.undeclare()
+    return zenoh.SourceInfo(sid, next(_SOURCE_SN))
+
+
 def rpc_call(
     session: zenoh.Session,
     vessel_id: str,
@@ -531,7 +611,10 @@ def rpc_call(
     deadline = time.monotonic() + timeout_s
     while True:
         left = deadline - time.monotonic()
-        for reply in session.get(key, payload=body, timeout=max(left, 0.05)):
+        replies = session.get(
+            key, payload=body, timeout=max(left, 0.05), source_info=source_info(session)
+        )
+        for reply in replies:
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())
             err = reply.err.payload.to_bytes()

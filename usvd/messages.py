@@ -228,6 +228,11 @@ class LinkHealth(BaseModel):
     autopilot_rejected: int | None = Field(
         None, description="MAVLink frames dropped for a missing/invalid signature (signing on)"
     )
+    shore_reads_refused: int | None = Field(
+        None,
+        description="shore reads (map, rpc/samples, rpc/tasks) refused: over a sender's "
+        "rate, the read queue full, a bad payload",
+    )
 
 
 class PumpStatus(BaseModel):

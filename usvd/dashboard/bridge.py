@@ -31,7 +31,7 @@ from typing import Any
 
 import zenoh
 
-from usvd.bus import rpc_call
+from usvd.bus import rpc_call, source_info
 from usvd.dashboard.state import Fleet
 from usvd.messages import MapSnapshot, keys
 
@@ -209,7 +209,10 @@ class Bridge:
     def _query(self, vessel_id: str, what: str) -> Any:
         """Blocking (pool thread): the boat's map snapshot, task list or sample list."""
         if what == "map":
-            for reply in self.session.get(keys(vessel_id).map, timeout=FETCH_TIMEOUT_S):
+            replies = self.session.get(
+                keys(vessel_id).map, timeout=FETCH_TIMEOUT_S, source_info=source_info(self.session)
+            )
+            for reply in replies:
                 if reply.ok is None:
                     raise RuntimeError(reply.err.payload.to_string())
                 return MapSnapshot.model_validate_json(reply.ok.payload.to_bytes())

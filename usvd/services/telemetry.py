@@ -205,6 +205,7 @@ class Telemetry:
                 satellites=None if gps is None else int(gps.satellites_visible),
                 autopilot_rejected=link.rejected_messages if link.signing_key else None,
                 shore=None if self.bus is None else self.bus.shore_present > 0,
+                shore_reads_refused=None if self.bus is None else self.bus.reads_refused,
             ),
             current_task=helm.task.task_id if helm.task else None,
             queue_length=helm.store.queue_length(),
