@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -19,7 +20,7 @@ import zenoh
 from tests.bus_daemon import Boat, free_port
 from usvd.access import access_control
 from usvd.bus import rpc_call, wait_for
-from usvd.certs import init_ca, issue
+from usvd.certs import init_ca, issue, revoke
 from usvd.config import ZenohConfig, load_config, to_toml
 from usvd.messages import keys
 from usvd.mission.store import MissionStore
@@ -63,8 +64,10 @@ def status_replies(session: zenoh.Session) -> list[dict]:
 def pki(tmp_path_factory) -> dict[str, Path]:
     ca, other = tmp_path_factory.mktemp("ca"), tmp_path_factory.mktemp("other-ca")
     init_ca(ca)
-    for name, role in (("boat", "vessel"), ("alice", "operator"), ("dash", "viewer")):
+    for name, role in (("boat", "vessel"), ("alice", "operator"), ("dash", "viewer"),
+                       ("carol", "operator")):  # fmt: skip
         issue(ca, name, role)
+    revoke(ca, "carol", "laptop lost")  # still listed as an operator on the boat
     init_ca(other)
     issue(other, "alice", "operator")  # the operator's name, from an authority we do not trust
     return {"ca": ca, "other": other}
@@ -83,8 +86,9 @@ def tls_boat(tmp_path_factory, pki):
                 "tls_listen_certificate": str(ca / "boat.crt"),
                 "tls_listen_private_key": str(ca / "boat.key"),
                 "tls_enable_mtls": True,
-                "access.operators": ["alice"],
+                "access.operators": ["alice", "carol"],
                 "access.viewers": ["dash"],
+                "access.revoked_file": str(ca / "revoked.json"),
             }.items()
         },
     )
@@ -137,6 +141,46 @@ def test_a_viewer_reads_status_but_cannot_add(tls_boat, pki):
     finally:
         sub.undeclare()
         s.close()
+
+
+def test_a_revoked_operator_certificate_gets_nothing(tls_boat, pki):
+    s = session_of(tls_boat, tls_keys(pki["ca"], "carol"))  # TLS accepts it: the CA signed it
+    try:
+        before, calls = stored(tls_boat), len(tls_boat.lines)
+        assert status_replies(s) == []
+        r = rpc_call(s, V, "sample_add", {"task_id": "c1", "lat": 1.0, "lon": 2.0}, timeout_s=2)
+        assert r["ok"] is False and "no daemon answered" in r["error"]
+        s.put(K.sample("c2"), b'{"lat": 1.0, "lon": 2.0}')
+        assert rpc_call(s, V, "pause", timeout_s=2)["ok"] is False
+        assert rpc_call(s, V, "samples", timeout_s=2)["ok"] is False
+        token = s.liveliness().declare_token(K.shore("carol"))
+        time.sleep(1.0)
+        token.undeclare()
+        assert stored(tls_boat) == before
+        assert tls_boat.lines[calls:] == []  # no handler was called, no shore presence seen
+    finally:
+        s.close()
+
+
+def test_only_an_operators_shore_token_is_shore_contact(tls_boat, pki):
+    def presence() -> list[int]:
+        return [c["present"] for c in tls_boat.calls("shore")]
+
+    viewer = session_of(tls_boat, tls_keys(pki["ca"], "dash"))
+    operator = session_of(tls_boat, tls_keys(pki["ca"], "alice"))
+    try:
+        seen = len(presence())
+        token = viewer.liveliness().declare_token(K.shore("dash"))
+        time.sleep(1.5)
+        assert presence()[seen:] == []  # the viewer's token never reached the boat
+        mine = operator.liveliness().declare_token(K.shore("alice"))
+        assert wait_for(lambda: presence()[seen:] == [1], 10), presence()
+        mine.undeclare()
+        token.undeclare()
+        assert wait_for(lambda: presence()[seen:] == [1, 0], 10), presence()
+    finally:
+        viewer.close()
+        operator.close()
 
 
 @pytest.mark.parametrize("who", ["no certificate", "another CA"])

@@ -100,3 +100,51 @@ def test_cli(tmp_path):
     assert r.returncode == 0 and (tmp_path / "shore-router.crt").is_file(), r.stderr
     r = run("issue", str(tmp_path), "x", "--role", "captain")
     assert r.returncode == 2 and "invalid choice" in r.stderr
+
+
+def test_bad_days_are_refused_with_a_message(tmp_path, capsys):
+    assert main(["init", str(tmp_path), "--days", "0"]) == 1
+    assert "--days must be a whole number of days from 1" in capsys.readouterr().err
+    init_ca(tmp_path)
+    assert main(["issue", str(tmp_path), "alice", "--role", "operator", "--days", "-1"]) == 1
+    assert "--days must be a whole number of days from 1 to 36500, got -1" in (
+        capsys.readouterr().err
+    )
+    assert not (tmp_path / "alice.crt").exists()
+
+
+def test_a_revoked_name_is_listed_with_its_serial_in_the_crl_and_never_issued_again(tmp_path):
+    import json
+
+    from usvd.access import access_control
+    from usvd.certs import load_revoked
+    from usvd.config import ZenohConfig
+
+    init_ca(tmp_path)
+    crt, _ = issue(tmp_path, "alice", "operator")
+    issue(tmp_path, "bob", "operator")
+    assert main(["revoke", str(tmp_path), "alice", "--reason", "laptop lost"]) == 0
+    main(["revoke", str(tmp_path), "alice"])  # again: nothing new
+    cert = load(crt)
+    [entry] = load_revoked(tmp_path / "revoked.json")["alice"]
+    assert entry["serial"] == format(cert.serial_number, "x") and entry["reason"] == "laptop lost"
+    crl = x509.load_pem_x509_crl((tmp_path / "ca.crl").read_bytes())
+    ca = load(tmp_path / "ca.crt")
+    assert crl.is_signature_valid(ca.public_key())
+    assert crl.get_revoked_certificate_by_serial_number(cert.serial_number) is not None
+    assert (
+        crl.get_revoked_certificate_by_serial_number(load(tmp_path / "bob.crt").serial_number)
+        is None
+    )
+    (tmp_path / "alice.crt").unlink()
+    (tmp_path / "alice.key").unlink()
+    with pytest.raises(CertError, match="'alice' was revoked and stays revoked"):
+        issue(tmp_path, "alice", "operator")
+    # the boat's access control leaves the name out of every list
+    zc = ZenohConfig(access={"operators": ["alice", "bob"], "viewers": ["alice"],
+                             "revoked_file": str(tmp_path / "revoked.json")})  # fmt: skip
+    text = json.dumps(access_control(zc, "usv/b1"))
+    assert '"bob"' in text and '"alice"' not in text
+    (tmp_path / "revoked.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="expected"):
+        ZenohConfig(access={"revoked_file": str(tmp_path / "revoked.json")})

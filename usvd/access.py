@@ -13,10 +13,12 @@ vessel behind it, so the boat lists the router under `routers` and the router li
 operators and viewers (and the `vessels`, each confined to its own `usv/<name>/**`).
 
 Roles (`V` is `usv/<vessel_id>` on a boat, `usv/*` on a router):
-- operators: everything viewers may, plus put/delete `V/cmd/**` and query `V/rpc/**`;
+- operators: everything viewers may, plus put/delete `V/cmd/**`, query `V/rpc/**` and declare
+  a shore token `V/shore/<name>`: shore presence, which keeps the shore-link failsafe quiet, so
+  only someone who could act counts as shore contact;
 - viewers: subscribe to `V/status`, `V/pose`, `V/path`, `V/map/delta`, `V/events`; query
-  `V/status`, `V/map`, `V/rpc/samples`, `V/rpc/tasks`; follow the `V/alive` token; declare a
-  shore token `V/shore/<name>` (shore presence, see the failsafes);
+  `V/status`, `V/map`, `V/rpc/samples`, `V/rpc/tasks`; follow the `V/alive` token (a viewer's
+  shore token is refused: watching is no contact);
 - routers: anything under `V` (they relay, and enforce their own lists);
 - vessels (routers only): anything under their own `usv/<name>/**`.
 All of them receive what the session sends under `V` (publications, replies, declarations).
@@ -28,13 +30,21 @@ subscription under `usv/*/`; queries must name one vessel (`usv/<v>/...`).
 With every list empty, only links over the loopback interface get in, with the router role:
 processes on the same machine, the tests, the demo. `zenoh.insecure = true` with empty lists
 turns access control off (anyone who can connect is an operator).
+
+Revocation: Zenoh's access control sees a certificate's common name only (and its TLS takes no
+revocation list), so a revoked certificate is refused by its name: every name in
+`access.revoked_file` (`usvd certs revoke`) is left out of every list here, and what is not
+granted is denied.
 """
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from usvd.config import ZenohConfig
+
+log = logging.getLogger(__name__)
 
 ALL_MESSAGES = [
     "put",
@@ -67,7 +77,6 @@ def _read_rules(v: str) -> list[dict[str, Any]]:
               [f"{v}/status", f"{v}/map", f"{v}/rpc/samples", f"{v}/rpc/tasks"]),
         _rule("read-alive", ["declare_liveliness_subscriber", "liveliness_query"],
               _both(v, "alive")),
-        _rule("read-shore-token", ["liveliness_token"], [f"{v}/shore/*"]),
     ]  # fmt: skip
 
 
@@ -108,14 +117,19 @@ def access_control(zc: ZenohConfig, scope: str) -> dict[str, Any] | None:
         _rule("relay-any", SUBSCRIPTIONS, ["usv/*/**"], ("ingress", "egress")),
         _rule("command", ["put", "delete"], [f"{v}/cmd/**"]),
         _rule("command-rpc", ["query"], [f"{v}/rpc/**"]),
+        _rule("shore-token", ["liveliness_token"], [f"{v}/shore/*"]),
         *_read_rules(v),
     ]
     read = [r["id"] for r in rules if r["id"].startswith("read-")]
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
 
+    revoked = a.revoked()
+    if revoked & {*a.operators, *a.viewers, *a.routers, *a.vessels}:
+        log.warning("revoked, so left out of [zenoh.access]: %s", ", ".join(sorted(revoked)))
+
     def grant(subject_id: str, names: list[str], rule_ids: list[str]) -> None:
-        made = _subjects(subject_id, names)
+        made = _subjects(subject_id, [n for n in names if n not in revoked])
         if made:
             subjects.extend(made)
             policies.append(
@@ -127,10 +141,10 @@ def access_control(zc: ZenohConfig, scope: str) -> dict[str, Any] | None:
         policies.append(
             {"id": "loopback", "rules": ["relay", "relay-any"], "subjects": ["loopback"]}
         )
-    grant("operators", a.operators, ["send", "command", "command-rpc", *read])
+    grant("operators", a.operators, ["send", "command", "command-rpc", "shore-token", *read])
     grant("viewers", a.viewers, ["send", *read])
     grant("routers", a.routers, ["relay", "relay-any"])
-    for name in a.vessels:
+    for name in (n for n in a.vessels if n not in revoked):
         both = ("ingress", "egress")
         rules.append(_rule(f"vessel-{name}", ALL_MESSAGES, [f"usv/{name}/**"], both))
         grant(f"vessel-{name}", [name], [f"vessel-{name}", "relay-any"])

@@ -2,6 +2,7 @@
 
     usvd certs init DIR                        DIR/ca.crt, DIR/ca.key
     usvd certs issue DIR NAME --role ROLE      DIR/NAME.crt, DIR/NAME.key (signed by DIR/ca.*)
+    usvd certs revoke DIR NAME                 DIR/revoked.json and DIR/ca.crl list NAME
 
 The certificate's common name is NAME: that is what `[zenoh.access]` lists and what Zenoh's
 access control matches (`cert_common_names`). The role is recorded as the organizational unit
@@ -11,6 +12,14 @@ alternative names cover `localhost`, 127.0.0.1 and ::1 (Zenoh's TLS checks the e
 against them, so loopback tests work) plus NAME when it is a host name, and any `--dns` /
 `--ip` given for the real network. Keys are ECDSA P-256, written readable by the owner only
 (0600); nothing existing is overwritten.
+
+Revocation: Zenoh's TLS takes no revocation list and its access control sees the common name
+only, never the serial, so a certificate is revoked by its name: `revoke` records the name (with
+the certificate's serial and SHA-256 fingerprint) in `DIR/revoked.json`, the list a boat and a
+router read (`zenoh.access.revoked_file`): a revoked name gets no rule in the access control,
+so its certificate, old or new, gets nothing (default deny). The name is not issued again: give
+the person a new one (alice-2) and list that. `DIR/ca.crl` is the same list as an X.509 CRL
+signed by the CA, for TLS stacks that take one.
 """
 
 from __future__ import annotations
@@ -18,10 +27,12 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import ipaddress
+import json
 import os
 import re
 import sys
 from pathlib import Path
+from typing import Any
 
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
@@ -29,6 +40,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 ROLES = ("vessel", "operator", "viewer", "router")
+REVOKED = "revoked.json"
 CA_NAME = "usvd fleet CA"
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")  # also a file name: no '/'
 _HOSTNAME = re.compile(
@@ -91,8 +103,14 @@ def _now() -> dt.datetime:
     return dt.datetime.now(dt.timezone.utc) - dt.timedelta(minutes=5)  # clock skew
 
 
+def _check_days(days: int) -> None:
+    if not isinstance(days, int) or not 1 <= days <= 36500:
+        raise CertError(f"--days must be a whole number of days from 1 to 36500, got {days}")
+
+
 def init_ca(directory: str | Path, days: int = 3650) -> tuple[Path, Path]:
     """Create a CA in `directory` (made if missing): `ca.crt` (0644) and `ca.key` (0600)."""
+    _check_days(days)
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     crt, key_file = d / "ca.crt", d / "ca.key"
@@ -148,8 +166,14 @@ def issue(
         raise CertError(f"role must be one of {', '.join(ROLES)}, got {role!r}")
     if name == "ca":
         raise CertError("'ca' names the authority's own files")
+    _check_days(days)
     d = Path(directory)
     ca_cert, ca_key = _load_ca(d)
+    if name in load_revoked(d / REVOKED, missing_ok=True):
+        raise CertError(
+            f"{name!r} was revoked and stays revoked: issue a new name (e.g. {name}-2) and "
+            "list that in [zenoh.access]"
+        )
     crt, key_file = d / f"{name}.crt", d / f"{name}.key"
     for p in (crt, key_file):
         if p.exists():
@@ -193,8 +217,80 @@ def issue(
     return crt, key_file
 
 
+def load_revoked(path: str | Path, missing_ok: bool = False) -> dict[str, list[dict[str, Any]]]:
+    """NAME -> its revoked certificates (serial, fingerprint, when) from a `revoked.json`;
+    CertError naming the file and what is wrong."""
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text())
+    except FileNotFoundError:
+        if missing_ok:
+            return {}
+        raise CertError(f"revocation list {p} not found") from None
+    except (OSError, ValueError) as e:
+        raise CertError(f"revocation list {p}: {e}") from None
+    names = data.get("revoked") if isinstance(data, dict) else None
+    if not isinstance(names, dict) or not all(
+        isinstance(k, str) and isinstance(v, list) for k, v in names.items()
+    ):
+        raise CertError(f'revocation list {p}: expected {{"revoked": {{NAME: [...]}}}}')
+    return names
+
+
+def revoke(directory: str | Path, name: str, reason: str = "") -> Path:
+    """Revoke NAME: add it (and its certificate's serial and fingerprint, if DIR/NAME.crt is
+    there) to DIR/revoked.json, and rewrite DIR/ca.crl. Revoking again adds nothing new."""
+    if not _NAME.match(name) or name == "ca":
+        raise CertError(f"not a certificate name: {name!r}")
+    d = Path(directory)
+    ca_cert, ca_key = _load_ca(d)
+    listed = load_revoked(d / REVOKED, missing_ok=True)
+    entry: dict[str, Any] = {"revoked_at": dt.datetime.now(dt.timezone.utc).isoformat(),
+                             "reason": reason}  # fmt: skip
+    crt = d / f"{name}.crt"
+    if crt.exists():
+        cert = x509.load_pem_x509_certificate(crt.read_bytes())
+        entry |= {"serial": format(cert.serial_number, "x"),
+                  "sha256": cert.fingerprint(hashes.SHA256()).hex()}  # fmt: skip
+    entries = listed.setdefault(name, [])
+    if not any(e.get("serial") == entry.get("serial") for e in entries):
+        entries.append(entry)
+    out = d / REVOKED
+    tmp = d / f".{REVOKED}.tmp"
+    tmp.write_text(json.dumps({"revoked": listed}, indent=2) + "\n")
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, out)
+    _write_crl(d, ca_cert, ca_key, listed)
+    return out
+
+
+def _write_crl(d: Path, ca_cert: x509.Certificate, ca_key: Any, listed: dict) -> None:
+    """DIR/ca.crl: every revoked serial, signed by the CA (valid 30 days; `revoke` renews)."""
+    now = dt.datetime.now(dt.timezone.utc)
+    b = (
+        x509.CertificateRevocationListBuilder()
+        .issuer_name(ca_cert.subject)
+        .last_update(now)
+        .next_update(now + dt.timedelta(days=30))
+    )
+    for entries in listed.values():
+        for e in entries:
+            if "serial" in e:
+                b = b.add_revoked_certificate(
+                    x509.RevokedCertificateBuilder()
+                    .serial_number(int(e["serial"], 16))
+                    .revocation_date(dt.datetime.fromisoformat(e["revoked_at"]))
+                    .build()
+                )
+    crl = b.sign(ca_key, hashes.SHA256())
+    tmp = d / ".ca.crl.tmp"
+    tmp.write_bytes(crl.public_bytes(serialization.Encoding.PEM))
+    os.replace(tmp, d / "ca.crl")
+
+
 def main(argv: list[str]) -> int:
-    """`usvd certs init DIR` | `usvd certs issue DIR NAME --role ROLE [--dns H] [--ip A]`."""
+    """`usvd certs init DIR` | `usvd certs issue DIR NAME --role ROLE [--dns H] [--ip A]` |
+    `usvd certs revoke DIR NAME`."""
     parser = argparse.ArgumentParser(prog="usvd certs", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="action", required=True)
     init = sub.add_parser("init", help="create a certificate authority (ca.crt, ca.key)")
@@ -207,10 +303,16 @@ def main(argv: list[str]) -> int:
     iss.add_argument("--dns", action="append", default=[], help="extra DNS name (repeat)")
     iss.add_argument("--ip", action="append", default=[], help="extra IP address (repeat)")
     iss.add_argument("--days", type=int, default=825, help="validity (default 825 days)")
+    rev = sub.add_parser("revoke", help="revoke NAME: DIR/revoked.json (boats, routers), ca.crl")
+    rev.add_argument("dir")
+    rev.add_argument("name")
+    rev.add_argument("--reason", default="", help="recorded in the list")
     args = parser.parse_args(argv)
     try:
         if args.action == "init":
             written = init_ca(args.dir, args.days)
+        elif args.action == "revoke":
+            written = [revoke(args.dir, args.name, args.reason), Path(args.dir) / "ca.crl"]
         else:
             written = issue(args.dir, args.name, args.role, dns=args.dns, ips=args.ip,
                             days=args.days)  # fmt: skip

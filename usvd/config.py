@@ -126,6 +126,9 @@ class AccessConfig(_Section):
     viewers: list[str] = Field(default_factory=list, description="read status, pose, path, ...")
     routers: list[str] = Field(default_factory=list, description="relays that enforce their own")
     vessels: list[str] = Field(default_factory=list, description="(router) usv/<name>/** only")
+    revoked_file: str = Field(
+        "", description="`usvd certs revoke`'s revoked.json: names in it get nothing"
+    )
 
     @field_validator("operators", "viewers", "routers", "vessels")
     @classmethod
@@ -134,6 +137,26 @@ class AccessConfig(_Section):
         if bad:
             raise ValueError(f"names are letters, digits, '_', '.', '-' only: {bad}")
         return v
+
+    @field_validator("revoked_file")
+    @classmethod
+    def _revocation_list(cls, v: str) -> str:
+        if v:
+            from usvd.certs import CertError, load_revoked
+
+            try:
+                load_revoked(v)
+            except CertError as e:
+                raise ValueError(str(e)) from None
+        return v
+
+    def revoked(self) -> set[str]:
+        """The names the revocation list names (read now: a new list counts at restart)."""
+        if not self.revoked_file:
+            return set()
+        from usvd.certs import load_revoked
+
+        return set(load_revoked(self.revoked_file))
 
     @property
     def empty(self) -> bool:
