@@ -38,14 +38,15 @@ def missing() -> str | None:
 class Browser:
     """One headless Chromium window (`driver` is the selenium WebDriver); `quit()` at the end."""
 
-    def __init__(self, width: int = 1280, height: int = 900) -> None:
+    def __init__(self, width: int = 1280, height: int = 900, flags: tuple[str, ...] = ()) -> None:
+        """`flags`: more Chromium flags (e.g. `--host-resolver-rules=...`)."""
         from selenium import webdriver
         from selenium.webdriver.chrome.service import Service
 
         self.profile = tempfile.mkdtemp(prefix="usvd-chromium-")
         options = webdriver.ChromeOptions()
         options.binary_location = str(CHROMIUM)
-        for flag in FLAGS:
+        for flag in (*FLAGS, *flags):
             options.add_argument(flag)
         options.add_argument(f"--user-data-dir={self.profile}")
         options.add_argument(f"--window-size={width},{height}")

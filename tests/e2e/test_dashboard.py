@@ -221,3 +221,60 @@ def test_the_page_reconnects_to_a_restarted_bridge(site):
     assert stack.start_dashboard(f"127.0.0.1:{port}") == url
     page.wait(lambda: feed() == "bridge connected", 30, "the page did not reconnect")
     page.wait(lambda: page.row("queue", "other-1") and page.text(".badge.link") == "live", 30)
+
+
+ATTACK = """
+const [url, done] = [arguments[0], arguments[arguments.length - 1]];
+const out = {};
+try {
+  const r = await fetch(url + "api/vessels/" + arguments[1] + "/rpc/hold", {
+    method: "POST", mode: arguments[2], headers: {"Content-Type": "text/plain"}, body: "{}"});
+  out.post = r.type === "opaque" ? "opaque" : r.status;
+} catch (e) { out.post = "failed: " + e; }
+const ws = new WebSocket(url.replace("http", "ws") + "ws");
+out.ws = await new Promise((resolve) => {
+  ws.onopen = () => resolve("open");
+  ws.onmessage = (m) => resolve("message");
+  ws.onerror = () => resolve("refused");
+  setTimeout(() => resolve("timeout"), 5000);
+});
+done(out);
+"""
+
+
+def test_a_rebinding_name_or_another_port_can_neither_act_nor_open_the_feed(site):
+    """evil.test resolves to 127.0.0.1 (as a rebinding attacker's name would once its page has
+    loaded): a script in that origin, and one in a page on another port, get nothing."""
+    import http.server
+    import threading
+
+    stack, shore, page, url = site
+    port = int(url.rstrip("/").rsplit(":", 1)[1])
+    since = len(shore.events)
+    state = shore.latest_status()["mission_state"]
+    other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=other.serve_forever, daemon=True).start()
+    b = browser.Browser(flags=("--host-resolver-rules=MAP evil.test 127.0.0.1",))
+    try:
+        d = b.driver
+        d.set_script_timeout(20)
+        evil = f"http://evil.test:{port}/"
+        d.get(evil)  # the server refuses the page itself; the attacker's script runs here
+        assert "evil.test" in d.find_element(By.TAG_NAME, "body").text  # our 421 refusal
+        out = d.execute_async_script(ATTACK, evil, stack.vessel_id, "same-origin")
+        assert out == {"post": 421, "ws": "refused"}, out
+        d.get(f"http://127.0.0.1:{other.server_address[1]}/")
+        out = d.execute_async_script(ATTACK, url, stack.vessel_id, "no-cors")
+        assert out["ws"] == "refused", out  # the POST is opaque to the page; the boat:
+    finally:
+        b.quit()
+        other.shutdown()
+    time.sleep(1.0)
+    assert not [e for e in shore.events[since:] if "hold" in (e.get("key") or "")]
+    assert shore.latest_status()["mission_state"] == state
+    # the real page still acts (with the token it asked again of the restarted server)
+    since = len(shore.events)
+    page.click(".verbs button[data-verb='resume']")
+    resume = shore.keys.rpc("resume")
+    page.wait(lambda: [e for e in shore.events[since:] if e.get("key") == resume], 30)
+    page.wait(lambda: "resume: refused: nothing to resume" in page.reply(), 30)

@@ -14,7 +14,11 @@ const TASK_COLOUR = {
   queued: "#1f6fd1", active: "#f39c12", done: "#2e9d4a", failed: "#c0392b", cancelled: "#8a949c",
 };
 const GPS_FIX = ["no GPS", "no fix", "2D", "3D", "DGPS", "RTK float", "RTK fixed", "static", "PPP"];
-const EVENTS_SHOWN = 100;
+const EVENTS_SHOWN = 100; // rows (folded groups) in the events list
+const EVENTS_KEPT = 1000; // events kept per boat for folding and filtering
+const SEVERITY_RANK = { info: 0, warning: 1, error: 2 };
+const WGS84_A = 6378137.0, WGS84_E2 = 6.69437999014e-3;
+const ORDERED = new Set(["queued", "active"]); // stations still to visit, in rpc/tasks order
 // the page's token (usvd.dashboard.guard): sent with every action, beside its cookie
 let TOKEN = document.querySelector('meta[name="usvd-token"]').content;
 const TRACK_STEP_M = 0.5;
@@ -41,6 +45,23 @@ function el(tag, text, cls) {
 const fmt = (v, digits = 1, unit = "") =>
   v === null || v === undefined || Number.isNaN(v) ? "-" : `${Number(v).toFixed(digits)}${unit}`;
 const clock = (t) => (t ? new Date(t * 1000).toLocaleTimeString() : "-");
+
+// chart metres (east, north of the boat's datum) -> degrees: the local tangent plane with
+// WGS84's radii of curvature at the datum (sub-metre over a lake; the boat converts exactly)
+function toLatLon(m, x, y) {
+  const phi = (m.datum_lat * Math.PI) / 180, s = Math.sin(phi);
+  const w = 1 - WGS84_E2 * s * s;
+  const meridian = (WGS84_A * (1 - WGS84_E2)) / Math.pow(w, 1.5), normal = WGS84_A / Math.sqrt(w);
+  return [m.datum_lat + (y / meridian) * (180 / Math.PI),
+    m.datum_lon + (x / (normal * Math.cos(phi))) * (180 / Math.PI)];
+}
+const hemi = (v, pos, neg) => `${Math.abs(v).toFixed(6)}° ${v >= 0 ? pos : neg}`;
+
+// the longest 1, 2 or 5 x 10^k metres that fits in `maxM`
+function niceLength(maxM) {
+  const p = Math.pow(10, Math.floor(Math.log10(maxM)));
+  return [5, 2, 1].map((k) => k * p).find((l) => l <= maxM) || p;
+}
 
 async function inflate(b64) {
   const raw = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
@@ -213,7 +234,9 @@ class Chart {
         const cell = this.cellAt(x, y);
         const word = cell === null ? "off the map"
           : ["water", "obstacle", "unknown"][cell & 3] + (cell & REVEALED ? " (revealed)" : "");
-        this.v.q(".cursor").textContent = `east ${x.toFixed(1)} m, north ${y.toFixed(1)} m: ${word}`;
+        const [lat, lon] = toLatLon(this.map, x, y);
+        this.v.q(".cursor").textContent =
+          `${hemi(lat, "N", "S")} ${hemi(lon, "E", "W")} (east ${x.toFixed(1)} m, north ${y.toFixed(1)} m): ${word}`;
       }
     });
     cv.addEventListener("mouseup", (ev) => {
@@ -254,17 +277,34 @@ class Chart {
     const idle = !v.status || v.status.mission_state === "idle"; // the last path is done
     const wps = v.path && !idle ? v.path.waypoints.map((w) => [w.x, w.y]) : [];
     this.line(wps, "#c2185b", 2, [6, 4]);
+    const order = v.visitingOrder().filter((t) => t.x !== undefined);
+    const route = order.map((t) => [t.x, t.y]);
+    if (v.pose && route.length) route.unshift([v.pose.x, v.pose.y]);
+    this.line(route, "rgba(24, 58, 86, 0.55)", 1, [2, 3]); // the order, not the water route
     ctx.font = "11px system-ui, sans-serif";
     for (const t of v.tasks) {
       if (t.x === undefined) continue;
       const [px, py] = this.toScreen(t.x, t.y);
+      const n = v.orderOf.get(t.task_id);
       ctx.beginPath();
-      ctx.arc(px, py, 6, 0, 2 * Math.PI);
+      ctx.arc(px, py, n ? 8 : 6, 0, 2 * Math.PI);
+      if (n) {
+        ctx.fillStyle = "#fff";
+        ctx.fill();
+      }
       ctx.lineWidth = 2.5;
       ctx.strokeStyle = TASK_COLOUR[t.status] || "#333";
       ctx.stroke();
       ctx.fillStyle = "#10202c";
-      ctx.fillText(t.task_id, px + 8, py - 6);
+      if (n) {
+        ctx.save();
+        ctx.font = "bold 10px system-ui, sans-serif";
+        ctx.textAlign = "center";
+        ctx.textBaseline = "middle";
+        ctx.fillText(String(n), px, py + 0.5);
+        ctx.restore();
+      }
+      ctx.fillText(t.task_id, px + 10, py - 7);
     }
     for (const s of v.samples) {
       const [px, py] = this.toScreen(s.x, s.y);
@@ -289,6 +329,26 @@ class Chart {
       ctx.stroke();
     }
     if (v.pose) this.boat(v.pose);
+    this.scaleBar();
+  }
+
+  scaleBar() {
+    // bottom left: a bar of a round length, about 120 px long
+    const ctx = this.ctx, m = niceLength(120 / this.view.s), px = m * this.view.s;
+    const x0 = 12, y0 = this.h - 14;
+    const label = m >= 1000 ? `${m / 1000} km` : `${m} m`;
+    ctx.fillStyle = "rgba(255, 255, 255, 0.8)";
+    ctx.fillRect(x0 - 6, y0 - 18, px + 12, 26);
+    ctx.strokeStyle = "#10202c";
+    ctx.lineWidth = 2;
+    ctx.beginPath();
+    ctx.moveTo(x0, y0 - 5); ctx.lineTo(x0, y0); ctx.lineTo(x0 + px, y0); ctx.lineTo(x0 + px, y0 - 5);
+    ctx.stroke();
+    ctx.fillStyle = "#10202c";
+    ctx.font = "11px system-ui, sans-serif";
+    ctx.textAlign = "center";
+    ctx.fillText(label, x0 + px / 2, y0 - 6);
+    ctx.textAlign = "start";
   }
 
   line(points, colour, width, dash) {
@@ -340,6 +400,8 @@ class Vessel {
     document.getElementById("vessel-nav").append(this.nav);
     this.status = null; this.pose = null; this.path = null;
     this.tasks = []; this.samples = []; this.track = [];
+    this.orderOf = new Map(); // task id -> its place in the visiting order (1, 2, ...)
+    this.events = []; // the boat's events and this page's notes, oldest first
     this.link = "stale";
     this.heardAt = null;
     this.chart = new Chart(this, this.q("canvas.chart"));
@@ -353,7 +415,7 @@ class Vessel {
   load(s) {
     // a snapshot of this boat from the bridge
     this.track = s.track.map((p) => p.slice());
-    this.q("ol.events").replaceChildren();
+    this.events = [];
     s.events.forEach((e) => this.event(e));
     this.onStatus(s.status);
     this.pose = s.pose;
@@ -422,13 +484,20 @@ class Vessel {
     this.requestDraw();
   }
 
+  visitingOrder() {
+    // rpc/tasks lists the queue in the order the boat will visit it (active first)
+    return this.tasks.filter((t) => ORDERED.has(t.status));
+  }
+
   onTasks(tasks) {
     this.tasks = tasks;
+    this.orderOf = new Map(this.visitingOrder().map((t, i) => [t.task_id, i + 1]));
     const body = this.q("table.queue tbody");
     body.replaceChildren(...tasks.map((t) => {
       const tr = el("tr");
       tr.dataset.task = t.task_id;
-      tr.append(el("td", t.task_id), el("td", t.status, `st ${t.status}`), el("td", t.priority),
+      const n = this.orderOf.get(t.task_id);
+      tr.append(el("td", n ? `${n}. ${t.task_id}` : t.task_id), el("td", t.status, `st ${t.status}`), el("td", t.priority),
         el("td", `${t.hold_s ?? "-"} / ${t.pump_s ?? "-"}`), el("td", t.attempts ?? "-"), el("td", t.note || ""));
       const td = el("td");
       if (t.status === "queued" || t.status === "active") {
@@ -455,17 +524,56 @@ class Vessel {
   }
 
   event(e) {
-    const list = this.q("ol.events");
     let text = e.message || e.reason || "";
     if (e.kind === "command_rejected") text = `${e.key}: ${e.reason}`;
-    const li = el("li", `${clock(e.time)} #${e.seq} ${e.kind} ${text}`, `${e.severity} ${e.kind}`);
-    list.prepend(li);
-    while (list.children.length > EVENTS_SHOWN) list.lastElementChild.remove();
+    this.keepEvent({ time: e.time, seq: e.seq, kind: e.kind, severity: e.severity || "info", text });
   }
 
   note(text, cls = "action") {
-    const list = this.q("ol.events");
-    list.prepend(el("li", `${new Date().toLocaleTimeString()} ${text}`, cls));
+    // this page's own lines (actions, bad messages) among the boat's events
+    const severity = cls === "warning" ? "warning" : "info";
+    this.keepEvent({ time: Date.now() / 1000, seq: null, kind: cls === "action" ? "shore" : "bad_message", severity, text, cls });
+  }
+
+  keepEvent(e) {
+    this.events.push(e);
+    if (this.events.length > EVENTS_KEPT) this.events.splice(0, this.events.length - EVENTS_KEPT);
+    if (this.eventsQueued) return;
+    this.eventsQueued = true;
+    requestAnimationFrame(() => { this.eventsQueued = false; this.showEvents(); });
+  }
+
+  showEvents() {
+    // repeats fold into one row (same kind, severity and text but for its numbers), newest
+    // first; the filters keep one kind and / or a severity and worse
+    const kind = this.q(".ev-kind").value, sev = this.q(".ev-sev").value;
+    const least = SEVERITY_RANK[sev] ?? 0;
+    const counts = new Map(), groups = new Map();
+    for (const e of this.events) {
+      counts.set(e.kind, (counts.get(e.kind) || 0) + 1);
+      if ((kind && e.kind !== kind) || (SEVERITY_RANK[e.severity] ?? 0) < least) continue;
+      const key = `${e.kind}|${e.severity}|${e.text.replace(/-?\d+(\.\d+)?/g, "#")}`;
+      const g = groups.get(key);
+      if (g) { g.n += 1; g.last = e; groups.delete(key); groups.set(key, g); } // newest last
+      else groups.set(key, { n: 1, last: e });
+    }
+    const rows = [...groups.values()].reverse().slice(0, EVENTS_SHOWN).map(({ n, last: e }) => {
+      const seq = e.seq === null ? "" : ` #${e.seq}`;
+      return el("li", `${clock(e.time)}${seq} ${e.kind}${n > 1 ? ` x${n}` : ""} ${e.text}`,
+        e.cls || `${e.severity} ${e.kind}`);
+    });
+    this.q("ol.events").replaceChildren(...rows);
+    const select = this.q(".ev-kind");
+    const options = [["", `every kind (${this.events.length})`],
+      ...[...counts].sort().map(([k, c]) => [k, `${k} (${c})`])];
+    if (!options.some(([k]) => k === kind)) options.push([kind, `${kind} (0)`]);
+    select.replaceChildren(...options.map(([k, label]) => {
+      const o = el("option", label);
+      o.value = k;
+      return o;
+    }));
+    select.value = kind;
+    this.q(".ev-shown").textContent = `${groups.size} rows`;
   }
 
   showBad(bad) {
@@ -497,6 +605,7 @@ class Vessel {
       });
     });
     this.q(".fit").addEventListener("click", () => this.chart.fit());
+    for (const sel of [".ev-kind", ".ev-sev"]) this.q(sel).addEventListener("change", () => this.showEvents());
     this.q("form.add").addEventListener("submit", (ev) => {
       ev.preventDefault();
       const f = new FormData(ev.target), payload = {};

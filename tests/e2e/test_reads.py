@@ -1,0 +1,73 @@
+"""A viewer must not silence an operator: against the real daemon, a viewer floods reads
+(`rpc/samples`, `rpc/tasks`, `map`) while the operator pauses and resumes.
+
+The viewer's queries carry no source id (as a careless or hostile client's would), so they
+share one rate-limited bucket; they are answered or refused on a read path of their own, so the
+operator's verbs are answered as without the flood, nothing the viewer does changes the queue,
+and a refused read is counted in status (`links.shore_reads_refused`), not an event each.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from sim.demo import Shore, pick_points
+from sim.flood import flood_reads, timed_verbs
+from tests.e2e.conftest import running_stack
+
+VERB_S = 1.0  # an operator's verb is answered within this, flood or not
+
+
+def test_a_viewer_flooding_reads_neither_delays_the_operator_nor_floods_the_events(
+    small_lake, tmp_path
+):
+    with running_stack(tmp_path, small_lake) as (stack, operator):
+        [cell] = pick_points(small_lake, 1, clearance_m=small_lake.safety_m + 4.0, seed=11)
+        lat, lon = stack.cell_latlon(cell)
+        added = operator.rpc("sample_add", {"task_id": "far1", "lat": lat, "lon": lon,
+                                            "hold_s": 600})  # fmt: skip
+        assert added["ok"], added
+        assert operator.wait(
+            lambda: (
+                (operator.latest_status() or {}).get("mission_state")
+                in ("planning", "transit", "station_keeping")
+            ),
+            60,
+        ), operator.latest_status()
+        queue_before = [(t["task_id"], t["priority"]) for t in operator.rpc("tasks")["tasks"]]
+        viewer = Shore(stack.vessel_id, f"tcp/127.0.0.1:{stack.zenoh_port}")
+        stop, result = threading.Event(), {}
+        flood = threading.Thread(
+            target=lambda: result.update(f=flood_reads(viewer.session, stack.vessel_id, stop))
+        )
+        events_before = len(operator.events)
+        flood.start()
+        try:
+            time.sleep(2.0)  # well into the flood
+            timed = timed_verbs(operator.session, stack.vessel_id, ["pause", "resume"] * 3, 0.5)
+            mine = operator.rpc("tasks")  # her own reads: a bucket of her own
+            time.sleep(1.0)
+        finally:
+            stop.set()
+            flood.join(60)
+            viewer.close()
+        f = result["f"]
+        assert f.sent > 500 and f.refused > f.sent / 2, f
+        for verb, seconds, reply in timed:
+            assert reply["ok"], (verb, reply)
+            assert seconds < VERB_S, timed
+        assert mine["ok"]
+        assert [(t["task_id"], t["priority"]) for t in mine["tasks"]] == queue_before
+        new = operator.events[events_before:]
+        mine_keys = {operator.keys.rpc(v) for v in ("pause", "resume", "tasks")}
+        from_flood = [e for e in new if e.get("key") and e["key"] not in mine_keys
+                      or e["kind"] == "command_rejected"]  # fmt: skip
+        assert len(from_flood) < 10, from_flood[:10]
+        assert operator.wait(
+            lambda: (
+                (operator.latest_status()["links"].get("shore_reads_refused") or 0)
+                >= f.refused - 64
+            ),
+            10,
+        ), (operator.latest_status()["links"], f)
