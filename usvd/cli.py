@@ -16,7 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("sim.autopilot.cli", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
     "shore": ("usvd.shore", "shore-side client: add/cancel samples, watch, list samples"),
     "router": ("usvd.router", "shore-side Zenoh router for a fleet (TLS, access control)"),
-    "certs": ("usvd.certs", "fleet certificate authority: `certs init DIR`, `certs issue`"),
+    "certs": ("usvd.certs", "fleet CA: `certs init DIR`, `certs issue`, `certs revoke`"),
     "config": ("usvd.config", "configuration tools: `config check FILE`"),
     "samples": ("usvd.samples", "sample records: `samples export`"),
     "plan": ("usvd.plan", "plan a path on a chart file and print or draw it"),
@@ -32,6 +32,7 @@ BENCHES: dict[str, str] = {
     "daemon": "control-loop period and shore latency of the running daemon",
     "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
     "tls": "status round trip shore -> boat -> shore over plain TCP and mutual TLS",
+    "reads": "an operator's pause / resume while a viewer floods the boat with reads",
 }
 
 
