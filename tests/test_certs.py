@@ -140,11 +140,12 @@ def test_a_revoked_name_is_listed_with_its_serial_in_the_crl_and_never_issued_ag
     (tmp_path / "alice.key").unlink()
     with pytest.raises(CertError, match="'alice' was revoked and stays revoked"):
         issue(tmp_path, "alice", "operator")
-    # the boat's access control leaves the name out of every list
+    # the boat's and the router's access control leave the name out of every list
     zc = ZenohConfig(access={"operators": ["alice", "bob"], "viewers": ["alice"],
                              "revoked_file": str(tmp_path / "revoked.json")})  # fmt: skip
-    text = json.dumps(access_control(zc, "usv/b1"))
-    assert '"bob"' in text and '"alice"' not in text
+    for scope in ("usv/b1", "usv/*"):  # a boat, a router (usvd router)
+        text = json.dumps(access_control(zc, scope))
+        assert '"bob"' in text and '"alice"' not in text
     (tmp_path / "revoked.json").write_text("[1, 2]")
     with pytest.raises(ValueError, match="expected"):
         ZenohConfig(access={"revoked_file": str(tmp_path / "revoked.json")})
