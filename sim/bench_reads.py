@@ -2,8 +2,9 @@
 
 Runs the real processes (simulated autopilot and daemon on a 100 m lake) with one task under
 way, then times the operator's pause / resume round trips (rpc, shore -> boat -> shore) first
-without, then during a flood of `rpc/samples`, `rpc/tasks` and `map` queries from a second
-session (no source id: one shared rate-limited bucket; `--inflight` unanswered at a time).
+without, then during a flood of `rpc/samples`, `rpc/tasks` and `map` queries from a viewer
+process (no source id: one shared rate-limited bucket; `--inflight` unanswered at a time).
+Timings on a shared, loaded machine are noisy: both phases suffer the same load.
 Reported: verb latency p50 / p99 / max for each phase (target: max < 1 s under the flood), the
 flood's queries sent / answered / refused per second, the events the flood caused (target 0)
 and the boat's own count of refused reads (`links.shore_reads_refused`).
@@ -14,14 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
 from sim.demo import Shore, Stack, pick_points
-from sim.flood import flood_reads, timed_verbs
+from sim.flood import FloodProcess, timed_verbs
 from sim.world import random_lake
 
 
@@ -52,7 +52,6 @@ def main(argv: list[str]) -> int:
         stack.start_daemon()
         endpoint = f"tcp/127.0.0.1:{stack.zenoh_port}"
         operator = Shore(stack.vessel_id, endpoint)
-        viewer = Shore(stack.vessel_id, endpoint)
         try:
             if not operator.wait(lambda: operator.latest_status() is not None, 120.0):
                 raise SystemExit("no status from the daemon")
@@ -63,19 +62,14 @@ def main(argv: list[str]) -> int:
                 raise SystemExit(f"the boat never set off: {operator.latest_status()}")
             verbs = ["pause", "resume"] * args.cycles
             quiet = timed_verbs(operator.session, stack.vessel_id, verbs, 0.3)
-            stop, out = threading.Event(), {}
-            flood = threading.Thread(target=lambda: out.update(
-                f=flood_reads(viewer.session, stack.vessel_id, stop, args.inflight)))  # fmt: skip
             events0 = len(operator.events)
             t0 = time.monotonic()
-            flood.start()
-            time.sleep(1.0)
+            flood = FloodProcess(endpoint, stack.vessel_id, args.inflight)  # another viewer
+            time.sleep(3.0)  # its interpreter and session up, the flood on
             loaded = timed_verbs(operator.session, stack.vessel_id, verbs, 0.3)
-            stop.set()
-            flood.join(60)
-            seconds = time.monotonic() - t0
+            f = flood.stop()
+            seconds = time.monotonic() - t0 - 3.0  # about: its start-up is not flood
             time.sleep(1.0)
-            f = out["f"]
             ours = {operator.keys.rpc(v) for v in ("pause", "resume")}
             caused = [e for e in operator.events[events0:]
                       if e.get("key") and e["key"] not in ours]  # fmt: skip
@@ -93,7 +87,6 @@ def main(argv: list[str]) -> int:
                 "status_reads_refused": operator.latest_status()["links"]["shore_reads_refused"],
             }
         finally:
-            viewer.close()
             operator.close()
     print(f"{'phase':<8} {'verbs':>5} {'refused':>7} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}")
     for phase in ("quiet", "flood"):

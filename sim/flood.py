@@ -2,12 +2,15 @@
 
 For the read-path tests and `usvd bench reads`: the flood sends `rpc/samples`, `rpc/tasks` and
 `map` queries as fast as Zenoh takes them (no source id, as a hostile or careless client would)
-with at most `inflight` unanswered, and counts the answers and refusals.
+with at most `inflight` unanswered, and counts the answers and refusals. `FloodProcess` runs it
+in a process of its own with its own session, as a viewer elsewhere would (and so that its
+callbacks do not take the operator's interpreter lock where her verbs are timed).
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
 import threading
 import time
 from dataclasses import dataclass, field
@@ -51,7 +54,10 @@ def flood_reads(
                 out.ok += 1
                 return
             out.refused += 1
-            text = json.loads(body).get("error", "")[:80]
+            try:
+                text = str(json.loads(body).get("error", ""))[:80]
+            except (ValueError, AttributeError):  # Zenoh's own error, e.g. a timeout
+                text = body.decode(errors="replace")[:80] or "no answer"
             out.errors[text] = out.errors.get(text, 0) + 1
 
     def done() -> None:
@@ -71,6 +77,43 @@ def flood_reads(
     for _ in range(inflight):  # the last answers (or their timeouts)
         slots.acquire(timeout=timeout_s + 1.0)
     return out
+
+
+def _flood_main(endpoint: str, vessel_id: str, inflight: int, stop, results) -> None:
+    from usvd.config import ZenohConfig
+    from usvd.shore import open_session
+
+    session = open_session(ZenohConfig(connect=[endpoint]))
+    try:
+        f = flood_reads(session, vessel_id, stop, inflight)
+        results.put((f.sent, f.ok, f.refused, f.errors))
+    finally:
+        session.close()
+
+
+class FloodProcess:
+    """`flood_reads` in a child process on `endpoint`, from construction until `stop()`, which
+    returns the counts."""
+
+    def __init__(self, endpoint: str, vessel_id: str, inflight: int = 64) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        self._stop, self._results = ctx.Event(), ctx.Queue()
+        self._proc = ctx.Process(
+            target=_flood_main,
+            args=(endpoint, vessel_id, inflight, self._stop, self._results),
+            daemon=True,
+        )
+        self._proc.start()
+
+    def stop(self, timeout_s: float = 60.0) -> Flood:
+        self._stop.set()
+        try:
+            sent, ok, refused, errors = self._results.get(timeout=timeout_s)
+        finally:
+            self._proc.join(10.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+        return Flood(sent, ok, refused, errors)
 
 
 def timed_verbs(

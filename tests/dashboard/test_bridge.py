@@ -92,6 +92,20 @@ async def page_client(url: str, headers: dict[str, str] | None = None):
         yield http
 
 
+@contextlib.asynccontextmanager
+async def charted(**serve_kw):
+    """A boat (not publishing) and a dashboard in front of it that has the boat's map;
+    yields (boat, http client)."""
+    port = free_port()
+    b = await boat(port).start()
+    try:
+        async with dashboard(port, **serve_kw) as http:
+            await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
+            yield b, http
+    finally:
+        await b.close()
+
+
 def basic(login: str) -> str:
     """An HTTP basic Authorization header for "user:password"."""
     return "Basic " + base64.b64encode(login.encode()).decode()
@@ -153,49 +167,43 @@ def test_a_boat_is_seen_live_with_its_status_track_and_its_own_map():
 
 def test_actions_go_through_rpc_and_every_page_hears_the_reply():
     async def main():
-        port = free_port()
-        b = await boat(port).start()
-        try:
-            async with dashboard(port) as http:
-                await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
-                pages = [await http.ws_connect("/ws") for _ in range(2)]
-                for ws in pages:
-                    first = await ws.receive_json(timeout=10)
-                    assert first["type"] == "snapshot" and first["vessels"][0]["vessel_id"] == "b1"
-                point = {"x": 30.0, "y": 20.0, "hold_s": 4, "pump_s": 6, "priority": 2}
-                async with http.post("/api/vessels/b1/rpc/sample_add", json=point) as r:
-                    reply = await r.json()
-                assert reply["ok"] and reply["result"] == "added", reply
-                task = b.tasks[reply["task_id"]]  # the boat got lat/lon from the boat's datum
-                assert b.frame.to_enu(task["lat"], task["lon"]) == pytest.approx((30.0, 20.0))
-                assert (task["hold_s"], task["pump_s"], task["priority"]) == (4, 6, 2)
-                for ws in pages:  # both pages: the reply, then the queue with the point
-                    seen = await feed_until(ws, lambda m: m["type"] == "tasks" and m["data"])
-                    [action] = [m for m in seen if m["type"] == "action"]
-                    assert action["reply"] == reply
-                    assert seen[-1]["data"][0]["task_id"] == reply["task_id"]
-                    await ws.close()
-                async with http.post("/api/vessels/b1/rpc/resume", json={}) as r:
-                    refused = await r.json()
-                assert r.status == 200 and refused["ok"] is False
-                assert refused["error"] == "nothing to resume in transit"
-                before = dict(b.tasks)
-                bad = [
-                    (b"{nope", 400, "payload is not JSON"),
-                    (b'{"x": 1}', 400, "x and y must both be finite"),
-                    (b'{"x": NaN, "y": 1}', 400, "NaN is not valid JSON"),
-                ]
-                for body, status, error in bad:
-                    async with http.post("/api/vessels/b1/rpc/sample_add", data=body) as r:
-                        assert r.status == status and error in (await r.json())["error"]
-                async with http.post("/api/vessels/b1/rpc/launch", json={}) as r:
-                    assert r.status == 404 and "unknown verb 'launch'" in (await r.json())["error"]
-                evil = {"Origin": "http://elsewhere.example"}
-                async with http.post("/api/vessels/b1/rpc/abort", json={}, headers=evil) as r:
-                    assert r.status == 403
-                assert b.tasks == before and b.state == "transit"  # none of those reached it
-        finally:
-            await b.close()
+        async with charted() as (b, http):
+            pages = [await http.ws_connect("/ws") for _ in range(2)]
+            for ws in pages:
+                first = await ws.receive_json(timeout=10)
+                assert first["type"] == "snapshot" and first["vessels"][0]["vessel_id"] == "b1"
+            point = {"x": 30.0, "y": 20.0, "hold_s": 4, "pump_s": 6, "priority": 2}
+            async with http.post("/api/vessels/b1/rpc/sample_add", json=point) as r:
+                reply = await r.json()
+            assert reply["ok"] and reply["result"] == "added", reply
+            task = b.tasks[reply["task_id"]]  # the boat got lat/lon from the boat's datum
+            assert b.frame.to_enu(task["lat"], task["lon"]) == pytest.approx((30.0, 20.0))
+            assert (task["hold_s"], task["pump_s"], task["priority"]) == (4, 6, 2)
+            for ws in pages:  # both pages: the reply, then the queue with the point
+                seen = await feed_until(ws, lambda m: m["type"] == "tasks" and m["data"])
+                [action] = [m for m in seen if m["type"] == "action"]
+                assert action["reply"] == reply
+                assert seen[-1]["data"][0]["task_id"] == reply["task_id"]
+                await ws.close()
+            async with http.post("/api/vessels/b1/rpc/resume", json={}) as r:
+                refused = await r.json()
+            assert r.status == 200 and refused["ok"] is False
+            assert refused["error"] == "nothing to resume in transit"
+            before = dict(b.tasks)
+            bad = [
+                (b"{nope", 400, "payload is not JSON"),
+                (b'{"x": 1}', 400, "x and y must both be finite"),
+                (b'{"x": NaN, "y": 1}', 400, "NaN is not valid JSON"),
+            ]
+            for body, status, error in bad:
+                async with http.post("/api/vessels/b1/rpc/sample_add", data=body) as r:
+                    assert r.status == status and error in (await r.json())["error"]
+            async with http.post("/api/vessels/b1/rpc/launch", json={}) as r:
+                assert r.status == 404 and "unknown verb 'launch'" in (await r.json())["error"]
+            evil = {"Origin": "http://elsewhere.example"}
+            async with http.post("/api/vessels/b1/rpc/abort", json={}, headers=evil) as r:
+                assert r.status == 403
+            assert b.tasks == before and b.state == "transit"  # none of those reached it
 
     run(main())
 

@@ -11,7 +11,7 @@ import aiohttp
 import pytest
 
 from tests.bus_daemon import free_port
-from tests.dashboard.test_bridge import boat, dashboard, eventually, run
+from tests.dashboard.test_bridge import charted, dashboard, run
 from usvd.dashboard import passwords
 from usvd.dashboard.guard import CSP, TOKEN_HEADER
 from usvd.dashboard.server import main as serve_main
@@ -19,55 +19,49 @@ from usvd.dashboard.server import main as serve_main
 
 def test_a_rebinding_name_another_port_or_a_missing_token_reach_nothing():
     async def main():
-        port = free_port()
-        b = await boat(port).start()
-        try:
-            async with dashboard(port, allow_hosts=("boat-shore.lan",)) as http:
-                await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
-                url = str(http._base_url).rstrip("/")
-                http_port = int(url.rsplit(":", 1)[1])
-                before, state = dict(b.tasks), b.state
-                evil = {"Host": f"evil.test:{http_port}", "Origin": f"http://evil.test:{http_port}"}
-                for path in ("/", "/api/fleet", "/static/app.js"):
-                    async with http.get(path, headers=evil) as r:
-                        assert r.status == 421 and "evil.test" in (await r.json())["error"]
-                async with http.post("/api/vessels/b1/rpc/hold", json={}, headers=evil) as r:
-                    assert r.status == 421
+        async with charted(allow_hosts=("boat-shore.lan",)) as (b, http):
+            url = str(http._base_url).rstrip("/")
+            http_port = int(url.rsplit(":", 1)[1])
+            before, state = dict(b.tasks), b.state
+            evil = {"Host": f"evil.test:{http_port}", "Origin": f"http://evil.test:{http_port}"}
+            for path in ("/", "/api/fleet", "/static/app.js"):
+                async with http.get(path, headers=evil) as r:
+                    assert r.status == 421 and "evil.test" in (await r.json())["error"]
+            async with http.post("/api/vessels/b1/rpc/hold", json={}, headers=evil) as r:
+                assert r.status == 421
+            with pytest.raises(aiohttp.WSServerHandshakeError) as e:
+                await http.ws_connect("/ws", headers=evil)
+            assert e.value.status == 421
+            other_port = {"Origin": f"http://127.0.0.1:{http_port + 1}"}
+            with pytest.raises(aiohttp.WSServerHandshakeError) as e:
+                await http.ws_connect("/ws", headers=other_port)
+            assert e.value.status == 403
+            async with http.post("/api/vessels/b1/rpc/hold", json={}, headers=other_port) as r:
+                assert r.status == 403
+            async with http.post("/api/vessels/b1/rpc/hold", json={},
+                                 headers={TOKEN_HEADER: "forged.0"}) as r:  # fmt: skip
+                assert r.status == 403 and "page token" in (await r.json())["error"]
+            # a client that never loaded the page has no cookie: no feed, no action
+            async with aiohttp.ClientSession(url, headers={"Origin": url}) as bare:
                 with pytest.raises(aiohttp.WSServerHandshakeError) as e:
-                    await http.ws_connect("/ws", headers=evil)
-                assert e.value.status == 421
-                other_port = {"Origin": f"http://127.0.0.1:{http_port + 1}"}
-                with pytest.raises(aiohttp.WSServerHandshakeError) as e:
-                    await http.ws_connect("/ws", headers=other_port)
+                    await bare.ws_connect("/ws")
                 assert e.value.status == 403
-                async with http.post("/api/vessels/b1/rpc/hold", json={}, headers=other_port) as r:
-                    assert r.status == 403
-                async with http.post("/api/vessels/b1/rpc/hold", json={},
-                                     headers={TOKEN_HEADER: "forged.0"}) as r:  # fmt: skip
-                    assert r.status == 403 and "page token" in (await r.json())["error"]
-                # a client that never loaded the page has no cookie: no feed, no action
-                async with aiohttp.ClientSession(url, headers={"Origin": url}) as bare:
-                    with pytest.raises(aiohttp.WSServerHandshakeError) as e:
-                        await bare.ws_connect("/ws")
-                    assert e.value.status == 403
-                    async with bare.post("/api/vessels/b1/rpc/hold", json={}) as r:
-                        assert r.status == 403 and "reload the page" in (await r.json())["error"]
-                await asyncio.sleep(0.5)
-                assert b.tasks == before and b.state == state  # nothing reached the boat
-                # an allowed name works, the page and its feed too
-                named = {"Host": f"boat-shore.lan:{http_port}"}
-                async with http.get("/", headers=named) as r:
-                    assert r.status == 200
-                    assert r.headers["Content-Security-Policy"] == CSP
-                async with http.get("/static/app.js") as r:
-                    assert r.status == 200 and r.headers["Content-Security-Policy"] == CSP
-                ws = await http.ws_connect("/ws")
-                assert (await ws.receive_json(timeout=10))["type"] == "snapshot"
-                await ws.close()
-                async with http.post("/api/vessels/b1/rpc/hold", json={}) as r:
-                    assert r.status == 200 and (await r.json())["ok"] is True
-        finally:
-            await b.close()
+                async with bare.post("/api/vessels/b1/rpc/hold", json={}) as r:
+                    assert r.status == 403 and "reload the page" in (await r.json())["error"]
+            await asyncio.sleep(0.5)
+            assert b.tasks == before and b.state == state  # nothing reached the boat
+            # an allowed name works, the page and its feed too
+            named = {"Host": f"boat-shore.lan:{http_port}"}
+            async with http.get("/", headers=named) as r:
+                assert r.status == 200
+                assert r.headers["Content-Security-Policy"] == CSP
+            async with http.get("/static/app.js") as r:
+                assert r.status == 200 and r.headers["Content-Security-Policy"] == CSP
+            ws = await http.ws_connect("/ws")
+            assert (await ws.receive_json(timeout=10))["type"] == "snapshot"
+            await ws.close()
+            async with http.post("/api/vessels/b1/rpc/hold", json={}) as r:
+                assert r.status == 200 and (await r.json())["ok"] is True
 
     run(main())
 
@@ -82,19 +76,13 @@ def test_the_page_has_no_inline_script_or_style():
 
 def test_numbers_the_boat_cannot_use_are_400_and_nothing_is_sent():
     async def main():
-        port = free_port()
-        b = await boat(port).start()
-        try:
-            async with dashboard(port) as http:
-                await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
-                before = dict(b.tasks)
-                for body in (b'{"x": 1e300, "y": 0}', b'{"x": 1e999, "y": 0}',
-                             b'{"lat": 1e999, "lon": 8}', b'{"x": 1, "y": -Infinity}'):  # fmt: skip
-                    async with http.post("/api/vessels/b1/rpc/sample_add", data=body) as r:
-                        assert r.status == 400, (body, await r.text())
-                assert b.tasks == before
-        finally:
-            await b.close()
+        async with charted() as (b, http):
+            before = dict(b.tasks)
+            for body in (b'{"x": 1e300, "y": 0}', b'{"x": 1e999, "y": 0}',
+                         b'{"lat": 1e999, "lon": 8}', b'{"x": 1, "y": -Infinity}'):  # fmt: skip
+                async with http.post("/api/vessels/b1/rpc/sample_add", data=body) as r:
+                    assert r.status == 400, (body, await r.text())
+            assert b.tasks == before
 
     run(main())
 

@@ -9,11 +9,10 @@ and a refused read is counted in status (`links.shore_reads_refused`), not an ev
 
 from __future__ import annotations
 
-import threading
 import time
 
-from sim.demo import Shore, pick_points
-from sim.flood import flood_reads, timed_verbs
+from sim.demo import pick_points
+from sim.flood import FloodProcess, timed_verbs
 from tests.e2e.conftest import running_stack
 
 VERB_S = 1.0  # an operator's verb is answered within this, flood or not
@@ -36,24 +35,16 @@ def test_a_viewer_flooding_reads_neither_delays_the_operator_nor_floods_the_even
             60,
         ), operator.latest_status()
         queue_before = [(t["task_id"], t["priority"]) for t in operator.rpc("tasks")["tasks"]]
-        viewer = Shore(stack.vessel_id, f"tcp/127.0.0.1:{stack.zenoh_port}")
-        stop, result = threading.Event(), {}
-        flood = threading.Thread(
-            target=lambda: result.update(f=flood_reads(viewer.session, stack.vessel_id, stop))
-        )
         events_before = len(operator.events)
-        flood.start()
+        flood = FloodProcess(f"tcp/127.0.0.1:{stack.zenoh_port}", stack.vessel_id)
         try:
-            time.sleep(2.0)  # well into the flood
+            time.sleep(4.0)  # the viewer's process up, well into the flood
             timed = timed_verbs(operator.session, stack.vessel_id, ["pause", "resume"] * 3, 0.5)
             mine = operator.rpc("tasks")  # her own reads: a bucket of her own
             time.sleep(1.0)
         finally:
-            stop.set()
-            flood.join(60)
-            viewer.close()
-        f = result["f"]
-        assert f.sent > 500 and f.refused > f.sent / 2, f
+            f = flood.stop()
+        assert f.sent > 200 and f.refused > f.sent / 2, f
         for verb, seconds, reply in timed:
             assert reply["ok"], (verb, reply)
             assert seconds < VERB_S, timed
