@@ -47,10 +47,12 @@ async def publishing(port: int):
 
 
 @contextlib.asynccontextmanager
-async def dashboard(zenoh_port: int, http_port: int = 0, login: str | None = None, **serve_kw):
+async def dashboard(
+    zenoh_port: int, http_port: int = 0, login: str | None = None, client_ssl=None, **serve_kw
+):
     """`usvd shore serve` in this loop, connected to the boat's port; yields an HTTP client
     that loaded the page as a browser does (its token cookie and header, its Origin), with
-    `login` ("user:password") as HTTP basic authentication."""
+    `login` ("user:password") as HTTP basic authentication, `client_ssl` its TLS context."""
     config = load_config(
         None, {"zenoh.connect": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh.multicast_scouting": False}
     )
@@ -71,7 +73,7 @@ async def dashboard(zenoh_port: int, http_port: int = 0, login: str | None = Non
         if task.done():
             task.result()
         auth = {} if login is None else {"Authorization": basic(login)}
-        async with page_client(urls[0], auth) as http:
+        async with page_client(urls[0], auth, client_ssl) as http:
             yield http
     finally:
         stop.set()
@@ -79,12 +81,15 @@ async def dashboard(zenoh_port: int, http_port: int = 0, login: str | None = Non
 
 
 @contextlib.asynccontextmanager
-async def page_client(url: str, headers: dict[str, str] | None = None):
+async def page_client(url: str, headers: dict[str, str] | None = None, client_ssl=None):
     """An aiohttp client that got the page at `url`: its cookie, its token and its Origin (and
     `headers`) on every request."""
     headers = {"Origin": url.rstrip("/"), **(headers or {})}
     jar = aiohttp.CookieJar(unsafe=True)  # cookies from an IP address, as a browser keeps them
-    async with aiohttp.ClientSession(url, cookie_jar=jar, headers=headers) as http:
+    connector = aiohttp.TCPConnector(ssl=client_ssl) if client_ssl else None
+    async with aiohttp.ClientSession(
+        url, cookie_jar=jar, headers=headers, connector=connector
+    ) as http:
         async with http.get("/") as r:
             assert r.status == 200, await r.text()
             token = re.search(r'name="usvd-token" content="([^"]+)"', await r.text()).group(1)

@@ -137,3 +137,40 @@ def test_a_page_beyond_loopback_without_a_login_is_refused_at_start(capsys, tmp_
     bad.chmod(0o600)
     assert serve_main(["--http", "0.0.0.0:8765", "--http-auth", str(bad)]) == 1
     assert "line 1: expected USER:scrypt$" in capsys.readouterr().err
+
+
+def test_mutual_tls_admits_the_fleets_certificates_and_refuses_a_revoked_one(tmp_path):
+    import ssl
+
+    from usvd.certs import init_ca, issue, revoke
+    from usvd.dashboard.guard import https_context
+
+    ca = tmp_path / "pki"
+    init_ca(ca)
+    issue(ca, "shore-laptop", "router")  # serves TLS (server authentication), SAN localhost
+    for name in ("alice", "carol"):
+        issue(ca, name, "operator")
+    revoke(ca, "carol")
+    server = https_context(str(ca / "shore-laptop.crt"), str(ca / "shore-laptop.key"),
+                           str(ca / "ca.crt"), str(ca / "ca.crl"))  # fmt: skip
+
+    def client(name: str | None) -> ssl.SSLContext:
+        ctx = ssl.create_default_context(cafile=str(ca / "ca.crt"))
+        if name:
+            ctx.load_cert_chain(ca / f"{name}.crt", ca / f"{name}.key")
+        return ctx
+
+    async def main():
+        port = free_port()
+        async with dashboard(port, tls=server, client_ssl=client("alice")) as http:
+            assert str(http._base_url).startswith("https://127.0.0.1:")
+            async with http.get("/api/fleet") as r:
+                assert r.status == 200
+        for who in ("carol", None):  # revoked; no certificate
+            with pytest.raises(aiohttp.ClientError):
+                async with dashboard(port, tls=server, client_ssl=client(who)):
+                    pass
+
+    run(main())
+    with pytest.raises(ValueError, match="needs the client CA"):
+        https_context(str(ca / "shore-laptop.crt"), str(ca / "shore-laptop.key"), None, "x.crl")

@@ -11,9 +11,10 @@
   a restart the page asks `/api/token` (same origin only: nobody else can read the answer).
 - A Content-Security-Policy allowing nothing but this origin's own script, style and
   connections: no inline script, no foreign origin, no framing.
-- Optional HTTP basic authentication (`--http-auth FILE`, `usvd.dashboard.passwords`):
-  required when the server listens beyond loopback. A checked password is remembered (as an
-  HMAC of the header) so scrypt runs once per login, off the loop.
+- Optional HTTP basic authentication (`--http-auth FILE`, `usvd.dashboard.passwords`), or
+  mutual TLS (`--http-client-ca`, e.g. the fleet CA, with its `ca.crl` as `--http-crl`): one of
+  them is required when the server listens beyond loopback. A checked password is remembered
+  (as an HMAC of the header) so scrypt runs once per login, off the loop.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import hashlib
 import hmac
 import ipaddress
 import secrets
+import ssl
 from collections.abc import Callable, Iterable
 from urllib.parse import urlsplit
 
@@ -58,6 +60,25 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+def https_context(
+    cert: str, key: str, client_ca: str | None = None, crl: str | None = None
+) -> ssl.SSLContext:
+    """The server's TLS: its certificate and key; with `client_ca`, browsers must present a
+    certificate it signed (mutual TLS) and, with `crl`, one it has not revoked."""
+    ctx = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    ctx.minimum_version = ssl.TLSVersion.TLSv1_2
+    ctx.load_cert_chain(cert, key)
+    if client_ca:
+        ctx.verify_mode = ssl.CERT_REQUIRED
+        ctx.load_verify_locations(cafile=client_ca)
+        if crl:
+            ctx.load_verify_locations(cafile=crl)
+            ctx.verify_flags |= ssl.VERIFY_CRL_CHECK_LEAF
+    elif crl:
+        raise ValueError("a CRL (--http-crl) needs the client CA (--http-client-ca)")
+    return ctx
 
 
 def _refuse(status: int, text: str, headers: dict[str, str] | None = None) -> web.Response:

@@ -2,7 +2,8 @@
 
     usvd shore serve [--connect ENDPOINT ...] [--listen ENDPOINT ...] [--mode peer|client]
         [--no-multicast-scouting] [--config FILE] --http HOST:PORT [--allow-host NAME ...]
-        [--http-auth PASSWORD_FILE]
+        [--http-auth PASSWORD_FILE] [--http-cert FILE --http-key FILE
+        [--http-client-ca FILE [--http-crl FILE]]]
 
 Routes: `/` the page (and `/static/`), `/ws` the feed (first a snapshot of the whole fleet,
 then every change; a browser too far behind is dropped and reconnects to a fresh snapshot),
@@ -26,6 +27,7 @@ import contextlib
 import json
 import math
 import signal
+import ssl
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -36,7 +38,7 @@ from aiohttp import WSCloseCode, WSMsgType, web
 
 from usvd.config import Config, ConfigError
 from usvd.dashboard.bridge import Bridge
-from usvd.dashboard.guard import TOKEN_COOKIE, Guard, is_loopback
+from usvd.dashboard.guard import TOKEN_COOKIE, Guard, https_context, is_loopback
 from usvd.dashboard.passwords import PasswordFileError
 from usvd.dashboard.passwords import load as load_passwords
 from usvd.dashboard.state import Fleet, pack_layers
@@ -49,6 +51,7 @@ BRIDGE = web.AppKey("bridge", Bridge)
 CHARTS = web.AppKey("charts", dict)
 GUARD = web.AppKey("guard", Guard)
 TOKEN_SLOT = "{{usvd-token}}"
+NEEDS_LOGIN = "--http-auth PASSWORD_FILE (usvd shore passwd FILE USER) or --http-client-ca"
 MAX_METRES = 1e7  # a point given in chart metres beyond this (10,000 km) is refused
 
 
@@ -217,11 +220,14 @@ async def serve(
     ready: Callable[[str], None] | None = None,
     allow_hosts: tuple[str, ...] = (),
     users: dict[str, str] | None = None,
+    tls: ssl.SSLContext | None = None,
 ) -> None:
     """Open the Zenoh session, serve until `stop` is set; `ready(url)` once listening.
-    `allow_hosts` and `users` (a password file's) as in `usvd.dashboard.guard`."""
-    if users is None and not is_loopback(host):
-        raise ValueError(f"--http {host} is beyond loopback: it needs --http-auth PASSWORD_FILE")
+    `allow_hosts`, `users` (a password file's) and `tls` (`https_context`) as in
+    `usvd.dashboard.guard`."""
+    mutual = tls is not None and tls.verify_mode == ssl.CERT_REQUIRED
+    if users is None and not mutual and not is_loopback(host):
+        raise ValueError(f"--http {host} is beyond loopback: it needs {NEEDS_LOGIN}")
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
     session = await loop.run_in_executor(None, open_session, config.zenoh)
@@ -231,14 +237,14 @@ async def serve(
     try:
         await bridge.start()
         await runner.setup()
-        site = web.TCPSite(runner, host, port)
+        site = web.TCPSite(runner, host, port, ssl_context=tls)
         await site.start()
         bound = runner.addresses[0]
         if port == 0:  # the guard checks the port browsers name: the one we got
             runner.app[GUARD].port = bound[1]
         shown = f"[{bound[0]}]" if ":" in bound[0] else bound[0]
         if ready is not None:
-            ready(f"http://{shown}:{bound[1]}/")
+            ready(f"{'https' if tls else 'http'}://{shown}:{bound[1]}/")
         await stop.wait()
     finally:
         await runner.cleanup()
@@ -272,6 +278,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PASSWORD_FILE",
         help="HTTP basic login against this file (usvd shore passwd FILE USER)",
     )
+    p.add_argument("--http-cert", metavar="FILE", help="serve HTTPS with this certificate (PEM)")
+    p.add_argument("--http-key", metavar="FILE", help="... and this private key")
+    p.add_argument(
+        "--http-client-ca",
+        metavar="FILE",
+        help="mutual TLS: browsers must present a certificate this CA signed (the fleet's "
+        "ca.crt: operators' and viewers' certificates)",
+    )
+    p.add_argument("--http-crl", metavar="FILE", help="refuse the certificates this CRL revokes "
+                   "(usvd certs revoke writes the fleet's ca.crl)")  # fmt: skip
     p.add_argument(
         "--stale-after", type=float, default=3.0, help="a boat silent this long is stale (s)"
     )
@@ -294,10 +310,19 @@ def main(argv: list[str]) -> int:
         except PasswordFileError as e:
             print(f"usvd shore serve: --http-auth: {e}", file=sys.stderr)
             return 1
-    elif not is_loopback(host):
+    tls = None
+    if args.http_cert or args.http_key or args.http_client_ca or args.http_crl:
+        if not (args.http_cert and args.http_key):
+            print("usvd shore serve: HTTPS needs --http-cert and --http-key", file=sys.stderr)
+            return 1
+        try:
+            tls = https_context(args.http_cert, args.http_key, args.http_client_ca, args.http_crl)
+        except (OSError, ssl.SSLError, ValueError) as e:
+            print(f"usvd shore serve: HTTPS: {e}", file=sys.stderr)
+            return 1
+    if users is None and not args.http_client_ca and not is_loopback(host):
         print(f"usvd shore serve: --http {host}:{port} is beyond loopback and has no login: "
-              "give --http-auth PASSWORD_FILE (usvd shore passwd FILE USER)",
-              file=sys.stderr)  # fmt: skip
+              f"give {NEEDS_LOGIN}", file=sys.stderr)  # fmt: skip
         return 1
 
     async def run() -> None:
@@ -315,6 +340,7 @@ def main(argv: list[str]) -> int:
             ready=lambda url: print(f"dashboard on {url}", flush=True),
             allow_hosts=tuple(args.allow_host),
             users=users,
+            tls=tls,
         )
 
     try:
