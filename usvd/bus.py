@@ -10,7 +10,8 @@ one task, so a PUT then DELETE of the same task are handled in that order. Reads
 `rpc/samples`, `rpc/tasks`) have a queue and a task of their own, so a viewer flooding reads
 never delays an operator's command: each sender is rate-limited on the Zenoh thread already
 (`READ_RATE_HZ`, `READ_BURST`; the sender is the querier's source id when its query carries one,
-as `rpc_call`'s do - Zenoh does not authenticate it - else one shared "anonymous" bucket), and
+as `rpc_call`'s do - Zenoh does not authenticate it - else one shared "anonymous" bucket; and
+all senders together to `READS_TOTAL_HZ`, so forged ids cannot load the loop either), and
 a read refused (rate, a full read queue, a bad payload) gets an error reply and is counted
 (`reads_refused`, in status `links.shore_reads_refused`), never an event. Handlers run on the
 loop (a handler may be a coroutine function; the store commit it awaits in an executor happens
@@ -133,8 +134,8 @@ def zenoh_config(
     return c
 
 
-_QUERIES = ("rpc", "map", "read")
-_READS = ("map", "read")  # hand-over kinds that carry a Query to reply to
+_QUERIES = ("rpc", "map", "read")  # hand-over kinds that carry a Query to reply to
+_READS = ("map", "read")  # ... and go to the read queue
 ANONYMOUS = "anonymous"  # the read bucket of queriers that give no source id
 
 
@@ -150,6 +151,7 @@ class ShoreBus:
     READS_MAX = 64  # reads waiting for the loop; more are refused (counted)
     READ_RATE_HZ = 20.0  # reads per second per sender, after a burst of
     READ_BURST = 40
+    READS_TOTAL_HZ = 100.0  # and of all senders together (source ids are not authenticated)
     CLOSE_WAIT_S = 5.0
 
     def __init__(
@@ -171,6 +173,7 @@ class ShoreBus:
         self._reads: asyncio.Queue | None = None
         self._reader: asyncio.Task | None = None
         self._read_buckets = TokenBuckets(self.READ_RATE_HZ, self.READ_BURST)
+        self._all_reads = TokenBuckets(self.READS_TOTAL_HZ, self.READS_TOTAL_HZ, 1)
         self.reads_refused = 0  # reads refused: rate, full read queue, bad payload
         self._read_keys = {self.keys.rpc(v) for v in READ_VERBS}
         self._pending: set[zenoh.Query] = set()
@@ -354,12 +357,15 @@ class ShoreBus:
         """A read: refused here when its sender is over its rate, else to the read queue."""
         info = query.source_info
         sender = ANONYMOUS if info is None else str(info.source_id.zid)
-        if self._read_buckets.allow(sender):
+        if not self._read_buckets.allow(sender):
+            why = f"too many reads: {self.READ_RATE_HZ:g} a second per sender"
+        elif not self._all_reads.allow("all"):
+            why = f"daemon busy: {self.READS_TOTAL_HZ:g} reads a second in all"
+        else:
             self._hand_over(kind, key, query)
             return
-        self.reads_refused += 1  # one Zenoh thread at a time per query; a lost count is harmless
-        self._reply(query, key, RpcReply(ok=False, error=(
-            f"too many reads: {self.READ_RATE_HZ:g} a second per sender")))  # fmt: skip
+        self.reads_refused += 1  # a lost count (two Zenoh threads at once) is harmless
+        self._reply(query, key, RpcReply(ok=False, error=why))
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         with query:
@@ -443,6 +449,7 @@ class ShoreBus:
             except Exception:  # noqa: BLE001 - a bug in one read must not stop the reads
                 log.exception("handling read %s", key)
                 self._reply(query, key, RpcReply(ok=False, error="internal error"))
+            await asyncio.sleep(0)  # a full read queue must not hold the loop: let it run
 
     async def _handle_read(self, key: str, query: zenoh.Query) -> None:
         """`rpc/samples` or `rpc/tasks`: the listing, or an error reply counted (no event)."""

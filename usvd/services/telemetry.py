@@ -112,6 +112,7 @@ class Telemetry:
         self._next_status = 0.0
         self._next_pose = 0.0
         self._next_wait_check = 0.0
+        self._snapshot: MapSnapshot | None = None  # the last map query's answer
 
     def event(
         self,
@@ -162,8 +163,11 @@ class Telemetry:
         self._delta_base = self.known.version
 
     def map_snapshot(self) -> MapSnapshot:
+        """The map queryable's answer, made once per map version (shore reads repeat)."""
+        if self._snapshot is not None and self._snapshot.version == self.known.version:
+            return self._snapshot
         c = self.cfg.chart
-        return MapSnapshot.from_cells(
+        self._snapshot = MapSnapshot.from_cells(
             self.known.cells,
             revealed=self.known.cells != self.chart.cells,
             vessel_id=self.cfg.vessel_id,
@@ -174,6 +178,7 @@ class Telemetry:
             datum_lat=c.datum_lat,
             datum_lon=c.datum_lon,
         )
+        return self._snapshot
 
     # --- pose, status, path -------------------------------------------------------------------
     def status(self, helm, estimate) -> StatusMsg:
