@@ -174,6 +174,11 @@ class ShoreBus:
         self._reader: asyncio.Task | None = None
         self._read_buckets = TokenBuckets(self.READ_RATE_HZ, self.READ_BURST)
         self._all_reads = TokenBuckets(self.READS_TOTAL_HZ, self.READS_TOTAL_HZ, 1)
+        self._too_many = [  # a flood's refusals, serialised once
+            RpcReply(ok=False, error=text).to_json()
+            for text in (f"too many reads: {self.READ_RATE_HZ:g} a second per sender",
+                         f"daemon busy: {self.READS_TOTAL_HZ:g} reads a second in all")
+        ]  # fmt: skip
         self.reads_refused = 0  # reads refused: rate, full read queue, bad payload
         self._read_keys = {self.keys.rpc(v) for v in READ_VERBS}
         self._pending: set[zenoh.Query] = set()
@@ -358,14 +363,18 @@ class ShoreBus:
         info = query.source_info
         sender = ANONYMOUS if info is None else str(info.source_id.zid)
         if not self._read_buckets.allow(sender):
-            why = f"too many reads: {self.READ_RATE_HZ:g} a second per sender"
+            why = self._too_many[0]
         elif not self._all_reads.allow("all"):
-            why = f"daemon busy: {self.READS_TOTAL_HZ:g} reads a second in all"
+            why = self._too_many[1]
         else:
             self._hand_over(kind, key, query)
             return
         self.reads_refused += 1  # a lost count (two Zenoh threads at once) is harmless
-        self._reply(query, key, RpcReply(ok=False, error=why))
+        with contextlib.suppress(Exception), query:  # querier gone: nothing to tell
+            if key == self.keys.map or key in self._read_keys:
+                query.reply(key, why, encoding="application/json")
+            else:  # a wildcard key: the error leg
+                query.reply_err(why, encoding="application/json")
 
     def _on_status_query(self, query: zenoh.Query) -> None:
         with query:

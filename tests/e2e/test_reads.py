@@ -35,6 +35,8 @@ def test_a_viewer_flooding_reads_neither_delays_the_operator_nor_floods_the_even
             60,
         ), operator.latest_status()
         queue_before = [(t["task_id"], t["priority"]) for t in operator.rpc("tasks")["tasks"]]
+        # without the flood first: the first LOITER of the run waits longest for the autopilot
+        quiet = timed_verbs(operator.session, stack.vessel_id, ["pause", "resume"], 0.5)
         events_before = len(operator.events)
         flood = FloodProcess(f"tcp/127.0.0.1:{stack.zenoh_port}", stack.vessel_id)
         try:
@@ -47,7 +49,7 @@ def test_a_viewer_flooding_reads_neither_delays_the_operator_nor_floods_the_even
         assert f.sent > 200 and f.refused > f.sent / 2, f
         for verb, seconds, reply in timed:
             assert reply["ok"], (verb, reply)
-            assert seconds < VERB_S, timed
+            assert seconds < VERB_S, (timed, "without the flood:", quiet)
         assert mine["ok"]
         assert [(t["task_id"], t["priority"]) for t in mine["tasks"]] == queue_before
         new = operator.events[events_before:]
