@@ -19,7 +19,7 @@ from selenium.common.exceptions import NoSuchElementException, StaleElementRefer
 from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
 from selenium.webdriver.support import expected_conditions as EC
-from selenium.webdriver.support.ui import WebDriverWait
+from selenium.webdriver.support.ui import Select, WebDriverWait
 
 from sim import browser
 from sim.demo import free_port, pick_points
@@ -221,6 +221,50 @@ def test_the_page_reconnects_to_a_restarted_bridge(site):
     assert stack.start_dashboard(f"127.0.0.1:{port}") == url
     page.wait(lambda: feed() == "bridge connected", 30, "the page did not reconnect")
     page.wait(lambda: page.row("queue", "other-1") and page.text(".badge.link") == "live", 30)
+
+
+def test_events_fold_repeats_and_filter_and_the_cursor_shows_latitude_longitude(site):
+    stack, shore, page, _ = site
+    vid = stack.vessel_id
+    page.driver.execute_script(
+        """const v = window.usvdDashboard.vessels.get(arguments[0]);
+        for (let i = 0; i < 118; i++) v.event({time: Date.now() / 1000, seq: 10000 + i,
+          kind: "obstacle_found", severity: "info", message: `${i % 7 + 1} obstacle cells`});
+        v.event({time: Date.now() / 1000, seq: 20000, kind: "failsafe", severity: "error",
+          message: "no shore contact for 60 s"});""",
+        vid,
+    )
+    page.wait(lambda: "obstacle_found x118" in page.events(), 10, "repeats not folded")
+    rows = page.events().splitlines()
+    assert len([r for r in rows if "obstacle_found" in r]) == 1
+    assert "failsafe no shore contact" in page.events()  # not pushed out by the repeats
+    kind = page.section().find_element(By.CSS_SELECTOR, "select.ev-kind")
+    Select(kind).select_by_value("failsafe")
+    page.wait(lambda: page.events().splitlines()[0].endswith("no shore contact for 60 s"), 10)
+    assert "obstacle_found" not in page.events()
+    Select(kind).select_by_value("")
+    sev = page.section().find_element(By.CSS_SELECTOR, "select.ev-sev")
+    Select(sev).select_by_value("warning")
+    page.wait(lambda: "obstacle_found" not in page.events(), 10, "severity filter")
+    assert "no shore contact" in page.events()
+    Select(sev).select_by_value("")
+    # the cursor: latitude / longitude of the point under it (the boat's own datum)
+    x, y = 20.0, 30.0
+    off = page.driver.execute_script(
+        "return window.usvdDashboard.toCanvasOffset(arguments[0], arguments[1], arguments[2])",
+        vid, x, y,
+    )  # fmt: skip
+    canvas = page.section().find_element(By.CSS_SELECTOR, "canvas.chart")
+    ActionChains(page.driver).move_to_element_with_offset(canvas, off["dx"], off["dy"]).perform()
+    text = page.text(".cursor")
+    m = re.match(r"([\d.]+)° ([NS]) ([\d.]+)° ([EW]) \(east ([-\d.]+) m, north ([-\d.]+) m\)", text)
+    assert m, text
+    lat = float(m[1]) * (1 if m[2] == "N" else -1)
+    lon = float(m[3]) * (1 if m[4] == "E" else -1)
+    ex, ny = float(m[5]), float(m[6])
+    want = stack.frame.to_geodetic(ex, ny)
+    assert abs(lat - want[0]) < 2e-6 and abs(lon - want[1]) < 2e-6, (text, want)
+    assert abs(ex - x) < 1.5 and abs(ny - y) < 1.5
 
 
 ATTACK = """
