@@ -19,7 +19,7 @@ import pytest
 from tests.bus_daemon import Boat, free_port
 from tests.test_access import stored, tls_keys, write_config
 from usvd.bus import rpc_call, wait_for
-from usvd.certs import init_ca, issue
+from usvd.certs import init_ca, issue, revoke
 from usvd.config import ZenohConfig
 from usvd.shore import open_session
 
@@ -140,8 +140,10 @@ def fleet_pki(tmp_path_factory) -> Path:
     ca = tmp_path_factory.mktemp("fleet-ca")
     init_ca(ca)
     for name, role in (("rt", "router"), ("b1", "vessel"), ("b2", "vessel"),
-                       ("alice", "operator"), ("dash", "viewer")):  # fmt: skip
+                       ("alice", "operator"), ("dash", "viewer"),
+                       ("carol", "operator")):  # fmt: skip
         issue(ca, name, role)
+    revoke(ca, "carol")  # still listed as an operator on the router
     return ca
 
 
@@ -154,8 +156,9 @@ def tls_router(ca: Path, tmp_path: Path, port: int) -> Router:
             "zenoh.tls_listen_private_key": str(ca / "rt.key"),
             "zenoh.tls_enable_mtls": True,
             "zenoh.access.vessels": ["b1", "b2"],
-            "zenoh.access.operators": ["alice"],
+            "zenoh.access.operators": ["alice", "carol"],
             "zenoh.access.viewers": ["dash"],
+            "zenoh.access.revoked_file": str(ca / "revoked.json"),
         },
     )
     return Router("--listen", f"tls/127.0.0.1:{port}", "--config", str(cfg))
@@ -212,3 +215,26 @@ def test_roles_hold_through_a_tls_router_and_a_boat_speaks_only_for_itself(
         sub.undeclare()
         alice.close()
         dash.close()
+
+
+def test_a_revoked_operator_gets_nothing_through_the_router(fleet_pki, tmp_path, processes):
+    port = free_port()
+    router = tls_router(fleet_pki, tmp_path, port)
+    processes.append(router)
+    assert router.saw("listening on tls/"), router.lines
+    b1 = tls_boat(fleet_pki, tmp_path, port, "b1", "b1")
+    processes.append(b1)
+    assert b1.wait_line(lambda x: x == "READY"), b1.lines
+    ep = f"tls/127.0.0.1:{port}"
+    carol = open_session(ZenohConfig(mode="client", connect=[ep], **tls_keys(fleet_pki, "carol")))
+    alice = open_session(ZenohConfig(mode="client", connect=[ep], **tls_keys(fleet_pki, "alice")))
+    try:
+        r = rpc_call(carol, "b1", "sample_add", {"task_id": "c1", "lat": 1.0, "lon": 2.0}, 3)
+        assert r["ok"] is False and "no daemon answered" in r["error"]
+        carol.put("usv/b1/cmd/sample/c2", b'{"lat": 1.0, "lon": 2.0}')
+        assert list(carol.get("usv/b1/status", timeout=2.0)) == []
+        assert rpc_call(alice, "b1", "sample_add", {"task_id": "a1", "lat": 1.0, "lon": 2.0})["ok"]
+        assert stored(b1) == {"a1": "queued"}  # nothing of carol's reached the boat
+    finally:
+        carol.close()
+        alice.close()
