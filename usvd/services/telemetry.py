@@ -114,6 +114,7 @@ class Telemetry:
         self._next_status = 0.0
         self._next_pose = 0.0
         self._next_wait_check = 0.0
+        self._snapshot: MapSnapshot | None = None  # the last map query's answer
 
     def event(
         self,
@@ -164,7 +165,10 @@ class Telemetry:
         self._delta_base = self.known.version
 
     def map_snapshot(self) -> MapSnapshot:
-        return MapSnapshot.from_cells(
+        """The map queryable's answer, made once per map version (shore reads repeat)."""
+        if self._snapshot is not None and self._snapshot.version == self.known.version:
+            return self._snapshot
+        self._snapshot = MapSnapshot.from_cells(
             self.known.cells,
             revealed=self.known.cells != self.chart.cells,
             vessel_id=self.cfg.vessel_id,
@@ -175,6 +179,7 @@ class Telemetry:
             datum_lat=self.frame.lat0,
             datum_lon=self.frame.lon0,
         )
+        return self._snapshot
 
     # --- pose, status, path -------------------------------------------------------------------
     def status(self, helm, estimate) -> StatusMsg:
@@ -206,6 +211,7 @@ class Telemetry:
                 satellites=None if gps is None else int(gps.satellites_visible),
                 autopilot_rejected=link.rejected_messages if link.signing_key else None,
                 shore=None if self.bus is None else self.bus.shore_present > 0,
+                shore_reads_refused=None if self.bus is None else self.bus.reads_refused,
             ),
             current_task=helm.task.task_id if helm.task else None,
             queue_length=helm.store.queue_length(),
