@@ -1,13 +1,15 @@
-"""`usvd demo`: a whole sampling mission on one machine, over the real protocols.
+"""`usvd demo`: a whole sampling campaign on one machine, over the real protocols.
 
-Starts the simulated boat and ArduPilot-like autopilot (`usvd sim`, MAVLink over TCP) on an
-example lake whose chart hides obstacles, starts the daemon (`usvd run`) as a separate process,
-and acts as the shore: it puts five sampling points over Zenoh, follows status, path and events,
-and ends when all five are sampled. It runs in the simulator's seeded current and breeze, records
-the boat's true track (`sim.clearance.TruthTrack`) and prints its minimum clearance to the
-charted obstacles. Then it writes a PNG (chart, obstacles the boat found, the path it
-travelled, the samples) and a JSON summary. Everything runs with a simulator speed-up, so the
-mission takes about a minute; subprocesses are stopped on exit and on Ctrl-C.
+Starts the simulated boat and ArduPilot-like autopilot (`usvd sim`, MAVLink over TCP) on a GIS
+lake (`examples/lake.geojson`: three islands, a no-go zone) with reefs that the chart does not
+show, starts the daemon (`usvd run`, the GeoJSON as its chart) as a separate process, and acts
+as the shore: it loads a QGroundControl campaign (`examples/lake.plan`, eight stations) over
+Zenoh, prints the order the boat planned over water against the file's order, follows status,
+path and events, and ends when every station is sampled and the boat is home and disarmed. It
+runs in the simulator's seeded current and breeze, records the boat's true track
+(`sim.clearance.TruthTrack`) and prints its minimum clearance to land and reefs. Then it writes
+a PNG (chart, reefs the boat found, the path it travelled, the samples) and a JSON summary.
+Everything runs with a simulator speed-up; subprocesses are stopped on exit and on Ctrl-C.
 
 `Stack` (the processes) and `Shore` (the Zenoh client) are reused by the end-to-end tests and
 `usvd bench daemon`.
@@ -30,24 +32,33 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
+from itertools import combinations
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zenoh
 from scipy import ndimage
+from shapely.geometry import Point
+from shapely.geometry.base import BaseGeometry
 
 from sim.clearance import TruthTrack, clearance
-from sim.world import World, random_lake
+from sim.world import World
 from usvd.bus import rpc_call
+from usvd.campaign.files import CampaignFileError, read_campaign
+from usvd.charts import Chart, load_chart
 from usvd.config import ZenohConfig, load_config, to_toml
 from usvd.geo import LocalFrame
-from usvd.grid import FREE, OBSTACLE
+from usvd.grid import FREE, OBSTACLE, UNKNOWN, ChartError, OccupancyGrid
 from usvd.messages import MapSnapshot, keys
-from usvd.shore import open_session
+from usvd.shore import campaign_payload, open_session
 
 HOME = (-35.363261, 149.165230)  # ArduPilot SITL's CMAC home; the chart datum
-DEMO_LAKE = (100, 7, 2.0)  # size (cells), seed, metres per cell: a 200 m lake
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+DEMO_CHART = EXAMPLES / "lake.geojson"  # a lake as QGIS writes it: three islands, a no-go beach
+DEMO_CAMPAIGN = EXAMPLES / "lake.plan"  # eight stations as QGroundControl writes them
+DEMO_RESOLUTION_M, DEMO_SAFETY_M = 2.0, 3.0
+REEF_RADIUS_M = 6.0  # the reefs the demo hides from the chart
 PYTHON = sys.executable
 
 
@@ -112,15 +123,23 @@ class Stack:
         mission: dict[str, Any] | None = None,
         extra: dict[str, Any] | None = None,
         sim_args: list[str] | None = None,
+        datum: tuple[float, float] = HOME,
+        truth_file: Path | None = None,
+        chart_file: Path | None = None,
     ) -> None:
+        """`truth_file` / `chart_file`: files the simulator / the daemon read themselves (a GIS
+        lake, placed at `datum`); by default the world's cells, written here."""
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.world, self.speedup, self.seed, self.vessel_id = world, speedup, seed, vessel_id
-        self.frame = LocalFrame(*HOME)
-        self.truth_file = self.workdir / "truth.npy"
-        self.chart_file = self.workdir / "chart.npy"
-        np.save(self.truth_file, world.truth.cells)
-        np.save(self.chart_file, world.chart.cells)
+        self.datum = datum
+        self.frame = LocalFrame(*datum)
+        self.truth_file = truth_file or self.workdir / "truth.npy"
+        self.chart_file = chart_file or self.workdir / "chart.npy"
+        if truth_file is None:
+            np.save(self.truth_file, world.truth.cells)
+        if chart_file is None:
+            np.save(self.chart_file, world.chart.cells)
         self.zenoh_port = free_port()
         self.sim_port: int | None = None
         self.truth_port: int | None = None  # a spare simulator port for `sim.clearance`
@@ -153,7 +172,7 @@ class Stack:
             "--truth", str(self.truth_file),
             "--resolution", str(self.world.resolution),
             "--start", f"{r},{c}",
-            f"--home={HOME[0]},{HOME[1]}",  # '=': a negative latitude is not an option
+            f"--home={self.datum[0]},{self.datum[1]}",  # '=': a negative latitude is no option
             "--listen", f"tcp:127.0.0.1:{port}",
             "--listen", "tcp:127.0.0.1:0",  # the truth track's (sim.clearance.TruthTrack)
             "--speedup", str(self.speedup),
@@ -176,8 +195,8 @@ class Stack:
             "zenoh.listen": [f"tcp/127.0.0.1:{self.zenoh_port}"],
             "zenoh.multicast_scouting": False,
             "chart.file": str(self.chart_file),
-            "chart.datum_lat": HOME[0],
-            "chart.datum_lon": HOME[1],
+            "chart.datum_lat": self.datum[0],
+            "chart.datum_lon": self.datum[1],
             "chart.resolution_m": self.world.resolution,
             "chart.safety_distance_m": self.world.safety_m,
             "sensor.range_m": 30.0,  # the simulator's forward sensor
@@ -238,10 +257,9 @@ class Stack:
         self.close()
 
     # --- geometry -------------------------------------------------------------------------------
-    @staticmethod
-    def frame_datum() -> tuple[float, float]:
+    def frame_datum(self) -> tuple[float, float]:
         """The chart datum (lat, lon) shared by the simulator and the daemon."""
-        return HOME
+        return self.datum
 
     def cell_latlon(self, cell: tuple[int, int]) -> tuple[float, float]:
         x, y = self.world.truth.cell_to_xy(*cell)
@@ -388,8 +406,8 @@ def draw(
 
     g = world.chart
     h, w = g.shape
-    r = g.resolution
-    extent = (-r / 2, (w - 0.5) * r, -r / 2, (h - 0.5) * r)
+    r, (x0, y0) = g.resolution, g.origin
+    extent = (x0 - r / 2, x0 + (w - 0.5) * r, y0 - r / 2, y0 + (h - 0.5) * r)
     rgb = np.ones((h, w, 3))
     rgb[g.cells == OBSTACLE] = (0.25, 0.2, 0.15)
     rgb[g.cells == 2] = (0.75, 0.75, 0.75)
@@ -417,6 +435,63 @@ def draw(
     plt.close(fig)
 
 
+def hidden_reefs(
+    chart: Chart, stations: list[tuple[float, float]], n: int = 3
+) -> list[BaseGeometry]:
+    """Reefs no chart shows: discs on open water halfway between the closest pairs of stations,
+    where the boat's way is likely to pass, clear of the shore and of every station."""
+    grid = chart.grid
+    clear = ndimage.distance_transform_edt(grid.cells == FREE) * grid.resolution
+    pairs = sorted(combinations(stations, 2), key=lambda ab: math.dist(*ab))
+    reefs: list[BaseGeometry] = []
+    for a, b in pairs:
+        mid = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
+        r, c = grid.cell_of(*mid)
+        if not grid.in_bounds(r, c) or clear[r, c] < REEF_RADIUS_M + 15.0:
+            continue
+        if min(math.dist(mid, s) for s in stations) < 25.0:
+            continue
+        if any(math.dist(mid, reef.centroid.coords[0]) < 60.0 for reef in reefs):
+            continue
+        reefs.append(Point(mid).buffer(REEF_RADIUS_M))
+        if len(reefs) == n:
+            break
+    return reefs
+
+
+def write_truth(chart_file: Path, chart: Chart, reefs: list[BaseGeometry], out: Path) -> Path:
+    """The lake as it really is: the GeoJSON chart's features and the reefs as land."""
+    doc = json.loads(chart_file.read_text(encoding="utf-8"))
+    for k, reef in enumerate(reefs, 1):
+        lat, lon = chart.frame.to_geodetic(*np.asarray(reef.exterior.coords).T)
+        ring = [[round(float(x), 8), round(float(y), 8)] for x, y in zip(lon, lat, strict=True)]
+        doc["features"].append({
+            "type": "Feature",
+            "properties": {"name": f"reef {k}", "usvd": "land"},
+            "geometry": {"type": "Polygon", "coordinates": [ring]},
+        })  # fmt: skip
+    out.write_text(json.dumps(doc), encoding="utf-8")
+    return out
+
+
+def campaign_world(chart_file: Path, campaign_file: Path, workdir: Path) -> tuple[World, Path]:
+    """The demo's lake from a GeoJSON chart and a campaign on it: the truth (the chart plus
+    hidden reefs, written to a GeoJSON the simulator reads) and the world the demo draws, in
+    which the reefs are what the chart does not know (UNKNOWN)."""
+    chart = load_chart(chart_file, DEMO_RESOLUTION_M)
+    stations = [chart.frame.to_enu(s.lat, s.lon) for s in read_campaign(campaign_file).stations]
+    truth_file = write_truth(
+        chart_file, chart, hidden_reefs(chart, stations), workdir / "truth.geojson"
+    )
+    truth = load_chart(truth_file, DEMO_RESOLUTION_M, datum=chart.datum).grid
+    cells = chart.grid.cells.copy()
+    cells[(truth.cells == OBSTACLE) & (cells == FREE)] = UNKNOWN
+    known = OccupancyGrid(cells, truth.resolution, truth.origin)
+    first = truth.cell_of(*stations[0])
+    world = World(chart_file.stem, truth, known, first, first, truth.resolution, DEMO_SAFETY_M)
+    return dataclasses.replace(world, start=launch_cell(world)), truth_file
+
+
 def run_demo(
     workdir: Path,
     speedup: float,
@@ -425,38 +500,48 @@ def run_demo(
     out_png: Path,
     quiet: bool = False,
     dashboard: str | None = None,
+    chart_file: Path = DEMO_CHART,
+    campaign_file: Path = DEMO_CAMPAIGN,
 ) -> dict:
-    """The mission; with `dashboard` (HOST:PORT) also `usvd shore serve` there, kept up after
-    the mission until Ctrl-C."""
-    size, lake_seed, res = DEMO_LAKE
-    world = random_lake(size, lake_seed, resolution=res)
-    world = dataclasses.replace(world, start=launch_cell(world))
+    """The campaign, from loading it to the boat at home and disarmed; with `dashboard`
+    (HOST:PORT) also `usvd shore serve` there, kept up after the mission until Ctrl-C."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    world, truth_file = campaign_world(chart_file, campaign_file, workdir)
+    datum = load_chart(chart_file, DEMO_RESOLUTION_M).datum
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
-    say(f"lake {world.name}: {size}x{size} cells of {res:g} m, "
-        f"{int(world.hidden_obstacles.sum())} obstacle cells hidden from the chart")  # fmt: skip
-    with Stack(workdir, world, speedup=speedup, seed=seed) as stack:
+    hidden = int(((world.truth.cells == OBSTACLE) & (world.chart.cells == UNKNOWN)).sum())
+    say(f"lake {chart_file.name}: {world.truth.shape[1]}x{world.truth.shape[0]} cells of "
+        f"{world.resolution:g} m, {hidden} reef cells no chart shows")  # fmt: skip
+    stack = Stack(
+        workdir, world, speedup=speedup, seed=seed, mission={"return_home": True},
+        datum=datum, truth_file=truth_file, chart_file=chart_file,
+    )  # fmt: skip
+    with stack:
         port = stack.start_sim()
         say(f"simulated autopilot on tcp:127.0.0.1:{port} (speed-up x{speedup:g})")
-        truth = TruthTrack(stack.truth_port, HOME)
+        truth = TruthTrack(stack.truth_port, datum)
         stack.start_daemon()
         if dashboard:
             say(f"dashboard: {stack.start_dashboard(dashboard)}")
         shore = Shore(stack.vessel_id, f"tcp/127.0.0.1:{stack.zenoh_port}")
         try:
-            ok = shore.wait(lambda: shore.latest_status() is not None, 60.0)
-            if not ok:
+            if not shore.wait(lambda: shore.latest_status() is not None, 60.0):
                 raise RuntimeError("no status from the daemon within 60 s")
-            cells = pick_points(world, 5, clearance_m=world.safety_m + 2 * res, seed=seed)
-            points = [world.truth.cell_to_xy(*c) for c in cells]
-            for i, c in enumerate(cells, 1):
-                lat, lon = stack.cell_latlon(c)
-                reply = shore.rpc("sample_add", {"task_id": f"p{i}", "lat": lat, "lon": lon})
-                if not reply.get("ok"):
-                    raise RuntimeError(f"sample p{i} refused: {reply.get('error')}")
-                say(f"shore: sampling point p{i} at {lat:.6f}, {lon:.6f} accepted")
+            payload = campaign_payload(str(campaign_file), None, False, False)
+            reply = shore.rpc("campaign_load", payload, timeout_s=60.0)
+            if not reply.get("ok"):
+                raise RuntimeError(f"campaign refused: {reply.get('error')}")
+            stations = {st["task_id"]: st for st in payload["stations"]}
+            points = [stack.frame.to_enu(st["lat"], st["lon"]) for st in stations.values()]
+            planned, in_file = reply["planned_distance_m"], reply["previous_distance_m"]
+            say(
+                f"shore: campaign {reply['campaign']} loaded, {reply['stations']} stations, "
+                f"visiting order {' '.join(reply['order'])}"
+            )
+            say(f"shore: {planned:.0f} m planned over water, against {in_file:.0f} m in the "
+                f"file's order ({planned / in_file:.2f}x)")  # fmt: skip
             t0 = time.monotonic()
-            shown = 0
-            last_state = None
+            shown, last_state = 0, None
             while time.monotonic() - t0 < timeout_s:
                 taken = shore.kinds("sample_taken")
                 st = shore.latest_status() or {}
@@ -469,9 +554,9 @@ def run_demo(
                     last_state = state
                 for e in taken[shown:]:
                     say(f"[{time.monotonic() - t0:5.1f} s] sample taken for {e['task_id']}: "
-                        f"{e['data']['error_m']:.2f} m from the point")  # fmt: skip
+                        f"{e['data']['error_m']:.2f} m from the station")  # fmt: skip
                 shown = len(taken)
-                if len(taken) >= len(cells):
+                if len(taken) >= len(stations) and state == "home" and not st.get("armed"):
                     break
                 if stack.daemon.poll() is not None or stack.sim.poll() is not None:
                     raise RuntimeError("a subprocess died; see the logs in " + str(workdir))
@@ -482,30 +567,41 @@ def run_demo(
                 track = np.array([(p["x"], p["y"]) for p in shore.poses])
                 replans = sum(1 for e in shore.events if e["kind"] == "replan")
                 loop = (shore.status[-1] if shore.status else {}).get("loop", {})
+            st = shore.latest_status() or {}
             taken = shore.kinds("sample_taken")
+            visited = [e["task_id"] for e in taken]
             samples = [stack.frame.to_enu(e["data"]["lat"], e["data"]["lon"]) for e in taken]
             known = snap.to_cells() if snap is not None else None
             found = 0
             if known is not None:
-                found = int(((known == OBSTACLE) & (world.chart.cells != OBSTACLE)).sum())
+                found = int(((known == OBSTACLE) & (world.chart.cells == UNKNOWN)).sum())
             executed = truth.points()
             draw(out_png, world, known, executed if len(executed) else track, points, samples)
             charted = float(clearance(world.chart, executed).min(initial=math.inf))
             anywhere = float(clearance(world.truth, executed).min(initial=math.inf))
+            say(f"visited in order {' '.join(visited)}; home: {st.get('mission_state') == 'home'}, "
+                f"armed: {st.get('armed')}")  # fmt: skip
             say(f"minimum clearance of the executed track (simulator truth): {charted:.2f} m "
-                f"to charted obstacles, {anywhere:.2f} m to any obstacle "
+                f"to charted land, {anywhere:.2f} m to any obstacle, reefs included "
                 f"(safety distance {world.safety_m:g} m)")  # fmt: skip
             summary = {
-                "world": world.name,
+                "chart": str(chart_file),
+                "campaign": str(campaign_file),
                 "samples_taken": len(taken),
-                "samples_requested": len(cells),
+                "samples_requested": len(stations),
+                "order_planned": reply["order"],
+                "order_visited": visited,
+                "planned_distance_m": round(planned, 1),
+                "file_order_distance_m": round(in_file, 1),
+                "home": st.get("mission_state") == "home" and not st.get("armed"),
                 "max_error_m": max((e["data"]["error_m"] for e in taken), default=None),
                 "elapsed_s": round(elapsed, 1),
                 "speedup": speedup,
                 "track_length_m": float(np.hypot(*np.diff(track, axis=0).T).sum())
                 if len(track) > 1
                 else 0.0,
-                "obstacle_cells_found": found,
+                "reef_cells_found": found,
+                "reef_cells_hidden": hidden,
                 "replans": replans,
                 "min_clearance_charted_m": round(charted, 2),
                 "min_clearance_any_m": round(anywhere, 2),
@@ -514,7 +610,7 @@ def run_demo(
                 "png": str(out_png),
             }
             if dashboard:
-                say("mission over; the dashboard stays up until Ctrl-C")
+                say("campaign over; the dashboard stays up until Ctrl-C")
                 with contextlib.suppress(KeyboardInterrupt):
                     while stack.dashboard.poll() is None:
                         time.sleep(0.5)
@@ -534,6 +630,10 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--summary", default="usvd-demo.json", help="summary JSON to write")
     parser.add_argument("--dashboard", action="store_true", help="also serve the shore dashboard")
     parser.add_argument("--http", default="127.0.0.1:8765", help="the dashboard's HOST:PORT")
+    parser.add_argument("--chart", type=Path, default=DEMO_CHART, help="the lake, a GeoJSON file")
+    parser.add_argument(
+        "--campaign", type=Path, default=DEMO_CAMPAIGN, help="stations: .plan, .waypoints, CSV..."
+    )
     args = parser.parse_args(argv)
     png, summary_file = Path(args.png).resolve(), Path(args.summary).resolve()
 
@@ -551,15 +651,17 @@ def main(argv: list[str]) -> int:
                 args.timeout,
                 png,
                 dashboard=args.http if args.dashboard else None,
+                chart_file=args.chart.resolve(),
+                campaign_file=args.campaign.resolve(),
             )
         except KeyboardInterrupt:
             print("interrupted: subprocesses stopped", file=sys.stderr)
             return 130
-        except RuntimeError as exc:
+        except (RuntimeError, ChartError, CampaignFileError) as exc:
             print(f"usvd demo: {exc}", file=sys.stderr)
             return 1
     summary_file.write_text(json.dumps(summary, indent=2) + "\n")
     print(json.dumps(summary, indent=2))
     print(f"wrote {png} and {summary_file}")
-    done = summary["samples_taken"] == summary["samples_requested"]
+    done = summary["samples_taken"] == summary["samples_requested"] and summary["home"]
     return 0 if done and math.isfinite(summary["elapsed_s"]) else 1

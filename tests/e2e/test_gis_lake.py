@@ -19,16 +19,11 @@ RESOLUTION = 2.0
 
 def test_the_example_lake_is_truth_and_chart_alike_and_its_nogo_zone_is_refused(make_stack):
     chart = load_chart(EXAMPLE, RESOLUTION)
-    lat0, lon0 = chart.datum
     free = np.argwhere(chart.grid.cells == 0)
     start = tuple(int(v) for v in free[np.argmin(free[:, 1])] + (0, 40))  # near the west end
     world = World("example", chart.grid, chart.grid, start, start, RESOLUTION, 3.0)
-    stack = make_stack(
-        world,
-        sim_args=[f"--home={lat0},{lon0}"],  # the datum the daemon computes too
-        extra={"chart.file": str(EXAMPLE), "chart.datum_lat": lat0, "chart.datum_lon": lon0},
-    )
-    stack.truth_file = EXAMPLE  # the simulator reads the GeoJSON itself
+    # both read the GeoJSON themselves, at the datum the daemon computes too
+    stack = make_stack(world, datum=chart.datum, truth_file=EXAMPLE, chart_file=EXAMPLE)
     stack.start_sim()
     stack.start_daemon()
     shore = make_stack.shore(stack)
