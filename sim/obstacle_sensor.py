@@ -91,7 +91,11 @@ class ObstacleSensor:
 
     def distances(self, x: float, y: float, heading: float) -> np.ndarray:
         """Metres to the first obstacle along each ray (inf where none within range)."""
-        bearing = heading + self._angles  # compass bearings of the rays
+        return self.cast(x, y, heading + self._angles)
+
+    def cast(self, x: float, y: float, bearing: np.ndarray) -> np.ndarray:
+        """Metres to the first obstacle along rays of compass `bearing` (radians) from (x, y),
+        inf where none lies within range."""
         sin_b, cos_b = np.sin(bearing), np.cos(bearing)
         blocked = self._blocked(
             x + np.outer(sin_b, self._ranges), y + np.outer(cos_b, self._ranges)
@@ -106,7 +110,7 @@ class ObstacleSensor:
             mid = 0.5 * (lo + hi)
             inside = self._blocked(x + sh * mid, y + ch * mid)
             hi, lo = np.where(inside, mid, hi), np.where(inside, lo, mid)
-        out = np.full(N_ELEMENTS, np.inf)
+        out = np.full(len(bearing), np.inf)
         out[hit] = hi
         return out
 

@@ -79,6 +79,8 @@ DEFAULT_RATES: dict[str, float] = {
     "RELAY_STATUS": 2.0,  # confirms the sampling pump (usvd.pump)
 }
 
+MISSION_REPLIES = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"})
+
 _NOT_AUTOPILOT_TYPES = frozenset(
     {
         mavlink.MAV_TYPE_GCS,
@@ -106,7 +108,9 @@ class RaySet:
     ArduPilot's default), else clockwise from north. `ranges` is +inf where the ray saw nothing
     out to `max_range` and NaN where the ray carries no reading (UINT16_MAX). `beam_rad`: the
     width of each ray's beam (the echo came from somewhere across it); `range_sigma`: the
-    range's 1-sigma error in metres (0: not given).
+    range's 1-sigma error in metres (0: not given); `forward`: the forward scanner's fan
+    (OBSTACLE_DISTANCE), which the configured field of view cuts (not rangefinders and
+    proximity sectors looking every way).
     """
 
     time: float
@@ -117,6 +121,7 @@ class RaySet:
     earth_frame: bool = False
     beam_rad: float = 0.0
     range_sigma: float = 0.0
+    forward: bool = True
 
 
 # --- conversions to estimator inputs ---
@@ -251,6 +256,8 @@ class AutopilotLink:
         self._tasks: list[asyncio.Task] = []
         self._acks: dict[int, asyncio.Future] = {}
         self._command_lock: asyncio.Lock | None = None
+        self._mission_lock: asyncio.Lock | None = None
+        self._mission_replies: asyncio.Queue | None = None  # a download's MISSION_* answers
         self._last_heartbeat = -math.inf  # loop monotonic time
         self._link_up_event: asyncio.Event | None = None
         self._ekf_event: asyncio.Event | None = None
@@ -268,6 +275,7 @@ class AutopilotLink:
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._command_lock = asyncio.Lock()
+        self._mission_lock = asyncio.Lock()
         self._link_up_event = asyncio.Event()
         self._ekf_event = asyncio.Event()
         self._thread = threading.Thread(target=self._reader, name="mavlink-reader", daemon=True)
@@ -422,6 +430,8 @@ class AutopilotLink:
                 self._ekf_event.clear()
         elif mtype == "SYSTEM_TIME":
             self.clocks.of(msg).system_time(msg.time_unix_usec, msg.time_boot_ms)
+        elif mtype in MISSION_REPLIES and self._mission_replies is not None:
+            self._mission_replies.put_nowait(msg)
         for handler in self._subscribers:
             try:
                 handler(msg)
@@ -562,6 +572,63 @@ class AutopilotLink:
                     name, _enum_name("MAV_RESULT", ack.result), self._texts_since(started)
                 )
             raise CommandError(name, "no COMMAND_ACK", self._texts_since(started))
+
+    async def download(self, mission_type: int) -> list:
+        """The autopilot's items of `mission_type` (MAV_MISSION_TYPE_*) by the mission
+        protocol: MISSION_REQUEST_LIST -> MISSION_COUNT, MISSION_REQUEST_INT -> MISSION_ITEM_INT
+        for each, MISSION_ACK at the end. Each request is repeated after `command_timeout`
+        without an answer, `command_retries` times; raises CommandError on silence or a
+        MISSION_ACK refusing the download. Only awaits: the loop goes on meanwhile."""
+        assert self._mission_lock is not None, "start() first"
+        name = f"mission download ({_enum_name('MAV_MISSION_TYPE', mission_type)})"
+        async with self._mission_lock:
+            self._mission_replies = replies = asyncio.Queue()
+            try:
+                count = await self._mission_ask(
+                    replies, "MISSION_COUNT", name, "mission_request_list", mission_type
+                )
+                items = []
+                for seq in range(count.count):
+                    items.append(
+                        await self._mission_ask(
+                            replies,
+                            "MISSION_ITEM_INT",
+                            name,
+                            "mission_request_int",
+                            seq,
+                            mission_type,
+                            seq=seq,
+                        )
+                    )
+            finally:
+                self._mission_replies = None
+            ts, tc = self.target_system, self.target_component
+            self.send("mission_ack", ts, tc, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+            return items
+
+    async def _mission_ask(
+        self, replies: asyncio.Queue, answer: str, name: str, what: str, *args, seq=None
+    ):
+        """Send `what` (with the target ids and `args`) until `answer` for the request's
+        mission type (and `seq`) arrives."""
+        mission_type = args[-1]
+        loop = asyncio.get_running_loop()
+        for _ in range(1 + self.command_retries):
+            self.send(what, self.target_system, self.target_component, *args)
+            end = loop.time() + self.command_timeout
+            while (left := end - loop.time()) > 0:
+                try:
+                    msg = await asyncio.wait_for(replies.get(), left)
+                except asyncio.TimeoutError:
+                    break
+                if getattr(msg, "mission_type", 0) != mission_type:
+                    continue
+                if msg.get_type() == "MISSION_ACK":
+                    result = _enum_name("MAV_MISSION_RESULT", msg.type)
+                    raise CommandError(name, result, [])
+                if msg.get_type() == answer and (seq is None or msg.seq == seq):
+                    return msg
+        raise CommandError(name, f"no {answer}", [])
 
     def _texts_since(self, t0: float) -> list[str]:
         return [text for t, _, text in self.statustexts if t >= t0 - 0.5]

@@ -13,13 +13,28 @@ evidence count (a clamped integer log-odds) and flips a cell only when the evide
 - charted water needs three hits to become an obstacle (an uncharted boat or buoy), and any
   cell flips back after a few clear passes;
 - a hit in charted water right next to charted land is taken for the land itself;
-- a hit is placed only where the ray's beam (`RaySet.beam_rad`) is at most `HIT_ARC_CELLS`
-  cells wide at its range (a wide sonar-like beam does not say where across it the echo came
-  from: its reading clears the water in front of it and marks nothing), and the water stops
-  two range sigmas short of it (`RaySet.range_sigma`).
+- a hit is placed where the ray's beam (`RaySet.beam_rad`) is at most `HIT_ARC_CELLS` cells
+  wide at its range; the water stops two range sigmas short of it (`RaySet.range_sigma`).
+
+Wide beams (a proximity sensor's 45 degree sectors, a sonar): a reading d over a beam of width
+w says two things, "free up to d over the whole beam" and "an obstacle somewhere on the arc of
+radius d across the beam". The first is weighed as for a narrow ray (MISS for every cell the
+beam's rays cross short of d). The second is spread over the arc: every cell on it gets ARC,
+a third of a narrow ray's HIT, because one of the n cells of the arc holds the echo, not each
+of them. A single arc can therefore never make an obstacle (charted water needs 7 arcs net of
+its clear passes, unknown water 5): a cell becomes one when arc after arc, from the boat's
+moving positions and headings, passes through it while no beam clears it. Water that only one
+arc happened to cross is crossed by the next scans' free beams (the boat moved; an adjacent
+sector sees past it) and goes back; the wall itself stays on every arc. At 10 readings a
+second and 1.5 m/s that maps the cell ahead of the bow about a metre after the wall comes
+into range, the full range (`sensor.range_m`) away rather than within two cells.
+
+No-go cells (the outside of the autopilot's geofence, `set_no_go`) are obstacles the scans
+never change, like charted land; when the fence changes, the cells it frees get back the value
+their evidence gives (else the chart's).
 
 Every scan is processed with numpy over all rays and samples at once (half-cell steps); a cell
-gets at most one vote per scan.
+gets at most one vote of each kind per scan.
 """
 
 from __future__ import annotations
@@ -31,7 +46,7 @@ from usvd.autopilot import RaySet
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid
 
 HIT_DEPTH_M = 0.01  # hit point 1 cm (the range resolution) past the range: inside the cell
-HIT, MISS = 3, -1  # evidence per scan
+HIT, MISS, ARC = 3, -1, 1  # evidence per scan: a narrow hit, a clear pass, a wide beam's arc
 OCCUPIED_AT, FREE_AT = 3, -1  # a cell becomes OBSTACLE at >= 3, FREE at <= -1
 LOW, HIGH = -6, 9  # clamp: a cell can always change its mind in a few scans
 PRIOR = {FREE: -4, UNKNOWN: -2}  # charted water: 3 hits to flip; unknown: 2 hits, or 1 pass
@@ -53,7 +68,10 @@ class ScanMapper:
     """Turns scans into changes of a grid that started as `chart` (see the module docstring)."""
 
     def __init__(self, chart: OccupancyGrid) -> None:
-        self.fixed = chart.cells == OBSTACLE
+        self.chart = chart.cells
+        self.land = chart.cells == OBSTACLE
+        self.no_go = np.zeros(chart.shape, dtype=bool)  # the fence's outside (set_no_go)
+        self.fixed = self.land.copy()  # cells no scan changes: land and no-go
         # a hit in charted water touching charted land is the land, seen from a pose a few
         # decimetres off: it is not a new obstacle
         self.explained = ndimage.binary_dilation(self.fixed, np.ones((3, 3), bool)) & ~self.fixed
@@ -79,16 +97,21 @@ class ScanMapper:
         # water samples stop half a cell (or two range sigmas) short of the hit
         short = max(step, 2.0 * rays.range_sigma)
         free = s[None, :] <= (reach - np.where(hit, short, 0.0))[:, None]
-        hit &= reach * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
+        narrow = reach * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
         ux, uy = np.cos(bearing)[:, None], np.sin(bearing)[:, None]
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
-        d = rng[hit] + min(HIT_DEPTH_M, grid.resolution / 4)
-        solid = _cells(grid, x + np.cos(bearing[hit]) * d, y + np.sin(bearing[hit]) * d)
-        solid = solid[~self.explained.ravel()[solid]]
+        d = rng + min(HIT_DEPTH_M, grid.resolution / 4)
+        votes = [(water, MISS)]
+        for sel, vote in ((hit & narrow, HIT), (hit & ~narrow, ARC)):
+            if sel.any():
+                ends = _cells(
+                    grid, x + np.cos(bearing[sel]) * d[sel], y + np.sin(bearing[sel]) * d[sel]
+                )
+                votes.append((ends[~self.explained.ravel()[ends]], vote))
         evidence = self.evidence.reshape(-1)  # views: cells as flat indices, row * width + col
-        for cells, vote in ((water, MISS), (solid, HIT)):
+        for cells, vote in votes:
             evidence[cells] = np.clip(evidence[cells].astype(np.int16) + vote, LOW, HIGH)
-        cells = np.union1d(water, solid)
+        cells = np.unique(np.concatenate([c for c, _ in votes]))
         if not len(cells):
             return np.empty((0, 2), dtype=np.intp)
         e, now = evidence[cells], grid.cells.reshape(-1)[cells]
@@ -100,6 +123,27 @@ class ScanMapper:
             sel = changed & (new == value)
             grid.mark(r[sel], c[sel], value)
         return np.stack((r[changed], c[changed]), axis=1)
+
+    def set_no_go(self, grid: OccupancyGrid, no_go: np.ndarray) -> np.ndarray:
+        """Make `no_go` (bool, grid shape) the cells the boat may not enter: obstacles the
+        scans never change. Cells it no longer holds get the value their evidence says (else
+        the chart's). Returns the (row, col) cells whose value changed, shape (K, 2)."""
+        old, self.no_go = self.no_go, np.asarray(no_go, dtype=bool).copy()
+        self.fixed = self.land | self.no_go
+        changed = []
+        enter = np.nonzero(self.no_go & (grid.cells != OBSTACLE))
+        grid.mark(*enter, OBSTACLE)
+        changed.append(np.stack(enter, axis=1))
+        r, c = np.nonzero(old & ~self.no_go & ~self.land)
+        e = self.evidence[r, c]
+        learned = np.where(
+            e >= OCCUPIED_AT, OBSTACLE, np.where(e <= FREE_AT, FREE, self.chart[r, c])
+        )
+        for value in (FREE, OBSTACLE, UNKNOWN):
+            sel = (learned == value) & (grid.cells[r, c] != value)
+            grid.mark(r[sel], c[sel], value)
+            changed.append(np.stack((r[sel], c[sel]), axis=1))
+        return np.concatenate(changed).astype(np.intp)
 
 
 def _cells(grid: OccupancyGrid, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

@@ -7,11 +7,14 @@ library's are the closest distance in each 45 degree sector, ids from 10). Each 
 fan of rays across the sensor's horizontal field of view, all with the one reading: the
 water in front of the reading is free across the whole beam; where along the arc the echo
 came from the sensor does not say, so the beam width travels with the rays (`beam_rad`) and
-the mapper places a hit only where the arc is narrow enough (`usvd.obstacles`).
+the mapper weighs a wide beam's end as an arc (`usvd.obstacles`).
 
 Only the eight horizontal orientations (MAV_SENSOR_ROTATION_NONE .. YAW_315, i.e. 0-7, 45
 degrees apart clockwise from the bow) are obstacle evidence; upward and downward sensors (a
-depth sounder) are not. `covariance` (cm^2; 0 and 255 = unknown) gives the range's sigma.
+depth sounder) are not. Angles are body frame, wrapped to (-180, 180] degrees: orientation 7
+looks 45 degrees to port, not 315 to starboard. A DISTANCE_SENSOR scan is no forward scanner
+(`RaySet.forward` False): the forward sensor's field-of-view cut does not apply to it.
+`covariance` (cm^2; 0 and 255 = unknown) gives the range's sigma.
 """
 
 from __future__ import annotations
@@ -43,8 +46,9 @@ def distance_sensor_rays(msg, clock: SourceClock) -> RaySet | None:
     if not (math.isfinite(fov) and 0.0 < fov < 2 * math.pi):
         fov = PROXIMITY_SECTOR_RAD if msg.id in PROXIMITY_IDS else 0.0
     n = max(1, math.ceil(fov / RAY_SPACING_RAD))
-    centre = msg.orientation * math.pi / 4
+    centre = math.remainder(msg.orientation * math.pi / 4, 2 * math.pi)
     angles = centre + fov * ((np.arange(n) + 0.5) / n - 0.5)
+    angles = (angles + math.pi) % (2 * math.pi) - math.pi
     d = msg.current_distance
     if d == 65535 or d < msg.min_distance:
         reading = math.nan
@@ -61,6 +65,7 @@ def distance_sensor_rays(msg, clock: SourceClock) -> RaySet | None:
         max_range=msg.max_distance / 100.0,
         beam_rad=fov,
         range_sigma=0.0 if cov in UNKNOWN_COVARIANCE else math.sqrt(cov) / 100.0,
+        forward=False,
     )
 
 

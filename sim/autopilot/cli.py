@@ -21,6 +21,7 @@ from sim.boat import BoatParams
 from sim.relays import relay_params
 from sim.scanner import STAMPS
 from usvd import mavsign
+from usvd.fence import Fence
 from usvd.grid import FREE, OccupancyGrid, load_grid
 
 
@@ -112,6 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="relay instances that exist (RELAYn_FUNCTION=1; default 0, as Rover SITL; "
         "'' for none); DO_SET_RELAY for any other is FAILED",
     )  # fmt: skip
+    ap.add_argument(
+        "--fence",
+        metavar="FILE",
+        help="geofence stored at boot: a QGroundControl .plan (its geoFence) or a geoFence object",
+    )
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
     ap.add_argument(
@@ -157,6 +163,7 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
         disturbances=not args.calm,
         params=params,
         signing_key=mavsign.signing_key(args.signing_key_file) if args.signing_key_file else None,
+        fence=Fence.from_plan(args.fence) if args.fence else None,
     )
     boat = BoatParams(propulsion=args.propulsion)
     if args.truth:

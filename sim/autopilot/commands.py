@@ -44,6 +44,7 @@ class Commands:
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
+            **vehicle.fence.handlers,  # the mission protocol, mission_type FENCE
         }
 
     def handle(self, link: Link, msg: mavlink.MAVLink_message) -> None:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from sim.autopilot.params import ROVER_PARAMS, param_error
 from sim.scanner import STAMPS
+from usvd.fence import Fence
 
 
 @dataclass
@@ -38,6 +39,7 @@ class SimConfig:
     scanner_clock_offset_s: float = 0.0  # its UNIX clock minus the GPS's
     params: dict[str, float] = field(default_factory=dict)  # overrides of ROVER_PARAMS
     signing_key: bytes | None = None  # MAVLink 2 signing on every link (usvd.mavsign)
+    fence: Fence | None = None  # the geofence stored at boot (as if uploaded earlier)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speedup) and self.speedup > 0):

@@ -201,7 +201,7 @@ class Guidance:
         if self._pivot(err):  # AR_PivotTurn: stop and turn on the spot, then drive on
             return self._drive(yaw, 0.0, dt)
         speed *= 1.0 - min(abs(err) / (math.pi / 2), 1.0) * 0.5
-        return self._drive(yaw, speed, dt)
+        return self._drive(yaw, self.ap.proximity.limit_speed(speed), dt)
 
     def _pivot(self, err: float) -> bool:
         """Rover's pivot turn for skid-steering vehicles: begins when the heading error exceeds

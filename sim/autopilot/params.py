@@ -37,6 +37,11 @@ ROVER_PARAMS: dict[str, float] = {
     "FS_EKF_ACTION": 1,  # EKF failsafe: 1 Hold, 0 report only
     "BATT_CAPACITY": 20000,  # mAh
     "SIM_GPS1_ENABLE": 1,  # SITL: 0 switches the GPS receiver off (an outage)
+    "FENCE_ENABLE": 0,  # 1: the breach action (sim.autopilot.fence)
+    "FENCE_ACTION": 1,  # 0 report only, 1 RTL, 2 Hold
+    "PRX1_TYPE": 0,  # 10: SITL proximity, eight sectors to obstacles and the fence
+    "AVOID_ENABLE": 3,  # bits: 1 stop at the fence, 2 use the proximity sensor
+    "AVOID_MARGIN": 2.0,  # m kept from obstacles by simple avoidance
     **RELAY_PARAMS,  # RELAYn_FUNCTION: relay 0 only, as on Rover SITL
 }
 
@@ -68,6 +73,11 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "FS_EKF_ACTION": (0, 1, True),
     "BATT_CAPACITY": (1, 1_000_000, True),
     "SIM_GPS1_ENABLE": (0, 1, True),
+    "FENCE_ENABLE": (0, 1, True),
+    "FENCE_ACTION": (0, 2, True),
+    "PRX1_TYPE": (0, 10, True),
+    "AVOID_ENABLE": (0, 7, True),
+    "AVOID_MARGIN": (0.0, 10.0, False),
     **RELAY_PARAM_RANGES,
 }
 

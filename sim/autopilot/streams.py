@@ -23,6 +23,7 @@ STREAMS: dict[int, tuple[str, ...]] = {
         "NAV_CONTROLLER_OUTPUT",
         "POSITION_TARGET_GLOBAL_INT",
         "RELAY_STATUS",
+        "FENCE_STATUS",
     ),
     mavlink.MAV_DATA_STREAM_RC_CHANNELS: ("SERVO_OUTPUT_RAW",),
     mavlink.MAV_DATA_STREAM_RAW_CONTROLLER: (),

@@ -83,6 +83,7 @@ class Telemetry:
             "SERVO_OUTPUT_RAW": self.servo_output_raw,
             "RELAY_STATUS": self.relay_status,
             "AUTOPILOT_VERSION": self.autopilot_version,
+            "FENCE_STATUS": vehicle.fence.fence_status,
         }
 
     def message_name(self, msg_id: float) -> str | None:
@@ -97,8 +98,8 @@ class Telemetry:
         """Encode `name` now and send it on `link` (nothing when there is nothing to say)."""
         encode = self.encoders.get(name)
         msg = encode() if encode else None
-        if msg is not None:
-            link.send(msg, droppable)
+        for m in msg if isinstance(msg, list) else [] if msg is None else [msg]:
+            link.send(m, droppable)
 
     def send_due(self) -> None:
         """Every message due now on every connected link (stream messages may be dropped on a
@@ -266,9 +267,10 @@ class Telemetry:
         return mavlink.MAVLink_ekf_status_report_message(EKF_BEFORE_GPS, 0.0, 0.0, 0.01, 0.02, 0.0)
 
     def distance_sensor(self):
-        """No rangefinder or proximity sensor is configured (RNGFND1_TYPE 0, PRX1_TYPE 0): Rover
-        accepts the interval and sends no DISTANCE_SENSOR (the scanner is not one of its)."""
-        return None
+        """The proximity sectors (`sim.autopilot.proximity`, PRX1_TYPE 10), one message each;
+        without it (PRX1_TYPE 0) Rover accepts the interval and sends none (the scanner is not
+        one of its sensors)."""
+        return self.ap.proximity.distance_sensors()
 
     def home_position(self):
         ap = self.ap

@@ -20,6 +20,7 @@ from sim.autopilot import streams
 from sim.autopilot.angles import bearing
 from sim.autopilot.commands import Commands
 from sim.autopilot.config import SimConfig
+from sim.autopilot.fence import SimFence
 from sim.autopilot.guidance import Guidance
 from sim.autopilot.links import Link, open_link
 from sim.autopilot.modes import (
@@ -32,6 +33,7 @@ from sim.autopilot.modes import (
     RTL,
 )
 from sim.autopilot.params import ROVER_PARAMS
+from sim.autopilot.proximity import Proximity
 from sim.autopilot.telemetry import Telemetry
 from sim.boat import Boat, BoatParams, BoatState, Environment
 from sim.ekf import EkfCheck, SimEkf
@@ -126,6 +128,8 @@ class SimAutopilot:
         if cfg.signing_key is not None:  # a component on a signed network signs too
             mavsign.enable(self.scanner.mav, cfg.signing_key, link_id=1)
         self.router = Router(self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
+        self.fence = SimFence(self, cfg.fence)  # the geofence, its protocol and breach action
+        self.proximity = Proximity(self)  # PRX1_TYPE 10 sectors, simple avoidance
         self.telemetry = Telemetry(self, cfg.seed + 19)  # what it says on its links
         self.commands = Commands(self)  # what it obeys
 
@@ -223,6 +227,8 @@ class SimAutopilot:
         self._update_gps()
         self._update_ekf()
         self._failsafe_check()
+        self.fence.check()
+        self.fence.update_upload()
         self.throttle, self.steering = self.guidance.update(dt)
         throttle, steering = (self.throttle, self.steering) if self.armed else (0.0, 0.0)
         hit = self.boat.step(dt, throttle, steering)

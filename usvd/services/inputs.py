@@ -32,9 +32,10 @@ MAX_MAPPING_HEADING_VAR = math.radians(5.0) ** 2  # scans are mapped only with a
 
 def limit_rays(rays: RaySet, range_m: float, fov_deg: float) -> RaySet:
     """A scan cut to the configured sensor: nothing beyond `range_m` (a hit there counts as
-    no hit), and, for rays fanned around the bow, nothing outside the `fov_deg` sector."""
+    no hit), and, for the forward scanner's rays around the bow, nothing outside the
+    `fov_deg` sector (proximity sectors and rangefinders look where they are mounted)."""
     ranges = rays.ranges
-    if not rays.earth_frame and fov_deg < 360:
+    if rays.forward and not rays.earth_frame and fov_deg < 360:
         ranges = np.where(np.abs(rays.angles) <= math.radians(fov_deg) / 2 + 1e-9, ranges, np.nan)
     return dataclasses.replace(rays, ranges=ranges, max_range=min(rays.max_range, range_m))
 
