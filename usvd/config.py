@@ -309,6 +309,13 @@ class SensorConfig(_Section):
     fov_deg: float = Field(90.0, gt=0, le=360, allow_inf_nan=False)
 
 
+class FenceConfig(_Section):
+    """The autopilot's geofence (`usvd.fence`): read, kept on the map as no-go."""
+
+    read: bool = Field(True, description="read the autopilot's fence (mission protocol FENCE)")
+    reread_s: PositiveFloat = Field(10.0, description="read it again this often (mission clock)")
+
+
 class MissionConfig(_Section):
     """Driving to sampling points and taking samples."""
 
@@ -350,6 +357,7 @@ class Config(_Section):
     chart: ChartConfig = Field(default_factory=ChartConfig)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
     sensor: SensorConfig = Field(default_factory=SensorConfig)
+    fence: FenceConfig = Field(default_factory=FenceConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)
     loop: LoopConfig = Field(default_factory=LoopConfig)

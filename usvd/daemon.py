@@ -51,6 +51,7 @@ from usvd.mission.helm import Helm
 from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
+from usvd.services.fence import FenceService
 from usvd.services.inputs import InputPipeline
 from usvd.services.planner import PlannerService, make_router
 from usvd.services.shore import ShoreVerbs
@@ -114,7 +115,14 @@ class Daemon:
             self.telemetry, self.store, self.pump, self.link,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
-        self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore)
+        self.fence = FenceService(
+            cfg, self.frame, self.link, self.known, self.mapper, self._map_changed, event
+        )
+        self.fence.restore()
+        self.telemetry.fence = self.fence
+        self.shore = ShoreVerbs(
+            self.frame, self.known, self.helm, self.watch.shore, self.fence.contains
+        )
         self.bus: ShoreBus | None = None
 
     def _map_changed(self, cells: np.ndarray) -> None:
@@ -129,6 +137,7 @@ class Daemon:
         if cells is not None:
             self._map_changed(cells)
         self.watch.check()
+        self.fence.tick()
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
         self.helm.step()
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
@@ -144,6 +153,7 @@ class Daemon:
             return
         self.planner.loop = self._loop
         self.link.subscribe(self.inputs.on_mavlink)
+        self.link.subscribe(self.fence.on_mavlink)
         self.link.on_link(self.watch.on_link)
         await self.link.start()
         self.bus = ShoreBus(self.cfg, self.shore.handlers(self.telemetry.map_snapshot))
@@ -202,6 +212,7 @@ class Daemon:
     async def close(self) -> None:
         """Shut down in order: commands, shore, autopilot link, planner, map memory, store."""
         self.commands.cancel()
+        await self.fence.close()
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()

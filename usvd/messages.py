@@ -351,6 +351,11 @@ class MapSnapshot(_Out):
     revealed: str | None = Field(
         None, description="same encoding, 1 where the sensor changed the chart's cell"
     )
+    fence: dict[str, Any] | None = Field(
+        None,
+        description="the autopilot's geofence in force, as QGroundControl's geoFence object "
+        "(polygons: inclusion + [lat, lon] vertices; circles: inclusion + center + radius)",
+    )
 
     @classmethod
     def from_cells(

@@ -79,9 +79,10 @@ class ScanMapper:
         self.evidence = np.where(chart.cells == FREE, PRIOR[FREE], PRIOR[UNKNOWN]).astype(np.int8)
 
     def apply(
-        self, grid: OccupancyGrid, rays: RaySet, x: float, y: float, yaw: float
+        self, grid: OccupancyGrid, rays: RaySet, x: float, y: float, yaw: float, arc: int = ARC
     ) -> np.ndarray:
-        """Update `grid` in place from one scan taken at (x, y) metres heading `yaw` (ENU rad).
+        """Update `grid` in place from one scan taken at (x, y) metres heading `yaw` (ENU rad);
+        `arc`: the vote of a wide beam's arc (HIGH: take it as an obstacle now).
 
         Returns the (row, col) cells whose value changed, shape (K, 2).
         """
@@ -102,7 +103,7 @@ class ScanMapper:
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
         d = rng + min(HIT_DEPTH_M, grid.resolution / 4)
         votes = [(water, MISS)]
-        for sel, vote in ((hit & narrow, HIT), (hit & ~narrow, ARC)):
+        for sel, vote in ((hit & narrow, HIT), (hit & ~narrow, arc)):
             if sel.any():
                 ends = _cells(
                     grid, x + np.cos(bearing[sel]) * d[sel], y + np.sin(bearing[sel]) * d[sel]

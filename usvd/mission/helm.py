@@ -88,6 +88,11 @@ class Helm:
     def now(self) -> float:
         return self.inputs.now()
 
+    def map_ahead(self, within_m: float) -> float | None:
+        """Map what the autopilot's proximity sectors see off the bow within `within_m`; the
+        nearest distance (None: nothing there)."""
+        return self.inputs.map_ahead(within_m)
+
     def goal(self) -> tuple[float, float]:
         return self.frame.to_enu(self.task.lat, self.task.lon)
 

@@ -23,11 +23,14 @@ from usvd.estimation.feed import REORDER_S, Reorder
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 from usvd.grid import OccupancyGrid
-from usvd.obstacles import ScanMapper
+from usvd.obstacles import ARC, HIGH, ScanMapper
 from usvd.scans import scan_rays
 
 LINK_GAP_S = 1.0  # link time jumping this much between two messages: we saw nothing meanwhile
 MAX_MAPPING_HEADING_VAR = math.radians(5.0) ** 2  # scans are mapped only with a settled heading
+SECTOR_RAD = math.pi / 4  # DISTANCE_SENSOR orientations 0-7
+AHEAD_SECTORS = (7, 0, 1)  # port bow, bow, starboard bow
+FRESH_S = 1.5  # a sector reading older than this says nothing about now
 
 
 def limit_rays(rays: RaySet, range_m: float, fov_deg: float) -> RaySet:
@@ -63,6 +66,8 @@ class InputPipeline:
         self.home: tuple[float, float] | None = None
         self._inputs: Reorder = Reorder()  # measurements and scans awaiting the reorder window
         self._link_seen = 0.0
+        self._sectors: dict[int, tuple[float, RaySet]] = {}  # latest DISTANCE_SENSOR per sector
+        self._insisted: list[np.ndarray] = []  # cells map_ahead changed, for the next update
 
     def now(self) -> float:
         """Mission clock: the autopilot's time (stops while the link is down)."""
@@ -94,6 +99,9 @@ class InputPipeline:
         changed = []
         for t, m in self._inputs.pop_until(self.now() - REORDER_S):
             if isinstance(m, RaySet):
+                if not m.forward:
+                    sector = round(float(np.median(m.angles)) / SECTOR_RAD) % 8
+                    self._sectors[sector] = (t, m)
                 cells = self.map_scan(
                     limit_rays(m, self.cfg.sensor.range_m, self.cfg.sensor.fov_deg), t
                 )
@@ -107,7 +115,26 @@ class InputPipeline:
                 self.event("estimator", f"{verdict.kind}: {verdict.event}", severity="warning")
         return changed
 
-    def map_scan(self, rays: RaySet, t: float) -> np.ndarray:
+    def map_ahead(self, within_m: float) -> float | None:
+        """Map what the DISTANCE_SENSOR sectors off the bow (the autopilot's proximity) see
+        within `within_m` now, as obstacles at once (not arc by arc): the boat is stopped in
+        front of it. Returns the nearest such distance, None when they see nothing there."""
+        now, nearest = self.now(), None
+        for sector in AHEAD_SECTORS:
+            t, rays = self._sectors.get(sector, (-math.inf, None))
+            if rays is None or now - t > FRESH_S + REORDER_S:
+                continue
+            d = rays.ranges[np.isfinite(rays.ranges)]
+            if not len(d) or d.min() > within_m:
+                continue
+            nearest = float(d.min()) if nearest is None else min(nearest, float(d.min()))
+            cut = limit_rays(rays, self.cfg.sensor.range_m, self.cfg.sensor.fov_deg)
+            cells = self.map_scan(cut, t, arc=HIGH)
+            if len(cells):
+                self._insisted.append(cells)
+        return nearest
+
+    def map_scan(self, rays: RaySet, t: float, arc: int = ARC) -> np.ndarray:
         """Apply one scan with the pose the filter gives for its time (not the pose now: at
         a turn the boat swings tens of degrees within a second). Only with a healthy pose: a
         dead-reckoned one (no GPS) would write obstacles into the wrong cells, and the learned
@@ -118,11 +145,12 @@ class InputPipeline:
         e = f.estimate(max(t, f.time))
         if e.health != "ok" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
             return np.empty((0, 2), dtype=np.intp)  # rays would land in the wrong cells
-        return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading)
+        return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading, arc)
 
     def update(self) -> np.ndarray | None:
         """Feed what is due, refresh the estimate; the cells the scans changed (or None)."""
-        changed = self._feed()
+        changed = self._feed() + self._insisted
+        self._insisted = []
         f = self.filter
         if f.time is None or not f.anchored:
             self.estimate = None

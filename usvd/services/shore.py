@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -21,8 +22,16 @@ from usvd.mission.store import StoreError
 class ShoreVerbs:
     """The handlers the shore bus calls, on the loop."""
 
-    def __init__(self, frame: LocalFrame, known: OccupancyGrid, helm: Helm, shore: Outage) -> None:
+    def __init__(
+        self,
+        frame: LocalFrame,
+        known: OccupancyGrid,
+        helm: Helm,
+        shore: Outage,
+        inside_fence: Callable[[float, float], bool] = lambda lat, lon: True,
+    ) -> None:
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
+        self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
         self.store = helm.store
         self._labels: tuple[int, np.ndarray] | None = None
 
@@ -38,12 +47,17 @@ class ShoreVerbs:
         )
 
     def check_point(self, lat: float, lon: float) -> None:
-        """Reject a sampling point that is off the chart, on land, or cannot be reached."""
+        """Reject a sampling point that is off the chart, outside the autopilot's geofence,
+        on land, or cannot be reached."""
         x, y = self.frame.to_enu(lat, lon)
         r, c = self.known.cell_of(x, y)
         h, w = self.known.shape
         if not (0 <= r < h and 0 <= c < w):
             raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is off the chart")
+        if not self.inside_fence(lat, lon):
+            raise CommandRejected(
+                f"point ({lat:.6f}, {lon:.6f}) is outside the autopilot's geofence"
+            )
         if self.known.cells[r, c] == OBSTACLE:
             raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is on land or an obstacle")
         labels = self._water_labels()

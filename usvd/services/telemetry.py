@@ -107,6 +107,7 @@ class Telemetry:
         self.link, self.pump, self.waits = link, pump, waits
         self.timer = LoopTimer(1.0 / cfg.loop.rate_hz)
         self.bus: ShoreBus | None = None
+        self.fence = None  # usvd.services.fence.FenceService, once the daemon has one
         self._delta: list[np.ndarray] = []
         self._delta_base = known.version
         self._next_status = 0.0
@@ -173,6 +174,7 @@ class Telemetry:
             origin_y_m=self.known.origin[1],
             datum_lat=c.datum_lat,
             datum_lon=c.datum_lon,
+            fence=self.fence.fence.to_json() if self.fence and self.fence.fence.zones else None,
         )
 
     # --- pose, status, path -------------------------------------------------------------------

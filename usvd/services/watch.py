@@ -84,4 +84,12 @@ class FailsafeWatch:
             mode=mode,
             ekf_position=link.ekf_ok,
         )
+        if "fence" in why.lower():  # Rover's breach action (FENCE_ACTION): RTL or HOLD
+            helm.event(
+                "fence_breach",
+                f"the boat left the autopilot's geofence; the autopilot switched to {mode}: "
+                "resume once it is back inside (the route is planned inside the fence)",
+                severity="warning",
+                mode=mode,
+            )
         helm.taken_over(mode, link.ekf_ok)

@@ -169,6 +169,8 @@ class Fake:
     went: list = field(default_factory=list)  # what was applied through go()
     adopted: list = field(default_factory=list)
     ended: list = field(default_factory=list)  # end_task / fail_task / fault reasons
+    proximity_ahead: float | None = None  # what the autopilot's proximity sees off the bow
+    mapped_ahead: list = field(default_factory=list)  # map_ahead's calls (within_m)
 
     @property
     def estimate(self):
@@ -180,6 +182,11 @@ class Fake:
 
     def now(self) -> float:
         return self.t
+
+    def map_ahead(self, within_m: float) -> float | None:
+        self.mapped_ahead.append(within_m)
+        d = self.proximity_ahead
+        return d if d is not None and d <= within_m else None
 
     def goal(self) -> tuple[float, float]:
         return self.point

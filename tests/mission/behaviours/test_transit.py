@@ -3,7 +3,13 @@ arrives in STATION_KEEPING, and re-plans (then fails) when it makes no progress.
 
 from usvd.control.route import NoRoute
 from usvd.mission.behaviours import Next, Transit
-from usvd.mission.behaviours.transit import STUCK_S, STUCK_TRIES
+from usvd.mission.behaviours.transit import (
+    HELD_RANGE_M,
+    HELD_S,
+    HELD_TRIES,
+    STUCK_S,
+    STUCK_TRIES,
+)
 from usvd.mission.state import MissionState as S
 from usvd.services.planner import Done
 
@@ -87,3 +93,38 @@ def test_resuming_plans_again_from_where_the_boat_is():
     ctx = transit()
     assert Transit().resume(ctx) == Next(S.PLANNING, "resume")
     assert ctx.autopilot.calls == [("drive_ready", "GUIDED")]
+
+
+def test_held_by_the_autopilots_avoidance_it_maps_what_the_proximity_sees_and_re_plans():
+    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=2.0), Transit()
+    assert b.step(ctx) is None  # the clock starts
+    ctx.t += HELD_S
+    assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
+    assert ctx.mapped_ahead == [HELD_RANGE_M]
+    assert ctx.kinds == ["avoidance_hold"] and ctx.stuck == 0  # not counted as no progress
+
+
+def test_stopped_with_nothing_off_the_bow_is_no_avoidance_hold():
+    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=HELD_RANGE_M + 1.0), Transit()
+    assert b.step(ctx) is None
+    ctx.t += HELD_S
+    assert b.step(ctx) is None and "avoidance_hold" not in ctx.kinds
+    ctx.t += STUCK_S
+    assert b.step(ctx) == Next(S.PLANNING, "no_progress")
+
+
+def test_moving_boat_is_not_held_however_near_the_obstacle():
+    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=1.0, speed=1.0), Transit()
+    assert b.step(ctx) is None
+    ctx.t += HELD_S
+    assert b.step(ctx) is None and ctx.mapped_ahead == []
+
+
+def test_avoidance_holds_are_re_planned_a_few_times_then_no_progress_takes_over():
+    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=2.0), Transit()
+    for _ in range(HELD_TRIES):
+        b.step(ctx)
+        ctx.t += HELD_S
+        assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
+    ctx.t += STUCK_S
+    assert b.step(ctx) == Next(S.PLANNING, "no_progress")

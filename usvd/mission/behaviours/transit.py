@@ -9,6 +9,10 @@ from usvd.mission.state import MissionState as S
 
 STUCK_S = 30.0  # mission seconds without getting 1 m closer -> re-plan
 STUCK_TRIES = 3
+HELD_S = 5.0  # this long without getting closer, stopped, with an obstacle off the bow...
+HELD_RANGE_M = 5.0  # ... this near in the autopilot's proximity: its avoidance holds the boat
+HELD_SPEED_M_S = 0.3
+HELD_TRIES = 5  # re-plans for the autopilot's avoidance per task, then no_progress as ever
 
 
 class Transit(Behaviour):
@@ -17,6 +21,9 @@ class Transit(Behaviour):
     fails the task; no way to the point any more fails it too."""
 
     state = S.TRANSIT
+
+    def __init__(self) -> None:
+        self._holds: tuple[str | None, int] = (None, 0)  # (task id, avoidance re-plans)
 
     def step(self, ctx: Context) -> Next | None:
         done = take_job(ctx)
@@ -34,6 +41,8 @@ class Transit(Behaviour):
             ctx.autopilot.drive_ready("GUIDED and armed")
             return None
         g = ctx.follower.update(*pos)
+        if self._held_by_avoidance(ctx, g.distance_to_goal):
+            return Next(S.PLANNING, "held by the autopilot's avoidance") if can_plan(ctx) else None
         if self._no_progress(ctx, g.distance_to_goal):
             return self._stuck(ctx, g.distance_to_goal)
         if held(ctx):
@@ -52,6 +61,29 @@ class Transit(Behaviour):
             ctx.progress = (to_goal, now)
             return False
         return now - since >= STUCK_S
+
+    def _held_by_avoidance(self, ctx: Context, to_goal: float) -> bool:
+        """Rover's own avoidance (AVOID_ENABLE) stops the boat short of what its proximity
+        sees, however it is driven: stopped, no closer for HELD_S, an obstacle within
+        HELD_RANGE_M off the bow. Map it and re-plan round it (before any no_progress)."""
+        best, since = ctx.progress
+        e = ctx.estimate
+        if since is None or e is None or ctx.now() - since < HELD_S or e.speed > HELD_SPEED_M_S:
+            return False
+        task_id = ctx.task.task_id
+        holds = self._holds[1] if self._holds[0] == task_id else 0
+        if holds >= HELD_TRIES:
+            return False
+        ahead = ctx.map_ahead(HELD_RANGE_M)
+        if ahead is None:
+            return False
+        self._holds = (task_id, holds + 1)
+        ctx.progress = (to_goal, ctx.now())
+        ctx.event("avoidance_hold",
+                  f"held by the autopilot's avoidance: obstacle {ahead:.1f} m off the bow, "
+                  "mapped; re-planning round it", severity="warning", task_id=task_id,
+                  distance_m=round(ahead, 2))  # fmt: skip
+        return True
 
     def _stuck(self, ctx: Context, to_goal: float) -> Next | None:
         ctx.stuck += 1
