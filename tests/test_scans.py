@@ -84,3 +84,49 @@ def test_distance_sensor_and_obstacle_distance_give_the_same_evidence():
         ma.apply(a, forward, 0.0, 0.0, 0.0)
         mb.apply(b, lidar, 0.0, 0.0, 0.0)
     assert (a.cells == b.cells).all() and a.cells[15, 22] == OBSTACLE
+
+
+def water_grid(n=41):
+    return OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), 1.0, (-(n // 2), -(n // 2)))
+
+
+def bearings_of(cells, grid, x=0.0, y=0.0):
+    """Compass bearings (degrees) from (x, y) to the centres of (row, col) cells."""
+    xy = np.array([grid.cell_to_xy(r, c) for r, c in cells])
+    return np.degrees(np.arctan2(xy[:, 0] - x, xy[:, 1] - y)) % 360
+
+
+@pytest.mark.parametrize("orientation", range(8))
+def test_every_horizontal_orientation_maps_its_hit_at_its_body_bearing(orientation):
+    from usvd.services.inputs import limit_rays
+
+    g = water_grid()
+    m = ScanMapper(g)
+    heading = 30.0  # compass degrees: the body frame turns with the boat
+    rays = scan_rays(distance_sensor(650, orientation), SourceClock())
+    cut = limit_rays(rays, range_m=10.0, fov_deg=90.0)  # the forward scanner's cut: not this
+    for _ in range(3):  # charted water: three hits
+        m.apply(g, cut, 0.0, 0.0, math.radians(90.0 - heading))
+    hit = np.argwhere(g.cells == OBSTACLE)
+    assert len(hit) == 1
+    want = (heading + 45.0 * orientation) % 360
+    off = (bearings_of(hit, g)[0] - want + 180) % 360 - 180
+    assert abs(off) <= 6.0, f"orientation {orientation}: cell at {off:+.1f} deg from {want}"
+
+
+@pytest.mark.parametrize("orientation", range(8))
+def test_a_proximity_sector_held_on_an_obstacle_maps_its_arc_inside_the_sector(orientation):
+    g = water_grid()
+    m = ScanMapper(g)
+    rays = scan_rays(distance_sensor(650, orientation, sensor_id=10 + orientation), SourceClock())
+    assert rays.angles.min() >= -math.pi and rays.angles.max() <= math.pi  # wrapped
+    for n in range(1, 12):
+        m.apply(g, rays, 0.0, 0.0, math.pi / 2)  # heading north
+        if n == 6:  # one arc is no obstacle, nor six: charted water needs seven net
+            assert not (g.cells == OBSTACLE).any()
+    hit = np.argwhere(g.cells == OBSTACLE)
+    assert len(hit) >= 3
+    off = (bearings_of(hit, g) - 45.0 * orientation + 180) % 360 - 180
+    assert np.abs(off).max() <= 22.5 + 6.0 and abs(np.mean(off)) <= 6.0
+    d = np.hypot(*np.array([g.cell_to_xy(r, c) for r, c in hit]).T)
+    assert np.abs(d - 6.5).max() <= 1.0  # on the arc at the reading

@@ -34,7 +34,7 @@ never change, like charted land; when the fence changes, the cells it frees get 
 their evidence gives (else the chart's).
 
 Every scan is processed with numpy over all rays and samples at once (half-cell steps); a cell
-gets at most one vote of each kind per scan.
+gets at most one vote per scan, a hit's rather than a clear pass's when its ray ends in it.
 """
 
 from __future__ import annotations
@@ -102,13 +102,15 @@ class ScanMapper:
         ux, uy = np.cos(bearing)[:, None], np.sin(bearing)[:, None]
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
         d = rng + min(HIT_DEPTH_M, grid.resolution / 4)
-        votes = [(water, MISS)]
+        votes = []
         for sel, vote in ((hit & narrow, HIT), (hit & ~narrow, arc)):
             if sel.any():
                 ends = _cells(
                     grid, x + np.cos(bearing[sel]) * d[sel], y + np.sin(bearing[sel]) * d[sel]
                 )
+                water = np.setdiff1d(water, ends, assume_unique=True)  # the hit's cell: a hit
                 votes.append((ends[~self.explained.ravel()[ends]], vote))
+        votes.append((water, MISS))
         evidence = self.evidence.reshape(-1)  # views: cells as flat indices, row * width + col
         for cells, vote in votes:
             evidence[cells] = np.clip(evidence[cells].astype(np.int16) + vote, LOW, HIGH)
