@@ -75,7 +75,7 @@ DEFAULT_RATES: dict[str, float] = {
     "SYS_STATUS": 1.0,
     "HOME_POSITION": 0.5,
     "SYSTEM_TIME": 1.0,
-    "DISTANCE_SENSOR": 10.0,
+    "DISTANCE_SENSOR": 5.0,  # the proximity sectors: 8 per round (usvd.services.inputs)
     "RELAY_STATUS": 2.0,  # confirms the sampling pump (usvd.pump)
 }
 

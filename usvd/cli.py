@@ -31,6 +31,7 @@ BENCHES: dict[str, str] = {
     "replay": "the pose filter on recorded ArduPilot streams (logs with truth) beside EKF3",
     "daemon": "control-loop period and shore latency of the running daemon",
     "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
+    "beams": "how early wide (45 deg) and narrow beams map a wall, and the mapper's cost per scan",
     "tls": "status round trip shore -> boat -> shore over plain TCP and mutual TLS",
 }
 

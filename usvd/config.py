@@ -307,6 +307,9 @@ class SensorConfig(_Section):
 
     range_m: PositiveFloat = 10.0
     fov_deg: float = Field(90.0, gt=0, le=360, allow_inf_nan=False)
+    distance_sensor_range_m: PositiveFloat = Field(
+        10.0, description="DISTANCE_SENSOR scans (rangefinders, proximity sectors) mapped this far"
+    )
 
 
 class FenceConfig(_Section):

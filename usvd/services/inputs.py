@@ -43,6 +43,45 @@ def limit_rays(rays: RaySet, range_m: float, fov_deg: float) -> RaySet:
     return dataclasses.replace(rays, ranges=ranges, max_range=min(rays.max_range, range_m))
 
 
+def merged_rounds(inputs: list, sectors: dict[int, tuple[float, RaySet]]) -> list:
+    """`inputs` ((time, measurement or scan), in time order) with each run of DISTANCE_SENSOR
+    scans of one time and one kind (a proximity sensor's round of eight sectors) merged into
+    one scan: the mapper's cost is mostly per call, so a round costs about one sector's.
+    Each sector's scan is also kept in `sectors` (by orientation) for `map_ahead`."""
+    out: list = []
+    for t, m in inputs:
+        if isinstance(m, RaySet) and not m.forward:
+            sectors[round(float(np.median(m.angles)) / SECTOR_RAD) % 8] = (t, m)
+            prev = out[-1][1] if out else None
+            if (
+                isinstance(prev, RaySet)
+                and not prev.forward
+                and out[-1][0] == t
+                and _same_kind(prev, m)
+            ):
+                out[-1] = (
+                    t,
+                    dataclasses.replace(
+                        prev,
+                        angles=np.concatenate((prev.angles, m.angles)),
+                        ranges=np.concatenate((prev.ranges, m.ranges)),
+                    ),
+                )
+                continue
+        out.append((t, m))
+    return out
+
+
+def _same_kind(a: RaySet, b: RaySet) -> bool:
+    return (a.min_range, a.max_range, a.beam_rad, a.range_sigma, a.earth_frame) == (
+        b.min_range,
+        b.max_range,
+        b.beam_rad,
+        b.range_sigma,
+        b.earth_frame,
+    )
+
+
 class InputPipeline:
     """Messages to the filter and the map; the estimate, the position and home.
 
@@ -97,14 +136,9 @@ class InputPipeline:
         """Feed inputs older than the reorder window in timestamp order: measurements to the
         filter, scans to the map with the pose at the scan's own time. Returns changed cells."""
         changed = []
-        for t, m in self._inputs.pop_until(self.now() - REORDER_S):
+        for t, m in merged_rounds(self._inputs.pop_until(self.now() - REORDER_S), self._sectors):
             if isinstance(m, RaySet):
-                if not m.forward:
-                    sector = round(float(np.median(m.angles)) / SECTOR_RAD) % 8
-                    self._sectors[sector] = (t, m)
-                cells = self.map_scan(
-                    limit_rays(m, self.cfg.sensor.range_m, self.cfg.sensor.fov_deg), t
-                )
+                cells = self.map_scan(self._cut(m), t)
                 if len(cells):
                     changed.append(cells)
                 continue
@@ -114,6 +148,12 @@ class InputPipeline:
             if verdict.event in ("reanchor", "clock_reset"):
                 self.event("estimator", f"{verdict.kind}: {verdict.event}", severity="warning")
         return changed
+
+    def _cut(self, rays: RaySet) -> RaySet:
+        """The scan cut to the configured sensor: the forward scanner's range and field of
+        view, or the range DISTANCE_SENSOR scans are mapped to."""
+        s = self.cfg.sensor
+        return limit_rays(rays, s.range_m if rays.forward else s.distance_sensor_range_m, s.fov_deg)
 
     def map_ahead(self, within_m: float) -> float | None:
         """Map what the DISTANCE_SENSOR sectors off the bow (the autopilot's proximity) see
@@ -128,8 +168,7 @@ class InputPipeline:
             if not len(d) or d.min() > within_m:
                 continue
             nearest = float(d.min()) if nearest is None else min(nearest, float(d.min()))
-            cut = limit_rays(rays, self.cfg.sensor.range_m, self.cfg.sensor.fov_deg)
-            cells = self.map_scan(cut, t, arc=HIGH)
+            cells = self.map_scan(self._cut(rays), t, arc=HIGH)
             if len(cells):
                 self._insisted.append(cells)
         return nearest
