@@ -110,7 +110,8 @@ class RaySet:
     width of each ray's beam (the echo came from somewhere across it); `range_sigma`: the
     range's 1-sigma error in metres (0: not given); `forward`: the forward scanner's fan
     (OBSTACLE_DISTANCE), which the configured field of view cuts (not rangefinders and
-    proximity sectors looking every way).
+    proximity sectors looking every way); `arc`: for a wide beam fanned into rays, which
+    rays' ends carry its arc's evidence (`usvd.obstacles`; None: all).
     """
 
     time: float
@@ -122,6 +123,7 @@ class RaySet:
     beam_rad: float = 0.0
     range_sigma: float = 0.0
     forward: bool = True
+    arc: np.ndarray | None = None  # per ray: its end is in the weighed middle of a wide arc
 
 
 # --- conversions to estimator inputs ---

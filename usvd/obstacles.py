@@ -19,15 +19,21 @@ evidence count (a clamped integer log-odds) and flips a cell only when the evide
 Wide beams (a proximity sensor's 45 degree sectors, a sonar): a reading d over a beam of width
 w says two things, "free up to d over the whole beam" and "an obstacle somewhere on the arc of
 radius d across the beam". The first is weighed as for a narrow ray (MISS for every cell the
-beam's rays cross short of d). The second is spread over the arc: every cell on it gets ARC,
-a third of a narrow ray's HIT, because one of the n cells of the arc holds the echo, not each
-of them. A single arc can therefore never make an obstacle (charted water needs 7 arcs net of
+beam's rays cross short of d). The second is spread over the arc's middle half
+(`RaySet.arc`; `usvd.scans.ARC_MIDDLE`): every cell there gets ARC, a third of a narrow ray's
+HIT, because one of the n cells of the arc holds the echo, not each of them; the outer
+quarters get nothing, because there a flat wall seen at an angle puts open water on the arc
+(a reading along the centre ray, as Rover's SITL proximity gives, lies on the wall only at
+the middle; an echo off the middle comes under the middle of a sector as the boat moves and
+turns). A single arc can therefore never make an obstacle (charted water needs 7 arcs net of
 its clear passes, unknown water 5): a cell becomes one when arc after arc, from the boat's
 moving positions and headings, passes through it while no beam clears it. Water that only one
 arc happened to cross is crossed by the next scans' free beams (the boat moved; an adjacent
-sector sees past it) and goes back; the wall itself stays on every arc. At 10 readings a
-second and 1.5 m/s that maps the cell ahead of the bow about a metre after the wall comes
-into range, the full range (`sensor.range_m`) away rather than within two cells.
+sector sees past it) and goes back; the wall itself stays on every arc. At 5 rounds a second
+(the rate the daemon asks for) and 1.5 m/s that maps the wall ahead of the bow 8.7 m away with
+DISTANCE_SENSOR scans mapped to 10 m (`sensor.distance_sensor_range_m`), against 2.4 m when a
+wide beam placed no hit (`usvd bench beams`); the price is a wall drawn up to a cell thick on
+the boat's side where it was seen obliquely.
 
 No-go cells (the outside of the autopilot's geofence, `set_no_go`) are obstacles the scans
 never change, like charted land; when the fence changes, the cells it frees get back the value
@@ -89,6 +95,7 @@ class ScanMapper:
         valid = ~np.isnan(rays.ranges)
         if not valid.any():
             return np.empty((0, 2), dtype=np.intp)
+        on_arc = np.ones(valid.sum(), bool) if rays.arc is None else rays.arc[valid]
         bearing = ray_bearings(rays, yaw)[valid]
         rng = rays.ranges[valid]
         hit = np.isfinite(rng) & (rng <= rays.max_range)
@@ -103,7 +110,7 @@ class ScanMapper:
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
         d = rng + min(HIT_DEPTH_M, grid.resolution / 4)
         votes = []
-        for sel, vote in ((hit & narrow, HIT), (hit & ~narrow, arc)):
+        for sel, vote in ((hit & narrow, HIT), (hit & ~narrow & on_arc, arc)):
             if sel.any():
                 ends = _cells(
                     grid, x + np.cos(bearing[sel]) * d[sel], y + np.sin(bearing[sel]) * d[sel]

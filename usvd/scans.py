@@ -31,6 +31,7 @@ PROXIMITY_IDS = range(10, 18)  # ArduPilot's PROXIMITY_SENSOR_ID_START + sector
 PROXIMITY_SECTOR_RAD = math.radians(45.0)
 RAY_SPACING_RAD = math.radians(1.0)  # rays across a wide beam, for its water evidence
 UNKNOWN_COVARIANCE = (0, 255)
+ARC_MIDDLE = 0.5  # the middle half of a wide beam's arc carries its evidence (usvd.obstacles)
 
 
 def distance_sensor_rays(msg, clock: SourceClock) -> RaySet | None:
@@ -47,8 +48,8 @@ def distance_sensor_rays(msg, clock: SourceClock) -> RaySet | None:
         fov = PROXIMITY_SECTOR_RAD if msg.id in PROXIMITY_IDS else 0.0
     n = max(1, math.ceil(fov / RAY_SPACING_RAD))
     centre = math.remainder(msg.orientation * math.pi / 4, 2 * math.pi)
-    angles = centre + fov * ((np.arange(n) + 0.5) / n - 0.5)
-    angles = (angles + math.pi) % (2 * math.pi) - math.pi
+    offset = fov * ((np.arange(n) + 0.5) / n - 0.5)
+    angles = (centre + offset + math.pi) % (2 * math.pi) - math.pi
     d = msg.current_distance
     if d == 65535 or d < msg.min_distance:
         reading = math.nan
@@ -66,6 +67,7 @@ def distance_sensor_rays(msg, clock: SourceClock) -> RaySet | None:
         beam_rad=fov,
         range_sigma=0.0 if cov in UNKNOWN_COVARIANCE else math.sqrt(cov) / 100.0,
         forward=False,
+        arc=np.abs(offset) <= fov * ARC_MIDDLE / 2,
     )
 
 

@@ -85,6 +85,9 @@ def run(tmp_path, extra: dict, timeout_s: float = 400):
     return fence, events, track, snapshot
 
 
+PLANNING = ("planned", "replan", "avoidance_hold", "no_progress", "task_failed", "sample_taken")
+
+
 def kinds(events, kind):
     return [e for e in events if e["kind"] == kind]
 
@@ -112,6 +115,7 @@ def test_not_told_the_fence_the_proximity_sectors_map_it_and_the_boat_stays_insi
     assert len(track) > 500
     margin = inside_by(fence, track)
     print(f"closest to the fence's edge: {margin.min():.2f} m (negative: outside)")
+    print("events:", [(e["kind"], e["message"]) for e in events if e["kind"] in PLANNING])
     assert margin.min() >= -0.5, f"left the fence by {-margin.min():.2f} m"
     assert kinds(events, "sample_taken"), notable(events)
 
@@ -126,4 +130,5 @@ def test_held_by_rovers_avoidance_the_daemon_maps_the_wall_re_plans_and_samples(
     assert kinds(events, "sample_taken"), notable(events)
     margin = inside_by(fence, track)
     print(f"avoidance holds: {len(holds)}; closest to the fence's edge: {margin.min():.2f} m")
+    print("events:", [(e["kind"], e["message"]) for e in events if e["kind"] in PLANNING])
     assert margin.min() >= -0.5

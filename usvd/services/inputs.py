@@ -65,6 +65,9 @@ def merged_rounds(inputs: list, sectors: dict[int, tuple[float, RaySet]]) -> lis
                         prev,
                         angles=np.concatenate((prev.angles, m.angles)),
                         ranges=np.concatenate((prev.ranges, m.ranges)),
+                        arc=None
+                        if prev.arc is None or m.arc is None
+                        else np.concatenate((prev.arc, m.arc)),
                     ),
                 )
                 continue
