@@ -632,7 +632,7 @@ class PoseFilter:
             if not math.isfinite(t) or t < self._time:
                 raise ValueError(f"estimate: t={t} is not finite or before the filter's time")
             for span, accel in self._spans(self._time, t):
-                n = math.ceil(span / self.config.max_step_s - 1e-9)
+                n = max(1, math.ceil(span / self.config.max_step_s - 1e-9))
                 q = self._q(accel) * (span / n)
                 for _ in range(n):
                     st, f = transition(st, span / n, self._process, accel)
