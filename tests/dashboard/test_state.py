@@ -157,3 +157,28 @@ def test_the_boat_says_when_its_queue_or_samples_moved(fleet):
     ev = EventMsg(vessel_id=V, kind="sample_taken", task_id="p1").to_json()
     fleet.apply("events", V, ev)
     assert v.wants == {"tasks", "samples"}
+
+
+def test_the_autopilots_fence_is_drawn_in_chart_metres_and_a_new_one_fetches_the_map(fleet):
+    frame = LocalFrame(*DATUM)
+    ring = [(2.0, 2.0), (20.0, 2.0), (20.0, 16.0), (2.0, 16.0)]
+    fence = {
+        "polygons": [{"inclusion": True, "polygon": [list(frame.to_geodetic(*p)) for p in ring]}],
+        "circles": [{"inclusion": False, "circle": {"center": list(frame.to_geodetic(8, 8)),
+                                                    "radius": 3.0}}],
+    }  # fmt: skip
+    snap = snapshot(np.zeros((10, 12), dtype=np.uint8)).model_copy(update={"fence": fence})
+    [m] = fleet.set_chart(V, snap)
+    poly, circle = m["chart"]["fence"]
+    assert poly["inclusion"] and np.allclose(poly["ring"], ring, atol=1e-6)
+    assert not circle["inclusion"] and np.allclose(circle["center"], (8, 8), atol=1e-6)
+    assert circle["radius"] == 3.0
+    v = fleet.vessels[V]
+    v.wants.clear()
+    fleet.apply("events", V, EventMsg(vessel_id=V, kind="fence", message="new fence").to_json())
+    assert v.wants == {"map"}
+    bad = snapshot(np.zeros((10, 12), dtype=np.uint8)).model_copy(
+        update={"fence": {"polygons": [{"inclusion": True, "polygon": [[0, 0], [1, 1]]}]}}
+    )
+    [out] = fleet.set_chart(V, bad)
+    assert out["type"] == "bad" and "fence" in out["reason"]

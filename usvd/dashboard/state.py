@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ValidationError
 
+from usvd.fence import Fence, FenceError
 from usvd.geo import LocalFrame
 from usvd.messages import (
     CommandRejected,
@@ -52,7 +53,7 @@ MODELS: dict[str, type[BaseModel]] = {
 }
 LIVE, STALE, GONE = "live", "stale", "gone"  # the link word: talking, silent, token gone
 # event kinds after which the queue (and the sample list) may have moved
-QUEUE_EVENTS = {"task": ("tasks",), "resumed_queue": ("tasks",)}
+QUEUE_EVENTS = {"task": ("tasks",), "resumed_queue": ("tasks",), "fence": ("map",)}
 SAMPLE_EVENTS = {"sample_taken": ("tasks", "samples"), "state": ("tasks", "samples")}
 EVERYTHING = ("map", "tasks", "samples")
 
@@ -80,6 +81,7 @@ class Chart:
     cells: np.ndarray
     revealed: np.ndarray
     frame: LocalFrame
+    fence: list[dict[str, Any]] = field(default_factory=list)  # zones in local metres
 
     @classmethod
     def from_snapshot(cls, snap: MapSnapshot) -> Chart:
@@ -89,7 +91,7 @@ class Chart:
         except (ValueError, zlib.error) as e:
             raise BadMessage(f"map: {e}") from None
         geometry = {k: getattr(snap, k) for k in GEOMETRY}
-        return cls(geometry, snap.version, cells, revealed, frame)
+        return cls(geometry, snap.version, cells, revealed, frame, _fence_xy(snap.fence, frame))
 
     def apply(self, d: MapDelta) -> str:
         """Write a delta's cells (they count as revealed): "applied". "already" when the map
@@ -112,8 +114,29 @@ class Chart:
         return "applied"
 
     def header(self) -> dict[str, Any]:
-        """Where the map sits and its version (the page fetches the cells on a new one)."""
-        return {**self.geometry, "version": self.version}
+        """Where the map sits, its version (the page fetches the cells on a new one) and the
+        autopilot's geofence."""
+        return {**self.geometry, "version": self.version, "fence": self.fence}
+
+
+def _fence_xy(fence: dict[str, Any] | None, frame: LocalFrame) -> list[dict[str, Any]]:
+    """The snapshot's geofence (QGroundControl geoFence, lat/lon) as the page draws it: each
+    zone's `inclusion` and its `ring` [[x, y], ...] or `center` [x, y] and `radius` (metres)."""
+    if not fence:
+        return []
+    try:
+        zones = Fence.from_json(fence).zones
+    except FenceError as e:
+        raise BadMessage(f"map: fence: {e}") from None
+    out = []
+    for z in zones:
+        if z.center is not None:
+            x, y = frame.to_enu(*z.center)
+            out.append({"inclusion": z.inclusion, "center": [x, y], "radius": z.radius_m})
+        else:
+            xs, ys = frame.to_enu(*np.array(z.vertices).T)
+            out.append({"inclusion": z.inclusion, "ring": np.column_stack((xs, ys)).tolist()})
+    return out
 
 
 @dataclass

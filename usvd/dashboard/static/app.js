@@ -248,6 +248,7 @@ class Chart {
     const [bx, by] = this.toScreen(e.x1, e.y0);
     ctx.imageSmoothingEnabled = false;
     ctx.drawImage(this.map.image, ax, ay, bx - ax, by - ay);
+    this.fence(this.map.fence || []);
     this.line(v.track, "#1f6fd1", 1.5, []);
     const idle = !v.status || v.status.mission_state === "idle"; // the last path is done
     const wps = v.path && !idle ? v.path.waypoints.map((w) => [w.x, w.y]) : [];
@@ -287,6 +288,27 @@ class Chart {
       ctx.stroke();
     }
     if (v.pose) this.boat(v.pose);
+  }
+
+  // the autopilot's geofence: inclusion zones orange, exclusion zones red, dashed
+  fence(zones) {
+    const ctx = this.ctx;
+    for (const z of zones) {
+      const colour = z.inclusion ? "#e67e22" : "#c0392b";
+      if (z.ring) {
+        this.line([...z.ring, z.ring[0]], colour, 2, [8, 4]);
+        continue;
+      }
+      const [cx, cy] = this.toScreen(...z.center);
+      const [ex] = this.toScreen(z.center[0] + z.radius, z.center[1]);
+      ctx.beginPath();
+      ctx.arc(cx, cy, Math.abs(ex - cx), 0, 2 * Math.PI);
+      ctx.setLineDash([8, 4]);
+      ctx.lineWidth = 2;
+      ctx.strokeStyle = colour;
+      ctx.stroke();
+      ctx.setLineDash([]);
+    }
   }
 
   line(points, colour, width, dash) {
