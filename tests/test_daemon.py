@@ -4,6 +4,7 @@ exercised over real sockets in tests/e2e/."""
 
 import asyncio
 import dataclasses
+import json
 import logging
 import math
 import time
@@ -15,6 +16,7 @@ from usvd.autopilot import RaySet
 from usvd.config import load_config
 from usvd.daemon import Daemon, load_chart
 from usvd.estimation import GpsFix, Heading, Imu
+from usvd.fence import Fence, Zone
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected
 from usvd.mission import MissionState as S
@@ -281,5 +283,46 @@ def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
         rays = dataclasses.replace(rays, ranges=np.array([14.0]))
         assert [len(d.inputs.map_scan(rays, t)) for _ in range(3)] == [0, 0, 0]
         assert (d.known.cells == before).all() and (d.mapper.evidence == evidence).all()
+    finally:
+        d.store.close()
+
+
+def test_the_last_fence_read_is_no_go_and_refuses_points_outside_it_after_a_restart(tmp_path):
+    cfg = config(tmp_path, POND)
+    state = tmp_path / "state"
+    state.mkdir()
+    d = Daemon(cfg)
+    d.store.close()
+    frame = d.frame
+    square = [(0.0, 0.0), (24.0, 0.0), (24.0, 12.0), (0.0, 12.0)]  # the pond's west half
+    fence = Fence((Zone(True, tuple(frame.to_geodetic(x, y) for x, y in square)),))
+    (state / "fence.json").write_text(json.dumps(fence.to_json()))
+    d = Daemon(cfg)  # a restart: the fence read last time is in force until read again
+    try:
+        east = d.known.cell_of(34.0, 6.0)
+        assert d.known.cells[east] == OBSTACLE and d.known.cells[d.known.cell_of(2.0, 2.0)] == 0
+        with pytest.raises(CommandRejected, match="outside the autopilot's geofence"):
+            d.shore.check_point(*frame.to_geodetic(34.0, 6.0))
+        d.inputs.home = (0.0, 0.0)
+        d.shore.check_point(*frame.to_geodetic(2.0, 2.0))  # inside: fine
+        assert d.telemetry.map_snapshot().fence == fence.to_json()
+        d.mapper.evidence[east] = 5  # the sensor had seen an obstacle there: it stays one
+        west = d.known.cell_of(2.0, 0.0)
+        d.fence._apply(Fence(), np.zeros(d.known.shape, bool))  # the autopilot's fence cleared
+        assert d.known.cells[east] == OBSTACLE and d.known.cells[d.known.cell_of(34.0, 10.0)] == 0
+        assert d.known.cells[west] == FREE and d.mapper.fixed.sum() == (d.chart.cells == 1).sum()
+    finally:
+        d.store.close()
+
+
+def test_a_broken_fence_file_is_ignored(tmp_path, caplog):
+    cfg = config(tmp_path, POND)
+    (tmp_path / "state").mkdir()
+    (tmp_path / "state" / "fence.json").write_text('{"polygons": [{"polygon": [[1, 2]]}]}')
+    with caplog.at_level(logging.WARNING):
+        d = Daemon(cfg)
+    try:
+        assert d.fence.fence == Fence() and "not used" in caplog.text
+        assert (d.known.cells == d.chart.cells).all()
     finally:
         d.store.close()
