@@ -225,6 +225,32 @@ def test_the_autopilot_holding_by_itself_pauses_and_its_ekf_coming_back_resumes(
     asyncio.run(scenario())
 
 
+def test_rovers_fence_breach_action_is_reported_and_waits_for_the_shores_resume(tmp_path, caplog):
+    async def scenario():
+        d = Daemon(config(tmp_path))
+        link = d.link
+        link._ekf_event = asyncio.Event()
+        link._ekf_event.set()
+        link.connected, link.mode = True, "GUIDED"
+        link.mode_requests["GUIDED"] = time.monotonic()
+        try:
+            in_transit(d)
+            d.watch.check_mode()
+            link.statustexts.append((time.monotonic(), 2, "Fence Breached"))
+            link.mode = "RTL"  # FENCE_ACTION 1
+            with caplog.at_level(logging.WARNING, "usvd"):
+                d.watch.check_mode()
+            assert "fence_breach: the boat left the autopilot's geofence" in caplog.text
+            assert "switched to RTL" in caplog.text
+            assert d.helm.mission.state == S.PAUSED and d.helm.paused_by is None
+            d.watch.check_mode()
+            assert d.helm.mission.state == S.PAUSED  # until the operator resumes
+        finally:
+            d.store.close()
+
+    asyncio.run(scenario())
+
+
 def test_refused_pump_starts_fail_the_task_after_pump_attempts_with_no_sample(tmp_path, caplog):
     async def scenario():
         d = Daemon(config(tmp_path, **{"mission.pump_relay": 5, "mission.pump_attempts": 2}))
