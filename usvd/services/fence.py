@@ -1,8 +1,9 @@
 """The fence service: the autopilot's geofence read, kept on the map, remembered.
 
-ArduPilot Rover says nothing on its own when its fence changes (another ground station's
-upload is acknowledged to that station only; this pymavlink's MISSION_CURRENT has no fence id),
-so the fence is read (`AutopilotLink.download`, mission_type FENCE) when the link comes up,
+What Rover gives to notice a change: the MISSION_ACK of an upload goes to the uploading
+station only, FENCE_STATUS (while FENCE_ENABLE is 1) counts breaches, not uploads, and the
+pymavlink the project pins decodes MISSION_CURRENT without its fence_id extension. So the
+fence is read (`AutopilotLink.download`, mission_type FENCE) when the link comes up,
 every `fence.reread_s` seconds of the mission clock, and at once when the autopilot's
 STATUSTEXT speaks of its fence. One read at a time, awaited off the tick; the rasterising runs
 in an executor. A fence that differs from the one in force becomes the map's no-go cells
