@@ -63,7 +63,9 @@ class FenceService:
 
     def restore(self) -> None:
         """Apply the fence last read (STATE_DIR/fence.json), if any; a bad file is ignored
-        with a log line (the autopilot is read again anyway)."""
+        with a log line (the autopilot is read again anyway). Not with `fence.read` off."""
+        if not self.cfg.fence.read:
+            return
         try:
             data = json.loads(self.path.read_text())
             fence = Fence.from_json(data)
