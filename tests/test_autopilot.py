@@ -1,12 +1,18 @@
 """The autopilot link's message handling, on real MAVLink 2 bytes from pymavlink."""
 
+import asyncio
 import math
+import socket
+import threading
+import time
 
 import numpy as np
 import pytest
 
 from usvd.autopilot import (
     POSITION_ONLY_MASK,
+    AutopilotLink,
+    CommandError,
     LinkClock,
     ekf_has_position,
     estimator_input,
@@ -172,3 +178,106 @@ def test_position_only_mask_sets_the_acceleration_ignore_bits_rover_requires():
     assert POSITION_ONLY_MASK & 0x1C0 == 0x1C0  # ACC_IGNORE, else Rover drops the target
     assert POSITION_ONLY_MASK & 0x7 == 0  # x, y, z used
     assert POSITION_ONLY_MASK & 0x38 == 0x38  # velocity ignored
+
+
+# --- the mission protocol client (AutopilotLink.download) against an autopilot that drops
+# requests: real MAVLink 2 bytes over TCP on loopback, the autopilot a socket in a thread ---
+FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+
+
+class Autopilot:
+    """A TCP autopilot that heartbeats and answers the mission protocol, ignoring the first
+    `drop` requests of each kind (lost on a radio link); `silent`: never answers."""
+
+    def __init__(self, items: int, drop: int = 0, silent: bool = False) -> None:
+        self.items, self.drop, self.silent = items, drop, silent
+        self.requests: list[str] = []  # what the client sent, in order
+        self.acked: list[int] = []
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        conn, _ = self.server.accept()
+        conn.settimeout(0.05)
+        mav = mavlink.MAVLink(None, 1, 1)
+        seen: dict[str, int] = {}
+        beat = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() - beat > 0.2:
+                beat = time.monotonic()
+                boat, ardupilot = mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                hb = mav.heartbeat_encode(boat, ardupilot, 0, 15, 4)
+                conn.sendall(hb.pack(mav))
+            try:
+                data = conn.recv(4096)
+            except TimeoutError:
+                continue
+            if not data:
+                break
+            for msg in mav.parse_buffer(data) or []:
+                kind = msg.get_type()
+                if kind not in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_ACK"):
+                    continue
+                self.requests.append(kind)
+                if kind == "MISSION_ACK":
+                    self.acked.append(msg.type)
+                    continue
+                key = f"{kind}:{getattr(msg, 'seq', '')}"
+                seen[key] = seen.get(key, 0) + 1
+                if self.silent or seen[key] <= self.drop:
+                    continue
+                if kind == "MISSION_REQUEST_LIST":
+                    reply = mav.mission_count_encode(1, 191, self.items, FENCE)
+                else:
+                    reply = mav.mission_item_int_encode(
+                        1, 191, msg.seq, 0, 5003, 0, 0, 10.0 + msg.seq, 0, 0, 0, 470000000,
+                        80000000, 0, FENCE,
+                    )  # fmt: skip
+                conn.sendall(reply.pack(mav))
+        conn.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.server.close()
+
+
+def download(ap: Autopilot, **kw):
+    async def run():
+        link = AutopilotLink(f"tcp:127.0.0.1:{ap.port}", rates={}, **kw)
+        await link.start()
+        try:
+            await link.wait_connected(5)
+            try:
+                return await link.download(FENCE)
+            except CommandError as exc:
+                return exc
+        finally:
+            await link.close()
+
+    return asyncio.run(run())
+
+
+def test_lost_requests_are_repeated_and_every_item_comes_in_order():
+    ap = Autopilot(items=3, drop=1)
+    try:
+        items = download(ap, command_timeout=0.3, command_retries=3)
+    finally:
+        ap.close()
+    assert [m.seq for m in items] == [0, 1, 2] and [m.param1 for m in items] == [10, 11, 12]
+    assert ap.requests.count("MISSION_REQUEST_LIST") == 2  # the first one was lost
+    assert ap.requests.count("MISSION_REQUEST_INT") == 6  # each item asked twice
+    assert ap.acked == [mavlink.MAV_MISSION_ACCEPTED]  # the download is closed, as QGC does
+
+
+def test_a_silent_autopilot_is_given_up_after_the_retries_with_the_reason():
+    ap = Autopilot(items=3, silent=True)
+    try:
+        err = download(ap, command_timeout=0.2, command_retries=2)
+    finally:
+        ap.close()
+    assert isinstance(err, CommandError) and "no MISSION_COUNT" in str(err)
+    assert ap.requests.count("MISSION_REQUEST_LIST") == 3  # the first and two retries
