@@ -352,3 +352,36 @@ def test_a_broken_fence_file_is_ignored(tmp_path, caplog):
         assert (d.known.cells == d.chart.cells).all()
     finally:
         d.store.close()
+
+
+def test_a_fence_read_from_the_autopilot_names_the_tasks_it_leaves_outside(tmp_path, caplog):
+    from tests.test_autopilot import Autopilot
+
+    ap = Autopilot(items=1)  # one CIRCLE_INCLUSION item: 10 m round (47.0, 8.0)
+    cfg = config(tmp_path, **{"chart.datum_lat": 47.0, "chart.datum_lon": 8.0,
+                              "mavlink.url": f"tcp:127.0.0.1:{ap.port}"})  # fmt: skip
+
+    async def scenario():
+        d = Daemon(cfg)
+        try:
+            d.store.put_task("near", *d.frame.to_geodetic(3.0, 0.0))
+            d.store.put_task("far", *d.frame.to_geodetic(30.0, 0.0))
+            await d.link.start()
+            await d.link.wait_connected(5)
+            with caplog.at_level(logging.INFO, "usvd"):
+                await d.fence._read()
+            assert "fence: autopilot fence: 1 zones" in caplog.text
+            assert "tasks outside it: far" in caplog.text and "near" not in caplog.text
+            assert d.known.cells[d.known.cell_of(30.0, 0.0)] == OBSTACLE
+            assert d.known.cells[d.known.cell_of(0.0, 0.0)] == FREE
+            with pytest.raises(CommandRejected, match="geofence"):
+                d.shore.check_point(*d.frame.to_geodetic(30.0, 0.0))
+            assert (tmp_path / "state" / "fence.json").exists()
+        finally:
+            await d.link.close()
+            d.store.close()
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        ap.close()

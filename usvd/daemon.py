@@ -116,8 +116,10 @@ class Daemon:
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.fence = FenceService(
-            cfg, self.frame, self.link, self.known, self.mapper, self._map_changed, event
-        )
+            cfg, self.frame, self.link, self.known, self.mapper, self._map_changed, event,
+            lambda: [(t.task_id, t.lat, t.lon)
+                     for t in self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)],
+        )  # fmt: skip
         self.fence.restore()
         self.telemetry.fence = self.fence
         self.shore = ShoreVerbs(

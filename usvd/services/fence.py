@@ -40,7 +40,8 @@ class FenceService:
     """The fence in force (`fence`), its reads, and its no-go cells on `known`.
 
     `map_changed(cells)` gets the cells a new fence changed; `event(kind, message, **kw)` says
-    what happened."""
+    what happened; `points()` lists the tasks to do as (task_id, lat, lon), so that a new
+    fence names those it leaves outside (their turn will fail: their point is no-go)."""
 
     def __init__(
         self,
@@ -51,9 +52,10 @@ class FenceService:
         mapper: ScanMapper,
         map_changed: Callable[[np.ndarray], None],
         event: Callable[..., None],
+        points: Callable[[], list[tuple[str, float, float]]] = list,
     ) -> None:
         self.cfg, self.frame, self.link, self.known, self.mapper = cfg, frame, link, known, mapper
-        self.map_changed, self.event = map_changed, event
+        self.map_changed, self.event, self.points = map_changed, event, points
         self.path = cfg.state_path() / FENCE_FILE
         self.fence = Fence()
         self.reads = 0  # completed reads of the autopilot's fence
@@ -119,12 +121,16 @@ class FenceService:
         no_go = await loop.run_in_executor(None, fence.no_go, self.frame, self.known)
         await loop.run_in_executor(None, self._save, fence)
         cells = self._apply(fence, no_go)
+        outside = [tid for tid, lat, lon in self.points() if not self.contains(lat, lon)]
         self.event(
             "fence",
-            f"autopilot fence: {len(fence.zones)} zones, {int(no_go.sum())} no-go cells",
+            f"autopilot fence: {len(fence.zones)} zones, {int(no_go.sum())} no-go cells"
+            + (f"; tasks outside it: {', '.join(outside)}" if outside else ""),
+            severity="warning" if outside else "info",
             zones=len(fence.zones),
             no_go_cells=int(no_go.sum()),
             changed=len(cells),
+            tasks_outside=outside,
         )
 
     def _apply(self, fence: Fence, no_go: np.ndarray) -> np.ndarray:
