@@ -11,7 +11,7 @@ import sys
 
 # sub-command -> module whose main(argv) runs it
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("usvd.daemon", "run the daemon"),
+    "run": ("usvd.pump_off_first", "run the daemon (the pump relay off first)"),
     "demo": ("sim.demo", "simulated boat + daemon + shore client on an example lake"),
     "sim": ("sim.autopilot.cli", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
     "shore": ("usvd.shore", "shore-side client: add/cancel samples, watch, list samples"),
@@ -33,6 +33,7 @@ BENCHES: dict[str, str] = {
     "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
     "beams": "how early wide (45 deg) and narrow beams map a wall, and the mapper's cost per scan",
     "tls": "status round trip shore -> boat -> shore over plain TCP and mutual TLS",
+    "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
 }
 
 
