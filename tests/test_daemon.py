@@ -385,3 +385,22 @@ def test_a_fence_read_from_the_autopilot_names_the_tasks_it_leaves_outside(tmp_p
         asyncio.run(scenario())
     finally:
         ap.close()
+
+
+def test_a_new_fence_plans_the_route_again_at_once(tmp_path, caplog):
+    d = Daemon(config(tmp_path))
+    try:
+        d.store.put_task("t1", *d.frame.to_geodetic(30.0, 10.0))
+        d.helm.task = d.store.mark_active("t1")
+        in_transit(d)
+        with caplog.at_level(logging.INFO, "usvd"):
+            d.helm.fence_changed()  # not only once the fence is inside the detection zone
+        assert d.helm.mission.state == S.PLANNING and "transit -> planning: fence_changed" in (
+            caplog.text
+        )
+        d.helm.task = None
+        d.helm.mission.transition(S.IDLE, "done")
+        d.helm.fence_changed()  # nothing to plan
+        assert d.helm.mission.state == S.IDLE
+    finally:
+        d.store.close()

@@ -132,6 +132,7 @@ class Daemon:
             cfg, self.frame, self.link, self.known, self.mapper, self._map_changed, event,
             lambda: [(t.task_id, t.lat, t.lon)
                      for t in self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)],
+            self.helm.fence_changed,
         )  # fmt: skip
         self.fence.restore()
         self.telemetry.fence = self.fence

@@ -249,6 +249,16 @@ class Helm:
             self.paused_by = None
             self.resume(why)
 
+    def fence_changed(self) -> None:
+        """A new geofence: the route followed (or being planned) may cross it, and the route
+        planner reacts to what lies ahead only within its detection zone. Plan again now."""
+        state = self.mission.state
+        if self.task is None or state not in (S.PLANNING, S.TRANSIT):
+            return
+        self.planner.drop()  # a plan on the old map; PLANNING submits a new one next tick
+        if state == S.TRANSIT:
+            self.go(Next(S.PLANNING, "fence_changed"))
+
     def taken_over(self, mode: str, ekf_ok: bool) -> None:
         """The autopilot switched itself to `mode`: stop driving; after its EKF failsafe (no
         EKF position) go on once it has one, else on the shore's resume."""

@@ -41,7 +41,8 @@ class FenceService:
 
     `map_changed(cells)` gets the cells a new fence changed; `event(kind, message, **kw)` says
     what happened; `points()` lists the tasks to do as (task_id, lat, lon), so that a new
-    fence names those it leaves outside (their turn will fail: their point is no-go)."""
+    fence names those it leaves outside (their turn will fail: their point is no-go);
+    `changed()` is called once a new fence read from the autopilot is on the map."""
 
     def __init__(
         self,
@@ -53,9 +54,11 @@ class FenceService:
         map_changed: Callable[[np.ndarray], None],
         event: Callable[..., None],
         points: Callable[[], list[tuple[str, float, float]]] = list,
+        changed: Callable[[], None] = lambda: None,
     ) -> None:
         self.cfg, self.frame, self.link, self.known, self.mapper = cfg, frame, link, known, mapper
         self.map_changed, self.event, self.points = map_changed, event, points
+        self.changed = changed
         self.path = cfg.state_path() / FENCE_FILE
         self.fence = Fence()
         self.reads = 0  # completed reads of the autopilot's fence
@@ -132,6 +135,7 @@ class FenceService:
             changed=len(cells),
             tasks_outside=outside,
         )
+        self.changed()
 
     def _apply(self, fence: Fence, no_go: np.ndarray) -> np.ndarray:
         self.fence = fence
