@@ -4,6 +4,7 @@ exercised over real sockets in tests/e2e/."""
 
 import asyncio
 import dataclasses
+import json
 import logging
 import math
 import time
@@ -15,6 +16,7 @@ from usvd.autopilot import RaySet
 from usvd.config import load_config
 from usvd.daemon import Daemon, load_chart
 from usvd.estimation import GpsFix, Heading, Imu
+from usvd.fence import Fence, Zone
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected
 from usvd.mission import MissionState as S
@@ -223,6 +225,32 @@ def test_the_autopilot_holding_by_itself_pauses_and_its_ekf_coming_back_resumes(
     asyncio.run(scenario())
 
 
+def test_rovers_fence_breach_action_is_reported_and_waits_for_the_shores_resume(tmp_path, caplog):
+    async def scenario():
+        d = Daemon(config(tmp_path))
+        link = d.link
+        link._ekf_event = asyncio.Event()
+        link._ekf_event.set()
+        link.connected, link.mode = True, "GUIDED"
+        link.mode_requests["GUIDED"] = time.monotonic()
+        try:
+            in_transit(d)
+            d.watch.check_mode()
+            link.statustexts.append((time.monotonic(), 2, "Fence Breached"))
+            link.mode = "RTL"  # FENCE_ACTION 1
+            with caplog.at_level(logging.WARNING, "usvd"):
+                d.watch.check_mode()
+            assert "fence_breach: the boat left the autopilot's geofence" in caplog.text
+            assert "switched to RTL" in caplog.text
+            assert d.helm.mission.state == S.PAUSED and d.helm.paused_by is None
+            d.watch.check_mode()
+            assert d.helm.mission.state == S.PAUSED  # until the operator resumes
+        finally:
+            d.store.close()
+
+    asyncio.run(scenario())
+
+
 def test_refused_pump_starts_fail_the_task_after_pump_attempts_with_no_sample(tmp_path, caplog):
     async def scenario():
         d = Daemon(config(tmp_path, **{"mission.pump_relay": 5, "mission.pump_attempts": 2}))
@@ -306,5 +334,98 @@ def test_a_gis_chart_places_the_daemon_at_its_centre_and_names_its_nogo_zone(tmp
         zone = np.argwhere(d.charted.nogo > 0)[0]
         with pytest.raises(CommandRejected, match=r"in no-go zone 'bathing beach' \(feature 1\)"):
             d.shore.check_point(*d.frame.to_geodetic(*d.known.cell_to_xy(*zone)))
+    finally:
+        d.store.close()
+
+
+def test_the_last_fence_read_is_no_go_and_refuses_points_outside_it_after_a_restart(tmp_path):
+    cfg = config(tmp_path, POND)
+    state = tmp_path / "state"
+    state.mkdir()
+    d = Daemon(cfg)
+    d.store.close()
+    frame = d.frame
+    square = [(0.0, 0.0), (24.0, 0.0), (24.0, 12.0), (0.0, 12.0)]  # the pond's west half
+    fence = Fence((Zone(True, tuple(frame.to_geodetic(x, y) for x, y in square)),))
+    (state / "fence.json").write_text(json.dumps(fence.to_json()))
+    d = Daemon(cfg)  # a restart: the fence read last time is in force until read again
+    try:
+        east = d.known.cell_of(34.0, 6.0)
+        assert d.known.cells[east] == OBSTACLE and d.known.cells[d.known.cell_of(2.0, 2.0)] == 0
+        with pytest.raises(CommandRejected, match="outside the autopilot's geofence"):
+            d.shore.check_point(*frame.to_geodetic(34.0, 6.0))
+        d.inputs.home = (0.0, 0.0)
+        d.shore.check_point(*frame.to_geodetic(2.0, 2.0))  # inside: fine
+        assert d.telemetry.map_snapshot().fence == fence.to_json()
+        d.mapper.evidence[east] = 5  # the sensor had seen an obstacle there: it stays one
+        west = d.known.cell_of(2.0, 0.0)
+        d.fence._apply(Fence(), np.zeros(d.known.shape, bool))  # the autopilot's fence cleared
+        assert d.known.cells[east] == OBSTACLE and d.known.cells[d.known.cell_of(34.0, 10.0)] == 0
+        assert d.known.cells[west] == FREE and d.mapper.fixed.sum() == (d.chart.cells == 1).sum()
+    finally:
+        d.store.close()
+
+
+def test_a_broken_fence_file_is_ignored(tmp_path, caplog):
+    cfg = config(tmp_path, POND)
+    (tmp_path / "state").mkdir()
+    (tmp_path / "state" / "fence.json").write_text('{"polygons": [{"polygon": [[1, 2]]}]}')
+    with caplog.at_level(logging.WARNING):
+        d = Daemon(cfg)
+    try:
+        assert d.fence.fence == Fence() and "not used" in caplog.text
+        assert (d.known.cells == d.chart.cells).all()
+    finally:
+        d.store.close()
+
+
+def test_a_fence_read_from_the_autopilot_names_the_tasks_it_leaves_outside(tmp_path, caplog):
+    from tests.test_autopilot import Autopilot
+
+    ap = Autopilot(items=1)  # one CIRCLE_INCLUSION item: 10 m round (47.0, 8.0)
+    cfg = config(tmp_path, **{"chart.datum_lat": 47.0, "chart.datum_lon": 8.0,
+                              "mavlink.url": f"tcp:127.0.0.1:{ap.port}"})  # fmt: skip
+
+    async def scenario():
+        d = Daemon(cfg)
+        try:
+            d.store.put_task("near", *d.frame.to_geodetic(3.0, 0.0))
+            d.store.put_task("far", *d.frame.to_geodetic(30.0, 0.0))
+            await d.link.start()
+            await d.link.wait_connected(5)
+            with caplog.at_level(logging.INFO, "usvd"):
+                await d.fence._read()
+            assert "fence: autopilot fence: 1 zones" in caplog.text
+            assert "tasks outside it: far" in caplog.text and "near" not in caplog.text
+            assert d.known.cells[d.known.cell_of(30.0, 0.0)] == OBSTACLE
+            assert d.known.cells[d.known.cell_of(0.0, 0.0)] == FREE
+            with pytest.raises(CommandRejected, match="geofence"):
+                d.shore.check_point(*d.frame.to_geodetic(30.0, 0.0))
+            assert (tmp_path / "state" / "fence.json").exists()
+        finally:
+            await d.link.close()
+            d.store.close()
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        ap.close()
+
+
+def test_a_new_fence_plans_the_route_again_at_once(tmp_path, caplog):
+    d = Daemon(config(tmp_path))
+    try:
+        d.store.put_task("t1", *d.frame.to_geodetic(30.0, 10.0))
+        d.helm.task = d.store.mark_active("t1")
+        in_transit(d)
+        with caplog.at_level(logging.INFO, "usvd"):
+            d.helm.fence_changed()  # not only once the fence is inside the detection zone
+        assert d.helm.mission.state == S.PLANNING and "transit -> planning: fence_changed" in (
+            caplog.text
+        )
+        d.helm.task = None
+        d.helm.mission.transition(S.IDLE, "done")
+        d.helm.fence_changed()  # nothing to plan
+        assert d.helm.mission.state == S.IDLE
     finally:
         d.store.close()

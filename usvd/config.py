@@ -349,6 +349,16 @@ class SensorConfig(_Section):
 
     range_m: PositiveFloat = 10.0
     fov_deg: float = Field(90.0, gt=0, le=360, allow_inf_nan=False)
+    distance_sensor_range_m: PositiveFloat = Field(
+        10.0, description="DISTANCE_SENSOR scans (rangefinders, proximity sectors) mapped this far"
+    )
+
+
+class FenceConfig(_Section):
+    """The autopilot's geofence (`usvd.fence`): read, kept on the map as no-go."""
+
+    read: bool = Field(True, description="read the autopilot's fence (mission protocol FENCE)")
+    reread_s: PositiveFloat = Field(10.0, description="read it again this often (mission clock)")
 
 
 class MissionConfig(_Section):
@@ -406,6 +416,7 @@ class Config(_Section):
     chart: ChartConfig = Field(default_factory=ChartConfig)
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
     sensor: SensorConfig = Field(default_factory=SensorConfig)
+    fence: FenceConfig = Field(default_factory=FenceConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
     campaign: CampaignConfig = Field(default_factory=CampaignConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)

@@ -53,6 +53,7 @@ from usvd.mission.helm import Helm
 from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
+from usvd.services.fence import FenceService
 from usvd.services.inputs import InputPipeline
 from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
@@ -136,10 +137,19 @@ class Daemon:
             self.telemetry, self.store, self.pump, self.link,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
+        self.fence = FenceService(
+            cfg, self.frame, self.link, self.known, self.mapper, self._map_changed, event,
+            lambda: [(t.task_id, t.lat, t.lon)
+                     for t in self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)],
+            self.helm.fence_changed,
+        )  # fmt: skip
+        self.fence.restore()
+        self.telemetry.fence = self.fence
         self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
         self.shore = ShoreVerbs(
-            self.frame, self.known, self.helm, self.watch.shore, self.order, self.charted.zone_at
-        )
+            self.frame, self.known, self.helm, self.watch.shore, self.order,
+            zone_at=self.charted.zone_at, inside_fence=self.fence.contains,
+        )  # fmt: skip
         self.bus: ShoreBus | None = None
 
     def _map_changed(self, cells: np.ndarray) -> None:
@@ -177,6 +187,7 @@ class Daemon:
         if cells is not None:
             self._map_changed(cells)
         self.watch.check()
+        self.fence.tick()
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
         if not self.link.connected or (self._pump_safe is not None and self._pump_safe.done()):
             self.helm.step()
@@ -191,6 +202,7 @@ class Daemon:
         # before the watch's callbacks command anything), while the planner warms up
         self.link.subscribe(self._on_mavlink)
         self.link.subscribe(self.inputs.on_mavlink)
+        self.link.subscribe(self.fence.on_mavlink)
         self.link.on_link(self._on_link)
         self.link.on_link(self.watch.on_link)
         await self.link.start()
@@ -258,6 +270,7 @@ class Daemon:
         """Shut down in order: commands, the pump off, shore, autopilot link, planner, map
         memory, store."""
         self.commands.cancel()
+        await self.fence.close()
         if self.link.connected:  # whatever the exit: nothing left running that nobody controls
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self.pump.switch_off("shutdown", SHUTDOWN_OFF_S), 1.2)

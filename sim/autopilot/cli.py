@@ -22,6 +22,7 @@ from sim.relays import relay_params
 from sim.scanner import STAMPS
 from usvd import mavsign
 from usvd.charts import is_gis, load_chart
+from usvd.fence import Fence
 from usvd.grid import FREE, ChartError, OccupancyGrid
 
 HOME = (47.0, 8.0)  # the datum of the built-in worlds and picture charts
@@ -120,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="relay instances that exist (RELAYn_FUNCTION=1; default 0, as Rover SITL; "
         "'' for none); DO_SET_RELAY for any other is FAILED",
     )  # fmt: skip
+    ap.add_argument(
+        "--fence",
+        metavar="FILE",
+        help="geofence stored at boot: a QGroundControl .plan (its geoFence) or a geoFence object",
+    )
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
     ap.add_argument(
@@ -165,6 +171,7 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
         disturbances=not args.calm,
         params=params,
         signing_key=mavsign.signing_key(args.signing_key_file) if args.signing_key_file else None,
+        fence=Fence.from_plan(args.fence) if args.fence else None,
     )
     boat = BoatParams(propulsion=args.propulsion)
     home = args.home

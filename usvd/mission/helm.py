@@ -88,6 +88,11 @@ class Helm:
     def now(self) -> float:
         return self.inputs.now()
 
+    def map_ahead(self, within_m: float) -> float | None:
+        """Map what the autopilot's proximity sectors see off the bow within `within_m`; the
+        nearest distance (None: nothing there)."""
+        return self.inputs.map_ahead(within_m)
+
     def goal(self) -> tuple[float, float]:
         return self.frame.to_enu(self.task.lat, self.task.lon)
 
@@ -243,6 +248,16 @@ class Helm:
         if self.paused_by == source and self.mission.state == S.PAUSED:
             self.paused_by = None
             self.resume(why)
+
+    def fence_changed(self) -> None:
+        """A new geofence: the route followed (or being planned) may cross it, and the route
+        planner reacts to what lies ahead only within its detection zone. Plan again now."""
+        state = self.mission.state
+        if self.task is None or state not in (S.PLANNING, S.TRANSIT):
+            return
+        self.planner.drop()  # a plan on the old map; PLANNING submits a new one next tick
+        if state == S.TRANSIT:
+            self.go(Next(S.PLANNING, "fence_changed"))
 
     def taken_over(self, mode: str, ekf_ok: bool) -> None:
         """The autopilot switched itself to `mode`: stop driving; after its EKF failsafe (no

@@ -23,20 +23,66 @@ from usvd.estimation.feed import REORDER_S, Reorder
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 from usvd.grid import OccupancyGrid
-from usvd.obstacles import ScanMapper
+from usvd.obstacles import ARC, HIGH, ScanMapper
 from usvd.scans import scan_rays
 
 LINK_GAP_S = 1.0  # link time jumping this much between two messages: we saw nothing meanwhile
 MAX_MAPPING_HEADING_VAR = math.radians(5.0) ** 2  # scans are mapped only with a settled heading
+SECTOR_RAD = math.pi / 4  # DISTANCE_SENSOR orientations 0-7
+AHEAD_SECTORS = (7, 0, 1)  # port bow, bow, starboard bow
+FRESH_S = 1.5  # a sector reading older than this says nothing about now
 
 
 def limit_rays(rays: RaySet, range_m: float, fov_deg: float) -> RaySet:
     """A scan cut to the configured sensor: nothing beyond `range_m` (a hit there counts as
-    no hit), and, for rays fanned around the bow, nothing outside the `fov_deg` sector."""
+    no hit), and, for the forward scanner's rays around the bow, nothing outside the
+    `fov_deg` sector (proximity sectors and rangefinders look where they are mounted)."""
     ranges = rays.ranges
-    if not rays.earth_frame and fov_deg < 360:
+    if rays.forward and not rays.earth_frame and fov_deg < 360:
         ranges = np.where(np.abs(rays.angles) <= math.radians(fov_deg) / 2 + 1e-9, ranges, np.nan)
     return dataclasses.replace(rays, ranges=ranges, max_range=min(rays.max_range, range_m))
+
+
+def merged_rounds(inputs: list, sectors: dict[int, tuple[float, RaySet]]) -> list:
+    """`inputs` ((time, measurement or scan), in time order) with each run of DISTANCE_SENSOR
+    scans of one time and one kind (a proximity sensor's round of eight sectors) merged into
+    one scan: the mapper's cost is mostly per call, so a round costs about one sector's.
+    Each sector's scan is also kept in `sectors` (by orientation) for `map_ahead`."""
+    out: list = []
+    for t, m in inputs:
+        if isinstance(m, RaySet) and not m.forward:
+            sectors[round(float(np.median(m.angles)) / SECTOR_RAD) % 8] = (t, m)
+            prev = out[-1][1] if out else None
+            if (
+                isinstance(prev, RaySet)
+                and not prev.forward
+                and out[-1][0] == t
+                and _same_kind(prev, m)
+            ):
+                out[-1] = (
+                    t,
+                    dataclasses.replace(
+                        prev,
+                        angles=np.concatenate((prev.angles, m.angles)),
+                        ranges=np.concatenate((prev.ranges, m.ranges)),
+                        arc=None
+                        if prev.arc is None or m.arc is None
+                        else np.concatenate((prev.arc, m.arc)),
+                    ),
+                )
+                continue
+        out.append((t, m))
+    return out
+
+
+def _same_kind(a: RaySet, b: RaySet) -> bool:
+    return (a.min_range, a.max_range, a.beam_rad, a.range_sigma, a.earth_frame) == (
+        b.min_range,
+        b.max_range,
+        b.beam_rad,
+        b.range_sigma,
+        b.earth_frame,
+    )
 
 
 class InputPipeline:
@@ -62,6 +108,8 @@ class InputPipeline:
         self.home: tuple[float, float] | None = None
         self._inputs: Reorder = Reorder()  # measurements and scans awaiting the reorder window
         self._link_seen = 0.0
+        self._sectors: dict[int, tuple[float, RaySet]] = {}  # latest DISTANCE_SENSOR per sector
+        self._insisted: list[np.ndarray] = []  # cells map_ahead changed, for the next update
 
     def now(self) -> float:
         """Mission clock: the autopilot's time (stops while the link is down)."""
@@ -91,11 +139,9 @@ class InputPipeline:
         """Feed inputs older than the reorder window in timestamp order: measurements to the
         filter, scans to the map with the pose at the scan's own time. Returns changed cells."""
         changed = []
-        for t, m in self._inputs.pop_until(self.now() - REORDER_S):
+        for t, m in merged_rounds(self._inputs.pop_until(self.now() - REORDER_S), self._sectors):
             if isinstance(m, RaySet):
-                cells = self.map_scan(
-                    limit_rays(m, self.cfg.sensor.range_m, self.cfg.sensor.fov_deg), t
-                )
+                cells = self.map_scan(self._cut(m), t)
                 if len(cells):
                     changed.append(cells)
                 continue
@@ -106,7 +152,31 @@ class InputPipeline:
                 self.event("estimator", f"{verdict.kind}: {verdict.event}", severity="warning")
         return changed
 
-    def map_scan(self, rays: RaySet, t: float) -> np.ndarray:
+    def _cut(self, rays: RaySet) -> RaySet:
+        """The scan cut to the configured sensor: the forward scanner's range and field of
+        view, or the range DISTANCE_SENSOR scans are mapped to."""
+        s = self.cfg.sensor
+        return limit_rays(rays, s.range_m if rays.forward else s.distance_sensor_range_m, s.fov_deg)
+
+    def map_ahead(self, within_m: float) -> float | None:
+        """Map what the DISTANCE_SENSOR sectors off the bow (the autopilot's proximity) see
+        within `within_m` now, as obstacles at once (not arc by arc): the boat is stopped in
+        front of it. Returns the nearest such distance, None when they see nothing there."""
+        now, nearest = self.now(), None
+        for sector in AHEAD_SECTORS:
+            t, rays = self._sectors.get(sector, (-math.inf, None))
+            if rays is None or now - t > FRESH_S + REORDER_S:
+                continue
+            d = rays.ranges[np.isfinite(rays.ranges)]
+            if not len(d) or d.min() > within_m:
+                continue
+            nearest = float(d.min()) if nearest is None else min(nearest, float(d.min()))
+            cells = self.map_scan(self._cut(rays), t, arc=HIGH)
+            if len(cells):
+                self._insisted.append(cells)
+        return nearest
+
+    def map_scan(self, rays: RaySet, t: float, arc: int = ARC) -> np.ndarray:
         """Apply one scan with the pose the filter gives for its time (not the pose now: at
         a turn the boat swings tens of degrees within a second). Only with a healthy pose: a
         dead-reckoned one (no GPS) would write obstacles into the wrong cells, and the learned
@@ -117,11 +187,12 @@ class InputPipeline:
         e = f.estimate(max(t, f.time))
         if e.health != "ok" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
             return np.empty((0, 2), dtype=np.intp)  # rays would land in the wrong cells
-        return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading)
+        return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading, arc)
 
     def update(self) -> np.ndarray | None:
         """Feed what is due, refresh the estimate; the cells the scans changed (or None)."""
-        changed = self._feed()
+        changed = self._feed() + self._insisted
+        self._insisted = []
         f = self.filter
         if f.time is None or not f.anchored:
             self.estimate = None

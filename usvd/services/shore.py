@@ -57,10 +57,12 @@ class ShoreVerbs:
         shore: Outage,
         order: QueueOrder | None = None,
         zone_at: Callable[[int, int], str | None] = lambda r, c: None,
+        inside_fence: Callable[[float, float], bool] = lambda lat, lon: True,
     ) -> None:
         """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`)."""
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
         self.zone_at = zone_at
+        self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
         self.store = helm.store
         self.order = order
         self._labels: tuple[int, np.ndarray] | None = None
@@ -78,7 +80,8 @@ class ShoreVerbs:
         )
 
     def check_point(self, lat: float, lon: float) -> None:
-        """Reject a sampling point that is off the chart, on land, or cannot be reached."""
+        """Reject a sampling point that is off the chart, outside the autopilot's geofence,
+        on land, or cannot be reached."""
         x, y = self.frame.to_enu(lat, lon)
         r, c = self.known.cell_of(x, y)
         h, w = self.known.shape
@@ -88,6 +91,10 @@ class ShoreVerbs:
             )
         if (zone := self.zone_at(r, c)) is not None:
             raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is in no-go zone {zone}")
+        if not self.inside_fence(lat, lon):
+            raise CommandRejected(
+                f"point ({lat:.6f}, {lon:.6f}) is outside the autopilot's geofence"
+            )
         if self.known.cells[r, c] == OBSTACLE:
             raise CommandRejected(
                 f"point ({lat:.6f}, {lon:.6f}) is on land, an obstacle or a no-go zone"

@@ -109,6 +109,7 @@ class Telemetry:
         self.link, self.pump, self.waits = link, pump, waits
         self.timer = LoopTimer(1.0 / cfg.loop.rate_hz)
         self.bus: ShoreBus | None = None
+        self.fence = None  # usvd.services.fence.FenceService, once the daemon has one
         self._delta: list[np.ndarray] = []
         self._delta_base = known.version
         self._next_status = 0.0
@@ -178,6 +179,7 @@ class Telemetry:
             origin_y_m=self.known.origin[1],
             datum_lat=self.frame.lat0,
             datum_lon=self.frame.lon0,
+            fence=self.fence.fence.to_json() if self.fence and self.fence.fence.zones else None,
         )
         return self._snapshot
 
