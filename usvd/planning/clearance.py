@@ -80,6 +80,9 @@ class ClearanceField:
         d[reach, reach] = -0.5
         near = d < self.cap
         self._di, self._dj, self._d = di[near], dj[near], d[near]
+        # penalty(d) is a function of d alone: a stamp lowers d to a footprint value, whose
+        # penalty is computed here once, by the same expression as `rebuild`'s
+        self._d_penalty = self._penalty(self._d)
         self.rebuild(obstacle)
 
     def rebuild(self, obstacle: np.ndarray) -> None:
@@ -95,18 +98,26 @@ class ClearanceField:
         """Take in new obstacle cells (K, 2): stamp their footprints (d is a minimum)."""
         if cells.shape[0] == 0:
             return
-        h, w = self.dist.shape
-        rows = (cells[:, 0:1] + self._di[None, :]).ravel()
-        cols = (cells[:, 1:2] + self._dj[None, :]).ravel()
-        d = np.broadcast_to(self._d, (cells.shape[0], self._d.size)).ravel()
-        ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-        rows, cols, d = rows[ok], cols[ok], d[ok]
-        np.minimum.at(self.dist, (rows, cols), d)
-        self.penalty[rows, cols] = self._penalty(self.dist[rows, cols])
+        cells = np.ascontiguousarray(cells, dtype=np.int64)
+        _stamp(self.dist, self.penalty, cells, self._di, self._dj, self._d, self._d_penalty)
 
     def _penalty(self, d: np.ndarray) -> np.ndarray:
         inside = np.maximum(d - self.safety, 0.0)
         return np.where(d < self.cap, self.weight * np.exp(-self.rate * inside), 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _stamp(dist, penalty, cells, di, dj, d, d_penalty):
+    """Lower `dist` to each cell's footprint distances `d` (offsets di, dj) where they are
+    less, setting `penalty` there to the footprint's `d_penalty`; the rest stays as it is."""
+    h, w = dist.shape
+    for i in range(cells.shape[0]):
+        r0, c0 = cells[i, 0], cells[i, 1]
+        for k in range(d.size):
+            r, c = r0 + di[k], c0 + dj[k]
+            if 0 <= r < h and 0 <= c < w and d[k] < dist[r, c]:
+                dist[r, c] = d[k]
+                penalty[r, c] = d_penalty[k]
 
 
 @njit(cache=True, inline="always")

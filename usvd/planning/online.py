@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 from usvd.grid import OBSTACLE, OccupancyGrid
 from usvd.planning.clearance import Clearance, ClearanceField
@@ -173,12 +174,20 @@ class InflatedMap:
             return new
         if self.field is not None:
             self.field.add(new)
-        h, w = self.blocked.shape
-        rows = (new[:, 0:1] + self._di[None, :]).ravel()
-        cols = (new[:, 1:2] + self._dj[None, :]).ravel()
-        ok = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-        rows, cols = rows[ok], cols[ok]
-        fresh = ~self.blocked[rows, cols]
-        rows, cols = rows[fresh], cols[fresh]
-        self.blocked[rows, cols] = True
-        return np.unique(np.stack([rows, cols], axis=1), axis=0)
+        return _stamp_blocked(self.blocked, np.ascontiguousarray(new), self._di, self._dj)
+
+
+@njit(cache=True, nogil=True)
+def _stamp_blocked(blocked, cells, di, dj):
+    """Block each cell's footprint (offsets di, dj); the (M, 2) cells that were free before."""
+    h, w = blocked.shape
+    fresh = np.empty((cells.shape[0] * di.size, 2), dtype=np.intp)
+    n = 0
+    for i in range(cells.shape[0]):
+        for k in range(di.size):
+            r, c = cells[i, 0] + di[k], cells[i, 1] + dj[k]
+            if 0 <= r < h and 0 <= c < w and not blocked[r, c]:
+                blocked[r, c] = True
+                fresh[n, 0], fresh[n, 1] = r, c
+                n += 1
+    return fresh[:n]
