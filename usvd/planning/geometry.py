@@ -57,6 +57,20 @@ def segment_free_nb(blocked, r0, c0, r1, c1):
 
 
 @njit(cache=True, nogil=True)
+def first_blocked_segment_nb(blocked, pts, lo_r, lo_c, hi_r, hi_c):
+    """Index k of the first segment pts[k]-pts[k+1] of a polyline that touches a blocked cell,
+    among those whose bounding box meets the box [lo_r, hi_r] x [lo_c, hi_c]; -1 when none.
+    (An infinite box checks every segment.)"""
+    for k in range(pts.shape[0] - 1):
+        r0, c0, r1, c1 = pts[k, 0], pts[k, 1], pts[k + 1, 0], pts[k + 1, 1]
+        if max(r0, r1) < lo_r or min(r0, r1) > hi_r or max(c0, c1) < lo_c or min(c0, c1) > hi_c:
+            continue
+        if not segment_free_nb(blocked, r0, c0, r1, c1):
+            return k
+    return -1
+
+
+@njit(cache=True, nogil=True)
 def _segment_cells(r0, c0, r1, c1):
     ca, cb = _col_range(c0, c1)
     count = 0

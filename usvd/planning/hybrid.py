@@ -50,7 +50,7 @@ from usvd.grid import OccupancyGrid
 from usvd.planning.apf import REACHED, ApfParams, ApfWalker
 from usvd.planning.astar import astar_search, path_length
 from usvd.planning.clearance import Clearance
-from usvd.planning.geometry import segment_cells, segment_free_nb
+from usvd.planning.geometry import first_blocked_segment_nb, segment_cells, segment_free_nb
 from usvd.planning.online import InflatedMap, RunStats, Surroundings, at_goal, cell_of
 from usvd.planning.smoothing import smooth_path
 
@@ -115,31 +115,25 @@ def _first_obstruction(blocked: np.ndarray, pts: np.ndarray, near: np.ndarray):
     if pts.shape[0] < 2 or near.shape[0] == 0:
         return None
     lo, hi = near.min(axis=0) - 1.5, near.max(axis=0) + 1.5
-    a, b = pts[:-1], pts[1:]
-    seg_lo, seg_hi = np.minimum(a, b), np.maximum(a, b)
-    hit = np.all((seg_hi >= lo) & (seg_lo <= hi), axis=1)
-    for k in np.flatnonzero(hit):
-        if segment_free_nb(blocked, a[k, 0], a[k, 1], b[k, 0], b[k, 1]):
-            continue
-        cells = segment_cells(a[k], b[k])
-        h, w = blocked.shape
-        inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
-        cells = cells[inside]
-        cells = cells[blocked[cells[:, 0], cells[:, 1]]] if cells.size else cells
-        d = b[k] - a[k]
-        span = float(d @ d)
-        if cells.shape[0] == 0 or span == 0.0:
-            return int(k), a[k].copy()  # off the grid, or a zero-length step
-        t = ((cells - a[k]) @ d / span).min() - 0.5 / math.sqrt(span)
-        return int(k), a[k] + min(max(t, 0.0), 1.0) * d
-    return None
+    k = first_blocked_segment_nb(blocked, pts, lo[0], lo[1], hi[0], hi[1])
+    if k < 0:
+        return None
+    a, b = pts[k], pts[k + 1]
+    cells = segment_cells(a, b)
+    h, w = blocked.shape
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    cells = cells[inside]
+    cells = cells[blocked[cells[:, 0], cells[:, 1]]] if cells.size else cells
+    d = b - a
+    span = float(d @ d)
+    if cells.shape[0] == 0 or span == 0.0:
+        return int(k), a.copy()  # off the grid, or a zero-length step
+    t = ((cells - a) @ d / span).min() - 0.5 / math.sqrt(span)
+    return int(k), a + min(max(t, 0.0), 1.0) * d
 
 
 def _all_free(blocked: np.ndarray, pts: np.ndarray) -> bool:
-    return all(
-        segment_free_nb(blocked, pts[k, 0], pts[k, 1], pts[k + 1, 0], pts[k + 1, 1])
-        for k in range(pts.shape[0] - 1)
-    )
+    return first_blocked_segment_nb(blocked, pts, -np.inf, -np.inf, np.inf, np.inf) < 0
 
 
 def _boundary_point(pts: np.ndarray, radius: float) -> tuple[np.ndarray, int]:
