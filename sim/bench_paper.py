@@ -6,7 +6,8 @@ with seeds 0, 1, ... after one uncounted warm-up run; planning time excludes the
 For each planner: best / mean / worst / standard deviation of planning time (all runs) and
 distance (successful runs), success rate, collisions with the truth map, Welch's t-test
 against the hybrid (scipy.stats.ttest_ind, equal_var=False), and the distance over the
-oracle: the smoothed optimal path on the fully revealed truth. The paper's own figures
+oracle: the smoothed optimal path on the fully revealed truth. `hybrid+clear` is the hybrid
+with the clearance cost the daemon plans with (not in the paper). The paper's own figures
 (MATLAB R2016b on a Xeon E5-2620 v3) are printed beside ours.
 """
 
@@ -26,13 +27,18 @@ from scipy import stats as scistats
 from sim.harness import run_planner
 from sim.plots import plot_run
 from sim.world import World, get_world
+from usvd.control.route import DEFAULT_CLEARANCE
 from usvd.planning.astar import astar_search, path_length
 from usvd.planning.registry import PLANNERS, PlannerUnavailable, load_planner
 from usvd.planning.smoothing import smooth_path
 
+# Bench rows that are a registered planner with other parameters: the hybrid as the daemon runs
+# it, with the clearance cost (`usvd.planning.clearance`, config defaults; not in the paper)
+VARIANTS = {"hybrid+clear": ("hybrid", {"clearance": DEFAULT_CLEARANCE})}
+HYBRIDS = ["hybrid", "hybrid+clear"]
 DEFAULT_PLANNERS = {
-    "paper30": ["astar_replan", "apf", "improved_apf", "pbpf", "hybrid", "dstar_lite", "aco"],
-    "paper80": ["aco", "hybrid", "dstar_lite", "astar_replan", "improved_apf", "pbpf", "apf"],
+    "paper30": ["astar_replan", "apf", "improved_apf", "pbpf", *HYBRIDS, "dstar_lite", "aco"],
+    "paper80": ["aco", *HYBRIDS, "dstar_lite", "astar_replan", "improved_apf", "pbpf", "apf"],
 }
 
 # The paper's figures: Table 8 (30 runs on its 30x30 map), Table 7 (the traditional APF,
@@ -125,7 +131,8 @@ def bench_world(
     samples: dict = {}
     for name in planners:
         try:
-            planner = load_planner(name)
+            base, params = VARIANTS.get(name, (name, {}))
+            planner = load_planner(base, **params)
         except PlannerUnavailable as exc:
             log(f"  skipping {name}: {exc}")
             continue
@@ -236,8 +243,9 @@ def main(argv: list[str] | None = None) -> int:
     worlds = [w for w in args.worlds.split(",") if w]
     chosen = [p for p in args.planners.split(",") if p] if args.planners else None
     for name in chosen or []:
-        if name not in PLANNERS:
-            parser.error(f"unknown planner {name!r}; known: {', '.join(PLANNERS)}")
+        if name not in PLANNERS and name not in VARIANTS:
+            known = ", ".join([*PLANNERS, *VARIANTS])
+            parser.error(f"unknown planner {name!r}; known: {known}")
     out: dict = {"worlds": {}}
     for world_name in worlds:
         try:
