@@ -49,8 +49,21 @@ def test_bad_parameters_are_refused(bad):
         Clearance(*bad)
 
 
-@pytest.mark.parametrize(("resolution", "safety"), [(2.0, 3.0), (1.0, 2.5), (10.0, 3.0)])
-def test_the_field_tracks_a_full_recomputation_as_cells_are_revealed(resolution, safety):
+def _edt_field(obstacle, resolution, safety_m, clearance):
+    """The field by its definition: scipy's exact EDT over the whole grid, capped."""
+    safety, band = safety_m / resolution, clearance.band_m / resolution
+    cap = safety + band
+    d = ndimage.distance_transform_edt(~obstacle) - 0.5 if obstacle.any() else np.inf
+    dist = np.minimum(d, cap) * np.ones(obstacle.shape)
+    inside = np.maximum(dist - safety, 0.0)
+    penalty = np.where(dist < cap, clearance.weight * np.exp(-3.0 / band * inside), 0.0)
+    return dist, penalty
+
+
+@pytest.mark.parametrize(
+    ("resolution", "safety"), [(2.0, 3.0), (1.0, 2.5), (10.0, 3.0), (0.7, 3.0), (3.3, 2.0)]
+)
+def test_the_field_equals_the_exact_distance_transform_as_cells_are_revealed(resolution, safety):
     rng = np.random.default_rng(3)
     truth = np.where(rng.random((40, 40)) < 0.05, OBSTACLE, FREE).astype(np.uint8)
     known = OccupancyGrid(truth.copy(), resolution)
@@ -65,9 +78,17 @@ def test_the_field_tracks_a_full_recomputation_as_cells_are_revealed(resolution,
             cells[0] = (r, c)
         known.cells[cells[:, 0], cells[:, 1]] = truth[cells[:, 0], cells[:, 1]]
         ws.apply(known, cells)
-        full = ClearanceField(known.cells == OBSTACLE, resolution, safety, clearance)
-        assert ws.field.dist == pytest.approx(full.dist)
-        assert ws.field.penalty == pytest.approx(full.penalty)
+        dist, penalty = _edt_field(known.cells == OBSTACLE, resolution, safety, clearance)
+        # to the last bit: the planner's paths must not move when the field is made faster
+        assert np.array_equal(ws.field.dist, dist)
+        assert np.array_equal(ws.field.penalty, penalty)
+        fresh = ClearanceField(known.cells == OBSTACLE, resolution, safety, clearance)
+        assert np.array_equal(fresh.dist, dist) and np.array_equal(fresh.penalty, penalty)
+
+
+def test_a_field_without_obstacles_is_capped_and_costs_nothing():
+    field = ClearanceField(np.zeros((4, 6), dtype=bool), 1.0, 2.0, Clearance(3.0, 4.0))
+    assert (field.dist == 5.0).all() and (field.penalty == 0.0).all()
 
 
 def test_line_cost_is_the_length_in_open_water_and_grows_near_obstacles():
@@ -81,3 +102,13 @@ def test_line_cost_is_the_length_in_open_water_and_grows_near_obstacles():
     edt = ndimage.distance_transform_edt(~obstacle) - 0.5
     assert least == pytest.approx(edt[10, 3])  # closest where it passes the obstacle
     assert cost > 19.0
+
+
+def test_a_wide_field_matches_the_distance_transform_far_from_a_lone_obstacle():
+    # 0.25 m cells and a 15 m cap: 60 cells, where sqrt and hypot of the offsets part by a bit
+    obstacle = np.zeros((64, 64), dtype=bool)
+    obstacle[2, 3] = True
+    clearance = Clearance(band_m=12.0, weight=4.0)
+    field = ClearanceField(obstacle, 0.25, 3.0, clearance)
+    dist, penalty = _edt_field(obstacle, 0.25, 3.0, clearance)
+    assert np.array_equal(field.dist, dist) and np.array_equal(field.penalty, penalty)

@@ -11,7 +11,9 @@ def test_at_goal_means_within_half_a_cell():
     assert at_goal((3.4, 5.0), (3, 5)) and not at_goal((3.6, 5.0), (3, 5))
 
 
-@pytest.mark.parametrize(("resolution", "safety"), [(10.0, 3.0), (2.0, 3.0), (1.0, 2.5)])
+@pytest.mark.parametrize(
+    ("resolution", "safety"), [(10.0, 3.0), (2.0, 3.0), (1.0, 2.5), (0.7, 3.0), (3.3, 2.0)]
+)
 def test_inflated_map_tracks_full_inflation_as_cells_are_revealed(resolution, safety):
     rng = np.random.default_rng(1)
     truth = np.where(rng.random((40, 40)) < 0.1, OBSTACLE, FREE).astype(np.uint8)

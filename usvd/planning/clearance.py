@@ -33,7 +33,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy import ndimage
 
 DECAY = 3.0  # penalty falls by e^-DECAY across the band (Nav2's cost_scaling_factor * band)
 SAMPLE_CELLS = 0.25  # spacing of the samples along a line, cells
@@ -76,7 +75,7 @@ class ClearanceField:
         # the footprint of one obstacle: offsets and their edge distances, out to the cap
         reach = int(math.ceil(self.cap + 0.5))
         di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
-        d = np.hypot(di, dj) - 0.5
+        d = np.sqrt(di**2 + dj**2) - 0.5  # as scipy's exact EDT has it, to the last bit
         d[reach, reach] = -0.5
         near = d < self.cap
         self._di, self._dj, self._d = di[near], dj[near], d[near]
@@ -86,13 +85,14 @@ class ClearanceField:
         self.rebuild(obstacle)
 
     def rebuild(self, obstacle: np.ndarray) -> None:
-        """Recompute everything from an obstacle mask (after an obstacle was cleared)."""
-        if obstacle.any():
-            d = ndimage.distance_transform_edt(~obstacle) - 0.5  # -0.5 on an obstacle
-        else:
-            d = np.full(obstacle.shape, np.inf)
-        self.dist = np.minimum(d, self.cap)
-        self.penalty = self._penalty(self.dist)
+        """Recompute everything from an obstacle mask (after an obstacle was cleared).
+
+        d is capped, so the footprints of the obstacle cells give it exactly, as an exact
+        Euclidean distance transform would (-0.5 on an obstacle), in time that grows with the
+        obstacles, not with the whole grid."""
+        self.dist = np.full(obstacle.shape, self.cap)
+        self.penalty = np.zeros(obstacle.shape)  # penalty(cap) = 0
+        self.add(np.argwhere(obstacle))
 
     def add(self, cells: np.ndarray) -> None:
         """Take in new obstacle cells (K, 2): stamp their footprints (d is a minimum)."""

@@ -137,19 +137,27 @@ class InflatedMap:
         self, known: OccupancyGrid, safety_m: float, clearance: Clearance | None = None
     ) -> None:
         self.safety_m = float(safety_m)
-        self.blocked = known.inflated(self.safety_m).cells == OBSTACLE
+        # the footprint inflated() grows: centre distance (as its exact EDT has it, to the last
+        # bit) minus half a cell below the safety distance
+        res = known.resolution
+        reach = int(math.ceil(self.safety_m / res + 0.5))
+        di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+        near = np.sqrt((di * res) ** 2 + (dj * res) ** 2) - res / 2 < self.safety_m
+        near[reach, reach] = True
+        self._di, self._dj = di[near], dj[near]
         self._obstacle = known.cells == OBSTACLE
+        self.blocked = self._inflated()
         self.field = (
-            ClearanceField(self._obstacle, known.resolution, self.safety_m, clearance)
+            ClearanceField(self._obstacle, res, self.safety_m, clearance)
             if clearance is not None and clearance.active
             else None
         )
-        # the footprint inflated() grows: centre distance minus half a cell below the safety
-        reach = int(math.ceil(self.safety_m / known.resolution + 0.5))
-        di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
-        near = np.hypot(di, dj) * known.resolution - known.resolution / 2 < self.safety_m
-        near[reach, reach] = True
-        self._di, self._dj = di[near], dj[near]
+
+    def _inflated(self) -> np.ndarray:
+        """The obstacles' footprints: `known.inflated(safety_m)`'s obstacles, exactly."""
+        blocked = np.zeros_like(self._obstacle)
+        _stamp_blocked(blocked, np.argwhere(self._obstacle), self._di, self._dj)
+        return blocked
 
     def apply(self, known: OccupancyGrid, changed: np.ndarray) -> np.ndarray:
         """Take in `changed` (K, 2) cells of `known`; return the cells that became blocked."""
@@ -165,7 +173,7 @@ class InflatedMap:
         if (was_obstacle & ~now_obstacle).any():
             # an obstacle was cleared: the footprints of others may overlap, so start over
             before = self.blocked
-            self.blocked = known.inflated(self.safety_m).cells == OBSTACLE
+            self.blocked = self._inflated()
             if self.field is not None:
                 self.field.rebuild(self._obstacle)
             return np.argwhere(self.blocked & ~before)
