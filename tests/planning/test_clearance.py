@@ -112,3 +112,18 @@ def test_a_wide_field_matches_the_distance_transform_far_from_a_lone_obstacle():
     field = ClearanceField(obstacle, 0.25, 3.0, clearance)
     dist, penalty = _edt_field(obstacle, 0.25, 3.0, clearance)
     assert np.array_equal(field.dist, dist) and np.array_equal(field.penalty, penalty)
+
+
+def test_solid_land_gives_the_distance_transform_from_its_edges():
+    # a solid island, a bay and land along the border: interior cells are not stamped
+    yy, xx = np.mgrid[0:70, 0:90]
+    obstacle = (np.hypot(yy - 35, xx - 45) < 18) | (xx < 6) | ((yy > 60) & (xx > 70))
+    obstacle[30:40, 40:50] = False  # a lake inside the island
+    for resolution in (0.5, 1.0, 2.0):
+        clearance = Clearance(band_m=5.0, weight=4.0)
+        field = ClearanceField(obstacle, resolution, 3.0, clearance)
+        dist, penalty = _edt_field(obstacle, resolution, 3.0, clearance)
+        assert np.array_equal(field.dist, dist) and np.array_equal(field.penalty, penalty)
+        known = OccupancyGrid(np.where(obstacle, OBSTACLE, FREE).astype(np.uint8), resolution)
+        full = known.inflated(3.0).cells == OBSTACLE
+        assert np.array_equal(InflatedMap(known, 3.0).blocked, full)

@@ -89,10 +89,12 @@ class ClearanceField:
 
         d is capped, so the footprints of the obstacle cells give it exactly, as an exact
         Euclidean distance transform would (-0.5 on an obstacle), in time that grows with the
-        obstacles, not with the whole grid."""
+        obstacles' edges, not with the whole grid (see `edge_cells`)."""
         self.dist = np.full(obstacle.shape, self.cap)
         self.penalty = np.zeros(obstacle.shape)  # penalty(cap) = 0
-        self.add(np.argwhere(obstacle))
+        centre = int(np.argmin(self._d))  # the offset (0, 0), d = -0.5
+        self.dist[obstacle], self.penalty[obstacle] = self._d[centre], self._d_penalty[centre]
+        self.add(edge_cells(obstacle))
 
     def add(self, cells: np.ndarray) -> None:
         """Take in new obstacle cells (K, 2): stamp their footprints (d is a minimum)."""
@@ -104,6 +106,21 @@ class ClearanceField:
     def _penalty(self, d: np.ndarray) -> np.ndarray:
         inside = np.maximum(d - self.safety, 0.0)
         return np.where(d < self.cap, self.weight * np.exp(-self.rate * inside), 0.0)
+
+
+def edge_cells(obstacle: np.ndarray) -> np.ndarray:
+    """(K, 2) obstacle cells with a 4-neighbour on the grid that is not an obstacle.
+
+    The obstacle cell nearest to any other cell is one of these (from a nearer-than-all cell, a
+    step toward that cell along its longer axis stays on the grid and gets nearer, so it is not
+    an obstacle): stamping their footprints gives every distance that stamping all would.
+    """
+    inner = obstacle.copy()
+    inner[1:] &= obstacle[:-1]
+    inner[:-1] &= obstacle[1:]
+    inner[:, 1:] &= obstacle[:, :-1]
+    inner[:, :-1] &= obstacle[:, 1:]
+    return np.argwhere(obstacle & ~inner)
 
 
 @njit(cache=True, nogil=True)

@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from usvd.grid import OBSTACLE, OccupancyGrid
-from usvd.planning.clearance import Clearance, ClearanceField
+from usvd.planning.clearance import Clearance, ClearanceField, edge_cells
 
 
 class StepLimitExceeded(RuntimeError):
@@ -155,8 +155,8 @@ class InflatedMap:
 
     def _inflated(self) -> np.ndarray:
         """The obstacles' footprints: `known.inflated(safety_m)`'s obstacles, exactly."""
-        blocked = np.zeros_like(self._obstacle)
-        _stamp_blocked(blocked, np.argwhere(self._obstacle), self._di, self._dj)
+        blocked = self._obstacle.copy()
+        _stamp_blocked(blocked, edge_cells(self._obstacle), self._di, self._dj)
         return blocked
 
     def apply(self, known: OccupancyGrid, changed: np.ndarray) -> np.ndarray:
