@@ -1,0 +1,154 @@
+"""NMEA 0183 sentences from a sonde or depth sounder into `Reading`s (parsed with pynmea2).
+
+Read: depth (`DPT`, `DBT`, metres below the transducer; DPT's offset is not applied, as
+WATER_DEPTH's distance is below the rangefinder too), water temperature (`MTW`, deg C) and
+transducer readings (`XDR`, quadruplets type,value,units,name repeating), each XDR name mapped
+to a quantity by the instrument's `xdr` config. Anything else is counted by reason and dropped:
+
+- not_text: bytes that are not printable ASCII (binary noise on the port);
+- too_long: a line longer than `max_line` (NMEA allows 82 characters);
+- garbage: no NMEA sentence structure;
+- no_checksum / checksum: a missing (when required) or wrong `*hh`;
+- unknown_talker: a talker id not accepted (`talkers`, or STANDARD_TALKERS);
+- unknown_sentence: a sentence type pynmea2 does not know; unused_sentence: one it knows
+  that carries no water data (GGA, say);
+- malformed: a field that is not a number, or an empty sentence;
+- not_finite / negative_depth / out_of_range: a value that cannot be true;
+- unit: a unit other than the one expected (MTW not in C; XDR `nmea_unit`);
+- unmapped_transducer: an XDR name not in the `xdr` config.
+"""
+
+from __future__ import annotations
+
+import pynmea2
+
+from usvd.instruments.config import InstrumentConfig
+from usvd.instruments.readings import Drops, Reading
+
+FEET_M = 0.3048
+FATHOM_M = 1.8288
+
+
+class NmeaInstrument:
+    """One NMEA instrument's lines into readings, with its drop counts (`drops`)."""
+
+    def __init__(self, config: InstrumentConfig) -> None:
+        self.config = config
+        self.drops = Drops(config.name)
+        self.readings = 0  # readings produced
+        self._talkers = config.accepted_talkers
+
+    def line(self, raw: bytes | str, time: float) -> list[Reading]:
+        """The readings in one line that arrived at mission time `time` (none if dropped)."""
+        text = self._text(raw)
+        if text is None:
+            return []
+        try:
+            sentence = pynmea2.parse(text, check=self.config.require_checksum)
+        except pynmea2.ChecksumError as e:
+            reason = "no_checksum" if "missing" in str(e) else "checksum"
+            self.drops.drop(reason, text)
+            return []
+        except pynmea2.SentenceTypeError:
+            self.drops.drop("unknown_sentence", text)
+            return []
+        except (pynmea2.ParseError, ValueError):
+            self.drops.drop("garbage", text)
+            return []
+        if getattr(sentence, "talker", None) not in self._talkers:
+            self.drops.drop("unknown_talker", text)
+            return []
+        read = _READERS.get(type(sentence))
+        if read is None:
+            self.drops.drop("unused_sentence", text)
+            return []
+        try:
+            values = read(self, sentence)
+        except (ValueError, ArithmeticError):
+            self.drops.drop("malformed", text)
+            return []
+        out = [
+            Reading(quantity, value, unit, self.config.name, time)
+            for quantity, value, unit in values
+        ]
+        self.readings += len(out)
+        return out
+
+    def health(self) -> dict:
+        """Plain data for status: readings produced and drops by reason."""
+        return {
+            "name": self.config.name,
+            "readings": self.readings,
+            "dropped": self.drops.as_dict(),
+        }
+
+    def _text(self, raw: bytes | str) -> str | None:
+        if isinstance(raw, str):
+            raw = raw.encode("utf-8", "surrogateescape")
+        raw = raw.rstrip(b"\r\n")
+        if len(raw) > self.config.max_line:
+            self.drops.drop("too_long", f"{len(raw)} bytes")
+            return None
+        if not raw.isascii() or any(b < 0x20 or b == 0x7F for b in raw):
+            self.drops.drop("not_text", repr(raw[:40]))
+            return None
+        return raw.decode("ascii")
+
+    def _depth(self, metres: float) -> list[tuple[str, float, str]]:
+        return (
+            [("depth", metres, "m")] if self.drops.check("depth", metres, self.config.depth) else []
+        )
+
+    def _dpt(self, s: pynmea2.DPT) -> list[tuple[str, float, str]]:
+        return self._depth(_number(s.depth))
+
+    def _dbt(self, s: pynmea2.DBT) -> list[tuple[str, float, str]]:
+        for value, scale in (
+            (s.depth_meters, 1.0),
+            (s.depth_feet, FEET_M),
+            (s.depth_fathoms, FATHOM_M),
+        ):
+            if value is not None:
+                return self._depth(_number(value) * scale)
+        raise ValueError("DBT without a depth")
+
+    def _mtw(self, s: pynmea2.MTW) -> list[tuple[str, float, str]]:
+        value = _number(s.temperature)
+        if (s.units or "C") != "C":
+            self.drops.drop("unit", f"MTW in {s.units!r}")
+            return []
+        ok = self.drops.check("temperature", value, self.config.temperature)
+        return [("temperature", value, "degC")] if ok else []
+
+    def _xdr(self, s: pynmea2.XDR) -> list[tuple[str, float, str]]:
+        if not s.num_transducers or len(s.data) % 4:
+            raise ValueError("XDR is not a list of quadruplets")
+        out = []
+        for i in range(s.num_transducers):
+            t = s.get_transducer(i)
+            spec = self.config.xdr.get(t.id)
+            if spec is None:
+                self.drops.drop("unmapped_transducer", f"XDR {t.id!r}")
+                continue
+            value = _number(t.value)
+            if spec.nmea_unit is not None and t.units != spec.nmea_unit:
+                self.drops.drop("unit", f"XDR {t.id} in {t.units!r}, expected {spec.nmea_unit!r}")
+            elif self.drops.check(spec.quantity, value, spec):
+                out.append((spec.quantity, value, spec.unit))
+        return out
+
+
+def _number(value: object) -> float:
+    """A field as a float: pynmea2 gives a Decimal (None when empty, the text when it is no
+    number); XDR fields are text. NaN and infinities stay, for the range check to count."""
+    if value is None or value == "":
+        raise ValueError("empty field")
+    return float(value)  # ValueError when it is no number
+
+
+_READERS = {
+    pynmea2.DPT: NmeaInstrument._dpt,
+    pynmea2.DBT: NmeaInstrument._dbt,
+    pynmea2.MTW: NmeaInstrument._mtw,
+    pynmea2.XDR: NmeaInstrument._xdr,
+}
