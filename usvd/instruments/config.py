@@ -38,7 +38,7 @@ STANDARD_TALKERS = (
 )
 
 _NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")  # one Zenoh key chunk, as vessel ids are
-_SERIAL = re.compile(r"^serial:(/dev/\S+|COM\d+):(\d+)$")
+_SERIAL = re.compile(r"^serial:(/\S+|COM\d+):(\d+)$")  # a device path or a udev link
 _UDP = re.compile(r"^udp:(\[[0-9A-Fa-f:]+\]|[^:\s\[\]]+):(\d{1,5})$")
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -85,7 +85,7 @@ def parse_url(url: str) -> SerialUrl | UdpUrl:
         if not 0 < port < 65536:
             raise ValueError(f"port must be 1-65535 in {url!r}")
         return UdpUrl(m.group(1).strip("[]"), port)
-    raise ValueError(f"expected serial:/dev/DEVICE:BAUD or udp:HOST:PORT, got {url!r}")
+    raise ValueError(f"expected serial:/PATH/TO/DEVICE:BAUD or udp:HOST:PORT, got {url!r}")
 
 
 class _Model(BaseModel):
@@ -126,7 +126,7 @@ class InstrumentConfig(_Model):
     """One NMEA 0183 instrument (see the module docstring)."""
 
     name: str = Field(pattern=_NAME.pattern, description="the instrument's name in data/status")
-    url: str = Field(description="serial:/dev/DEVICE:BAUD or udp:HOST:PORT")
+    url: str = Field(description="serial:/PATH/TO/DEVICE:BAUD or udp:HOST:PORT")
     senders: list[str] = Field(
         default_factory=list,
         description="UDP: source addresses accepted (required off loopback; empty: any local)",

@@ -38,10 +38,10 @@ class Drops:
         self.instrument = instrument
         self.counts: Counter[str] = Counter()
 
-    def drop(self, reason: str, detail: str = "") -> None:
-        if not self.counts[reason]:
+    def drop(self, reason: str, detail: str = "", n: int = 1) -> None:
+        if n and not self.counts[reason]:
             log.warning("%s: dropped (%s) %s", self.instrument, reason, detail[:120])
-        self.counts[reason] += 1
+        self.counts[reason] += n
 
     def check(self, quantity: str, value: float, allowed: Range) -> bool:
         """Whether `value` is a finite value within `allowed`; if not, counted by reason."""
