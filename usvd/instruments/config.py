@@ -200,3 +200,14 @@ def check_unique(instruments: list[InstrumentConfig]) -> list[InstrumentConfig]:
         if dup:
             raise ValueError(f"instruments share a {key}: {', '.join(dup)}")
     return instruments
+
+
+class WaterDepthConfig(_Model):
+    """The autopilot's WATER_DEPTH (a boat's downward rangefinder): its name, ranges, staleness."""
+
+    name: str = Field(
+        "echosounder", pattern=_NAME.pattern, description="readings are NAME.ID (sensor id)"
+    )
+    stale_s: float = Field(5.0, gt=0, allow_inf_nan=False, description="no reading: stale")
+    depth: Range = Field(DEFAULT_DEPTH, description="distance range, metres")
+    temperature: Range = Field(DEFAULT_TEMPERATURE, description="temperature range, deg C")
