@@ -23,19 +23,18 @@ from __future__ import annotations
 import pynmea2
 
 from usvd.instruments.config import InstrumentConfig
-from usvd.instruments.readings import Drops, Reading
+from usvd.instruments.readings import InstrumentInput, Reading
 
 FEET_M = 0.3048
 FATHOM_M = 1.8288
 
 
-class NmeaInstrument:
+class NmeaInstrument(InstrumentInput):
     """One NMEA instrument's lines into readings, with its drop counts (`drops`)."""
 
     def __init__(self, config: InstrumentConfig) -> None:
+        super().__init__(config.name)
         self.config = config
-        self.drops = Drops(config.name)
-        self.readings = 0  # readings produced
         self._talkers = config.accepted_talkers
 
     def line(self, raw: bytes | str, time: float) -> list[Reading]:
@@ -73,14 +72,6 @@ class NmeaInstrument:
         ]
         self.readings += len(out)
         return out
-
-    def health(self) -> dict:
-        """Plain data for status: readings produced and drops by reason."""
-        return {
-            "name": self.config.name,
-            "readings": self.readings,
-            "dropped": self.drops.as_dict(),
-        }
 
     def _text(self, raw: bytes | str) -> str | None:
         if isinstance(raw, str):

@@ -60,3 +60,16 @@ class Drops:
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.counts)
+
+
+class InstrumentInput:
+    """What every instrument input keeps for status: its name, readings made, drops by reason."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.drops = Drops(name)
+        self.readings = 0  # readings produced
+
+    def health(self) -> dict:
+        """Plain data for status: the name, readings produced and drops by reason."""
+        return {"name": self.name, "readings": self.readings, "dropped": self.drops.as_dict()}

@@ -20,16 +20,15 @@ counted by reason and dropped, as for NMEA instruments.
 from __future__ import annotations
 
 from usvd.instruments.config import WaterDepthConfig
-from usvd.instruments.readings import Drops, Reading
+from usvd.instruments.readings import InstrumentInput, Reading
 
 
-class WaterDepth:
+class WaterDepth(InstrumentInput):
     """WATER_DEPTH messages into readings, with drop counts (`drops`)."""
 
     def __init__(self, config: WaterDepthConfig | None = None) -> None:
         self.config = config or WaterDepthConfig()
-        self.drops = Drops(self.config.name)
-        self.readings = 0
+        super().__init__(self.config.name)
         self.no_temperature = 0
 
     def message(self, msg, time: float) -> list[Reading]:
@@ -49,10 +48,5 @@ class WaterDepth:
         return out
 
     def health(self) -> dict:
-        """Plain data for status: readings, drops by reason, messages without a temperature."""
-        return {
-            "name": self.config.name,
-            "readings": self.readings,
-            "dropped": self.drops.as_dict(),
-            "no_temperature": self.no_temperature,
-        }
+        """Plain data for status, and how many messages had no temperature."""
+        return {**super().health(), "no_temperature": self.no_temperature}
