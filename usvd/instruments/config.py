@@ -21,7 +21,14 @@ import re
 from dataclasses import dataclass
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
 
 # Standard NMEA 0183 talker ids of instruments that may report water data (and integrated
 # systems that relay them); a sentence from any other talker is dropped unless `talkers` says.
@@ -200,6 +207,11 @@ def check_unique(instruments: list[InstrumentConfig]) -> list[InstrumentConfig]:
         if dup:
             raise ValueError(f"instruments share a {key}: {', '.join(dup)}")
     return instruments
+
+
+# `instruments: InstrumentList = Field(default_factory=list)` in the root config: the
+# `[[instruments]]` array of tables, each validated, none sharing a name or url with another.
+InstrumentList = Annotated[list[InstrumentConfig], AfterValidator(check_unique)]
 
 
 class WaterDepthConfig(_Model):
