@@ -11,7 +11,7 @@ to a quantity by the instrument's `xdr` config. Anything else is counted by reas
 - no_checksum / checksum: a missing (when required) or wrong `*hh`;
 - unknown_talker: a talker id not accepted (`talkers`, or STANDARD_TALKERS);
 - unknown_sentence: a sentence type pynmea2 does not know; unused_sentence: one it knows
-  that carries no water data (GGA, say);
+  that carries no water data (GGA, say), a proprietary one ($P...) or a query;
 - malformed: a field that is not a number, or an empty sentence;
 - not_finite / negative_depth / out_of_range: a value that cannot be true;
 - unit: a unit other than the one expected (MTW not in C; XDR `nmea_unit`);
@@ -54,11 +54,11 @@ class NmeaInstrument(InstrumentInput):
         except (pynmea2.ParseError, ValueError):
             self.drops.drop("garbage", text)
             return []
-        if getattr(sentence, "talker", None) not in self._talkers:
+        if isinstance(sentence, pynmea2.TalkerSentence) and sentence.talker not in self._talkers:
             self.drops.drop("unknown_talker", text)
             return []
         read = _READERS.get(type(sentence))
-        if read is None:
+        if read is None:  # a known sentence without water data, proprietary ($P...), a query
             self.drops.drop("unused_sentence", text)
             return []
         try:

@@ -154,6 +154,7 @@ class UdpReader(_Reader, asyncio.DatagramProtocol):
         self.senders = frozenset(config.senders)
         self._transport: asyncio.DatagramTransport | None = None
         self._retry: asyncio.TimerHandle | None = None
+        self._task: asyncio.Task | None = None
         self._closing = False
 
     async def start(self) -> None:
@@ -194,13 +195,16 @@ class UdpReader(_Reader, asyncio.DatagramProtocol):
     def _again(self) -> None:
         if self._closing:
             return
-        loop = asyncio.get_running_loop()
-        self._retry = loop.call_later(self._backoff.wait(), lambda: loop.create_task(self.start()))
+        self._retry = asyncio.get_running_loop().call_later(self._backoff.wait(), self._rebind)
+
+    def _rebind(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self.start())  # kept: not collected
 
     async def close(self) -> None:
         self._closing = True
-        if self._retry is not None:
-            self._retry.cancel()
+        for pending in (self._retry, self._task):
+            if pending is not None:
+                pending.cancel()
         if self._transport is not None:
             self._transport.close()
         self.state.connected = False
