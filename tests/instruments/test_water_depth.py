@@ -59,6 +59,7 @@ def test_healthy_messages_give_depth_and_temperature_at_the_send_time_on_the_mis
         "readings": 4,
         "dropped": {},
         "no_temperature": 0,
+        "healthy": True,
     }
 
 

@@ -30,9 +30,11 @@ class WaterDepth(InstrumentInput):
         self.config = config or WaterDepthConfig()
         super().__init__(self.config.name)
         self.no_temperature = 0
+        self.healthy: bool | None = None  # the last message's flag; None before the first
 
     def message(self, msg, time: float) -> list[Reading]:
         """The readings in one WATER_DEPTH sent at mission time `time`."""
+        self.healthy = bool(msg.healthy)
         if not msg.healthy:
             self.drops.drop("unhealthy", f"sensor {msg.id}")
             return []
@@ -48,5 +50,9 @@ class WaterDepth(InstrumentInput):
         return out
 
     def health(self) -> dict:
-        """Plain data for status, and how many messages had no temperature."""
-        return {**super().health(), "no_temperature": self.no_temperature}
+        """Plain data for status, messages without a temperature, the last `healthy` flag."""
+        return {
+            **super().health(),
+            "no_temperature": self.no_temperature,
+            "healthy": self.healthy,
+        }
