@@ -204,6 +204,28 @@ def test_serial_lines_from_a_pty_and_the_port_reopened_after_it_went_away(tmp_pa
     asyncio.run(scenario())
 
 
+def test_a_second_reader_of_the_same_port_is_refused_while_the_first_reads(tmp_path):
+    link = str(tmp_path / "ttyUSB0")
+    config = InstrumentConfig(name="sounder", url=f"serial:{link}:9600", reopen_min_s=0.05)
+
+    async def scenario():
+        pty = Pty(link)
+        first, second = Collected(config), Collected(config)
+        await first.reader.start()
+        await until(lambda: first.reader.health()["connected"])
+        await second.reader.start()
+        await until(lambda: second.reader.health()["losses"] >= 1)
+        assert "lock" in second.reader.health()["last_error"]
+        pty.write(f"{DPT}\r\n".encode())
+        await until(lambda: first.readings)
+        assert first.quantities() == [("depth", 12.4)] and not second.readings
+        for reader in (first.reader, second.reader):
+            await reader.close()
+        os.close(pty.master)
+
+    asyncio.run(scenario())
+
+
 def test_the_serial_thread_never_blocks_the_loop_while_the_port_is_missing(tmp_path):
     config = InstrumentConfig(name="sounder", url=f"serial:{tmp_path}/none:9600")
 

@@ -243,8 +243,9 @@ class SerialReader(_Reader):
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
+                # exclusive: a second reader on the same port would take half of every line
                 port = serial.Serial(
-                    self.where.device, self.where.baud, timeout=self.READ_TIMEOUT_S
+                    self.where.device, self.where.baud, timeout=self.READ_TIMEOUT_S, exclusive=True
                 )
             except (serial.SerialException, OSError, ValueError) as e:
                 self.state.lost(self.config.name, e)
