@@ -91,7 +91,8 @@ def test_input_that_cannot_be_true_or_read_is_counted_by_reason_and_dropped():
         "unused_sentence": ["$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47"],
         "too_long": [nmea("YXXDR," + ",".join(["P,7.0,,PH"] * 1000))],  # about 10 kB
         "not_text": [b"\x00\xff\xfe$SDDPT\x01\x02\r\n", bytes(range(256))],
-        "malformed": [nmea("SDDPT,deep,0.5"), nmea("SDDBT,,f,,M,,F"), nmea("YXXDR,P,7.1,")],
+        "malformed": [nmea("SDDPT,deep,0.5"), nmea("SDDBT,,f,x1,M,,F"), nmea("YXXDR,P,7.1,")],
+        "no_value": [nmea("SDDPT,,0.5"), nmea("SDDBT,,f,,M,,F"), nmea("YXMTW,,C")],
         "not_finite": [nmea("SDDPT,NaN,0"), nmea("YXMTW,inf,C"), nmea("YXXDR,P,-inf,,PH")],
         "negative_depth": [nmea("SDDPT,-3.0,0.5")],
         "out_of_range": [nmea("SDDPT,250.0,0"), nmea("YXMTW,99.0,C"), nmea("YXXDR,P,15.2,,PH")],
@@ -109,9 +110,14 @@ def test_input_that_cannot_be_true_or_read_is_counted_by_reason_and_dropped():
 
 def test_an_xdr_keeps_the_good_quadruplets_and_counts_the_bad_ones():
     inst = sonde()
-    line = nmea("YXXDR,P,7.5,,PH,G,NaN,M,DO,X,1.0,,ORP,C,6000,U,COND")
+    line = nmea("YXXDR,P,7.5,,PH,G,NaN,M,DO,X,1.0,,ORP,C,6000,U,COND,G,,N,TURB,G,x,N,TURB")
     assert values(inst.line(line, 0.0)) == {"ph": (7.5, "pH"), "conductivity": (6000.0, "uS/cm")}
-    assert inst.drops.as_dict() == {"not_finite": 1, "unmapped_transducer": 1}
+    assert inst.drops.as_dict() == {
+        "not_finite": 1,
+        "unmapped_transducer": 1,
+        "no_value": 1,
+        "malformed": 1,
+    }
 
 
 def test_checksums_can_be_optional_and_talkers_configured():

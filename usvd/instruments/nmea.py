@@ -12,7 +12,8 @@ to a quantity by the instrument's `xdr` config. Anything else is counted by reas
 - unknown_talker: a talker id not accepted (`talkers`, or STANDARD_TALKERS);
 - unknown_sentence: a sentence type pynmea2 does not know; unused_sentence: one it knows
   that carries no water data (GGA, say), a proprietary one ($P...) or a query;
-- malformed: a field that is not a number, or an empty sentence;
+- malformed: a field that is not a number, an XDR not in quadruplets;
+- no_value: an empty field (a sounder without bottom lock sends `$SDDPT,,`);
 - not_finite / negative_depth / out_of_range: a value that cannot be true;
 - unit: a unit other than the one expected (MTW not in C; XDR `nmea_unit`);
 - unmapped_transducer: an XDR name not in the `xdr` config.
@@ -63,7 +64,7 @@ class NmeaInstrument(InstrumentInput):
             return []
         try:
             values = read(self, sentence)
-        except (ValueError, ArithmeticError):
+        except ValueError:  # not the sentence's structure (XDR not in quadruplets)
             self.drops.drop("malformed", text)
             return []
         out = [
@@ -85,31 +86,47 @@ class NmeaInstrument(InstrumentInput):
             return None
         return raw.decode("ascii")
 
-    def _depth(self, metres: float) -> list[tuple[str, float, str]]:
-        return (
-            [("depth", metres, "m")] if self.drops.check("depth", metres, self.config.depth) else []
-        )
+    def _value(self, field: object, what: str) -> float | None:
+        """A field as a float (pynmea2 gives a Decimal, None when empty, the text when it is no
+        number; XDR fields are text), or None, counted: `no_value` when empty (a sounder
+        without bottom lock sends that), `malformed` when no number. NaN and infinities stay,
+        for the range check to count."""
+        if field is None or field == "":
+            self.drops.drop("no_value", what)
+            return None
+        try:
+            return float(field)
+        except ValueError:
+            self.drops.drop("malformed", f"{what} = {field!r}")
+            return None
+
+    def _depth(self, metres: float | None) -> list[tuple[str, float, str]]:
+        if metres is None or not self.drops.check("depth", metres, self.config.depth):
+            return []
+        return [("depth", metres, "m")]
 
     def _dpt(self, s: pynmea2.DPT) -> list[tuple[str, float, str]]:
-        return self._depth(_number(s.depth))
+        return self._depth(self._value(s.depth, "DPT depth"))
 
     def _dbt(self, s: pynmea2.DBT) -> list[tuple[str, float, str]]:
-        for value, scale in (
+        for field, scale in (
             (s.depth_meters, 1.0),
             (s.depth_feet, FEET_M),
             (s.depth_fathoms, FATHOM_M),
         ):
-            if value is not None:
-                return self._depth(_number(value) * scale)
-        raise ValueError("DBT without a depth")
+            if field is not None:
+                value = self._value(field, "DBT depth")
+                return self._depth(None if value is None else value * scale)
+        return self._depth(self._value(None, "DBT depth"))
 
     def _mtw(self, s: pynmea2.MTW) -> list[tuple[str, float, str]]:
-        value = _number(s.temperature)
         if (s.units or "C") != "C":
             self.drops.drop("unit", f"MTW in {s.units!r}")
             return []
-        ok = self.drops.check("temperature", value, self.config.temperature)
-        return [("temperature", value, "degC")] if ok else []
+        value = self._value(s.temperature, "MTW temperature")
+        if value is None or not self.drops.check("temperature", value, self.config.temperature):
+            return []
+        return [("temperature", value, "degC")]
 
     def _xdr(self, s: pynmea2.XDR) -> list[tuple[str, float, str]]:
         if not s.num_transducers or len(s.data) % 4:
@@ -120,21 +137,13 @@ class NmeaInstrument(InstrumentInput):
             spec = self.config.xdr.get(t.id)
             if spec is None:
                 self.drops.drop("unmapped_transducer", f"XDR {t.id!r}")
-                continue
-            value = _number(t.value)
-            if spec.nmea_unit is not None and t.units != spec.nmea_unit:
+            elif spec.nmea_unit is not None and t.units != spec.nmea_unit:
                 self.drops.drop("unit", f"XDR {t.id} in {t.units!r}, expected {spec.nmea_unit!r}")
-            elif self.drops.check(spec.quantity, value, spec):
+            elif (value := self._value(t.value, f"XDR {t.id}")) is not None and self.drops.check(
+                spec.quantity, value, spec
+            ):
                 out.append((spec.quantity, value, spec.unit))
         return out
-
-
-def _number(value: object) -> float:
-    """A field as a float: pynmea2 gives a Decimal (None when empty, the text when it is no
-    number); XDR fields are text. NaN and infinities stay, for the range check to count."""
-    if value is None or value == "":
-        raise ValueError("empty field")
-    return float(value)  # ValueError when it is no number
 
 
 _READERS = {
