@@ -8,7 +8,7 @@
 - Serial (`serial:DEVICE:BAUD`): a reader thread with pyserial (reads with a timeout, so it
   can stop), handing batches of lines to the loop with `call_soon_threadsafe`; a port that
   disappears (a USB adapter pulled, an error) is closed and opened again with back-off
-  (`reopen_min_s` doubling to `reopen_max_s`, reset by an open that works).
+  (`reopen_min_s` doubling to `reopen_max_s`, reset once the port gives data).
 
 Both cut a line longer than `max_line` to `max_line + 1` bytes (the parser then counts it
 `too_long`, and memory stays bounded), and take at most `max_rate` lines/s on average (a
@@ -253,12 +253,12 @@ class SerialReader(_Reader):
                 continue
             self.state.connected = True
             self.state.opens += 1
-            self._backoff.reset()
             split = LineSplitter(self.config.max_line)
             try:
                 while not self._stop.is_set():
                     chunk = port.read(max(1, port.in_waiting))
-                    if chunk:
+                    if chunk:  # data, not just an open that fails at once, resets the back-off
+                        self._backoff.reset()
                         self._hand(split.feed(chunk), time.monotonic())
             except (serial.SerialException, OSError) as e:
                 self.state.lost(self.config.name, e)
