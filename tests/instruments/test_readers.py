@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from tests.instruments.test_nmea import XDR, nmea
+from tests.instruments.test_nmea import RECORDED, XDR, nmea
 from usvd.instruments.config import InstrumentConfig
 from usvd.instruments.nmea import NmeaInstrument
 from usvd.instruments.readers import LineSplitter, SerialReader, UdpReader, open_reader
@@ -202,6 +202,55 @@ def test_serial_lines_from_a_pty_and_the_port_reopened_after_it_went_away(tmp_pa
         os.close(pty.master)
 
     asyncio.run(scenario())
+
+
+def recording() -> bytes:
+    """A capture of a sonde on a bad cable: the recorded sentences, each followed by damage."""
+    damaged = [b"\x00\x13\xff", b"$SDDPT,1", b"$YXMTW,17.3,C*00", b"x" * 5000]
+    out = b""
+    for i in range(40):
+        out += RECORDED[i % len(RECORDED)].encode() + b"\r\n"
+        out += damaged[i % len(damaged)] + b"\r\n"
+    return out
+
+
+def test_a_recording_sent_over_serial_in_odd_chunks_reads_as_its_lines_read_one_by_one(tmp_path):
+    link = str(tmp_path / "ttyUSB0")
+    config = InstrumentConfig(name="sonde", url=f"serial:{link}:115200", xdr=XDR, max_rate=1000)
+    direct = NmeaInstrument(config)
+    expected = [
+        (r.quantity, r.value)
+        for line in recording().split(b"\r\n")
+        if line
+        for r in direct.line(line, 0.0)
+    ]
+
+    async def scenario():
+        pty = Pty(link)
+        got = Collected(config)
+        await got.reader.start()
+        await until(lambda: got.reader.health()["connected"])
+        data, i = recording(), 0
+        for size in [1, 7, 83, 500, 3, 4096] * 100:  # as a UART and its driver cut it
+            pty.write(data[i : i + size])
+            i += size
+            if i >= len(data):
+                break
+            await asyncio.sleep(0)
+        await until(lambda: len(got.arrivals) == len(data.split(b"\r\n")) - 1)
+        assert got.quantities() == expected
+        assert got.instrument.drops.as_dict() == direct.drops.as_dict()
+        await got.reader.close()
+        os.close(pty.master)
+
+    asyncio.run(scenario())
+    assert direct.drops.as_dict() == {
+        "not_text": 10,
+        "no_checksum": 10,
+        "checksum": 10,
+        "too_long": 10,
+    }
+    assert len(expected) == 10 * 7
 
 
 def test_a_second_reader_of_the_same_port_is_refused_while_the_first_reads(tmp_path):
