@@ -106,6 +106,25 @@ def test_udp_off_loopback_hears_only_the_named_senders():
     asyncio.run(scenario())
 
 
+def test_a_dual_stack_listener_knows_a_named_ipv4_sender():
+    port = free_udp_port()
+    config = InstrumentConfig(name="sonde", url=f"udp:[::]:{port}", senders=["127.0.0.1"])
+
+    async def scenario():
+        got = Collected(config)
+        await got.reader.start()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            tx.sendto(f"{MTW}\r\n".encode(), ("127.0.0.1", port))  # seen as ::ffff:127.0.0.1
+        with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as tx:
+            tx.sendto(f"{MTW}\r\n".encode(), ("::1", port))
+        await until(lambda: got.readings and got.instrument.drops.counts)
+        assert got.quantities() == [("temperature", 17.3)]
+        assert got.instrument.drops.as_dict() == {"unknown_sender": 1}
+        await got.reader.close()
+
+    asyncio.run(scenario())
+
+
 def test_a_sonde_sending_faster_than_max_rate_is_counted_too_fast():
     port = free_udp_port()
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import logging
 import threading
 import time
@@ -151,7 +152,7 @@ class UdpReader(_Reader, asyncio.DatagramProtocol):
         super().__init__(config, on_line, drops)
         assert isinstance(config.where, UdpUrl)
         self.where = config.where
-        self.senders = frozenset(config.senders)
+        self.senders = frozenset(ipaddress.ip_address(a) for a in config.senders)
         self._transport: asyncio.DatagramTransport | None = None
         self._retry: asyncio.TimerHandle | None = None
         self._task: asyncio.Task | None = None
@@ -177,7 +178,7 @@ class UdpReader(_Reader, asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         arrival = time.monotonic()
-        if self.senders and addr[0] not in self.senders:
+        if self.senders and _address(addr[0]) not in self.senders:
             self._sink.drops.drop("unknown_sender", f"from {addr[0]}")
             return
         split = LineSplitter(self.config.max_line)
@@ -292,6 +293,14 @@ class SerialReader(_Reader):
             self._sink.drops.drop("overflow", "the loop did not take the lines in time", overflow)
         for line, arrival in pending:
             self._sink.deliver([line], arrival)
+
+
+def _address(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address:
+    """A datagram's source address; an IPv4 sender seen by a dual-stack socket as IPv4."""
+    ip = ipaddress.ip_address(host.split("%", 1)[0])
+    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped:
+        return ip.ipv4_mapped
+    return ip
 
 
 def open_reader(config: InstrumentConfig, on_line: OnLine, drops: Drops):
