@@ -87,36 +87,26 @@ def test_udp_datagrams_on_loopback_are_read_line_by_line_with_bad_ones_counted()
     asyncio.run(scenario())
 
 
-def test_udp_off_loopback_hears_only_the_named_senders():
+@pytest.mark.parametrize(
+    ("host", "named", "refused", "heard"),
+    [
+        # off loopback: only the named 127.0.0.2 is heard, 127.0.0.1 is not
+        ("0.0.0.0", "127.0.0.2", (socket.AF_INET, "127.0.0.1"), (socket.AF_INET, "127.0.0.2")),
+        # dual stack: a named IPv4 sender arrives as ::ffff:127.0.0.1 and is still known
+        ("[::]", "127.0.0.1", (socket.AF_INET6, "::1"), (socket.AF_INET, "127.0.0.1")),
+    ],
+)
+def test_udp_off_loopback_hears_only_the_named_senders(host, named, refused, heard):
     port = free_udp_port()
-    config = InstrumentConfig(name="sonde", url=f"udp:0.0.0.0:{port}", senders=["127.0.0.2"])
+    config = InstrumentConfig(name="sonde", url=f"udp:{host}:{port}", senders=[named])
 
     async def scenario():
         got = Collected(config)
         await got.reader.start()
-        for source in ("127.0.0.1", "127.0.0.2"):
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+        for family, source in (refused, heard):
+            with socket.socket(family, socket.SOCK_DGRAM) as tx:
                 tx.bind((source, 0))
-                tx.sendto(f"{MTW}\r\n".encode(), ("127.0.0.1", port))
-        await until(lambda: got.readings and got.instrument.drops.counts)
-        assert got.quantities() == [("temperature", 17.3)]
-        assert got.instrument.drops.as_dict() == {"unknown_sender": 1}
-        await got.reader.close()
-
-    asyncio.run(scenario())
-
-
-def test_a_dual_stack_listener_knows_a_named_ipv4_sender():
-    port = free_udp_port()
-    config = InstrumentConfig(name="sonde", url=f"udp:[::]:{port}", senders=["127.0.0.1"])
-
-    async def scenario():
-        got = Collected(config)
-        await got.reader.start()
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
-            tx.sendto(f"{MTW}\r\n".encode(), ("127.0.0.1", port))  # seen as ::ffff:127.0.0.1
-        with socket.socket(socket.AF_INET6, socket.SOCK_DGRAM) as tx:
-            tx.sendto(f"{MTW}\r\n".encode(), ("::1", port))
+                tx.sendto(f"{MTW}\r\n".encode(), (source, port))
         await until(lambda: got.readings and got.instrument.drops.counts)
         assert got.quantities() == [("temperature", 17.3)]
         assert got.instrument.drops.as_dict() == {"unknown_sender": 1}
