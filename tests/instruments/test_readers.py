@@ -72,6 +72,7 @@ def test_udp_datagrams_on_loopback_are_read_line_by_line_with_bad_ones_counted()
         await got.reader.start()
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
             before = time.monotonic()
+            tx.sendto(b"", ("127.0.0.1", port))  # an empty datagram is nothing
             tx.sendto(f"{DPT}\r\n".encode(), ("127.0.0.1", port))
             tx.sendto(f"{MTW}\r\n{nmea('YXXDR,P,7.5,,PH')}\r\n".encode(), ("127.0.0.1", port))
             tx.sendto(nmea("YXXDR," + ",".join(["P,7.0,,PH"] * 1000)).encode(), ("127.0.0.1", port))

@@ -24,6 +24,8 @@ import asyncio
 import contextlib
 import ipaddress
 import logging
+import math
+import random
 import threading
 import time
 from collections.abc import Callable
@@ -68,21 +70,32 @@ class LineSplitter:
 
 
 class _Sink:
-    """Lines onto the callback on the loop, at most `max_rate` a second (token bucket)."""
+    """Lines onto the callback on the loop, at most `max_rate` a second (token bucket).
+
+    Over the rate, each line is taken with the chance max_rate / the rate lines come in (over
+    about a second): the first line after each refill would otherwise always be the one
+    taken, and a sonde that repeats a cycle of sentences could lose one quantity entirely.
+    """
 
     def __init__(self, config: InstrumentConfig, on_line: OnLine, drops: Drops) -> None:
         self.on_line = on_line
         self.drops = drops
         self.rate = config.max_rate
         self._tokens = config.max_rate
+        self._incoming = 0.0  # lines in the last second or so (exponentially weighted)
         self._last = time.monotonic()
+        self._chance = random.Random(config.name).random
 
     def deliver(self, lines: list[bytes], arrival: float) -> None:
+        if not lines:  # an empty datagram
+            return
         now = time.monotonic()
-        self._tokens = min(self.rate, self._tokens + (now - self._last) * self.rate)
-        self._last = now
+        dt, self._last = now - self._last, now
+        self._tokens = min(self.rate, self._tokens + dt * self.rate)
+        self._incoming = self._incoming * math.exp(-dt) + len(lines)
+        share = self.rate / self._incoming
         for line in lines:
-            if self._tokens < 1:
+            if self._tokens < 1 or (share < 1 and self._chance() >= share):
                 self.drops.drop("too_fast", f"more than {self.rate:g} lines/s")
                 continue
             self._tokens -= 1
