@@ -10,12 +10,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from sim.demo import DEMO_LAKE, Stack, pick_points
-from sim.world import from_art, random_lake
+from sim.demo import DEMO_CHART, DEMO_RESOLUTION_M, Stack, pick_points
+from sim.world import World, from_art
 from tests.bus_daemon import free_port
 from tests.e2e.conftest import shore_of
+from usvd.charts import load_chart
 
 LAKE = """
 ##############################
@@ -155,17 +157,22 @@ def test_adding_and_cancelling_a_station_re_orders_the_queue(boat, tmp_path):
 
 
 def test_the_shipped_examples_load_on_the_demo_lake_and_keep_order_keeps_the_file_order(tmp_path):
-    size, seed, res = DEMO_LAKE
-    stack = Stack(tmp_path, random_lake(size, seed, resolution=res), vessel_id="demo-camp")
+    chart = load_chart(DEMO_CHART, DEMO_RESOLUTION_M)
+    start = tuple(int(v) for v in np.argwhere(chart.grid.cells == 0)[0])
+    world = World("example", chart.grid, chart.grid, start, start, DEMO_RESOLUTION_M, 3.0)
+    stack = Stack(
+        tmp_path, world, vessel_id="demo-camp", datum=chart.datum, chart_file=DEMO_CHART,
+        truth_file=DEMO_CHART,
+    )  # fmt: skip
     stack.start_daemon(mavlink_port=free_port())
     shore = shore_of(stack)
     try:
         assert shore.rpc("tasks", timeout_s=90)["ok"], "the daemon did not answer"
-        r = load(stack, EXAMPLES / "demo-lake.plan")
+        r = load(stack, EXAMPLES / "lake.plan")
         assert r.returncode == 0, r.stderr
         plan = json.loads(r.stdout)
-        assert plan["added"] == 10 and plan["campaign"] == "demo-lake"
-        r = load(stack, EXAMPLES / "demo-lake-stations.csv", "--keep-order")
+        assert plan["added"] == 8 and plan["campaign"] == "lake"
+        r = load(stack, EXAMPLES / "lake-stations.csv", "--keep-order")
         assert r.returncode == 0, r.stderr
         ids = [t["task_id"] for t in queue(shore)["tasks"]]
         # st-05 has priority 1: first; the rest one run among the plan's stations, in file order
