@@ -112,6 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="relay instances that exist (RELAYn_FUNCTION=1; default 0, as Rover SITL; "
         "'' for none); DO_SET_RELAY for any other is FAILED",
     )  # fmt: skip
+    ap.add_argument(
+        "--battery-mah", type=float, metavar="MAH",
+        help="battery capacity (BATT_CAPACITY, default 20000 mAh), drained by thrust and time",
+    )  # fmt: skip
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
     ap.add_argument(
@@ -141,6 +145,8 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
     params = {**relay_params(args.relays), **dict(args.param)}
     if args.fs_gcs_enable:
         params["FS_GCS_ENABLE"] = 1
+    if args.battery_mah is not None:
+        params["BATT_CAPACITY"] = args.battery_mah
     if args.fs_gcs_sysid is not None:
         params["SYSID_MYGCS"] = args.fs_gcs_sysid
     config = SimConfig(

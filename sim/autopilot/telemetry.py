@@ -136,7 +136,9 @@ class Telemetry:
         )
 
     def sys_status(self):
+        """GCS_MAVLINK::send_sys_status: the battery's mV, cA and remaining %."""
         ap = self.ap
+        b = ap.battery
         health = SENSORS & ~(mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
         if ap.gps_fix is not None:
             health |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
@@ -144,8 +146,8 @@ class Telemetry:
             health |= mavlink.MAV_SYS_STATUS_AHRS
         return mavlink.MAVLink_sys_status_message(
             SENSORS, SENSORS, health, 150,
-            int(ap.battery_voltage() * 1000), int(ap.current_a * 100),
-            int(round(ap.battery_remaining() * 100)), 0, 0, 0, 0, 0, 0,
+            int(b.voltage() * 1000), int(round(b.current * 100)),
+            int(round(b.remaining * 100)), 0, 0, 0, 0, 0, 0,
         )  # fmt: skip
 
     def gps_raw_int(self):
@@ -248,13 +250,17 @@ class Telemetry:
         return mavlink.MAVLink_system_time_message(unix, ap.time_boot_ms)
 
     def battery_status(self):
-        ap = self.ap
-        volts = ap.battery_voltage()
-        cells = [int(volts / 4 * 1000)] * 4 + [65535] * 6
+        """GCS_MAVLINK::send_battery_status for an analog voltage + current monitor: no cell
+        voltages (the pack's in the first cell, UINT16_MAX in the rest), function and type
+        unknown, no temperature; current cA, consumed mAh, energy hJ, remaining %; charge
+        state OK (it says LOW / CRITICAL only with Rover's battery failsafe set up)."""
+        b = self.ap.battery
+        cells = [min(int(b.voltage() * 1000), 0xFFFE)] + [0xFFFF] * 9
         return mavlink.MAVLink_battery_status_message(
-            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LION, 32767, cells,
-            int(ap.current_a * 100), int(ap.mah_used), -1,
-            int(round(ap.battery_remaining() * 100)),
+            0, mavlink.MAV_BATTERY_FUNCTION_UNKNOWN, mavlink.MAV_BATTERY_TYPE_UNKNOWN, 32767,
+            cells, int(round(b.current * 100)), int(b.consumed_mah), int(b.consumed_wh * 36),
+            int(round(b.remaining * 100)), b.time_remaining_s(),
+            mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0] * 4, 0, 0,
         )  # fmt: skip
 
     def ekf_status_report(self):

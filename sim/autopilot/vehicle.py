@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.autopilot import streams
 from sim.autopilot.angles import bearing
+from sim.autopilot.battery import Battery, current_a
 from sim.autopilot.commands import Commands
 from sim.autopilot.config import SimConfig
 from sim.autopilot.guidance import Guidance
@@ -107,9 +108,7 @@ class SimAutopilot:
         self._fs_bits = False
         self._fs_start = 0.0
         self.failsafe = False
-        # battery (mAh used) and a few counters
-        self.mah_used = 0.0
-        self.current_a = 0.0
+        self.battery = Battery(self.params["BATT_CAPACITY"])
         self._next_prearm = 30.0
         self._last_text: list[str] = []  # recent STATUSTEXTs (in-process inspection)
         self._stop = threading.Event()
@@ -224,7 +223,8 @@ class SimAutopilot:
         self._update_ekf()
         self._failsafe_check()
         self.throttle, self.steering = self.guidance.update(dt)
-        throttle, steering = (self.throttle, self.steering) if self.armed else (0.0, 0.0)
+        powered = self.armed and not self.battery.empty  # an empty pack stops the motors
+        throttle, steering = (self.throttle, self.steering) if powered else (0.0, 0.0)
         hit = self.boat.step(dt, throttle, steering)
         if hit is not None:
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"SIM {hit.describe()}")
@@ -356,16 +356,12 @@ class SimAutopilot:
 
     # --- battery -------------------------------------------------------------------------------
     def _update_battery(self, dt: float, throttle: float, steering: float) -> None:
-        effort = min(1.0, abs(throttle) + 0.5 * abs(steering))
-        self.current_a = 0.8 + 30.0 * effort**1.5 + (2.0 if self.pump_on else 0.0)
-        self.mah_used += self.current_a * dt / 3.6
-
-    def battery_remaining(self) -> float:
-        """State of charge, 0..1."""
-        return max(0.0, 1.0 - self.mah_used / self.params["BATT_CAPACITY"])
-
-    def battery_voltage(self) -> float:
-        return 4 * (3.2 + 0.95 * self.battery_remaining()) - 0.01 * self.current_a
+        b = self.battery
+        was_empty = b.empty
+        b.capacity_mah = self.params["BATT_CAPACITY"]  # PARAM_SET may change it
+        b.drain(dt, current_a(throttle, steering, self.pump_on))
+        if b.empty and not was_empty:
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "SIM battery empty: motors stopped")
 
     # --- messages out --------------------------------------------------------------------------
     def statustext(self, severity: int, text: str) -> None:
