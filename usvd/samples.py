@@ -36,6 +36,8 @@ CSV_FIELDS = [
     "duration_s",
     "pump_result",
     "confirmed_by",
+    "rack",
+    "bottle",
 ]
 
 
@@ -65,6 +67,8 @@ def record_row(r: SampleRecord) -> dict[str, Any]:
         "duration_s": None if r.ended is None else round(r.ended - r.started, 3),
         "pump_result": r.pump_result,
         "confirmed_by": r.confirmed_by,
+        "rack": r.rack,
+        "bottle": r.bottle,
     }
 
 

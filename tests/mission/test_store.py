@@ -283,3 +283,86 @@ def test_mark_failed_ends_the_task_and_the_queue_moves_on(store):
     assert store.next_task().task_id == "b"
     with pytest.raises(TaskConflict, match="task a is failed"):
         store.mark_failed("a", "again")
+
+
+# --- the bottle rack --------------------------------------------------------------------------
+def sample_into_next_bottle(store: MissionStore, task_id: str, ok: bool = True) -> str:
+    store.put_task(task_id, 10.0, 20.0)
+    store.mark_active(task_id)
+    sid = store.begin_sample(task_id, lat=10.0, lon=20.0, x=0.0, y=0.0, cov=COV)
+    store.finish_sample(sid, ok, "pumped")
+    if not ok:
+        store.mark_failed(task_id, "pump stopped")
+    return sid
+
+
+def test_each_sample_fills_the_racks_next_bottle_until_it_is_full(store):
+    rack = store.fit_rack(3)
+    assert (rack.bottles, rack.used, rack.left, rack.full) == (3, 0, 3, False)
+    sample_into_next_bottle(store, "a")
+    sample_into_next_bottle(store, "b", ok=False)  # a failed pump still wetted its bottle
+    sample_into_next_bottle(store, "c")
+    assert [(r.task_id, r.rack, r.bottle) for r in store.samples()] == [
+        ("a", rack.rack, 1), ("b", rack.rack, 2), ("c", rack.rack, 3),
+    ]  # fmt: skip
+    assert store.rack().full and store.rack().left == 0
+    store.put_task("d", 10.0, 20.0)
+    store.mark_active("d")
+    with pytest.raises(TaskConflict, match=r"the rack is full \(3 of 3 bottles\)"):
+        store.begin_sample("d", lat=10.0, lon=20.0, x=0.0, y=0.0, cov=COV)
+    assert len(store.samples()) == 3 and store.get_task("d").status == TaskStatus.ACTIVE
+
+
+def test_a_fresh_rack_starts_at_bottle_one_and_the_records_keep_their_rack(store):
+    first = store.fit_rack(2)
+    sample_into_next_bottle(store, "a")
+    sample_into_next_bottle(store, "b")
+    second = store.reset_rack()
+    assert (second.rack, second.bottles, second.used) == (first.rack + 1, 2, 0)
+    sample_into_next_bottle(store, "c")
+    assert [(r.rack, r.bottle) for r in store.samples()] == [
+        (first.rack, 1), (first.rack, 2), (second.rack, 1),
+    ]  # fmt: skip
+
+
+def test_without_a_rack_samples_have_no_bottle_and_the_size_follows_the_config(tmp_path):
+    with MissionStore.open(tmp_path) as s:
+        assert s.fit_rack(0).full is False
+        sample_into_next_bottle(s, "a")
+        assert (s.samples()[0].rack, s.samples()[0].bottle) == (None, None)
+    with MissionStore.open(tmp_path) as s:  # restarted with mission.bottles = 4
+        rack = s.fit_rack(4)
+        assert (rack.bottles, rack.used) == (4, 0)
+        sample_into_next_bottle(s, "b")
+    with MissionStore.open(tmp_path) as s:  # the count survives a restart
+        assert s.fit_rack(4).used == 1
+    with pytest.raises(StoreError, match="whole number"):
+        MissionStore.open(tmp_path).fit_rack(-1)
+
+
+def test_a_store_from_before_racks_is_migrated_and_keeps_its_samples(tmp_path):
+    """A file with the schema and first migration of an older usvd (confirmed_by, no racks):
+    opened, its records are kept without a bottle, and new ones fill the rack's bottles."""
+    db = sqlite3.connect(tmp_path / DB_NAME)
+    db.executescript(store_module._SCHEMA)
+    db.execute(store_module._MIGRATIONS[0])
+    db.execute("PRAGMA user_version = 1")
+    db.execute(
+        "INSERT INTO tasks (task_id, lat, lon, seq, status, created, updated)"
+        " VALUES ('old', 1.0, 2.0, 1, 'done', 0, 0)"
+    )
+    db.execute(
+        "INSERT INTO samples (sample_id, task_id, lat, lon, x, y, cov, started, ended, status,"
+        " pump_result, confirmed_by) VALUES ('s0', 'old', 1.0, 2.0, 0, 0, '[[1,0],[0,1]]', 5,"
+        " 35, 'ok', 'x', 'ack')"
+    )
+    db.commit()
+    db.close()
+    with MissionStore.open(tmp_path) as s:
+        [old] = s.samples()
+        assert (old.sample_id, old.confirmed_by, old.rack, old.bottle) == ("s0", "ack", None, None)
+        assert s.fit_rack(3).used == 0
+        sample_into_next_bottle(s, "new")
+        assert [r.bottle for r in s.samples()] == [None, 1]
+    db = sqlite3.connect(tmp_path / DB_NAME)
+    assert db.execute("PRAGMA user_version").fetchone()[0] == len(store_module._MIGRATIONS)

@@ -4,6 +4,7 @@ from usvd.mission.state import IllegalTransition, Mission, MissionState, Transit
 from usvd.mission.store import (
     MissionStore,
     PutResult,
+    Rack,
     SampleRecord,
     SampleTask,
     StoreError,
@@ -18,6 +19,7 @@ __all__ = [
     "MissionState",
     "MissionStore",
     "PutResult",
+    "Rack",
     "SampleRecord",
     "SampleTask",
     "StoreError",

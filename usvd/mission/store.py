@@ -72,6 +72,12 @@ CREATE UNIQUE INDEX IF NOT EXISTS one_ok_sample_per_task ON samples (task_id)
 _MIGRATIONS = (
     # how the pump was confirmed on (usvd.pump); records from before it say 'unconfirmed'
     "ALTER TABLE samples ADD COLUMN confirmed_by TEXT NOT NULL DEFAULT 'unconfirmed'",
+    # the sample-bottle rack (mission.bottles): one row per rack put on the boat; a sample
+    # records the rack and the bottle it filled (NULL: no rack, or before racks were kept)
+    "CREATE TABLE racks (rack INTEGER PRIMARY KEY, bottles INTEGER NOT NULL"
+    " CHECK (bottles >= 0), installed REAL NOT NULL)",
+    "ALTER TABLE samples ADD COLUMN rack INTEGER REFERENCES racks (rack)",
+    "ALTER TABLE samples ADD COLUMN bottle INTEGER",
 )
 
 
@@ -141,6 +147,26 @@ class SampleRecord:
     # how the pump was known to run: "ack" (COMMAND_ACK), "ack+relay_status" (and RELAY_STATUS
     # showed the relay on); "unconfirmed" for records made before usvd confirmed it
     confirmed_by: str = "unconfirmed"
+    rack: int | None = None  # the rack on the boat (None: no rack, `mission.bottles = 0`)
+    bottle: int | None = None  # its bottle this sample filled, 1..bottles
+
+
+@dataclass(frozen=True)
+class Rack:
+    """The sample-bottle rack on the boat: `bottles` in all (0: none), `used` so far."""
+
+    rack: int
+    bottles: int
+    used: int
+    installed: float
+
+    @property
+    def left(self) -> int:
+        return max(0, self.bottles - self.used)
+
+    @property
+    def full(self) -> bool:
+        return self.bottles > 0 and self.used >= self.bottles
 
 
 def _finite(name: str, v: float | None, lo: float = -math.inf, hi: float = math.inf) -> None:
@@ -401,7 +427,9 @@ class MissionStore:
         confirmed_by: str = "unconfirmed",
     ) -> str:
         """Record that pumping started for the active task, where the boat is (position and its
-        covariance) and how the pump was confirmed on. Returns the new unique sample id."""
+        covariance) and how the pump was confirmed on; with a rack, the sample takes its next
+        bottle (a pump that started has wetted it, whatever happens next). Returns the new
+        unique sample id. TaskConflict when the rack is full (nothing changed)."""
         for name, v in (("lat", lat), ("lon", lon), ("x", x), ("y", y), ("depth_m", depth_m)):
             _finite(name, v)
         _finite("started", started)
@@ -416,10 +444,16 @@ class MissionStore:
         sample_id = str(uuid.uuid4())
         with self._tx() as db:
             _require_active(db, task_id)
+            rack = _rack(db)
+            if rack.full:
+                raise TaskConflict(
+                    f"the rack is full ({rack.used} of {rack.bottles} bottles): no bottle to fill"
+                )
+            bottle = rack.used + 1 if rack.bottles else None
             self._interrupt_pumping(db, task_id, "superseded by a new sample attempt")
             db.execute(
                 "INSERT INTO samples (sample_id, task_id, lat, lon, x, y, cov, depth_m, started,"
-                " confirmed_by, status) VALUES (?,?,?,?,?,?,?,?,?,?, 'pumping')",
+                " confirmed_by, rack, bottle, status) VALUES (?,?,?,?,?,?,?,?,?,?,?,?, 'pumping')",
                 (
                     sample_id,
                     task_id,
@@ -431,6 +465,8 @@ class MissionStore:
                     depth_m,
                     self._clock() if started is None else started,
                     confirmed_by,
+                    rack.rack if bottle else None,
+                    bottle,
                 ),
             )
         return sample_id
@@ -472,6 +508,35 @@ class MissionStore:
             )
         return [_sample(r) for r in rows]
 
+    # --- the bottle rack -------------------------------------------------------------------------
+    def fit_rack(self, bottles: int) -> Rack:
+        """The rack on the boat holds `bottles` (`mission.bottles`; 0 = no rack): the first
+        rack is put on, or the current one's size follows the configuration."""
+        if not isinstance(bottles, int) or isinstance(bottles, bool) or bottles < 0:
+            raise StoreError(f"bottles must be a whole number >= 0, got {bottles!r}")
+        with self._tx() as db:
+            current = db.execute("SELECT MAX(rack) FROM racks").fetchone()[0]
+            if current is None:
+                self._put_on_rack(db, bottles)
+            else:
+                db.execute("UPDATE racks SET bottles=? WHERE rack=?", (bottles, current))
+            return _rack(db)
+
+    def rack(self) -> Rack:
+        """The rack on the boat and how many of its bottles are used."""
+        with self._lock:
+            return _rack(self._db)
+
+    def reset_rack(self) -> Rack:
+        """A fresh rack of the same size was put on (`usvd shore bottles reset`): no bottle
+        is used. The samples keep the rack and bottle they filled."""
+        with self._tx() as db:
+            self._put_on_rack(db, _rack(db).bottles)
+            return _rack(db)
+
+    def _put_on_rack(self, db: sqlite3.Connection, bottles: int) -> None:
+        db.execute("INSERT INTO racks (bottles, installed) VALUES (?, ?)", (bottles, self._clock()))
+
     def _interrupt_pumping(self, db: sqlite3.Connection, task_id: str, why: str) -> None:
         db.execute(
             "UPDATE samples SET status='interrupted', ended=?, pump_result=?"
@@ -486,6 +551,17 @@ def _status(db: sqlite3.Connection, task_id: str) -> TaskStatus:
     if row is None:
         raise UnknownTask(f"no task {task_id}")
     return TaskStatus(row["status"])
+
+
+def _rack(db: sqlite3.Connection) -> Rack:
+    """The newest rack and its used bottles (a rack of 0 before any was fitted)."""
+    row = db.execute("SELECT * FROM racks ORDER BY rack DESC LIMIT 1").fetchone()
+    if row is None:
+        return Rack(0, 0, 0, 0.0)
+    used = db.execute(
+        "SELECT COUNT(*) FROM samples WHERE rack=? AND bottle IS NOT NULL", (row["rack"],)
+    ).fetchone()[0]
+    return Rack(row["rack"], row["bottles"], int(used), row["installed"])
 
 
 def _require_active(db: sqlite3.Connection, task_id: str) -> None:
