@@ -33,6 +33,7 @@ from usvd.clocks import Clocks
 from usvd.clocks import SourceClock as LinkClock  # the clock the converters below take
 from usvd.estimation import mavlink as to_input
 from usvd.estimation.inputs import FIX_2D, Measurement
+from usvd.mission.battery import BatteryLevel
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2: OBSTACLE_DISTANCE needs its extensions
 from pymavlink import mavutil  # noqa: E402
@@ -73,11 +74,15 @@ DEFAULT_RATES: dict[str, float] = {
     "GLOBAL_POSITION_INT": 10.0,
     "EKF_STATUS_REPORT": 2.0,
     "SYS_STATUS": 1.0,
+    "BATTERY_STATUS": 1.0,  # consumed charge: the mission's battery check (usvd.mission.battery)
     "HOME_POSITION": 0.5,
     "SYSTEM_TIME": 1.0,
     "DISTANCE_SENSOR": 10.0,
     "RELAY_STATUS": 2.0,  # confirms the sampling pump (usvd.pump)
 }
+
+# parameters read from the autopilot on every (re)connection (PARAM_REQUEST_READ)
+READ_PARAMS = ("BATT_CAPACITY",)  # mAh, what Rover's remaining % is of
 
 _NOT_AUTOPILOT_TYPES = frozenset(
     {
@@ -169,6 +174,31 @@ def obstacle_rays(msg, clock: LinkClock) -> RaySet:
     )
 
 
+def battery_level(sys_status, battery_status, capacity_mah: float | None) -> BatteryLevel:
+    """SYS_STATUS (mV, cA, %) and BATTERY_STATUS (consumed mAh, cA, cell mV) -> BatteryLevel in
+    volts, amperes and mAh; -1 / UINT16_MAX ("not known") -> None. Either message may be None;
+    BATTERY_STATUS's figures win where both say (it is the monitor's own)."""
+    pct = volts = amps = consumed = None
+    if sys_status is not None:
+        if sys_status.battery_remaining >= 0:
+            pct = float(sys_status.battery_remaining)
+        if sys_status.voltage_battery not in (0, 65535):
+            volts = sys_status.voltage_battery / 1000.0
+        if sys_status.current_battery >= 0:
+            amps = sys_status.current_battery / 100.0
+    if battery_status is not None:
+        if battery_status.battery_remaining >= 0:
+            pct = float(battery_status.battery_remaining)
+        if battery_status.current_consumed >= 0:
+            consumed = float(battery_status.current_consumed)
+        if battery_status.current_battery >= 0:
+            amps = battery_status.current_battery / 100.0
+        cells = [v for v in battery_status.voltages if v not in (0, 65535)]
+        if cells:
+            volts = sum(cells) / 1000.0
+    return BatteryLevel(pct, consumed, capacity_mah or None, amps, volts)
+
+
 def mode_name(custom_mode: int) -> str:
     return MODE_NAMES.get(custom_mode, f"MODE{custom_mode}")
 
@@ -229,6 +259,7 @@ class AutopilotLink:
         self.clocks = Clocks()  # one per component; the mission clock is the autopilot's
         self.clock = self.clocks.autopilot
         self.latest: dict[str, object] = {}
+        self.params: dict[str, float] = {}  # READ_PARAMS as the autopilot last said them
         self.statustexts: deque[tuple[float, int, str]] = deque(maxlen=50)
         self.target_system = 0
         self.target_component = 0
@@ -422,6 +453,8 @@ class AutopilotLink:
                 self._ekf_event.clear()
         elif mtype == "SYSTEM_TIME":
             self.clocks.of(msg).system_time(msg.time_unix_usec, msg.time_boot_ms)
+        elif mtype == "PARAM_VALUE" and msg.param_id in READ_PARAMS:
+            self.params[msg.param_id] = float(msg.param_value)
         for handler in self._subscribers:
             try:
                 handler(msg)
@@ -483,6 +516,9 @@ class AutopilotLink:
             1,
         )
         await asyncio.sleep(0.05)
+        for name in READ_PARAMS:
+            self.send("param_request_read", self.target_system, self.target_component,
+                      name.encode(), -1)  # fmt: skip
         for name, hz in self.rates.items():
             msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
             if msg_id is None or hz <= 0:
@@ -495,6 +531,12 @@ class AutopilotLink:
                 raise
             if not self.connected:
                 return
+
+    def battery(self) -> BatteryLevel:
+        """The battery as the autopilot last reported it (`battery_level`)."""
+        latest = self.latest
+        capacity = self.params.get("BATT_CAPACITY")
+        return battery_level(latest.get("SYS_STATUS"), latest.get("BATTERY_STATUS"), capacity)
 
     def measurement(self, msg) -> Measurement | None:
         """The estimator input in `msg` (see `estimator_input`), one gyro source only.

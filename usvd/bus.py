@@ -79,6 +79,7 @@ class BusHandlers:
     samples: Callable[[], MaybeAsync] | None = None  # rpc/samples: e.g. {"samples": [...]}
     on_shore_presence: Callable[[int], None] | None = None  # number of shore tokens alive
     tasks: Callable[[], MaybeAsync] | None = None  # rpc/tasks: e.g. {"tasks": [...]}
+    bottles_reset: Callable[[VerbCommand], MaybeAsync] | None = None  # rpc/bottles_reset
 
 
 def zenoh_config(
@@ -470,6 +471,11 @@ class ShoreBus:
         if verb == "sample_cancel":
             cmd = parse_command(CancelCommand, payload)
             return {"task_id": cmd.task_id, **await self._call(h.on_cancel, cmd)}
+        if verb == "bottles_reset":
+            cmd = parse_command(VerbCommand, payload, allow_empty=True)
+            if h.bottles_reset is None:
+                raise CommandRejected("bottles reset not available")
+            return await self._call(h.bottles_reset, cmd)
         if verb in READ_VERBS:
             parse_command(EmptyCommand, payload, allow_empty=True)
             read = h.samples if verb == "samples" else h.tasks

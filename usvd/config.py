@@ -318,6 +318,36 @@ class MissionConfig(_Section):
     pump_relay: int = Field(0, ge=0, le=15, description="autopilot relay driving the pump")
     pump_s: PositiveFloat = Field(30.0, description="pump run time per sample")
     pump_attempts: int = Field(3, ge=1, le=100, description="pump starts before the task fails")
+    bottles: int = Field(0, ge=0, le=100_000, description="sample bottles in the rack; 0 = none")
+    return_home: bool = Field(
+        True, description="go home, hold and disarm when the queue is empty, the rack full or "
+        "the battery low",
+    )  # fmt: skip
+    home_lat: float = Field(0.0, ge=-90, le=90, allow_inf_nan=False)
+    home_lon: float = Field(
+        0.0, ge=-180, le=180, allow_inf_nan=False,
+        description="home; both 0 = where the boat armed (the autopilot's home)",
+    )  # fmt: skip
+    battery_reserve_pct: float = Field(
+        20.0, ge=0, lt=100, allow_inf_nan=False, description="capacity kept for the unexpected"
+    )
+    battery_prior_mah_per_m: PositiveFloat = Field(
+        4.0, description="charge per metre driven until the boat has learned its own"
+    )
+    battery_prior_mah_per_s: PositiveFloat = Field(
+        1.0, description="charge per second holding station until learned"
+    )
+    battery_distance_factor: float = Field(
+        1.5, ge=1, le=10, allow_inf_nan=False,
+        description="straight-line distance x this, where the planner has no route",
+    )  # fmt: skip
+
+    @property
+    def home(self) -> tuple[float, float] | None:
+        """`home_lat`, `home_lon`, or None for where the boat armed."""
+        return (
+            None if (self.home_lat, self.home_lon) == (0.0, 0.0) else (self.home_lat, self.home_lon)
+        )
 
 
 class FailsafeConfig(_Section):

@@ -53,6 +53,7 @@ from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.inputs import InputPipeline
 from usvd.services.planner import PlannerService, make_router
+from usvd.services.resources import Resources
 from usvd.services.shore import ShoreVerbs
 from usvd.services.telemetry import Telemetry
 from usvd.services.watch import FailsafeWatch
@@ -109,9 +110,10 @@ class Daemon:
         self.commands = AutopilotCommands(
             self.link, self.frame, cfg.mission.cruise_speed_m_s, event
         )
+        self.resources = Resources(cfg.mission, self.link, self.store)
         self.helm = Helm(
             cfg.mission, self.frame, self.inputs, self.planner, self.commands,
-            self.telemetry, self.store, self.pump, self.link,
+            self.telemetry, self.store, self.pump, self.link, self.resources,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore)
@@ -129,6 +131,7 @@ class Daemon:
         if cells is not None:
             self._map_changed(cells)
         self.watch.check()
+        self.resources.observe(self.inputs.now(), self.helm.state, self.inputs.position)
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
         self.helm.step()
         self.telemetry.publish(t, self.helm, self.inputs.estimate)

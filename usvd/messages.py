@@ -26,7 +26,7 @@ from usvd.grid import OccupancyGrid
 SCHEMA = 1
 VERBS = ("pause", "resume", "hold", "rtl", "abort")
 READ_VERBS = ("samples", "tasks")  # rpc verbs that only read: no command_accepted event
-RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", *READ_VERBS)
+RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", "bottles_reset", *READ_VERBS)
 TASK_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 INT64 = (-(2**63), 2**63 - 1)  # what the task store (SQLite INTEGER) can hold
 
@@ -240,6 +240,35 @@ class PumpStatus(BaseModel):
     relay_status: bool = Field(False, description="the autopilot streams RELAY_STATUS")
 
 
+class BottlesStatus(BaseModel):
+    """The sample-bottle rack on the boat (`mission.bottles`)."""
+
+    model_config = ConfigDict(extra="forbid")
+    rack: int = Field(description="which rack: counts up with every `bottles reset`")
+    bottles: int
+    used: int
+    left: int
+    full: bool
+
+
+class BatteryState(BaseModel):
+    """The battery as the autopilot reports it, and what the boat learned it uses."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    remaining_pct: float | None = None
+    voltage_v: float | None = None
+    current_a: float | None = None
+    consumed_mah: float | None = None
+    capacity_mah: float | None = Field(None, description="the autopilot's BATT_CAPACITY")
+    left_mah: float | None = None
+    reserve_mah: float | None = Field(None, description="mission.battery_reserve_pct of it")
+    mah_per_m: float | None = Field(None, description="charge per metre driven")
+    mah_per_s: float | None = Field(None, description="charge per second holding station")
+    consumption: str = Field("", description="learned, or the config's prior until learned")
+    learned_m: float = Field(0.0, description="metres of driving behind mah_per_m (weighted)")
+    learned_s: float = Field(0.0, description="seconds of holding behind mah_per_s (weighted)")
+
+
 class LoopStats(BaseModel):
     """Control-loop timing, milliseconds."""
 
@@ -285,6 +314,8 @@ class StatusMsg(_Out):
     )
     waiting_for: str | None = Field(None, description="what the daemon waits for, if anything")
     pump: PumpStatus | None = None
+    bottles: BottlesStatus | None = Field(None, description="the rack; None without one")
+    battery: BatteryState | None = None
 
 
 class Waypoint(BaseModel):

@@ -97,6 +97,15 @@ def _fmt(v: Any, spec: str = "") -> str:
     return "-" if v is None else format(v, spec)
 
 
+def _bottles(b: dict[str, Any] | None) -> str:
+    return "-" if not b else f"{b.get('left')}/{b.get('bottles')}"
+
+
+def _battery(b: dict[str, Any] | None) -> str:
+    b = b or {}
+    return f"{_fmt(b.get('remaining_pct'), '.0f')}%,{_fmt(b.get('left_mah'), '.0f')}mAh"
+
+
 def format_status(st: dict[str, Any]) -> str:
     pose = st.get("pose") or {}
     links = st.get("links") or {}
@@ -105,6 +114,7 @@ def format_status(st: dict[str, Any]) -> str:
         f"status  state={st.get('mission_state')} mode={_fmt(st.get('mode'))} "
         f"armed={'yes' if st.get('armed') else 'no'} task={_fmt(st.get('current_task'))} "
         f"queue={st.get('queue_length')} samples={st.get('samples_taken')} "
+        f"bottles={_bottles(st.get('bottles'))} battery={_battery(st.get('battery'))} "
         f"pos={_fmt(pose.get('lat'), '.6f')},{_fmt(pose.get('lon'), '.6f')} "
         f"hdg={_fmt(pose.get('heading_deg'), '.0f')} spd={_fmt(pose.get('speed_m_s'), '.2f')} "
         f"autopilot={'ok' if links.get('autopilot') else 'LOST'} "
@@ -227,6 +237,10 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("watch", help="print live status, path and events")
     w.add_argument("--duration", type=float, help="stop after this many seconds")
     w.add_argument("--pose", action="store_true", help="also print every pose (10 Hz)")
+    bottles = sub.add_parser("bottles", help="the sample-bottle rack")
+    bsub = bottles.add_subparsers(dest="bottles_command", required=True)
+    reset = bsub.add_parser("reset", help="a fresh rack is on the boat: no bottle used")
+    reset.add_argument("--reason", help="recorded in the events")
     sub.add_parser("samples", help="list the samples taken")
     sub.add_parser("status", help="print the latest status (status queryable)")
     for verb in VERBS:
@@ -291,4 +305,6 @@ def _run(session: zenoh.Session, vessel_id: str, args: argparse.Namespace) -> in
         print(f"usvd shore: no status from {vessel_id} within {args.timeout} s", file=sys.stderr)
         return 1
     reason = {"reason": args.reason} if args.reason else {}
+    if args.command == "bottles":
+        return _print_reply(call("bottles_reset", reason))
     return _print_reply(call(args.command, reason))

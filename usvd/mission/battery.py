@@ -46,6 +46,10 @@ class BatteryLevel:
             return cap * self.remaining_pct / 100.0
         return None
 
+    def reserve_mah(self, reserve_pct: float) -> float | None:
+        """`reserve_pct` of the capacity (None when the capacity is not known)."""
+        return self.capacity_mah * reserve_pct / 100.0 if self.capacity_mah else None
+
 
 @dataclass(frozen=True)
 class Consumption:
@@ -187,7 +191,7 @@ def check_station(
     left = level.left_mah
     if left is None:
         return None
-    reserve = level.capacity_mah * reserve_pct / 100.0
+    reserve = level.reserve_mah(reserve_pct)
     need = consumption.per_m_mah * (to_station_m + home_m) + consumption.per_s_mah * hold_s
     return FitCheck(
         fits=need <= left - reserve,

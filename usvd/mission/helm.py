@@ -2,7 +2,8 @@
 current task's lifecycle; the failsafes' and shore verbs' decisions (`usvd.mission.decisions`).
 
 It is the behaviours' context (`usvd.mission.behaviours.base.Context`): the pose from the
-input pipeline, the planner service, the autopilot commands, the store, the pump, telemetry.
+input pipeline, the planner service, the autopilot commands, the store, the pump, telemetry,
+the rack and the battery (`resources`); home (`mission.home_lat/lon`, else where it armed).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.inputs import InputPipeline
 from usvd.services.planner import PlannerService
+from usvd.services.resources import Resources
 from usvd.services.telemetry import Telemetry
 
 LOOKAHEAD_CAPTURES = 3.0  # carrot distance, in capture radii
@@ -47,10 +49,12 @@ class Helm:
         store: MissionStore,
         pump: Pump,
         link: AutopilotLink,
+        resources: Resources,
     ) -> None:
         self.cfg, self.frame, self.inputs, self.planner = cfg, frame, inputs, planner
         self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
-        self.link = link
+        self.link, self.resources = link, resources
+        self._home = None if cfg.home is None else frame.to_enu(*cfg.home)
         self.mission = Mission(on_transition=telemetry.on_transition, clock=time.time)
         self.behaviours: dict[S, Behaviour] = {b.state: b for b in all_behaviours()}
         self.task = None  # the active SampleTask
@@ -79,7 +83,8 @@ class Helm:
 
     @property
     def home(self) -> tuple[float, float] | None:
-        return self.inputs.home
+        """`mission.home_lat/lon`, else the autopilot's home (Rover keeps it where it armed)."""
+        return self._home or self.inputs.home
 
     @property
     def ready_to_drive(self) -> bool:
@@ -89,7 +94,11 @@ class Helm:
         return self.inputs.now()
 
     def goal(self) -> tuple[float, float]:
-        return self.frame.to_enu(self.task.lat, self.task.lon)
+        return self.point_of(self.task)
+
+    def point_of(self, task) -> tuple[float, float]:
+        """A task's point in local metres."""
+        return self.frame.to_enu(task.lat, task.lon)
 
     async def stored(self, fn, *args, **kwargs):
         """`fn(*args, **kwargs)` on the store, in the default executor (each write an fsync)."""
@@ -215,6 +224,7 @@ class Helm:
 
     def _halt(self, why: str) -> None:
         self.requeue_current(why)
+        self.planner.drop()  # (e.g. IDLE's measuring of the next station)
         self.halted = True  # start no task until the shore says resume
         if self.mission.state == S.PAUSED:
             self.mission.resume(why)
@@ -230,10 +240,19 @@ class Helm:
     def taken_over(self, mode: str, ekf_ok: bool) -> None:
         """The autopilot switched itself to `mode`: stop driving; after its EKF failsafe (no
         EKF position) go on once it has one, else on the shore's resume."""
-        if self.mission.state in (S.IDLE, S.PAUSED, S.FAULT):
+        if self.mission.state in (S.IDLE, S.HOME, S.PAUSED, S.FAULT):
             return
         self.mission.pause(f"autopilot switched itself to {mode}")
         self.paused_by = None if ekf_ok else "autopilot_ekf"
+
+    def _can_go_on(self) -> None:
+        """A halted mission may resume with a bottle for its next station."""
+        rack = self.resources.rack()
+        if rack.full and self.store.next_task() is not None:
+            raise CommandRejected(
+                f"the rack is full ({rack.used} of {rack.bottles} bottles): put a fresh one on "
+                "and say `usvd shore bottles reset` first"
+            )
 
     # --- shore verbs (the decisions table; each awaits its mode) ----------------------------
     async def verb(self, verb: str, why: str) -> dict:
@@ -251,6 +270,8 @@ class Helm:
                     self.resume(why)
                 elif not self.halted:
                     raise CommandRejected(f"nothing to resume in {state.value}")
+                else:
+                    self._can_go_on()
                 self.halted = False
             elif verb == "rtl":
                 if state != S.PAUSED and not self.mission.can(S.RETURNING):

@@ -21,7 +21,8 @@ class MissionState(str, Enum):
     STATION_KEEPING = "station_keeping"  # at the point, holding still before pumping
     SAMPLING = "sampling"  # pump running
     PAUSED = "paused"  # stopped by command or failsafe; resume goes back
-    RETURNING = "returning"  # going home (rtl)
+    RETURNING = "returning"  # going home (rtl; queue empty, rack full, battery low)
+    HOME = "home"  # at home, held and disarmed (mission.return_home)
     FAULT = "fault"  # cannot continue without an operator
 
 
@@ -42,9 +43,11 @@ TRANSITIONS: dict[MissionState, frozenset[MissionState]] = {
     # sample done -> next task (planning) or idle
     S.SAMPLING: frozenset({S.PLANNING, S.IDLE, S.PAUSED, S.RETURNING, S.FAULT}),
     # resume -> the remembered state (checked in resume()); rtl / abort from pause
-    S.PAUSED: frozenset(_ACTIVE | {S.IDLE, S.FAULT}),
-    # home reached -> idle; a new task while returning -> planning
-    S.RETURNING: frozenset({S.IDLE, S.PLANNING, S.PAUSED, S.FAULT}),
+    S.PAUSED: frozenset(_ACTIVE | {S.IDLE, S.HOME, S.FAULT}),
+    # home reached -> home (return_home) or idle; a station queued on the way -> idle
+    S.RETURNING: frozenset({S.IDLE, S.HOME, S.PLANNING, S.PAUSED, S.FAULT}),
+    # set off again -> planning; abort -> idle
+    S.HOME: frozenset({S.PLANNING, S.IDLE, S.PAUSED, S.FAULT}),
     # an operator clears a fault (abort) -> idle
     S.FAULT: frozenset({S.IDLE}),
 }

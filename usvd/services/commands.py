@@ -61,6 +61,10 @@ class AutopilotCommands:
         self.retry_at = time.monotonic() + seconds
 
     @property
+    def armed(self) -> bool:
+        return self.link.armed
+
+    @property
     def driving(self) -> bool:
         """Armed in GUIDED: targets are followed."""
         return self.link.armed and self.link.mode == "GUIDED"
@@ -74,6 +78,15 @@ class AutopilotCommands:
             await self.link.arm()
         with contextlib.suppress(CommandError):
             await self.link.set_speed(self.cruise_speed_m_s)
+
+    def park(self) -> None:
+        """HOLD and disarm (home: the motors off until the boat is set off again)."""
+
+        async def park():
+            await self.link.set_mode("HOLD")
+            await self.link.arm(False)
+
+        self.run(park(), "hold and disarm at home")
 
     def drive_ready(self, what: str) -> None:
         self.run(self.prepare(), what)

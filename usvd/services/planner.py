@@ -92,6 +92,20 @@ class PlannerService:
         """A fresh plan from `start` to `goal` on a snapshot of the known map."""
         self._submit(None, self.router.plan, self.known.copy(), start, goal)
 
+    def measure(self, legs: list[tuple[tuple[float, float], tuple[float, float]]]) -> None:
+        """The lengths over water of `legs` (start, goal), as the planner would route them:
+        a job whose result is a list of metres, None where there is no route."""
+        self._submit(None, self._lengths, self.known.copy(), legs)
+
+    def _lengths(self, known: OccupancyGrid, legs) -> list[float | None]:
+        out: list[float | None] = []
+        for start, goal in legs:
+            try:
+                out.append(self.router.plan(known, start, goal).length_m)
+            except NoRoute:
+                out.append(None)
+        return out
+
     def update(self, route: Route, position: tuple[float, float], leg: int) -> None:
         """Hand the planner the cells changed since the route's map, and where the boat is now
         (Fig. 2: it keeps, repairs or re-plans the route); nothing to do: no job."""

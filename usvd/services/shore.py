@@ -15,6 +15,7 @@ from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid
 from usvd.messages import CancelCommand, CommandRejected, SampleCommand, VerbCommand
 from usvd.mission.helm import Helm
+from usvd.mission.state import MissionState
 from usvd.mission.store import StoreError
 
 
@@ -35,6 +36,7 @@ class ShoreVerbs:
             map_snapshot=map_snapshot,
             samples=self.samples,
             tasks=self.tasks,
+            bottles_reset=self.bottles_reset,
         )
 
     def check_point(self, lat: float, lon: float) -> None:
@@ -99,11 +101,29 @@ class ShoreVerbs:
         self.shore.seen(time.monotonic())
         return await self.helm.verb(verb, cmd.reason or f"{verb} from shore")
 
+    async def bottles_reset(self, cmd: VerbCommand) -> dict:
+        """A fresh rack is on the boat: no bottle used. Not while sampling into the old one."""
+        self.shore.seen(time.monotonic())
+        if self.helm.resources.rack().bottles == 0:
+            raise CommandRejected("no rack: mission.bottles is 0")
+        if self.helm.state in (MissionState.STATION_KEEPING, MissionState.SAMPLING):
+            raise CommandRejected(f"the boat is {self.helm.state.value}: reset the rack at home")
+        rack = await self.helm.stored(self.store.reset_rack)
+        self.helm.event("bottles_reset", f"rack {rack.rack} put on: {rack.bottles} bottles",
+                        rack=rack.rack, bottles=rack.bottles, reason=cmd.reason)  # fmt: skip
+        return {"rack": rack.rack, "bottles": rack.bottles, "used": rack.used}
+
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)
         return {"samples": [dataclasses.asdict(r) for r in records]}
 
     async def tasks(self) -> dict:
-        """rpc/tasks: every task in queue order (active first), with its status and note."""
+        """rpc/tasks: every task in queue order (active first), with its status and note; the
+        bottles and the battery left."""
         tasks = await self.helm.stored(self.store.tasks)
-        return {"tasks": [{**dataclasses.asdict(t), "status": t.status.value} for t in tasks]}
+        bottles, battery = self.helm.resources.status()
+        return {
+            "tasks": [{**dataclasses.asdict(t), "status": t.status.value} for t in tasks],
+            "bottles": None if bottles is None else bottles.model_dump(),
+            "battery": battery.model_dump(),
+        }

@@ -177,7 +177,8 @@ class Telemetry:
 
     # --- pose, status, path -------------------------------------------------------------------
     def status(self, helm, estimate) -> StatusMsg:
-        """The status message: mission (`helm`: state, task, samples), links, pose, loop."""
+        """The status message: mission (`helm`: state, task, samples, bottles, battery), links,
+        pose, loop."""
         link = self.link
         gps = link.latest.get("GPS_RAW_INT")
         sys_status = link.latest.get("SYS_STATUS")
@@ -189,6 +190,7 @@ class Telemetry:
                 battery_pct = float(sys_status.battery_remaining)
         age = link.heartbeat_age
         mission = helm.mission
+        bottles, battery = helm.resources.status()
         return StatusMsg(
             vessel_id=self.cfg.vessel_id,
             mission_state=mission.state.value,
@@ -213,6 +215,8 @@ class Telemetry:
             clocks=[ClockHealth(**c) for c in link.clocks.health()],
             waiting_for=self.waits.text,
             pump=self.pump.status(),
+            bottles=bottles,
+            battery=battery,
         )
 
     def publish(self, t: float, helm, estimate) -> None:
@@ -264,7 +268,7 @@ class Telemetry:
         link = self.link
         ekf, gps = link.latest.get("EKF_STATUS_REPORT"), link.latest.get("GPS_RAW_INT")
         waiting = None
-        idle = helm.mission.state == MissionState.IDLE and not helm.halted
+        idle = helm.mission.state in (MissionState.IDLE, MissionState.HOME) and not helm.halted
         if idle and link.connected and link.ekf_ok:
             waiting = helm.store.next_task()
         self.waits.update(

@@ -12,8 +12,10 @@ from types import SimpleNamespace
 import numpy as np
 
 from usvd.config import MissionConfig
+from usvd.mission.battery import FitCheck
 from usvd.mission.behaviours.base import Next, Visit
 from usvd.mission.state import MissionState as S
+from usvd.mission.store import Rack
 
 
 def estimate(x: float, y: float, speed: float = 0.0, heading_deg: float = 0.0):
@@ -36,6 +38,7 @@ class Autopilot:
         self.calls: list[tuple] = []
         self.actions: list[tuple[str, object]] = []
         self.driving = True
+        self.armed = True
 
     def run(self, coro, what: str) -> None:
         self.actions.append((what, coro))
@@ -52,6 +55,9 @@ class Autopilot:
 
     async def prepare(self) -> None:
         self.calls.append(("prepare",))
+
+    def park(self) -> None:
+        self.calls.append(("park",))
 
     def drive_ready(self, what: str) -> None:
         self.calls.append(("drive_ready", what))
@@ -84,11 +90,16 @@ class Planner:
         self.held = False
         self.plans: list[tuple] = []
         self.updates: list[tuple] = []
+        self.measures: list[list] = []
         self._done = None
 
     def plan(self, start, goal) -> None:
         self.plans.append((start, goal))
         self.job, self.busy, self.held = "plan", True, False
+
+    def measure(self, legs) -> None:
+        self.measures.append(legs)
+        self.job, self.busy, self.held = "measure", True, False
 
     def update(self, route, position, leg) -> None:
         self.updates.append((route, position, leg))
@@ -124,6 +135,9 @@ class Store:
     def next_task(self):
         return self.queued[0] if self.queued else None
 
+    def queue_length(self) -> int:
+        return len(self.queued)
+
     def mark_active(self, task_id):
         self.calls.append(("mark_active", task_id))
         return self.queued.pop(0)
@@ -134,6 +148,25 @@ class Store:
 
     def finish_sample(self, sample_id, **kw):
         self.calls.append(("finish_sample", sample_id, kw["ok"], kw["pump_result"]))
+
+
+class Resources:
+    """A rack of `bottles` with `used` of them; the battery check answers `fits` (None: the
+    battery is not known) and records what it was asked."""
+
+    def __init__(self, bottles: int = 0, used: int = 0, fits: bool | None = True) -> None:
+        self.bottles, self.used, self.fits = bottles, used, fits
+        self.checks: list[tuple] = []
+
+    def rack(self) -> Rack:
+        return Rack(1, self.bottles, self.used, 0.0)
+
+    def check(self, to_station_m, home_m, hold_s, distances):
+        self.checks.append((round(to_station_m, 3), round(home_m, 3), hold_s, distances))
+        if self.fits is None:
+            return None
+        return FitCheck(self.fits, 100.0, 500.0, 200.0, to_station_m, home_m, hold_s, 2.0, 1.0,
+                        "learned", distances)  # fmt: skip
 
 
 CFG = MissionConfig(capture_radius_m=2.0, hold_still_s=10.0, pump_s=30.0, pump_relay=5,
@@ -165,6 +198,7 @@ class Fake:
     planner: Planner = field(default_factory=Planner)
     pump: Pump = field(default_factory=Pump)
     store: Store = field(default_factory=Store)
+    resources: Resources = field(default_factory=Resources)
     events: list = field(default_factory=list)
     went: list = field(default_factory=list)  # what was applied through go()
     adopted: list = field(default_factory=list)
@@ -183,6 +217,9 @@ class Fake:
 
     def goal(self) -> tuple[float, float]:
         return self.point
+
+    def point_of(self, task) -> tuple[float, float]:
+        return getattr(task, "xy", self.point)
 
     def event(self, kind: str, message: str = "", **data) -> None:
         self.events.append((kind, message))

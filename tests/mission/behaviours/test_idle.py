@@ -1,14 +1,36 @@
-"""IDLE starts the queue's next task once the pose is good to drive on, never while halted."""
+"""IDLE starts the queue's next task once the pose is good to drive on, never while halted,
+only with a bottle for it and the charge for it and the way home; else, and with the queue
+empty, it goes home. HOME does the same from home, where it stays when it cannot go."""
 
-from usvd.mission.behaviours import Idle, Next
+from types import SimpleNamespace
+
+from usvd.mission.behaviours import Home, Idle, Next
 from usvd.mission.state import MissionState as S
+from usvd.services.planner import Done
 
-from .fake import Fake, Store, task
+from .fake import CFG, Fake, Resources, Store, task
 
 
-def test_the_next_queued_task_is_made_ready_marked_active_and_planned():
-    ctx = Fake(store=Store([task("t1")]))
-    assert Idle().step(ctx) is None
+def station(task_id: str = "t1", xy=(30.0, 40.0), hold_s=None, pump_s=None):
+    return SimpleNamespace(**vars(task(task_id, hold_s, pump_s)), xy=xy)
+
+
+def measured(ctx: Fake, b, lengths) -> None:
+    """Step once (the planner is asked for the legs), then answer with `lengths`."""
+    assert b.step(ctx) is None and ctx.autopilot.actions == []
+    ctx.planner.finish(Done(None, lengths))
+
+
+def test_the_next_task_is_checked_against_the_battery_then_made_ready_and_planned():
+    ctx, b = (
+        Fake(store=Store([station("t1", hold_s=8.0)]), pos=(0.0, 0.0), home=(0.0, 10.0)),
+        Idle(),
+    )
+    measured(ctx, b, [55.0, 47.0])
+    assert ctx.planner.measures == [[((0.0, 0.0), (30.0, 40.0)), ((30.0, 40.0), (0.0, 10.0))]]
+    assert b.step(ctx) is None
+    # the planner's metres, the task's hold and the default pump time
+    assert ctx.resources.checks == [(55.0, 47.0, 8.0 + CFG.pump_s, "the planner's routes")]
     assert [what for what, _ in ctx.autopilot.actions] == ["start task t1"]
     ctx.autopilot.run_actions()
     assert ctx.autopilot.calls == [("prepare",)]
@@ -18,9 +40,79 @@ def test_the_next_queued_task_is_made_ready_marked_active_and_planned():
 
 def test_nothing_starts_while_halted_without_a_pose_or_with_an_empty_queue():
     for ctx in (
-        Fake(store=Store([task()]), halted=True),
-        Fake(store=Store([task()]), ready_to_drive=False),
+        Fake(store=Store([station()]), halted=True),
+        Fake(store=Store([station()]), ready_to_drive=False),
         Fake(store=Store([])),
     ):
+        ctx.autopilot.armed = False
         assert Idle().step(ctx) is None
         assert ctx.autopilot.actions == [] and ctx.store.calls == []
+        assert ctx.planner.measures == [] and ctx.events == []
+
+
+def test_an_empty_queue_sends_a_boat_that_is_out_home():
+    ctx = Fake(store=Store([]))
+    assert Idle().step(ctx) == Next(S.RETURNING, "queue empty")
+    assert Home().step(Fake(store=Store([]), state=S.HOME)) is None  # home already
+    off = Fake(store=Store([]), cfg=CFG.model_copy(update={"return_home": False}))
+    assert Idle().step(off) is None
+
+
+def test_a_full_rack_takes_no_station_halts_and_goes_home():
+    ctx = Fake(store=Store([station("t4"), station("t5")]), resources=Resources(3, used=3))
+    assert Idle().step(ctx) == Next(S.RETURNING, "bottles_full")
+    assert ctx.events == [("bottles_full", "the rack is full (3 of 3 bottles): 2 stations "
+                           "stay queued")]  # fmt: skip
+    assert ctx.halted and ctx.store.calls == [] and ctx.autopilot.actions == []
+    assert ctx.planner.measures == []
+
+
+def test_a_station_that_does_not_fit_in_the_battery_halts_and_goes_home_with_the_figures():
+    ctx, b = Fake(store=Store([station("t2")]), resources=Resources(fits=False)), Idle()
+    measured(ctx, b, [55.0, 47.0])
+    assert b.step(ctx) == Next(S.RETURNING, "battery_low")
+    [(kind, message)] = ctx.events
+    assert kind == "battery_low" and message.startswith("station t2: 55 m there")
+    assert "does not fit" in message and message.endswith("1 stations stay queued")
+    assert ctx.halted and ctx.store.calls == [] and ctx.autopilot.actions == []
+    # at home it stays home
+    home, b = Fake(state=S.HOME, store=Store([station()]), resources=Resources(fits=False)), Home()
+    measured(home, b, [55.0, 47.0])
+    assert b.step(home) is None and home.halted and home.kinds == ["battery_low"]
+
+
+def test_without_a_route_the_straight_line_times_the_factor_is_used_and_said():
+    ctx, b = Fake(store=Store([station(xy=(30.0, 40.0))]), pos=(0.0, 0.0), home=(0.0, 0.0)), Idle()
+    measured(ctx, b, [None, 50.0])
+    b.step(ctx)
+    f = CFG.battery_distance_factor
+    [(there, home_m, _, how)] = ctx.resources.checks
+    assert (there, home_m) == (50.0 * f, 50.0)
+    assert how == f"straight line x {f:g} where the planner had no route"
+    ctx.autopilot.close()
+
+
+def test_a_battery_the_autopilot_does_not_report_is_said_once_and_not_checked():
+    ctx, b = (
+        Fake(store=Store([station("t1"), station("t2")]), resources=Resources(fits=None)),
+        Idle(),
+    )
+    measured(ctx, b, [10.0, 10.0])
+    b.step(ctx)
+    assert ctx.kinds == ["battery_unknown"] and len(ctx.autopilot.actions) == 1
+    ctx.autopilot.close()
+    ctx.autopilot.actions = []
+    ctx.store.queued.pop(0)
+    measured(ctx, b, [10.0, 10.0])
+    b.step(ctx)
+    assert ctx.kinds == ["battery_unknown"] and len(ctx.autopilot.actions) == 1
+    ctx.autopilot.close()
+
+
+def test_a_new_head_of_the_queue_while_measuring_is_measured_afresh():
+    ctx, b = Fake(store=Store([station("t1", xy=(10.0, 0.0))])), Idle()
+    b.step(ctx)
+    ctx.store.queued.insert(0, station("urgent", xy=(0.0, 20.0)))
+    b.step(ctx)
+    assert [legs[0][1] for legs in ctx.planner.measures] == [(10.0, 0.0), (0.0, 20.0)]
+    assert ctx.resources.checks == []

@@ -6,7 +6,7 @@ from usvd.mission.behaviours import Next, ReturnHome
 from usvd.mission.state import MissionState as S
 from usvd.services.planner import Done
 
-from .fake import Fake, route
+from .fake import CFG, Fake, Store, route, task
 
 
 def returning(**kw) -> Fake:
@@ -28,14 +28,35 @@ def test_no_plan_without_a_pose_good_to_drive_on():
     assert ctx.planner.plans == []
 
 
-def test_home_within_two_capture_radii_keeps_station_there():
+def test_home_within_two_capture_radii_holds_and_disarms_there():
     ctx, b = returning(), ReturnHome()
+    ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
+    ctx.pos = (3.9, 0.0)
+    assert b.step(ctx) == Next(S.HOME, "home")
+    b.exit(ctx, S.HOME)
+    assert ctx.route is None and ctx.follower is None
+    assert ctx.autopilot.calls == [("park",)]
+
+
+def test_without_return_home_it_keeps_station_at_home_instead():
+    ctx, b = returning(cfg=CFG.model_copy(update={"return_home": False})), ReturnHome()
     ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
     ctx.pos = (3.9, 0.0)
     assert b.step(ctx) == Next(S.IDLE, "home")
     b.exit(ctx, S.IDLE)
-    assert ctx.route is None and ctx.follower is None
-    assert ctx.autopilot.calls == [("mode", "LOITER")]
+    assert ctx.route is None and ctx.autopilot.calls == [("mode", "LOITER")]
+
+
+def test_a_station_queued_on_the_way_home_from_an_empty_queue_is_taken_at_once():
+    ctx, b = returning(store=Store([task("late")])), ReturnHome()
+    b.enter(ctx, "queue empty")
+    ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "queue empty", "planned")
+    assert b.step(ctx) == Next(S.IDLE, "a station was queued")
+    b.exit(ctx, S.IDLE)
+    assert ctx.route is None and ctx.autopilot.calls == []  # IDLE takes it from here
+    # halted (rtl, a full rack, a low battery): home first
+    halted = returning(store=Store([task("late")]), halted=True)
+    assert ReturnHome().step(halted) is None and halted.planner.plans
 
 
 def test_no_way_home_loiters_and_faults():

@@ -3,16 +3,17 @@ stepped once a tick while its state lasts, and left; `step(ctx)` returns the `Ne
 wants, or None to stay. The helm (`usvd.mission.helm`) only arbitrates: it steps the
 behaviour of the current state and applies what it asks for.
 
-- `idle`: start the next queued task;
+- `idle`: start the next queued task if the rack and the battery allow; else, or with the
+  queue empty, go home; `Home` is the same, parked at home;
 - `planning`: a route to the task;
 - `transit`: follow it, kept up to date with the map; re-plan when stuck;
 - `station_keep`: hold still at the point, then switch the pump on;
 - `sample`: pump for the task's time, record the sample;
-- `return_home`: drive home on a planned route.
+- `return_home`: drive home on a planned route; hold and disarm there.
 """
 
 from usvd.mission.behaviours.base import Behaviour, Next
-from usvd.mission.behaviours.idle import Idle
+from usvd.mission.behaviours.idle import Home, Idle
 from usvd.mission.behaviours.planning import Planning
 from usvd.mission.behaviours.return_home import ReturnHome
 from usvd.mission.behaviours.sample import Sample
@@ -22,11 +23,12 @@ from usvd.mission.behaviours.transit import Transit
 
 def all_behaviours() -> list[Behaviour]:
     """One of each, for the helm."""
-    return [Idle(), Planning(), Transit(), StationKeep(), Sample(), ReturnHome()]
+    return [Idle(), Home(), Planning(), Transit(), StationKeep(), Sample(), ReturnHome()]
 
 
 __all__ = [
     "Behaviour",
+    "Home",
     "Idle",
     "Next",
     "Planning",

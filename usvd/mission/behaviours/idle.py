@@ -1,28 +1,130 @@
-"""IDLE: no task. Start the next queued one once the pose is good enough to drive on."""
+"""IDLE: no task. Start the next queued one once the pose is good enough to drive on, if the
+rack has a bottle for it and the battery the charge for it and the way home from it
+(`usvd.mission.battery`); else, and when the queue is empty, go home (`mission.return_home`).
+HOME: the same, parked at home (held, disarmed) until a station or `resume` sets it off again.
+"""
 
 from __future__ import annotations
 
+import math
+
+from usvd.mission.battery import FitCheck
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.state import MissionState as S
+
+MEASURING = object()  # the planner is measuring the next station's legs
 
 
 class Idle(Behaviour):
     """Takes the queue's next task: GUIDED and armed, the task marked active, then PLANNING.
-    Nothing starts while halted (after abort / rtl, until the shore says resume)."""
+    Nothing starts while halted (after abort / rtl, a full rack or a low battery, until the
+    shore says resume). A full rack (`bottles_full`) or a station that does not fit in the
+    battery (`battery_low`, with the figures) halts the mission with the stations queued, and
+    the boat goes home; so does an empty queue, once the boat has been armed."""
 
     state = S.IDLE
+
+    def __init__(self) -> None:
+        self._legs_for: str | None = None  # the task whose legs the planner measures
+        self._unknown_said = False
 
     def step(self, ctx: Context) -> Next | None:
         if ctx.halted or not ctx.ready_to_drive:
             return None
         task = ctx.store.next_task()
         if task is None:
+            return self.queue_empty(ctx)
+        queued = ctx.store.queue_length()
+        rack = ctx.resources.rack()
+        if rack.full:
+            why = f"the rack is full ({rack.used} of {rack.bottles} bottles)"
+            return self.stop(ctx, "bottles_full", f"{why}: {queued} stations stay queued",
+                             bottles=rack.bottles, used=rack.used, queued=queued)  # fmt: skip
+        fit = self.battery_check(ctx, task)
+        if fit is MEASURING:
             return None
+        if fit is not None and not fit.fits:
+            return self.stop(ctx, "battery_low",
+                             f"station {task.task_id}: {fit.text()}; {queued} stations stay queued",
+                             station=task.task_id, queued=queued, **fit.figures())  # fmt: skip
+        self.start(ctx, task)
+        return None
 
+    def start(self, ctx: Context, task) -> None:
         async def start():
             await ctx.autopilot.prepare()
             ctx.task = await ctx.stored(ctx.store.mark_active, task.task_id)
             ctx.go(Next(S.PLANNING, "task_start"))
 
         ctx.autopilot.run(start(), f"start task {task.task_id}")
+
+    def queue_empty(self, ctx: Context) -> Next | None:
+        """Nothing to do: home, if the boat is out (armed) and return_home is on."""
+        if ctx.cfg.return_home and ctx.autopilot.armed and ctx.home is not None:
+            return Next(S.RETURNING, "queue empty")
         return None
+
+    def stop(self, ctx: Context, kind: str, message: str, **data) -> Next | None:
+        """No more stations (`kind`: bottles_full, battery_low): say so, halt, go home."""
+        ctx.event(kind, message, severity="warning", **data)
+        ctx.halted = True
+        if ctx.cfg.return_home and ctx.home is not None:
+            return Next(S.RETURNING, kind)
+        return None
+
+    def battery_check(self, ctx: Context, task) -> FitCheck | object | None:
+        """The way to `task`, its hold and pump time and the way home from it against the
+        battery: a FitCheck, MEASURING while the planner measures the legs, None when the
+        battery's charge is not known (said once)."""
+        pos, home, station = ctx.position, ctx.home, ctx.point_of(task)
+        if pos is None:
+            return MEASURING
+        legs = [(pos, station)] + ([(station, home)] if home is not None else [])
+        planner = ctx.planner
+        lengths: list[float | None] = [None] * len(legs)
+        if planner.running:
+            if self._legs_for != task.task_id or planner.job is None:
+                planner.drop()
+                planner.measure(legs)
+                self._legs_for = task.task_id
+                return MEASURING
+            if planner.busy:
+                return MEASURING
+            done = planner.take()
+            self._legs_for = None
+            if done is not None and done.error is None:
+                lengths = done.result
+        factor = ctx.cfg.battery_distance_factor
+        metres = [
+            d if d is not None else factor * math.dist(a, b)
+            for d, (a, b) in zip(lengths, legs, strict=True)
+        ]
+        if all(d is not None for d in lengths):
+            distances = "the planner's routes"
+        else:
+            distances = f"straight line x {factor:g} where the planner had no route"
+        if home is None:
+            distances += "; no home known"
+        hold = task.hold_s if task.hold_s is not None else ctx.cfg.hold_still_s
+        pump = task.pump_s if task.pump_s is not None else ctx.cfg.pump_s
+        home_m = metres[1] if home is not None else 0.0
+        fit = ctx.resources.check(metres[0], home_m, hold + pump, distances)
+        if fit is None and not self._unknown_said:
+            self._unknown_said = True
+            why = "the autopilot reports no charge or capacity: stations are not checked"
+            ctx.event("battery_unknown", why, severity="warning")
+        return fit
+
+
+class Home(Idle):
+    """HOME: held and disarmed at home. A new station sets the boat off again (re-arming),
+    after the same checks as IDLE; a full rack or a low battery keeps it home, halted."""
+
+    state = S.HOME
+
+    def queue_empty(self, ctx: Context) -> Next | None:
+        return None
+
+    def stop(self, ctx: Context, kind: str, message: str, **data) -> Next | None:
+        super().stop(ctx, kind, message, **data)
+        return None  # home already

@@ -1,8 +1,10 @@
-"""RETURNING: drive home on a planned route, kept up to date like a task's; LOITER there.
+"""RETURNING: drive home on a planned route, kept up to date like a task's; there, with
+`mission.return_home`, hold and disarm (HOME), else LOITER (IDLE).
 
 rtl puts the autopilot in RTL at once, and this takes over in GUIDED as soon as the route is
 planned: Rover's RTL (and the simulator's) drives a straight line home, through any island in
-the way.
+the way. The boat also comes home by itself (`usvd.mission.behaviours.idle`): queue empty, rack
+full, battery low; a station queued on the way home from an empty queue is taken at once.
 """
 
 from __future__ import annotations
@@ -17,10 +19,19 @@ HOME_CAPTURES = 2.0  # home is reached within this many capture radii
 
 
 class ReturnHome(Behaviour):
-    """Plans home from where the boat is, follows the route; home reached: LOITER, IDLE. No
-    way home: LOITER and FAULT (an operator must act)."""
+    """Plans home from where the boat is, follows the route; home reached: HOME (held and
+    disarmed) with `mission.return_home`, else LOITER and IDLE. No way home: LOITER and FAULT
+    (an operator must act). Not halted (an empty queue sent it home), a station queued
+    meanwhile goes back to IDLE, which takes it."""
 
     state = S.RETURNING
+
+    def __init__(self) -> None:
+        self.reason = "rtl"  # why home: rtl, queue empty, bottles_full, battery_low
+        self.arrived = False
+
+    def enter(self, ctx: Context, why: str) -> None:
+        self.reason = why
 
     def step(self, ctx: Context) -> Next | None:
         pos, home = ctx.position, ctx.home
@@ -28,7 +39,10 @@ class ReturnHome(Behaviour):
             return None
         reach = ctx.cfg.capture_radius_m * HOME_CAPTURES
         if math.hypot(pos[0] - home[0], pos[1] - home[1]) <= reach:
-            return Next(S.IDLE, "home")
+            self.arrived = True
+            return Next(S.HOME if ctx.cfg.return_home else S.IDLE, "home")
+        if not ctx.halted and ctx.store.next_task() is not None:
+            return Next(S.IDLE, "a station was queued")
         done = take_job(ctx)
         if done is not None:
             if done.error is not None:
@@ -37,7 +51,7 @@ class ReturnHome(Behaviour):
                 ctx.fault(f"no way home: {done.error}")
                 return None
             if done.of is None:  # the way home
-                ctx.adopt(done.result, "rtl", "planned")
+                ctx.adopt(done.result, self.reason, "planned")
             else:
                 take_update(ctx, done)
         if ctx.follower is None:
@@ -55,12 +69,17 @@ class ReturnHome(Behaviour):
         return None
 
     def exit(self, ctx: Context, to: S) -> None:
-        """Home (to IDLE): the route is done with; keep station there."""
-        if to != S.IDLE:
+        """Home (HOME: hold and disarm; IDLE: keep station there), or a station to go to
+        (IDLE): the route is done with."""
+        arrived, self.arrived, self.reason = self.arrived, False, "rtl"
+        if to not in (S.IDLE, S.HOME):
             return
         ctx.route = ctx.follower = None
         ctx.planner.drop()
-        ctx.autopilot.mode("LOITER", "keep station at home (LOITER)")
+        if to == S.HOME:
+            ctx.autopilot.park()
+        elif arrived:  # home, without return_home
+            ctx.autopilot.mode("LOITER", "keep station at home (LOITER)")
 
     def resume(self, ctx: Context) -> Next | None:
         ctx.route = ctx.follower = None  # plan home again from here
