@@ -31,8 +31,11 @@ def small_lake():
 
 
 def new_stack(workdir: Path, world: World, **kw) -> Stack:
-    """A Stack for these tests: speed-up SPEEDUP, calm water (plus any `sim_args` given)."""
+    """A Stack for these tests: speed-up SPEEDUP, calm water (plus any `sim_args` given), and
+    the boat staying where it is when its queue is empty (`mission.return_home = false`: these
+    tests drive it and look at it there), unless a test's `mission` says otherwise."""
     kw["sim_args"] = [*SIM_ARGS, *kw.get("sim_args", ())]
+    kw["mission"] = {"return_home": False, **(kw.get("mission") or {})}
     return Stack(workdir, world, **{"speedup": SPEEDUP, **kw})
 
 
