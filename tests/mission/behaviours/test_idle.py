@@ -77,6 +77,7 @@ def test_a_station_that_does_not_fit_in_the_battery_halts_and_goes_home_with_the
     assert ctx.halted and ctx.store.calls == [] and ctx.autopilot.actions == []
     # at home it stays home
     home, b = Fake(state=S.HOME, store=Store([station()]), resources=Resources(fits=False)), Home()
+    b.step(home)  # parks: it is on the home point, still
     measured(home, b, [55.0, 47.0])
     assert b.step(home) is None and home.halted and home.kinds == ["battery_low"]
 
@@ -116,3 +117,33 @@ def test_a_new_head_of_the_queue_while_measuring_is_measured_afresh():
     b.step(ctx)
     assert [legs[0][1] for legs in ctx.planner.measures] == [(10.0, 0.0), (0.0, 20.0)]
     assert ctx.resources.checks == []
+
+
+def test_home_settles_on_the_home_point_then_holds_and_disarms_before_taking_a_station():
+    ctx, b = Fake(state=S.HOME, store=Store([station()]), pos=(3.5, 0.0), speed=1.2), Home()
+    b.enter(ctx, "home")
+    b.step(ctx)
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(0.0, 0.0), (0.0, 0.0)]  # to the point, still moving
+    assert ctx.planner.measures == []  # nothing taken before it is parked
+    ctx.pos, ctx.speed = (1.0, 0.5), 0.1
+    b.step(ctx)
+    assert ctx.autopilot.calls[-1] == ("park",)
+    b.step(ctx)  # parked: a station sets it off again, after the checks
+    assert len(ctx.planner.measures) == 1
+
+
+def test_home_parks_after_a_while_even_if_it_cannot_settle_and_at_once_when_disarmed():
+    ctx, b = Fake(state=S.HOME, pos=(5.0, 0.0), speed=1.0), Home()
+    b.enter(ctx, "home")
+    ctx.t += 29.0
+    b.step(ctx)
+    assert ("park",) not in ctx.autopilot.calls
+    ctx.t += 1.0
+    b.step(ctx)
+    assert ctx.autopilot.calls[-1] == ("park",)
+    off, b = Fake(state=S.HOME, pos=(5.0, 0.0), speed=1.0), Home()
+    off.autopilot.armed = False
+    b.enter(off, "resume")
+    b.step(off)
+    assert off.autopilot.calls == []

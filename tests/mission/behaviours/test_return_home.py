@@ -28,14 +28,14 @@ def test_no_plan_without_a_pose_good_to_drive_on():
     assert ctx.planner.plans == []
 
 
-def test_home_within_two_capture_radii_holds_and_disarms_there():
+def test_home_within_two_capture_radii_is_home():
     ctx, b = returning(), ReturnHome()
     ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
     ctx.pos = (3.9, 0.0)
     assert b.step(ctx) == Next(S.HOME, "home")
     b.exit(ctx, S.HOME)
     assert ctx.route is None and ctx.follower is None
-    assert ctx.autopilot.calls == [("park",)]
+    assert ctx.autopilot.calls == []  # HOME parks the boat
 
 
 def test_without_return_home_it_keeps_station_at_home_instead():

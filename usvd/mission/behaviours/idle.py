@@ -13,6 +13,8 @@ from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.state import MissionState as S
 
 MEASURING = object()  # the planner is measuring the next station's legs
+STILL_M_S = 0.3  # HOME: nearly still, it may be disarmed
+SETTLE_S = 30.0  # HOME: disarmed after this long (mission clock) even if not settled
 
 
 class Idle(Behaviour):
@@ -117,10 +119,45 @@ class Idle(Behaviour):
 
 
 class Home(Idle):
-    """HOME: held and disarmed at home. A new station sets the boat off again (re-arming),
-    after the same checks as IDLE; a full rack or a low battery keeps it home, halted."""
+    """HOME: first the boat settles on the home point (GUIDED there until it is within the
+    capture radius and nearly still, SETTLE_S at most: motors cut at speed would let it coast
+    on, towards the shore it was launched from), then it is held and disarmed (HOLD). A new
+    station sets it off again (re-arming), after the same checks as IDLE; a full rack or a low
+    battery keeps it home, halted."""
 
     state = S.HOME
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._parked = False
+        self._since: float | None = None
+
+    def enter(self, ctx: Context, why: str) -> None:
+        self._parked, self._since = False, ctx.now()
+
+    def resume(self, ctx: Context) -> Next | None:
+        self.enter(ctx, "resume")
+        return None
+
+    def step(self, ctx: Context) -> Next | None:
+        if not self._parked:
+            self._settle(ctx)
+            return None
+        return super().step(ctx)
+
+    def _settle(self, ctx: Context) -> None:
+        pos, home, e = ctx.position, ctx.home, ctx.estimate
+        if not ctx.autopilot.armed:  # disarmed already (or by someone else)
+            self._parked = True
+            return
+        if pos is None or home is None or e is None:
+            return
+        settled = math.dist(pos, home) <= ctx.cfg.capture_radius_m and e.speed <= STILL_M_S
+        if settled or ctx.now() - (self._since or ctx.now()) >= SETTLE_S:
+            ctx.autopilot.park()
+            self._parked = True
+        elif ctx.autopilot.driving:
+            ctx.autopilot.goto(home)
 
     def queue_empty(self, ctx: Context) -> Next | None:
         return None

@@ -69,16 +69,14 @@ class ReturnHome(Behaviour):
         return None
 
     def exit(self, ctx: Context, to: S) -> None:
-        """Home (HOME: hold and disarm; IDLE: keep station there), or a station to go to
-        (IDLE): the route is done with."""
+        """Home (HOME parks there; IDLE: keep station there), or a station to go to (IDLE):
+        the route is done with."""
         arrived, self.arrived, self.reason = self.arrived, False, "rtl"
         if to not in (S.IDLE, S.HOME):
             return
         ctx.route = ctx.follower = None
         ctx.planner.drop()
-        if to == S.HOME:
-            ctx.autopilot.park()
-        elif arrived:  # home, without return_home
+        if to == S.IDLE and arrived:  # home, without return_home
             ctx.autopilot.mode("LOITER", "keep station at home (LOITER)")
 
     def resume(self, ctx: Context) -> Next | None:
