@@ -332,10 +332,10 @@ class MissionConfig(_Section):
         20.0, ge=0, lt=100, allow_inf_nan=False, description="capacity kept for the unexpected"
     )
     battery_prior_mah_per_m: PositiveFloat = Field(
-        4.0, description="charge per metre driven until the boat has learned its own"
+        6.0, description="charge per metre driven until the boat has learned its own"
     )
     battery_prior_mah_per_s: PositiveFloat = Field(
-        1.0, description="charge per second holding station until learned"
+        1.5, description="charge per second holding station until learned"
     )
     battery_distance_factor: float = Field(
         1.5, ge=1, le=10, allow_inf_nan=False,

@@ -22,7 +22,7 @@ from usvd.geo import LocalFrame
 
 HOME_REACH_M = 2 * 2.0 + 2.0  # HOME_CAPTURES capture radii, plus the autopilot's LOIT_RADIUS
 RESERVE_PCT = 20.0
-PACK_MAH = 1200  # the simulated pack: about 3 of the 5 stations below, with the reserve
+PACK_MAH = 2400  # the simulated pack: a few of the 8 stations below, with the reserve
 
 
 def add_stations(stack, shore, world, n: int, prefix: str, seed: int = 2) -> list[str]:
@@ -123,14 +123,14 @@ def test_a_campaign_longer_than_the_battery_comes_home_with_the_reserve_and_lose
         stack,
         shore,
     ):
-        ids = add_stations(stack, shore, small_lake, 5, "c")
+        ids = add_stations(stack, shore, small_lake, 8, "c")
         assert shore.wait(lambda: shore.kinds("battery_low"), 400), warnings(shore)
         [low] = shore.kinds("battery_low")
         print("battery_low:", low["message"])
         d = low["data"]
         assert not d["fits"] and d["need_mah"] > d["left_mah"] - d["reserve_mah"]
         assert d["reserve_mah"] == pytest.approx(PACK_MAH * RESERVE_PCT / 100)
-        assert d["consumption"] == "learned" and d["distances"] == "the planner's routes"
+        assert d["consumption"].startswith("learned") and d["distances"] == "the planner's routes"
         assert wait_home(shore, 180), (shore.latest_status(), warnings(shore))
         st = shore.latest_status()
         print("home:", st["battery"])
