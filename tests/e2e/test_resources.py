@@ -10,7 +10,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
 import time
 
 import pytest
@@ -18,6 +20,7 @@ from pymavlink import mavutil
 
 from sim.demo import pick_points
 from tests.e2e.conftest import running_stack
+from tests.test_shore import shore_argv
 from usvd.geo import LocalFrame
 
 HOME_REACH_M = 2 * 2.0 + 2.0  # HOME_CAPTURES capture radii, plus the autopilot's LOIT_RADIUS
@@ -34,6 +37,12 @@ def add_stations(stack, shore, world, n: int, prefix: str, seed: int = 2) -> lis
         assert reply["ok"], reply
         ids.append(f"{prefix}{i}")
     return ids
+
+
+def cli(stack, *args: str) -> subprocess.CompletedProcess:
+    """`usvd shore ARGS` against the stack's daemon."""
+    argv = shore_argv(stack.zenoh_port, "--timeout", "10", *args, vessel_id=stack.vessel_id)
+    return subprocess.run(argv, capture_output=True, text=True, timeout=60)
 
 
 def status_is(shore, **want) -> bool:
@@ -85,11 +94,14 @@ def test_a_full_rack_brings_the_boat_home_with_the_rest_queued_until_a_fresh_one
         # home it stays: resume is refused until the rack is swapped
         time.sleep(3.0)
         assert status_is(shore, mission_state="home", armed=False)
-        refused = shore.rpc("resume")
-        assert not refused["ok"] and "the rack is full (3 of 3 bottles)" in refused["error"]
-        reset = shore.rpc("bottles_reset", {"reason": "fresh rack"})
-        assert reset["ok"] and (reset["rack"], reset["bottles"], reset["used"]) == (2, 3, 0)
-        assert shore.rpc("resume")["ok"]
+        refused = cli(stack, "resume")
+        assert refused.returncode == 1 and "the rack is full (3 of 3 bottles)" in refused.stderr
+        reset = cli(stack, "bottles", "reset", "--reason", "fresh rack")
+        assert reset.returncode == 0, reset.stderr
+        assert json.loads(reset.stdout) == {"schema": 1, "ok": True, "rack": 2, "bottles": 3,
+                                            "used": 0}  # fmt: skip
+        assert shore.kinds("bottles_reset")[0]["reason"] == "fresh rack"
+        assert cli(stack, "resume").returncode == 0
         assert shore.wait(lambda: len(shore.kinds("sample_taken")) == 5, 300), warnings(shore)
         ok = [s for s in shore.rpc("samples")["samples"] if s["status"] == "ok"]
         assert sorted((s["rack"], s["bottle"]) for s in ok) == [
