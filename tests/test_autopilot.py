@@ -8,6 +8,7 @@ import pytest
 from usvd.autopilot import (
     POSITION_ONLY_MASK,
     LinkClock,
+    battery_level,
     ekf_has_position,
     estimator_input,
     is_autopilot_heartbeat,
@@ -172,3 +173,30 @@ def test_position_only_mask_sets_the_acceleration_ignore_bits_rover_requires():
     assert POSITION_ONLY_MASK & 0x1C0 == 0x1C0  # ACC_IGNORE, else Rover drops the target
     assert POSITION_ONLY_MASK & 0x7 == 0  # x, y, z used
     assert POSITION_ONLY_MASK & 0x38 == 0x38  # velocity ignored
+
+
+def sys_status(mv: int, ca: int, pct: int):
+    return wire(lambda m: m.sys_status_encode(0, 0, 0, 150, mv, ca, pct, 0, 0, 0, 0, 0, 0))
+
+
+def battery_status(cells: list[int], ca: int, mah: int, pct: int):
+    return wire(lambda m: m.battery_status_encode(
+        0, 0, 0, 32767, cells + [65535] * (10 - len(cells)), ca, mah, -1, pct, 0, 1, [0] * 4, 0, 0,
+    ))  # fmt: skip
+
+
+def test_battery_figures_come_in_volts_amperes_and_mah_and_unknown_fields_are_none():
+    level = battery_level(sys_status(15120, 620, 71), battery_status([15100], 615, 690, 71), 2400)
+    assert (level.voltage_v, level.current_a, level.consumed_mah) == (15.1, 6.15, 690.0)
+    assert (level.remaining_pct, level.capacity_mah, level.left_mah) == (71.0, 2400, 1710.0)
+    # SYS_STATUS only (no BATTERY_STATUS streamed): no consumed count, left from the percentage
+    only = battery_level(sys_status(15120, 620, 71), None, 2400)
+    assert (only.voltage_v, only.current_a, only.consumed_mah, only.left_mah) == (
+        15.12, 6.2, None, 2400 * 0.71,
+    )  # fmt: skip
+    # a monitor that knows nothing: -1 and UINT16_MAX; no BATT_CAPACITY read
+    blank = battery_level(sys_status(65535, -1, -1), battery_status([], -1, -1, -1), None)
+    assert blank == type(blank)()
+    # per-cell voltages add up to the pack
+    cells = battery_level(None, battery_status([3900, 3910, 3890, 3900], 100, 5, 99), 1000)
+    assert cells.voltage_v == pytest.approx(15.6)
