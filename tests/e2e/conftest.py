@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.demo import Shore, Stack
+from sim.demo import Shore, Stack, pick_points
 from sim.world import World, random_lake
 
 SPEEDUP = 10.0
@@ -37,6 +37,18 @@ def new_stack(workdir: Path, world: World, **kw) -> Stack:
     kw["sim_args"] = [*SIM_ARGS, *kw.get("sim_args", ())]
     kw["mission"] = {"return_home": False, **(kw.get("mission") or {})}
     return Stack(workdir, world, **{"speedup": SPEEDUP, **kw})
+
+
+def add_points(stack: Stack, shore: Shore, world: World, n: int, seed: int, prefix: str = "k"):
+    """`n` well-spread sampling points added through rpc/sample_add; their task ids."""
+    cells = pick_points(world, n, clearance_m=world.safety_m + 4.0, seed=seed)
+    ids = []
+    for i, cell in enumerate(cells):
+        lat, lon = stack.cell_latlon(cell)
+        reply = shore.rpc("sample_add", {"task_id": f"{prefix}{i}", "lat": lat, "lon": lon})
+        assert reply["ok"], reply
+        ids.append(f"{prefix}{i}")
+    return ids
 
 
 def shore_of(stack: Stack) -> Shore:

@@ -8,19 +8,8 @@ import signal
 import socket
 import time
 
-from sim.demo import pick_points
+from tests.e2e.conftest import add_points
 from tests.e2e.tcp_proxy import TcpProxy
-
-
-def add_points(stack, shore, world, n, seed):
-    cells = pick_points(world, n, clearance_m=world.safety_m + 4.0, seed=seed)
-    ids = []
-    for i, cell in enumerate(cells):
-        lat, lon = stack.cell_latlon(cell)
-        reply = shore.rpc("sample_add", {"task_id": f"k{i}", "lat": lat, "lon": lon})
-        assert reply["ok"], reply
-        ids.append(f"k{i}")
-    return ids
 
 
 def state(shore):

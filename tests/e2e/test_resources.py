@@ -18,25 +18,13 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from sim.demo import pick_points
-from tests.e2e.conftest import running_stack
+from tests.e2e.conftest import add_points, running_stack
 from tests.test_shore import shore_argv
 from usvd.geo import LocalFrame
 
 HOME_REACH_M = 2 * 2.0 + 2.0  # HOME_CAPTURES capture radii, plus the autopilot's LOIT_RADIUS
 RESERVE_PCT = 20.0
 PACK_MAH = 2400  # the simulated pack: a few of the 8 stations below, with the reserve
-
-
-def add_stations(stack, shore, world, n: int, prefix: str, seed: int = 2) -> list[str]:
-    cells = pick_points(world, n, clearance_m=world.safety_m + 4.0, seed=seed)
-    ids = []
-    for i, cell in enumerate(cells):
-        lat, lon = stack.cell_latlon(cell)
-        reply = shore.rpc("sample_add", {"task_id": f"{prefix}{i}", "lat": lat, "lon": lon})
-        assert reply["ok"], reply
-        ids.append(f"{prefix}{i}")
-    return ids
 
 
 def cli(stack, *args: str) -> subprocess.CompletedProcess:
@@ -79,7 +67,7 @@ def test_a_full_rack_brings_the_boat_home_with_the_rest_queued_until_a_fresh_one
 ):
     mission = {"return_home": True, "bottles": 3}
     with running_stack(tmp_path, small_lake, mission=mission) as (stack, shore):
-        ids = add_stations(stack, shore, small_lake, 5, "b")
+        ids = add_points(stack, shore, small_lake, 5, seed=2, prefix="b")
         assert shore.wait(lambda: shore.kinds("bottles_full"), 400), warnings(shore)
         [full] = shore.kinds("bottles_full")
         assert full["data"] == {"bottles": 3, "used": 3, "queued": 2}
@@ -135,7 +123,7 @@ def test_a_campaign_longer_than_the_battery_comes_home_with_the_reserve_and_lose
         stack,
         shore,
     ):
-        ids = add_stations(stack, shore, small_lake, 8, "c")
+        ids = add_points(stack, shore, small_lake, 8, seed=2, prefix="c")
         assert shore.wait(lambda: shore.kinds("battery_low"), 400), warnings(shore)
         [low] = shore.kinds("battery_low")
         print("battery_low:", low["message"])
@@ -168,13 +156,13 @@ def test_with_the_queue_empty_the_boat_goes_home_and_a_new_station_sets_it_off_a
     tmp_path, small_lake
 ):
     with running_stack(tmp_path, small_lake, mission={"return_home": True}) as (stack, shore):
-        add_stations(stack, shore, small_lake, 1, "e", seed=3)
+        add_points(stack, shore, small_lake, 1, seed=3, prefix="e")
         assert wait_home(shore, 240), (shore.latest_status(), warnings(shore))
         assert distance_home(stack, shore) <= HOME_REACH_M
         assert shore.latest_status()["mode"] == "HOLD"
         states = [e["data"]["state"] for e in shore.kinds("state")]
         assert states[-2:] == ["returning", "home"]
-        [second] = add_stations(stack, shore, small_lake, 1, "f", seed=5)
+        [second] = add_points(stack, shore, small_lake, 1, seed=5, prefix="f")
         assert shore.wait(lambda: status_is(shore, armed=True, current_task=second), 60)
         assert shore.wait(lambda: len(shore.kinds("sample_taken")) == 2, 240), warnings(shore)
         assert wait_home(shore, 240), shore.latest_status()
