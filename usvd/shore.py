@@ -1,5 +1,5 @@
 """`usvd shore`: the shore side of the Zenoh link - add and cancel sampling points, send commands,
-watch the boat live.
+reset the bottle rack, watch the boat live.
 
 Commands go through `usv/<v>/rpc/<verb>` with a timeout and print the daemon's reply (one JSON
 line); the exit status is 0 when the daemon accepted, 1 when it refused or did not answer.

@@ -1,6 +1,7 @@
 """The shore's verbs and queries (`usvd.bus.BusHandlers`): sampling points in and out of the
-durable queue, checked against the chart first; mission verbs (decided by the helm); the
-queue and the samples. Every verb counts as shore contact."""
+durable queue, checked against the chart first; mission verbs (decided by the helm); a fresh
+bottle rack; the queue (with the bottles and battery left) and the samples. Every verb counts
+as shore contact."""
 
 from __future__ import annotations
 
