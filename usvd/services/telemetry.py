@@ -181,13 +181,6 @@ class Telemetry:
         pose, loop."""
         link = self.link
         gps = link.latest.get("GPS_RAW_INT")
-        sys_status = link.latest.get("SYS_STATUS")
-        battery_v = battery_pct = None
-        if sys_status is not None:
-            if sys_status.voltage_battery not in (0, 65535):
-                battery_v = sys_status.voltage_battery / 1000.0
-            if sys_status.battery_remaining >= 0:
-                battery_pct = float(sys_status.battery_remaining)
         age = link.heartbeat_age
         mission = helm.mission
         bottles, battery = helm.resources.status()
@@ -198,8 +191,8 @@ class Telemetry:
             mode=link.mode,
             armed=link.armed,
             pose=pose_of(estimate),
-            battery_v=battery_v,
-            battery_pct=battery_pct,
+            battery_v=battery.voltage_v,
+            battery_pct=battery.remaining_pct,
             links=LinkHealth(
                 autopilot=link.connected,
                 autopilot_age_s=age if math.isfinite(age) else None,
