@@ -197,6 +197,9 @@ def test_battery_figures_come_in_volts_amperes_and_mah_and_unknown_fields_are_no
     # a monitor that knows nothing: -1 and UINT16_MAX; no BATT_CAPACITY read
     blank = battery_level(sys_status(65535, -1, -1), battery_status([], -1, -1, -1), None)
     assert blank == type(blank)()
+    for capacity in (0.0, float("nan"), -5.0):  # BATT_CAPACITY not set, or garbage
+        level = battery_level(None, battery_status([15000], 100, 5, 99), capacity)
+        assert level.capacity_mah is None and level.left_mah is None
     # per-cell voltages add up to the pack
     cells = battery_level(None, battery_status([3900, 3910, 3890, 3900], 100, 5, 99), 1000)
     assert cells.voltage_v == pytest.approx(15.6)

@@ -196,7 +196,9 @@ def battery_level(sys_status, battery_status, capacity_mah: float | None) -> Bat
         cells = [v for v in battery_status.voltages if v not in (0, 65535)]
         if cells:
             volts = sum(cells) / 1000.0
-    return BatteryLevel(pct, consumed, capacity_mah or None, amps, volts)
+    if capacity_mah is not None and not (math.isfinite(capacity_mah) and capacity_mah > 0):
+        capacity_mah = None  # BATT_CAPACITY 0 (not set) or garbage: not known
+    return BatteryLevel(pct, consumed, capacity_mah, amps, volts)
 
 
 def mode_name(custom_mode: int) -> str:
