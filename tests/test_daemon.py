@@ -16,7 +16,7 @@ from usvd.config import load_config
 from usvd.daemon import Daemon, load_chart
 from usvd.estimation import GpsFix, Heading, Imu
 from usvd.grid import FREE, OBSTACLE
-from usvd.messages import CommandRejected
+from usvd.messages import CommandRejected, VerbCommand
 from usvd.mission import MissionState as S
 from usvd.mission import TaskStatus
 from usvd.pump import PumpFailed
@@ -281,5 +281,33 @@ def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
         rays = dataclasses.replace(rays, ranges=np.array([14.0]))
         assert [len(d.inputs.map_scan(rays, t)) for _ in range(3)] == [0, 0, 0]
         assert (d.known.cells == before).all() and (d.mapper.evidence == evidence).all()
+    finally:
+        d.store.close()
+
+
+def test_the_rack_is_fitted_from_the_config_listed_with_the_tasks_and_reset_from_shore(tmp_path):
+    d = Daemon(config(tmp_path, POND, **{"mission.bottles": 2}))
+    try:
+        listed = asyncio.run(d.shore.tasks())
+        assert listed["bottles"] == {"rack": 1, "bottles": 2, "used": 0, "left": 2, "full": False}
+        assert listed["battery"]["consumption"] == "prior (not learned yet)"
+        assert listed["battery"]["mah_per_m"] == d.cfg.mission.battery_prior_mah_per_m
+        status = d.telemetry.status(d.helm, None)
+        assert status.bottles.left == 2 and status.battery.left_mah is None  # no autopilot yet
+        d.helm.mission.transition(S.PLANNING, "test")
+        d.helm.mission.transition(S.TRANSIT, "test")
+        d.helm.mission.transition(S.STATION_KEEPING, "test")
+        with pytest.raises(CommandRejected, match="the boat is station_keeping"):
+            asyncio.run(d.shore.bottles_reset(VerbCommand()))
+        d.helm.mission.transition(S.IDLE, "test")
+        reply = asyncio.run(d.shore.bottles_reset(VerbCommand(reason="swapped")))
+        assert reply == {"rack": 2, "bottles": 2, "used": 0}
+    finally:
+        d.store.close()
+    d = Daemon(config(tmp_path, POND))  # mission.bottles = 0: no rack to reset
+    try:
+        assert asyncio.run(d.shore.tasks())["bottles"] is None
+        with pytest.raises(CommandRejected, match="no rack"):
+            asyncio.run(d.shore.bottles_reset(VerbCommand()))
     finally:
         d.store.close()
