@@ -188,7 +188,7 @@ class Telemetry:
         if not ap.ekf.origin_set:
             return None
         px, py = ap.position()
-        hx, hy = ap.home
+        hx, hy = ap.origin  # LOCAL_POSITION_NED is relative to the EKF origin
         ve, vn = ap.boat.ground_velocity()
         return mavlink.MAVLink_local_position_ned_message(
             ap.time_boot_ms, py - hy, px - hx, 0.0, vn, ve, 0.0

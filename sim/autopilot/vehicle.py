@@ -46,6 +46,8 @@ from usvd.estimation.inputs import FIX_3D
 from usvd.geo import LocalFrame
 from usvd.grid import OccupancyGrid
 
+HOME_MINCHANGE_M = 0.5  # Rover's DISTANCE_HOME_MINCHANGE
+
 
 class SimAutopilot:
     """Boat + sensors + Rover's modes and MAVLink handling, on one simulated clock.
@@ -95,7 +97,9 @@ class SimAutopilot:
         self._next_gps = 0.0
         self.ekf = SimEkf(cfg.ekf_s, seed=cfg.seed + 23)
         self.ekf_check = EkfCheck()
-        self.home: tuple[float, float] | None = None  # ENU metres
+        self.home: tuple[float, float] | None = None  # ENU metres; follows the boat disarmed
+        self.origin: tuple[float, float] | None = None  # the EKF origin, ENU metres
+        self._next_home = 0.0
         self.guidance = Guidance(self, heading)  # what the current mode does with the boat
         # outputs and payload
         self.throttle = 0.0
@@ -266,12 +270,12 @@ class SimAutopilot:
         for text in self.ekf.update(self.t, self.config.dt, fix_3d, self._gps_xy()):
             self.statustext(mavlink.MAV_SEVERITY_INFO, text)
         if self.ekf.origin_set and not aligned:
-            self.home = self.position()
+            self.origin = self.position()
+            self._set_home(self.origin)
             self.statustext(mavlink.MAV_SEVERITY_INFO, "Home set")
-            for link in self.links:
-                self.telemetry.send(link, "HOME_POSITION")
         if not self.ekf.origin_set:
             return
+        self._update_home()
         change = self.ekf_check.update(self.t, self.armed, self.ekf.position_ok)
         if change == "failsafe":
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF variance")
@@ -280,6 +284,22 @@ class SimAutopilot:
                 self.set_mode(HOLD)
         elif change == "cleared":
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
+
+    def _update_home(self) -> None:
+        """Rover::update_home, once a second while disarmed: home follows the boat when it has
+        moved DISTANCE_HOME_MINCHANGE (0.5 m), so it is where the boat armed; AP_AHRS sends
+        the new HOME_POSITION."""
+        if self.armed or self.t < self._next_home:
+            return
+        self._next_home = self.t + 1.0
+        here = self.position()
+        if self.home is None or math.dist(here, self.home) >= HOME_MINCHANGE_M:
+            self._set_home(here)
+
+    def _set_home(self, xy: tuple[float, float]) -> None:
+        self.home = xy
+        for link in self.links:
+            self.telemetry.send(link, "HOME_POSITION")
 
     @property
     def ekf_ready(self) -> bool:

@@ -612,3 +612,32 @@ def test_relays_flag_says_which_relays_exist(start_sim):
     assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 0, 1) == 4
     assert c.command_long(mavlink.MAV_CMD_DO_SET_RELAY, 2, 1) == 0
     assert c.wait("RELAY_STATUS", lambda m: m.on == 0b100)
+
+
+def test_home_follows_the_disarmed_boat_and_stays_where_it_armed(start_sim, tmp_path):
+    """Rover::update_home: while disarmed, home moves with the boat (here drifting in the
+    seeded breeze) by 0.5 m steps, announced by HOME_POSITION; armed, it stays put."""
+    c = start_sim(*FAST, *open_lake(tmp_path)).client()  # not --calm: it drifts
+    c.m.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_ALL, 5, 1)
+    c.wait_ekf()
+
+    def home():
+        msg = c.wait("HOME_POSITION", timeout=20)
+        return msg.latitude / 1e7, msg.longitude / 1e7
+
+    first = home()
+    moved = home()
+    while metres_between(first, moved) < 0.5:
+        moved = home()
+    drifted = position(c.wait("GLOBAL_POSITION_INT", lambda m: m.lat != 0))
+    assert metres_between(moved, drifted) < 1.5
+    assert c.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+    armed_at = position(c.wait("GLOBAL_POSITION_INT"))
+    c.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+    home_armed = home()
+    assert metres_between(home_armed, armed_at) < 1.5
+    end = c.wait("GLOBAL_POSITION_INT").time_boot_ms + 20_000
+    while c.wait("GLOBAL_POSITION_INT").time_boot_ms < end:
+        pass
+    c.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+    assert home() == home_armed
