@@ -36,6 +36,8 @@ ROVER_PARAMS: dict[str, float] = {
     "FS_GCS_TIMEOUT": 5.0,  # s
     "FS_EKF_ACTION": 1,  # EKF failsafe: 1 Hold, 0 report only
     "BATT_CAPACITY": 20000,  # mAh
+    "BATT_LOW_MAH": 0,  # battery failsafe when this much is left (0: off)
+    "BATT_FS_LOW_ACT": 0,  # its action: 0 none, 1 RTL, 2 Hold
     "SIM_GPS1_ENABLE": 1,  # SITL: 0 switches the GPS receiver off (an outage)
     **RELAY_PARAMS,  # RELAYn_FUNCTION: relay 0 only, as on Rover SITL
 }
@@ -67,6 +69,8 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "FS_GCS_TIMEOUT": (0.1, 120.0, False),
     "FS_EKF_ACTION": (0, 1, True),
     "BATT_CAPACITY": (1, 1_000_000, True),
+    "BATT_LOW_MAH": (0, 1_000_000, True),
+    "BATT_FS_LOW_ACT": (0, 2, True),
     "SIM_GPS1_ENABLE": (0, 1, True),
     **RELAY_PARAM_RANGES,
 }

@@ -253,14 +253,15 @@ class Telemetry:
         """GCS_MAVLINK::send_battery_status for an analog voltage + current monitor: no cell
         voltages (the pack's in the first cell, UINT16_MAX in the rest), function and type
         unknown, no temperature; current cA, consumed mAh, energy hJ, remaining %; charge
-        state OK (it says LOW / CRITICAL only with Rover's battery failsafe set up)."""
+        state LOW once the battery failsafe has triggered, else OK."""
         b = self.ap.battery
         cells = [min(int(b.voltage() * 1000), 0xFFFE)] + [0xFFFF] * 9
         return mavlink.MAVLink_battery_status_message(
             0, mavlink.MAV_BATTERY_FUNCTION_UNKNOWN, mavlink.MAV_BATTERY_TYPE_UNKNOWN, 32767,
             cells, int(round(b.current * 100)), int(b.consumed_mah), int(b.consumed_wh * 36),
             int(round(b.remaining * 100)), b.time_remaining_s(),
-            mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0] * 4, 0, 0,
+            mavlink.MAV_BATTERY_CHARGE_STATE_LOW if self.ap.battery_failsafe
+            else mavlink.MAV_BATTERY_CHARGE_STATE_OK, [0] * 4, 0, 0,
         )  # fmt: skip
 
     def ekf_status_report(self):

@@ -113,6 +113,7 @@ class SimAutopilot:
         self._fs_start = 0.0
         self.failsafe = False
         self.battery = Battery(self.params["BATT_CAPACITY"])
+        self.battery_failsafe = False
         self._next_prearm = 30.0
         self._last_text: list[str] = []  # recent STATUSTEXTs (in-process inspection)
         self._stop = threading.Event()
@@ -382,6 +383,27 @@ class SimAutopilot:
         b.drain(dt, current_a(throttle, steering, self.pump_on))
         if b.empty and not was_empty:
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "SIM battery empty: motors stopped")
+        self._battery_failsafe_check()
+
+    def _battery_failsafe_check(self) -> None:
+        """AP_BattMonitor's low-capacity failsafe (BATT_LOW_MAH left; armed only), once, and
+        Rover::handle_battery_failsafe's action (BATT_FS_LOW_ACT: 1 RTL, else Hold; 2 Hold)."""
+        b, p = self.battery, self.params
+        low = p["BATT_LOW_MAH"]
+        if self.battery_failsafe or not self.armed or not low:
+            return
+        if b.consumed_mah < b.capacity_mah - low:
+            return
+        self.battery_failsafe = True
+        self.statustext(
+            mavlink.MAV_SEVERITY_CRITICAL,
+            f"Battery 1 is low {b.voltage():.2f}V used {b.consumed_mah:.0f} mAh",
+        )
+        action = p["BATT_FS_LOW_ACT"]
+        if action == 1 and self.set_mode(RTL):
+            return
+        if action in (1, 2):
+            self.set_mode(HOLD)
 
     # --- messages out --------------------------------------------------------------------------
     def statustext(self, severity: int, text: str) -> None:

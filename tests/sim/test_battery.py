@@ -1,5 +1,6 @@
 """The simulated battery: drained by thrust, the pump and time; reported as Rover's analog
-monitor does in SYS_STATUS and BATTERY_STATUS; an empty pack stops the motors."""
+monitor does in SYS_STATUS and BATTERY_STATUS; Rover's low-capacity failsafe; an empty pack
+stops the motors."""
 
 from __future__ import annotations
 
@@ -41,7 +42,8 @@ def test_the_voltage_falls_with_the_charge_drawn_and_sags_under_load():
 
 
 def test_rover_reports_the_pack_as_its_analog_monitor_and_it_runs_out(start_sim, tmp_path):  # noqa: F811
-    c = start_sim(*FAST, *open_lake(tmp_path), "--battery-mah", "40").client()
+    fs = ["--param", "BATT_LOW_MAH=25", "--param", "BATT_FS_LOW_ACT=1"]
+    c = start_sim(*FAST, *open_lake(tmp_path), "--battery-mah", "40", *fs).client()
     c.m.mav.request_data_stream_send(1, 1, mavlink.MAV_DATA_STREAM_ALL, 5, 1)
     bs = c.wait("BATTERY_STATUS")
     assert (bs.id, bs.battery_function, bs.type, bs.temperature) == (
@@ -62,6 +64,12 @@ def test_rover_reports_the_pack_as_its_analog_monitor_and_it_runs_out(start_sim,
     driving = c.wait("BATTERY_STATUS", lambda m: m.current_battery > 500, timeout=20)
     assert driving.current_consumed > bs.current_consumed
     assert driving.energy_consumed > 0 and driving.time_remaining > 0
+    assert driving.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_OK
+    # Rover's battery failsafe: 25 mAh left, RTL
+    text = c.wait_text("Battery 1 is low", timeout=30)
+    assert "used 1" in text and text.endswith(" mAh")  # 15 mAh and a little
+    assert c.wait("HEARTBEAT", lambda h: h.custom_mode == 11)
+    assert c.wait("BATTERY_STATUS").charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_LOW
     # 40 mAh last a few seconds at cruise: the pack empties and the motors stop
     c.wait_text("SIM battery empty: motors stopped", timeout=30)
     flat = c.wait("BATTERY_STATUS")
@@ -69,5 +77,5 @@ def test_rover_reports_the_pack_as_its_analog_monitor_and_it_runs_out(start_sim,
     # Rover disarms on the GCS's request, whatever the mode
     assert c.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == 0
     hb = c.wait("HEARTBEAT")
-    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == 15
+    assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == 11
     c.wait_text("Throttle disarmed")
