@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from usvd.autopilot import RaySet
-from usvd.config import load_config
+from usvd.config import ConfigError, load_config
 from usvd.daemon import Daemon, load_chart
 from usvd.estimation import GpsFix, Heading, Imu
+from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected, VerbCommand
 from usvd.mission import MissionState as S
@@ -309,5 +310,23 @@ def test_the_rack_is_fitted_from_the_config_listed_with_the_tasks_and_reset_from
         assert asyncio.run(d.shore.tasks())["bottles"] is None
         with pytest.raises(CommandRejected, match="no rack"):
             asyncio.run(d.shore.bottles_reset(VerbCommand()))
+    finally:
+        d.store.close()
+
+
+def test_a_configured_home_off_the_chart_or_on_land_is_refused_naming_the_keys(tmp_path):
+    cfg = config(tmp_path, POND)
+    frame = LocalFrame(cfg.chart.datum_lat, cfg.chart.datum_lon)
+    on_land = frame.to_geodetic(6.0, 4.0)  # row 2, col 3 of POND: '#'
+    water = frame.to_geodetic(30.0, 2.0)
+    for home, why in ((on_land, "is on land"), ((0.0, 10.0), "is off the chart")):
+        keys = {"mission.home_lat": home[0], "mission.home_lon": home[1]}
+        with pytest.raises(ConfigError, match=f"mission.home_lat, mission.home_lon: home .* {why}"):
+            Daemon(config(tmp_path, POND, **keys))
+    d = Daemon(
+        config(tmp_path, POND, **{"mission.home_lat": water[0], "mission.home_lon": water[1]})
+    )
+    try:
+        assert d.helm.home == pytest.approx((30.0, 2.0))
     finally:
         d.store.close()

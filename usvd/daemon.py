@@ -39,11 +39,18 @@ from usvd import sdnotify
 from usvd.autopilot import AutopilotLink
 from usvd.bus import ShoreBus
 from usvd.claim import VesselIdClash
-from usvd.config import Config, ConfigError, add_override_args, load_config, overrides_from_args
+from usvd.config import (
+    Config,
+    ConfigError,
+    ConfigIssue,
+    add_override_args,
+    load_config,
+    overrides_from_args,
+)
 from usvd.control.failsafe import Outage
 from usvd.control.route import warm_up
 from usvd.geo import LocalFrame
-from usvd.grid import FREE, OccupancyGrid, load_grid
+from usvd.grid import FREE, OBSTACLE, OccupancyGrid, load_grid
 from usvd.mapstore import MapMemory, chart_identity
 from usvd.mavsign import signing_key
 from usvd.mission import MissionStore, TaskStatus
@@ -72,6 +79,24 @@ def load_chart(cfg: Config) -> OccupancyGrid:
     return OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), c.resolution_m, (-half, -half))
 
 
+def check_home(cfg: Config, frame: LocalFrame, chart: OccupancyGrid) -> None:
+    """A configured home (`mission.home_lat/lon`) must be water on the chart: the boat could
+    never get there otherwise. ConfigError naming the keys."""
+    home = cfg.mission.home
+    if home is None:
+        return
+    r, c = chart.cell_of(*frame.to_enu(*home))
+    h, w = chart.shape
+    where = f"home ({home[0]:.6f}, {home[1]:.6f})"
+    if not (0 <= r < h and 0 <= c < w):
+        why = f"{where} is off the chart"
+    elif chart.cells[r, c] == OBSTACLE:
+        why = f"{where} is on land or an obstacle of the chart"
+    else:
+        return
+    raise ConfigError("mission", [ConfigIssue("mission.home_lat, mission.home_lon", why)])
+
+
 class Daemon:
     """The wiring: autopilot link, input pipeline, map, planner, helm, store and shore bus."""
 
@@ -79,6 +104,7 @@ class Daemon:
         self.cfg = cfg
         self.frame = LocalFrame(cfg.chart.datum_lat, cfg.chart.datum_lon)
         self.chart = load_chart(cfg)
+        check_home(cfg, self.frame, self.chart)
         self.known = self.chart.copy()
         self.mapper = ScanMapper(self.chart)
         self.store = MissionStore.open(cfg.state_path())
@@ -243,7 +269,11 @@ async def _serve(cfg: Config) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
-    daemon = Daemon(cfg)
+    try:
+        daemon = Daemon(cfg)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     try:
         await daemon.run(stop)
     except VesselIdClash as exc:  # raised before the mission starts
