@@ -55,6 +55,7 @@ class Helm:
         self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
         self.link, self.resources = link, resources
         self._home = None if cfg.home is None else frame.to_enu(*cfg.home)
+        self._launch: tuple[float, float] | None = None  # the autopilot's home at first arming
         self.mission = Mission(on_transition=telemetry.on_transition, clock=time.time)
         self.behaviours: dict[S, Behaviour] = {b.state: b for b in all_behaviours()}
         self.task = None  # the active SampleTask
@@ -83,8 +84,13 @@ class Helm:
 
     @property
     def home(self) -> tuple[float, float] | None:
-        """`mission.home_lat/lon`, else the autopilot's home (Rover keeps it where it armed)."""
-        return self._home or self.inputs.home
+        """`mission.home_lat/lon`, else where the boat first armed in this run: the autopilot's
+        home then (Rover moves it with the boat while disarmed and keeps it while armed). Not
+        where it re-armed after coming home: parked within a few metres of home, that place
+        may lie closer to the shore it was launched from, and each trip home would creep."""
+        if self._home is not None:
+            return self._home
+        return self._launch or self.inputs.home
 
     @property
     def ready_to_drive(self) -> bool:
@@ -107,7 +113,9 @@ class Helm:
     # --- arbitration ------------------------------------------------------------------------
     def step(self) -> None:
         """One tick of the current state's behaviour (none while paused or while an
-        autopilot action runs or backs off)."""
+        autopilot action runs or backs off); home latched at the first arming."""
+        if self._launch is None and self.link.armed:  # armed: the autopilot's home is fixed
+            self._launch = self.inputs.home
         behaviour = self.behaviours.get(self.mission.state)
         if behaviour is None or self.autopilot.waiting:  # PAUSED, FAULT
             return
