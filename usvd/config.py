@@ -350,6 +350,20 @@ class MissionConfig(_Section):
         )
 
 
+class CampaignConfig(_Section):
+    """Ordering the queue over water (`usvd.campaign`)."""
+
+    order_time_s: PositiveFloat = Field(
+        1.0, description="the routing solver's time limit for 100 stations (scaled by count)"
+    )
+    matrix_cells: int = Field(
+        40_000, ge=100, description="distances are searched on blocks of at most this many cells"
+    )
+    reorder_interval_s: PositiveFloat = Field(
+        30.0, description="re-order for revealed obstacles at most this often"
+    )
+
+
 class FailsafeConfig(_Section):
     """What the mission does when a link or the GPS goes away."""
 
@@ -381,6 +395,7 @@ class Config(_Section):
     planner: PlannerConfig = Field(default_factory=PlannerConfig)
     sensor: SensorConfig = Field(default_factory=SensorConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
+    campaign: CampaignConfig = Field(default_factory=CampaignConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)
     loop: LoopConfig = Field(default_factory=LoopConfig)
 

@@ -59,6 +59,7 @@ from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.inputs import InputPipeline
+from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
 from usvd.services.resources import Resources
 from usvd.services.shore import ShoreVerbs
@@ -142,7 +143,8 @@ class Daemon:
             self.telemetry, self.store, self.pump, self.link, self.resources,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
-        self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore)
+        self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
+        self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore, self.order)
         self.bus: ShoreBus | None = None
 
     def _map_changed(self, cells: np.ndarray) -> None:
@@ -160,6 +162,7 @@ class Daemon:
         self.resources.observe(self.inputs.now(), self.helm.state, self.inputs.position)
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
         self.helm.step()
+        self.order.map_changed(t)  # revealed obstacles: re-order, rate-limited
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
         self.memory.flush(self._loop, t)
         self.notifier.watchdog()
@@ -184,6 +187,7 @@ class Daemon:
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
+            self.order.request("restart")
         event("map", self.restored.message, cells=self.restored.cells)
         # ready: serving the shore; what it still waits for (the autopilot, its EKF, ...)
         # is said in the log, the status and STATUS= (usvd.waits)
@@ -235,6 +239,7 @@ class Daemon:
             await self.bus.close()
         await self.link.close()
         self.planner.close()
+        self.order.close()
         await self.memory.close()
         self.store.close()
         self.notifier.close()

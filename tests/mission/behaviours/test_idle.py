@@ -33,7 +33,7 @@ def test_the_next_task_is_checked_against_the_battery_then_made_ready_and_planne
     assert ctx.resources.checks == [(55.0, 47.0, 8.0 + CFG.pump_s, "the planner's routes")]
     assert [what for what, _ in ctx.autopilot.actions] == ["start task t1"]
     ctx.autopilot.run_actions()
-    assert ctx.autopilot.calls == [("prepare",)]
+    assert ctx.autopilot.calls == [("speed_for", None), ("prepare",)]  # no campaign speed
     assert ctx.store.calls == [("mark_active", "t1")] and ctx.task.task_id == "t1"
     assert ctx.went == [Next(S.PLANNING, "task_start")]
 
