@@ -78,7 +78,7 @@ def test_a_full_rack_brings_the_boat_home_with_the_rest_queued_until_a_fresh_one
         assert st["bottles"] == {"rack": 1, "bottles": 3, "used": 3, "left": 0, "full": True}
         ok = [s for s in shore.rpc("samples")["samples"] if s["status"] == "ok"]
         assert sorted(s["bottle"] for s in ok) == [1, 2, 3] and {s["rack"] for s in ok} == {1}
-        assert queued(shore) == [i for i in ids if i not in {s["task_id"] for s in ok}]
+        assert sorted(queued(shore)) == [i for i in ids if i not in {s["task_id"] for s in ok}]
         # home it stays: resume is refused until the rack is swapped
         time.sleep(3.0)
         assert status_is(shore, mission_state="home", armed=False)

@@ -249,22 +249,20 @@ class ShoreVerbs:
         return {"samples": [dataclasses.asdict(r) for r in records]}
 
     async def tasks(self) -> dict:
-        """rpc/tasks: every task in queue order (active first), with its status and note; the
-        bottles and the battery left."""
-        tasks = await self.helm.stored(self.store.tasks)
-        bottles, battery = self.helm.resources.status()
-        return {
-            "tasks": [{**dataclasses.asdict(t), "status": t.status.value} for t in tasks],
-            "bottles": None if bottles is None else bottles.model_dump(),
-            "battery": battery.model_dump(),
-        }
         """rpc/tasks: every task in queue order, which is the visiting order (active first),
         with its status, note and planned leg (`leg_m`, metres over water into it); `plan`:
-        the distance and time left (`usvd.messages.QueuePlanMsg`)."""
+        the distance and time left (`usvd.messages.QueuePlanMsg`); the bottles and the
+        battery left (`usvd.messages.BottlesStatus`, `BatteryState`)."""
         tasks = await self.helm.stored(self.store.tasks)
         legs, plan = self.order.left(tasks) if self.order is not None else ({}, None)
         rows = [
             {**dataclasses.asdict(t), "status": t.status.value, "leg_m": legs.get(t.task_id)}
             for t in tasks
         ]
-        return {"tasks": rows, "plan": None if plan is None else plan.model_dump()}
+        bottles, battery = self.helm.resources.status()
+        return {
+            "tasks": rows,
+            "plan": None if plan is None else plan.model_dump(),
+            "bottles": None if bottles is None else bottles.model_dump(),
+            "battery": battery.model_dump(),
+        }
