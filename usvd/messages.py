@@ -304,6 +304,7 @@ class BatteryState(BaseModel):
     consumption: str = Field("", description="learned, or the config's prior until learned")
     learned_m: float = Field(0.0, description="metres of driving behind mah_per_m (weighted)")
     learned_s: float = Field(0.0, description="seconds of holding behind mah_per_s (weighted)")
+    route_factor: float = Field(1.0, description="metres driven per metre planned (learned)")
 
 
 class LoopStats(BaseModel):

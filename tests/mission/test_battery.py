@@ -74,8 +74,8 @@ def test_the_meter_learns_from_whole_mah_between_count_changes_and_drops_mixed_p
     assert est.estimate() == before
 
 
-def consumption(per_m: float = 2.0, per_s: float = 1.0) -> Consumption:
-    return Consumption(per_m, per_s, True, True, 500.0, 100.0)
+def consumption(per_m: float = 2.0, per_s: float = 1.0, factor: float = 1.0) -> Consumption:
+    return Consumption(per_m, per_s, True, True, 500.0, 100.0, factor)
 
 
 def test_a_station_fits_when_there_home_and_its_hold_leave_the_reserve():
@@ -89,6 +89,27 @@ def test_a_station_fits_when_there_home_and_its_hold_leave_the_reserve():
     no = check_station(level, consumption(), 20.0, 60.0, 120.0, 30.0, "straight line x 1.5")
     assert not no.fits and no.figures()["need_mah"] == pytest.approx(390.0)
     assert "does not fit" in no.text() and "straight line x 1.5" in no.text()
+
+
+def test_the_boat_learns_how_much_more_it_drives_than_it_plans_and_the_check_uses_it():
+    est = ConsumptionEstimator(5.0, 2.0)
+    est.add_leg(30.0, 36.0)
+    assert est.estimate().route_factor == 1.0  # not enough legs yet
+    est.add_leg(5.0, 50.0)  # too short to say anything
+    est.add_leg(40.0, 48.0)
+    assert est.estimate().route_factor == pytest.approx(1.2, rel=0.01)
+    est.add_leg(100.0, 90.0)  # a shorter drive than planned: never below 1
+    assert est.estimate().route_factor >= 1.0
+    # 2 mAh/m x 1.2 x 100 m + 30 s x 1 mAh/s = 270 mAh
+    level = BatteryLevel(remaining_pct=50, consumed_mah=500, capacity_mah=1000)
+    fit = check_station(level, consumption(factor=1.2), 20.0, 60.0, 40.0, 30.0, "planner")
+    assert fit.need_mah == pytest.approx(270.0) and "x 1.20 driven per planned" in fit.text()
+    # the meter counts every metre driven, across pieces
+    meter = Meter(est)
+    for i in range(11):
+        meter.observe(float(i), DRIVE, (3.0 * i, 4.0 * i), 100.0 + i)
+    meter.observe(11.0, HOLD, (100.0, 100.0), 111.0)
+    assert meter.driven_m == pytest.approx(50.0)
 
 
 def test_what_is_left_comes_from_the_count_else_the_percentage_else_is_unknown():

@@ -8,6 +8,11 @@ activity it uses the configuration's prior for it (conservative: a boat that gue
 home late). Recent use weighs more (half-lives `HALF_LIFE_M`, `HALF_LIFE_S`): wind and current
 change what a metre costs.
 
+The metres a station costs are the planner's (the route there and home), and a boat drives more
+than it plans (the follower's line, turning round, detours round what the sensor found): the
+estimator also learns the ratio of metres driven to metres planned over whole legs (`add_leg`),
+1 until it has seen LEARN_M planned metres, and the check scales the routes by it.
+
 Before each station `check_station` asks: do the way there, its hold and pump time and the way
 home from there fit in what is left minus the reserve? The mission goes home when they do not.
 """
@@ -19,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 LEARN_M = 50.0  # metres driven before the learned charge per metre is used
 LEARN_S = 20.0  # seconds held before the learned charge per second is used
+MIN_LEG_M = 10.0  # shorter legs say little of the driven / planned ratio
 HALF_LIFE_M = 2000.0  # driving this far halves the weight of what was learned before
 HALF_LIFE_S = 1200.0
 DRIVE, HOLD = "drive", "hold"
@@ -61,6 +67,7 @@ class Consumption:
     learned_s: bool
     metres: float  # weighted evidence behind the learned figures
     seconds: float
+    route_factor: float = 1.0  # metres driven per metre planned (learned; 1 until then)
 
     @property
     def source(self) -> str:
@@ -86,6 +93,7 @@ class ConsumptionEstimator:
         self.prior_per_m, self.prior_per_s = prior_per_m_mah, prior_per_s_mah
         self._drive = [0.0, 0.0]  # (mAh, metres), exponentially weighted
         self._hold = [0.0, 0.0]  # (mAh, seconds)
+        self._legs = [0.0, 0.0]  # (metres driven, metres planned)
 
     def add(self, activity: str, mah: float, amount: float) -> None:
         """`mah` used over `amount` metres (DRIVE) or seconds (HOLD); bad pieces are dropped."""
@@ -96,8 +104,17 @@ class ConsumptionEstimator:
         sums[0] = sums[0] * keep + mah
         sums[1] = sums[1] * keep + amount
 
+    def add_leg(self, planned_m: float, driven_m: float) -> None:
+        """A leg driven to its end: `driven_m` metres for a route planned `planned_m` long."""
+        if not (math.isfinite(planned_m) and math.isfinite(driven_m)) or planned_m < MIN_LEG_M:
+            return
+        keep = 0.5 ** (planned_m / HALF_LIFE_M)
+        self._legs[0] = self._legs[0] * keep + max(driven_m, 0.0)
+        self._legs[1] = self._legs[1] * keep + planned_m
+
     def estimate(self) -> Consumption:
-        (dm, m), (hm, s) = self._drive, self._hold
+        (dm, m), (hm, s), (driven, planned) = self._drive, self._hold, self._legs
+        factor = max(1.0, driven / planned) if planned >= LEARN_M else 1.0
         learned_m, learned_s = m >= LEARN_M, s >= LEARN_S
         return Consumption(
             per_m_mah=dm / m if learned_m else self.prior_per_m,
@@ -106,6 +123,7 @@ class ConsumptionEstimator:
             learned_s=learned_s,
             metres=m,
             seconds=s,
+            route_factor=factor,
         )
 
 
@@ -119,11 +137,17 @@ class Meter:
         self._piece: tuple[str | None, float, float] | None = None  # activity, t0, mAh0
         self._metres = 0.0
         self._xy: tuple[float, float] | None = None
+        self.driven_m = 0.0  # all metres driven (DRIVE with a position), for the legs
+        self._odo: tuple[float, float] | None = None
 
     def observe(
         self, t: float, activity: str | None, xy: tuple[float, float] | None, consumed: float | None
     ) -> None:
         """One tick: mission time `t`, DRIVE / HOLD / None, the position, the consumed mAh."""
+        odo = xy if activity == DRIVE else None
+        if odo is not None and self._odo is not None:
+            self.driven_m += math.dist(odo, self._odo)
+        self._odo = odo
         piece = self._piece
         if consumed is None or piece is None or piece[0] != activity or t < piece[1]:
             self._start(t, activity, xy, consumed)
@@ -161,6 +185,7 @@ class FitCheck:
     hold_s: float
     per_m_mah: float
     per_s_mah: float
+    route_factor: float
     consumption: str  # learned / prior ...
     distances: str  # how the metres were found
 
@@ -172,8 +197,9 @@ class FitCheck:
         return (
             f"{self.to_station_m:.0f} m there, {self.hold_s:.0f} s on station, {self.home_m:.0f} m "
             f"home: {self.need_mah:.0f} mAh {verdict} in {self.left_mah:.0f} mAh left minus "
-            f"{self.reserve_mah:.0f} mAh reserve ({self.per_m_mah:.2f} mAh/m, "
-            f"{self.per_s_mah:.2f} mAh/s, {self.consumption}; distances {self.distances})"
+            f"{self.reserve_mah:.0f} mAh reserve ({self.per_m_mah:.2f} mAh/m x "
+            f"{self.route_factor:.2f} driven per planned, {self.per_s_mah:.2f} mAh/s, "
+            f"{self.consumption}; distances {self.distances})"
         )
 
 
@@ -192,7 +218,8 @@ def check_station(
     if left is None:
         return None
     reserve = level.reserve_mah(reserve_pct)
-    need = consumption.per_m_mah * (to_station_m + home_m) + consumption.per_s_mah * hold_s
+    c = consumption
+    need = c.per_m_mah * c.route_factor * (to_station_m + home_m) + c.per_s_mah * hold_s
     return FitCheck(
         fits=need <= left - reserve,
         need_mah=need,
@@ -201,8 +228,9 @@ def check_station(
         to_station_m=to_station_m,
         home_m=home_m,
         hold_s=hold_s,
-        per_m_mah=consumption.per_m_mah,
-        per_s_mah=consumption.per_s_mah,
-        consumption=consumption.source,
+        per_m_mah=c.per_m_mah,
+        per_s_mah=c.per_s_mah,
+        route_factor=c.route_factor,
+        consumption=c.source,
         distances=distances,
     )

@@ -136,6 +136,8 @@ class Helm:
     def adopt(self, route: Route, reason: str, kind: str) -> None:
         """Follow `route` from now on; publish it and say so (`kind`: planned, replan)."""
         self.telemetry.timer.planned(route.planning_time_s)
+        if kind == "planned":
+            self.resources.leg_planned(route.length_m)
         self.progress = (math.inf, None)
         self.route = route
         r = self.cfg.capture_radius_m

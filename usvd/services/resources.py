@@ -38,11 +38,23 @@ class Resources:
             cfg.battery_prior_mah_per_m, cfg.battery_prior_mah_per_s
         )
         self.meter = Meter(self.estimator)
+        self._leg: tuple[float, float] | None = None  # (planned m, metres driven at its start)
         store.fit_rack(cfg.bottles)
 
+    def leg_planned(self, length_m: float) -> None:
+        """A route to a station or home was planned (not a re-plan of one): a new leg."""
+        self._leg = (length_m, self.meter.driven_m)
+
     def observe(self, t: float, state: S, position: tuple[float, float] | None) -> None:
-        """Feed the meter: what the mission is doing, where the boat is, the consumed count."""
+        """Feed the meter: what the mission is doing, where the boat is, the consumed count;
+        a leg that arrived (STATION_KEEPING, HOME) to the estimator, one given up dropped."""
         self.meter.observe(t, ACTIVITY.get(state), position, self.battery().consumed_mah)
+        leg = self._leg
+        if leg is None or state in (S.PLANNING, S.TRANSIT, S.RETURNING):
+            return
+        if state in (S.STATION_KEEPING, S.HOME):
+            self.estimator.add_leg(leg[0], self.meter.driven_m - leg[1])
+        self._leg = None
 
     def rack(self) -> Rack:
         return self.store.rack()
@@ -78,4 +90,5 @@ class Resources:
             consumed_mah=b.consumed_mah, capacity_mah=b.capacity_mah, left_mah=b.left_mah,
             reserve_mah=reserve, mah_per_m=_finite(c.per_m_mah), mah_per_s=_finite(c.per_s_mah),
             consumption=c.source, learned_m=c.metres, learned_s=c.seconds,
+            route_factor=c.route_factor,
         )  # fmt: skip

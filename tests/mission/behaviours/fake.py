@@ -168,7 +168,7 @@ class Resources:
         self.checks.append((round(to_station_m, 3), round(home_m, 3), hold_s, distances))
         if self.fits is None:
             return None
-        return FitCheck(self.fits, 100.0, 500.0, 200.0, to_station_m, home_m, hold_s, 2.0, 1.0,
+        return FitCheck(self.fits, 100.0, 500.0, 200.0, to_station_m, home_m, hold_s, 2.0, 1.0, 1.0,
                         "learned", distances)  # fmt: skip
 
 

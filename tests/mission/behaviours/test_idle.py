@@ -136,7 +136,7 @@ def test_home_settles_on_the_home_point_then_holds_and_disarms_before_taking_a_s
 def test_home_parks_after_a_while_even_if_it_cannot_settle_and_at_once_when_disarmed():
     ctx, b = Fake(state=S.HOME, pos=(5.0, 0.0), speed=1.0), Home()
     b.enter(ctx, "home")
-    ctx.t += 29.0
+    ctx.t += 14.0
     b.step(ctx)
     assert ("park",) not in ctx.autopilot.calls
     ctx.t += 1.0

@@ -13,8 +13,8 @@ from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.state import MissionState as S
 
 MEASURING = object()  # the planner is measuring the next station's legs
-STILL_M_S = 0.3  # HOME: nearly still, it may be disarmed
-SETTLE_S = 30.0  # HOME: disarmed after this long (mission clock) even if not settled
+STILL_M_S = 0.5  # HOME: this slow on the home point, it may be disarmed
+SETTLE_S = 15.0  # HOME: disarmed after this long (mission clock) even if not settled
 
 
 class Idle(Behaviour):
@@ -121,8 +121,9 @@ class Idle(Behaviour):
 
 class Home(Idle):
     """HOME: first the boat settles on the home point (GUIDED there until it is within the
-    capture radius and nearly still, SETTLE_S at most: motors cut at speed would let it coast
-    on, towards the shore it was launched from), then it is held and disarmed (HOLD). A new
+    capture radius and slow, SETTLE_S at most, for it draws power meanwhile; motors cut at
+    speed would let it coast on, towards the shore it was launched from), then it is held and
+    disarmed (HOLD). A new
     station sets it off again (re-arming), after the same checks as IDLE; a full rack or a low
     battery keeps it home, halted."""
 
