@@ -26,11 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from usvd.bus import BusHandlers, ShoreBus, wait_for
+from usvd.charts import SITL_HOME
 from usvd.claim import VesselIdClash
 from usvd.config import load_config
 from usvd.messages import (
     CancelCommand,
     CommandRejected,
+    LinkHealth,
     MapSnapshot,
     SampleCommand,
     StatusMsg,
@@ -159,8 +161,8 @@ async def main(argv: list[str]) -> int:
             resolution_m=1.0,
             origin_x_m=0.0,
             origin_y_m=0.0,
-            datum_lat=config.chart.datum_lat,
-            datum_lon=config.chart.datum_lon,
+            datum_lat=(config.chart.datum or SITL_HOME)[0],
+            datum_lon=(config.chart.datum or SITL_HOME)[1],
         )
 
     def samples():
@@ -195,6 +197,7 @@ async def main(argv: list[str]) -> int:
                     time=time.time(),
                     mission_state="idle",
                     queue_length=n,
+                    links=LinkHealth(shore_reads_refused=bus.reads_refused),
                 )
             )
             with contextlib.suppress(asyncio.TimeoutError):

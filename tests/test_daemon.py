@@ -15,7 +15,6 @@ from usvd.autopilot import RaySet
 from usvd.config import ConfigError, load_config
 from usvd.daemon import Daemon, load_chart
 from usvd.estimation import GpsFix, Heading, Imu
-from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE
 from usvd.messages import CommandRejected, VerbCommand
 from usvd.mission import MissionState as S
@@ -46,7 +45,7 @@ def config(tmp_path, chart=None, **extra):
 
 
 def test_open_water_chart_is_centred_on_the_datum(tmp_path):
-    g = load_chart(config(tmp_path))
+    g = load_chart(config(tmp_path)).grid
     assert (g.cells == FREE).all() and g.resolution == 2.0
     assert g.cell_to_xy(0, 0)[0] == pytest.approx(-g.cell_to_xy(*[s - 1 for s in g.shape])[0])
 
@@ -315,8 +314,7 @@ def test_the_rack_is_fitted_from_the_config_listed_with_the_tasks_and_reset_from
 
 
 def test_a_configured_home_off_the_chart_or_on_land_is_refused_naming_the_keys(tmp_path):
-    cfg = config(tmp_path, POND)
-    frame = LocalFrame(cfg.chart.datum_lat, cfg.chart.datum_lon)
+    frame = load_chart(config(tmp_path, POND)).frame
     on_land = frame.to_geodetic(6.0, 4.0)  # row 2, col 3 of POND: '#'
     water = frame.to_geodetic(30.0, 2.0)
     for home, why in ((on_land, "is on land"), ((0.0, 10.0), "is off the chart")):
@@ -328,5 +326,30 @@ def test_a_configured_home_off_the_chart_or_on_land_is_refused_naming_the_keys(t
     )
     try:
         assert d.helm.home == pytest.approx((30.0, 2.0))
+    finally:
+        d.store.close()
+
+
+def test_a_chart_file_that_is_no_chart_stops_the_daemon_as_a_config_error(tmp_path, capsys):
+    from usvd.daemon import _serve
+
+    bad = tmp_path / "lake.geojson"
+    bad.write_text('{"type": "FeatureCollection", "features": []}')
+    cfg = load_config(None, {"chart.file": str(bad), "state_dir": str(tmp_path / "state")})
+    assert asyncio.run(_serve(cfg)) == 2
+    assert capsys.readouterr().err == f"usvd run: chart.file: {bad}: no polygon features\n"
+
+
+def test_a_gis_chart_places_the_daemon_at_its_centre_and_names_its_nogo_zone(tmp_path):
+    d = Daemon(load_config(None, {"chart.file": "examples/lake.geojson",
+                                  "state_dir": str(tmp_path / "state")}))  # fmt: skip
+    try:
+        lat, lon = d.frame.lat0, d.frame.lon0
+        assert 46.99 < lat < 47.01 and 7.99 < lon < 8.01  # the lake's centre, not SITL's home
+        snap = d.telemetry.map_snapshot()
+        assert (snap.datum_lat, snap.datum_lon) == (lat, lon)
+        zone = np.argwhere(d.charted.nogo > 0)[0]
+        with pytest.raises(CommandRejected, match=r"in no-go zone 'bathing beach' \(feature 1\)"):
+            d.shore.check_point(*d.frame.to_geodetic(*d.known.cell_to_xy(*zone)))
     finally:
         d.store.close()

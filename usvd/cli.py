@@ -11,15 +11,16 @@ import sys
 
 # sub-command -> module whose main(argv) runs it
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("usvd.daemon", "run the daemon"),
+    "run": ("usvd.pump_off_first", "run the daemon (the pump relay off first)"),
     "demo": ("sim.demo", "simulated boat + daemon + shore client on an example lake"),
     "sim": ("sim.autopilot.cli", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
     "shore": ("usvd.shore", "shore-side client: add/cancel samples, watch, list samples"),
     "router": ("usvd.router", "shore-side Zenoh router for a fleet (TLS, access control)"),
-    "certs": ("usvd.certs", "fleet certificate authority: `certs init DIR`, `certs issue`"),
+    "certs": ("usvd.certs", "fleet CA: `certs init DIR`, `certs issue`, `certs revoke`"),
     "config": ("usvd.config", "configuration tools: `config check FILE`"),
     "samples": ("usvd.samples", "sample records: `samples export`"),
     "plan": ("usvd.plan", "plan a path on a chart file and print or draw it"),
+    "chart": ("usvd.charts.cli", "chart files: `chart check FILE`, `chart show FILE --png OUT`"),
 }
 
 # `usvd bench NAME` -> sim.bench_NAME.main(argv)
@@ -32,6 +33,8 @@ BENCHES: dict[str, str] = {
     "daemon": "control-loop period and shore latency of the running daemon",
     "dashboard": "shore dashboard in a browser: status latency, bridge CPU, chart load",
     "tls": "status round trip shore -> boat -> shore over plain TCP and mutual TLS",
+    "chart": "a 5 km x 3 km GIS lake at 2 m: first load and cached load",
+    "reads": "an operator's pause / resume while a viewer floods the boat with reads",
     "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
 }
 

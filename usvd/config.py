@@ -24,7 +24,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from usvd.mavsign import signing_key
+from usvd.mavsign import key_file_problem, read_key
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -82,7 +82,9 @@ class MavlinkConfig(_Section):
     source_component: int = Field(191, ge=1, le=255, description="MAV_COMP_ID_ONBOARD_COMPUTER")
     heartbeat_timeout_s: PositiveFloat = Field(3.0, description="autopilot link lost after this")
     signing_key_file: str = Field(
-        "", description="MAVLink 2 signing key (64 hex digits or a passphrase); empty = unsigned"
+        "",
+        description="MAVLink 2 signing key: 64 hex digits (a passphrase only with a warning),"
+        " mode 0600; empty = unsigned",
     )
 
     @field_validator("signing_key_file")
@@ -91,7 +93,10 @@ class MavlinkConfig(_Section):
         if v:
             if not Path(v).is_file():
                 raise ValueError(f"file not found: {v}")
-            signing_key(v)  # ValueError: empty
+            problem = key_file_problem(v)
+            if problem:
+                raise ValueError(problem)
+            read_key(v)  # ValueError: empty, hex digits of another length
         return v
 
     @field_validator("url")
@@ -126,6 +131,9 @@ class AccessConfig(_Section):
     viewers: list[str] = Field(default_factory=list, description="read status, pose, path, ...")
     routers: list[str] = Field(default_factory=list, description="relays that enforce their own")
     vessels: list[str] = Field(default_factory=list, description="(router) usv/<name>/** only")
+    revoked_file: str = Field(
+        "", description="`usvd certs revoke`'s revoked.json: names in it get nothing"
+    )
 
     @field_validator("operators", "viewers", "routers", "vessels")
     @classmethod
@@ -134,6 +142,26 @@ class AccessConfig(_Section):
         if bad:
             raise ValueError(f"names are letters, digits, '_', '.', '-' only: {bad}")
         return v
+
+    @field_validator("revoked_file")
+    @classmethod
+    def _revocation_list(cls, v: str) -> str:
+        if v:
+            from usvd.certs import CertError, load_revoked
+
+            try:
+                load_revoked(v)
+            except CertError as e:
+                raise ValueError(str(e)) from None
+        return v
+
+    def revoked(self) -> set[str]:
+        """The names the revocation list names (read now: a new list counts at restart)."""
+        if not self.revoked_file:
+            return set()
+        from usvd.certs import load_revoked
+
+        return set(load_revoked(self.revoked_file))
 
     @property
     def empty(self) -> bool:
@@ -248,9 +276,12 @@ class ZenohConfig(_Section):
 class ChartConfig(_Section):
     """The lake chart and where it sits on the Earth."""
 
-    file: str = Field("", description="chart file (.txt/.map/.png/.npy); empty = open water")
-    datum_lat: float = Field(-35.363261, ge=-90, le=90, allow_inf_nan=False)
-    datum_lon: float = Field(149.165230, ge=-180, le=180, allow_inf_nan=False)
+    file: str = Field(
+        "",
+        description="GeoJSON/GeoPackage/Shapefile/.plan or .txt/.map/.png/.npy; empty = open water",
+    )
+    datum_lat: float | None = Field(None, ge=-90, le=90, allow_inf_nan=False)
+    datum_lon: float | None = Field(None, ge=-180, le=180, allow_inf_nan=False)
     resolution_m: PositiveFloat = 1.0
     origin_x_m: float = Field(0.0, allow_inf_nan=False, description="east of datum, cell (0,0)")
     origin_y_m: float = Field(0.0, allow_inf_nan=False, description="north of datum, cell (0,0)")
@@ -266,9 +297,20 @@ class ChartConfig(_Section):
             raise ValueError(f"chart file not found: {v}")
         return v
 
+    @model_validator(mode="after")
+    def _datum_pair(self) -> ChartConfig:
+        if (self.datum_lat is None) != (self.datum_lon is None):
+            raise ValueError("chart.datum_lat and chart.datum_lon are set together or not at all")
+        return self
+
     @property
     def path(self) -> Path | None:
         return Path(self.file) if self.file else None
+
+    @property
+    def datum(self) -> tuple[float, float] | None:
+        """The datum set (lat, lon), or None: a GIS chart's centre, else SITL's home."""
+        return None if self.datum_lat is None else (self.datum_lat, self.datum_lon)
 
 
 class ApfConfig(_Section):
@@ -589,7 +631,7 @@ def to_toml(config: Config) -> str:
     out: list[str] = []
 
     def table(prefix: str, data: dict[str, Any]) -> None:
-        scalars = {k: v for k, v in data.items() if not isinstance(v, dict)}
+        scalars = {k: v for k, v in data.items() if not isinstance(v, dict) and v is not None}
         tables = {k: v for k, v in data.items() if isinstance(v, dict)}
         if prefix:
             out.append(f"\n[{prefix}]")
@@ -601,7 +643,29 @@ def to_toml(config: Config) -> str:
     return "\n".join(out).lstrip("\n") + "\n"
 
 
+def config_warnings(cfg: Config) -> list[str]:
+    """What is allowed but weak (a signing passphrase instead of a key), as sentences."""
+    f = cfg.mavlink.signing_key_file
+    warning = read_key(f).warning if f else None
+    return [f"mavlink.signing_key_file: {warning}"] if warning else []
+
+
 # --- `usvd config ...` -------------------------------------------------------------------------
+def check_chart(config: Config, source: str) -> None:
+    """Read and rasterise `chart.file` as the daemon will: a ConfigError naming `chart.file`
+    (with the file's feature and reason) when it is not a usable chart."""
+    from usvd.charts import load_chart
+    from usvd.grid import ChartError
+
+    c = config.chart
+    if c.path is None:
+        return
+    try:
+        load_chart(c.path, c.resolution_m, datum=c.datum, origin=(c.origin_x_m, c.origin_y_m))
+    except ChartError as exc:
+        raise ConfigError(source, [ConfigIssue("chart.file", str(exc))]) from None
+
+
 def main(argv: list[str]) -> int:
     """`usvd config check FILE` | `usvd config show [FILE] [overrides]`."""
     parser = argparse.ArgumentParser(prog="usvd config", description=__doc__.splitlines()[0])
@@ -614,7 +678,10 @@ def main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     try:
         if args.action == "check":
-            load_config(args.file)
+            cfg = load_config(args.file)
+            check_chart(cfg, args.file)
+            for warning in config_warnings(cfg):
+                print(f"{args.file}: warning: {warning}", file=sys.stderr)
             print(f"{args.file}: OK")
         else:
             print(to_toml(load_config(args.file, overrides_from_args(args))), end="")

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import functools
 import logging
 import os
 import signal
@@ -35,9 +36,11 @@ import time
 
 import numpy as np
 
-from usvd import sdnotify
+from usvd import sdnotify, timebase
 from usvd.autopilot import AutopilotLink
 from usvd.bus import ShoreBus
+from usvd.charts import SITL_HOME, Chart
+from usvd.charts import load_chart as read_chart
 from usvd.claim import VesselIdClash
 from usvd.config import (
     Config,
@@ -50,9 +53,9 @@ from usvd.config import (
 from usvd.control.failsafe import Outage
 from usvd.control.route import warm_up
 from usvd.geo import LocalFrame
-from usvd.grid import FREE, OBSTACLE, OccupancyGrid, load_grid
+from usvd.grid import FREE, OBSTACLE, ChartError, OccupancyGrid
 from usvd.mapstore import MapMemory, chart_identity
-from usvd.mavsign import signing_key
+from usvd.mavsign import STATE_FILE, SigningState, read_key
 from usvd.mission import MissionStore, TaskStatus
 from usvd.mission.helm import Helm
 from usvd.obstacles import ScanMapper
@@ -69,15 +72,23 @@ from usvd.waits import PLANNER, Wait, WaitLog, in_daemon_thread
 
 log = logging.getLogger("usvd")
 
+STARTUP_CONFIRM_S = 3.0  # at start-up, RELAY_STATUS must show the pump off within this
+SHUTDOWN_OFF_S = 1.0  # at shutdown, the pump off (ACK and RELAY_STATUS) within this: SIGTERM
 
-def load_chart(cfg: Config) -> OccupancyGrid:
-    """The chart as the daemon's starting map: the file, or open water around the datum."""
+
+def load_chart(cfg: Config) -> Chart:
+    """The chart as the daemon's starting map: the file (a GIS file's grid cached in the state
+    directory), or open water around the datum."""
     c = cfg.chart
     if c.path is not None:
-        return load_grid(c.path, c.resolution_m, (c.origin_x_m, c.origin_y_m))
+        return read_chart(
+            c.path, c.resolution_m, datum=c.datum, origin=(c.origin_x_m, c.origin_y_m),
+            cache_dir=cfg.state_path() / "charts",
+        )  # fmt: skip
     n = max(2, int(round(c.open_water_size_m / c.resolution_m)))
     half = (n - 1) * c.resolution_m / 2
-    return OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), c.resolution_m, (-half, -half))
+    grid = OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), c.resolution_m, (-half, -half))
+    return Chart(grid, c.datum or SITL_HOME)
 
 
 def check_home(cfg: Config, frame: LocalFrame, chart: OccupancyGrid) -> None:
@@ -101,35 +112,46 @@ def check_home(cfg: Config, frame: LocalFrame, chart: OccupancyGrid) -> None:
 class Daemon:
     """The wiring: autopilot link, input pipeline, map, planner, helm, store and shore bus."""
 
-    def __init__(self, cfg: Config) -> None:
+    def __init__(self, cfg: Config, charted: Chart | None = None) -> None:
+        """`charted`: the chart already loaded (`load_chart(cfg)`), else it is loaded here."""
         self.cfg = cfg
-        self.frame = LocalFrame(cfg.chart.datum_lat, cfg.chart.datum_lon)
-        self.chart = load_chart(cfg)
+        self.charted = charted or load_chart(cfg)  # the chart with its datum and no-go layer
+        self.frame = self.charted.frame
+        self.chart = self.charted.grid
         check_home(cfg, self.frame, self.chart)
         self.known = self.chart.copy()
         self.mapper = ScanMapper(self.chart)
         self.store = MissionStore.open(cfg.state_path())
-        chart_id = chart_identity(self.chart, (cfg.chart.datum_lat, cfg.chart.datum_lon))
+        chart_id = chart_identity(self.chart, self.charted.datum)
         self.memory = MapMemory.open(
             cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file
         )
         self.restored = self.memory.restore()
         m = cfg.mavlink
+        key = read_key(m.signing_key_file) if m.signing_key_file else None
+        if key is not None and key.warning:
+            log.warning("mavlink.signing_key_file: %s", key.warning)
         self.link = AutopilotLink(
             m.url,
             source_system=m.source_system,
             source_component=m.source_component,
             baud=m.baud,
             heartbeat_timeout=m.heartbeat_timeout_s,
-            signing_key=signing_key(m.signing_key_file) if m.signing_key_file else None,
+            signing_key=key.key if key is not None else None,
+            signing_state=SigningState(cfg.state_path() / STATE_FILE) if key else None,
         )
+        # every record's and message's time: the mission clock, and UTC with its source
+        self.time = timebase.DEFAULT
+        self.time.mission = lambda: self.link.clock.now() or None
         self.pump = Pump(self.link, cfg.mission.pump_relay)
+        self._pump_safe: asyncio.Task | None = None  # the start-up switch-off
         self.notifier = sdnotify.Notifier()
         self.waits = WaitLog(log, on_change=self._wait_changed)
         self.telemetry = Telemetry(
             cfg, self.frame, self.chart, self.known, self.link, self.pump, self.waits
         )
         event = self.telemetry.event
+        self.pump.event = event
         gps = Outage(cfg.failsafe.gps_lost_timeout_s)
         self.inputs = InputPipeline(cfg, self.frame, self.link, self.known, self.mapper, gps, event)
         router = make_router(cfg, self.chart.resolution)
@@ -144,7 +166,9 @@ class Daemon:
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
-        self.shore = ShoreVerbs(self.frame, self.known, self.helm, self.watch.shore, self.order)
+        self.shore = ShoreVerbs(
+            self.frame, self.known, self.helm, self.watch.shore, self.order, self.charted.zone_at
+        )
         self.bus: ShoreBus | None = None
 
     def _map_changed(self, cells: np.ndarray) -> None:
@@ -152,16 +176,40 @@ class Daemon:
         self.telemetry.map_changed(cells)
         self.planner.map_changed(cells, following=self.helm.route is not None)
 
+    def _on_mavlink(self, msg) -> None:
+        """The autopilot's SYSTEM_TIME with a UNIX time (its GPS's): UTC for every stamp."""
+        t = msg.get_type() == "SYSTEM_TIME" and msg.time_unix_usec
+        if t and self.link.clocks.is_autopilot(msg):
+            self.time.gps_time(t * 1e-6)
+
+    def _on_link(self, up: bool) -> None:
+        """The first link: the pump relay off before anything else commands the autopilot (a
+        previous run may have died pumping; ArduPilot keeps a relay as it was last set)."""
+        if up and self._pump_safe is None:
+            self._pump_safe = asyncio.ensure_future(
+                self.pump.switch_off("start-up", STARTUP_CONFIRM_S)
+            )
+
     def _tick(self, t: float) -> None:
         """One control-loop tick (monotonic time `t`)."""
         self.telemetry.timer.tick(t)
+        jump = self.time.check_jump()
+        if jump is not None:
+            self.telemetry.event(
+                "clock_jump",
+                f"the system clock jumped {jump:+.1f} s (records keep their order and "
+                f"durations; UTC now from {self.time.now().utc_source})",
+                severity="warning",
+                jump_s=jump,
+            )
         cells = self.inputs.update()
         if cells is not None:
             self._map_changed(cells)
         self.watch.check()
         self.resources.observe(self.inputs.now(), self.helm.state, self.inputs.position)
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
-        self.helm.step()
+        if not self.link.connected or (self._pump_safe is not None and self._pump_safe.done()):
+            self.helm.step()
         self.order.map_changed(t)  # revealed obstacles: re-order, rate-limited
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
         self.memory.flush(self._loop, t)
@@ -169,15 +217,19 @@ class Daemon:
 
     async def run(self, stop: asyncio.Event) -> None:
         self._loop = asyncio.get_running_loop()
+        # the link first: the pump relay is switched off on its first heartbeat (`_on_link`,
+        # before the watch's callbacks command anything), while the planner warms up
+        self.link.subscribe(self._on_mavlink)
+        self.link.subscribe(self.inputs.on_mavlink)
+        self.link.on_link(self._on_link)
+        self.link.on_link(self.watch.on_link)
+        await self.link.start()
         # load the planner's compiled code before the loop ticks (a first call holds the GIL
         # for a while, seconds when numba compiles)
         if not await self._unless_stopped(in_daemon_thread(warm_up), stop, PLANNER):
             await self.close()
             return
         self.planner.loop = self._loop
-        self.link.subscribe(self.inputs.on_mavlink)
-        self.link.on_link(self.watch.on_link)
-        await self.link.start()
         self.bus = ShoreBus(self.cfg, self.shore.handlers(self.telemetry.map_snapshot))
         if not await self._unless_stopped(self.bus.start(), stop):  # e.g. a vessel-id claim
             await self.close()
@@ -233,8 +285,12 @@ class Daemon:
         self.notifier.status(f"waiting for {text}" if text else "running")
 
     async def close(self) -> None:
-        """Shut down in order: commands, shore, autopilot link, planner, map memory, store."""
+        """Shut down in order: commands, the pump off, shore, autopilot link, planner, map
+        memory, store."""
         self.commands.cancel()
+        if self.link.connected:  # whatever the exit: nothing left running that nobody controls
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self.pump.switch_off("shutdown", SHUTDOWN_OFF_S), 1.2)
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()
@@ -274,9 +330,19 @@ async def _serve(cfg: Config) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
+    # a GIS chart's first rasterising takes seconds: off the loop, and SIGTERM still stops it
+    job = in_daemon_thread(functools.partial(load_chart, cfg))
+    stopped = asyncio.ensure_future(stop.wait())
+    await asyncio.wait({job, stopped}, return_when=asyncio.FIRST_COMPLETED)
+    stopped.cancel()
+    if stop.is_set():
+        return 0
     try:
-        daemon = Daemon(cfg)
-    except ConfigError as exc:
+        daemon = Daemon(cfg, job.result())
+    except ChartError as exc:  # a chart file that is no chart: a config error, not a traceback
+        print(f"usvd run: chart.file: {exc}", file=sys.stderr)
+        return 2
+    except ConfigError as exc:  # e.g. a home on land
         print(exc, file=sys.stderr)
         return 2
     try:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -57,8 +58,11 @@ class ShoreVerbs:
         helm: Helm,
         shore: Outage,
         order: QueueOrder | None = None,
+        zone_at: Callable[[int, int], str | None] = lambda r, c: None,
     ) -> None:
+        """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`)."""
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
+        self.zone_at = zone_at
         self.store = helm.store
         self.order = order
         self._labels: tuple[int, np.ndarray] | None = None
@@ -85,6 +89,8 @@ class ShoreVerbs:
             raise CommandRejected(
                 f"point ({lat:.6f}, {lon:.6f}) is off the chart{self._swapped(lat, lon)}"
             )
+        if (zone := self.zone_at(r, c)) is not None:
+            raise CommandRejected(f"point ({lat:.6f}, {lon:.6f}) is in no-go zone {zone}")
         if self.known.cells[r, c] == OBSTACLE:
             raise CommandRejected(
                 f"point ({lat:.6f}, {lon:.6f}) is on land, an obstacle or a no-go zone"

@@ -152,6 +152,12 @@ class Store:
     def finish_sample(self, sample_id, **kw):
         self.calls.append(("finish_sample", sample_id, kw["ok"], kw["pump_result"]))
 
+    def confirm_sample(self, sample_id, confirmed_by):
+        self.calls.append(("confirm_sample", sample_id, confirmed_by))
+
+    def withdraw_sample(self, sample_id, why, pump_ran):
+        self.calls.append(("withdraw_sample", sample_id, pump_ran))
+
 
 class Resources:
     """A rack of `bottles` with `used` of them; the battery check answers `fits` (None: the
