@@ -25,6 +25,10 @@ from dataclasses import asdict, dataclass
 LEARN_M = 50.0  # metres driven before the learned charge per metre is used
 LEARN_S = 20.0  # seconds held before the learned charge per second is used
 MIN_LEG_M = 10.0  # shorter legs say little of the driven / planned ratio
+# what a station is predicted to cost is raised by this: the learned averages miss what comes
+# in short bursts (turning round at a station, braking, settling at home: in the simulator a
+# way home planned at 53 m cost 321 mAh against 232 predicted from the averages)
+NEED_MARGIN = 1.25
 HALF_LIFE_M = 2000.0  # driving this far halves the weight of what was learned before
 HALF_LIFE_S = 1200.0
 DRIVE, HOLD = "drive", "hold"
@@ -199,7 +203,7 @@ class FitCheck:
             f"home: {self.need_mah:.0f} mAh {verdict} in {self.left_mah:.0f} mAh left minus "
             f"{self.reserve_mah:.0f} mAh reserve ({self.per_m_mah:.2f} mAh/m x "
             f"{self.route_factor:.2f} driven per planned, {self.per_s_mah:.2f} mAh/s, "
-            f"{self.consumption}; distances {self.distances})"
+            f"x {NEED_MARGIN:g} margin, {self.consumption}; distances {self.distances})"
         )
 
 
@@ -212,14 +216,16 @@ def check_station(
     hold_s: float,
     distances: str,
 ) -> FitCheck | None:
-    """Do the way to a station, `hold_s` there and the way home fit in what is left minus the
-    reserve (`reserve_pct` of the capacity)? None when the battery's charge is not known."""
+    """Do the way to a station, `hold_s` there and the way home (x NEED_MARGIN) fit in what is
+    left minus the reserve (`reserve_pct` of the capacity)? None when the charge is not known."""
     left = level.left_mah
     if left is None:
         return None
     reserve = level.reserve_mah(reserve_pct)
     c = consumption
-    need = c.per_m_mah * c.route_factor * (to_station_m + home_m) + c.per_s_mah * hold_s
+    need = NEED_MARGIN * (
+        c.per_m_mah * c.route_factor * (to_station_m + home_m) + c.per_s_mah * hold_s
+    )
     return FitCheck(
         fits=need <= left - reserve,
         need_mah=need,
