@@ -254,8 +254,8 @@ def test_rtl_brings_the_boat_home_and_keeps_the_queue_until_resume(boat):
     open_goals = [p for p in boat.candidates if boat.line_is_clear(home, p, margin)]
     goal = max(open_goals, key=lambda p: math.hypot(p[0] - home[0], p[1] - home[1]))
     boat.add("rtl1", goal)
+    boat.in_transit("rtl1")  # before the next is queued: the queue is the visiting order
     boat.add("rtl2")
-    boat.in_transit("rtl1")
     assert boat.shore.wait(lambda: boat.line_is_clear(boat.xy(), home, margin), 30)
     d_home = boat.distance_to(home)
     since = boat.n_events()
@@ -289,8 +289,8 @@ def test_rtl_brings_the_boat_home_and_keeps_the_queue_until_resume(boat):
 
 def test_abort_over_cmd_put_stops_requeues_the_task_and_waits_for_resume(boat):
     boat.add("ab1")
-    boat.add("ab2")
     goal = boat.in_transit("ab1")
+    boat.add("ab2")
     since = boat.n_events()
     answer = boat.send("cmd", "abort", reason="operator abort")
     assert answer["ok"], answer
@@ -310,8 +310,8 @@ def test_abort_over_cmd_put_stops_requeues_the_task_and_waits_for_resume(boat):
 # --- cancelling the active task ---------------------------------------------------------------
 def test_cancelling_the_active_task_stops_it_and_the_next_task_starts(boat):
     boat.add("c1")
-    boat.add("c2")
     boat.in_transit("c1")
+    boat.add("c2")
     since = boat.n_events()
     reply = boat.shore.rpc("sample_cancel", {"task_id": "c1"})
     assert reply["ok"] and reply["was"] == "active", reply
