@@ -14,6 +14,7 @@ from usvd.autopilot import (
     AutopilotLink,
     CommandError,
     LinkClock,
+    battery_level,
     ekf_has_position,
     estimator_input,
     is_autopilot_heartbeat,
@@ -281,3 +282,33 @@ def test_a_silent_autopilot_is_given_up_after_the_retries_with_the_reason():
         ap.close()
     assert isinstance(err, CommandError) and "no MISSION_COUNT" in str(err)
     assert ap.requests.count("MISSION_REQUEST_LIST") == 3  # the first and two retries
+
+
+def sys_status(mv: int, ca: int, pct: int):
+    return wire(lambda m: m.sys_status_encode(0, 0, 0, 150, mv, ca, pct, 0, 0, 0, 0, 0, 0))
+
+
+def battery_status(cells: list[int], ca: int, mah: int, pct: int):
+    return wire(lambda m: m.battery_status_encode(
+        0, 0, 0, 32767, cells + [65535] * (10 - len(cells)), ca, mah, -1, pct, 0, 1, [0] * 4, 0, 0,
+    ))  # fmt: skip
+
+
+def test_battery_figures_come_in_volts_amperes_and_mah_and_unknown_fields_are_none():
+    level = battery_level(sys_status(15120, 620, 71), battery_status([15100], 615, 690, 71), 2400)
+    assert (level.voltage_v, level.current_a, level.consumed_mah) == (15.1, 6.15, 690.0)
+    assert (level.remaining_pct, level.capacity_mah, level.left_mah) == (71.0, 2400, 1710.0)
+    # SYS_STATUS only (no BATTERY_STATUS streamed): no consumed count, left from the percentage
+    only = battery_level(sys_status(15120, 620, 71), None, 2400)
+    assert (only.voltage_v, only.current_a, only.consumed_mah, only.left_mah) == (
+        15.12, 6.2, None, 2400 * 0.71,
+    )  # fmt: skip
+    # a monitor that knows nothing: -1 and UINT16_MAX; no BATT_CAPACITY read
+    blank = battery_level(sys_status(65535, -1, -1), battery_status([], -1, -1, -1), None)
+    assert blank == type(blank)()
+    for capacity in (0.0, float("nan"), -5.0):  # BATT_CAPACITY not set, or garbage
+        level = battery_level(None, battery_status([15000], 100, 5, 99), capacity)
+        assert level.capacity_mah is None and level.left_mah is None
+    # per-cell voltages add up to the pack
+    cells = battery_level(None, battery_status([3900, 3910, 3890, 3900], 100, 5, 99), 1000)
+    assert cells.voltage_v == pytest.approx(15.6)

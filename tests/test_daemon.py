@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from usvd.autopilot import RaySet
-from usvd.config import load_config
+from usvd.config import ConfigError, load_config
 from usvd.daemon import Daemon, load_chart
 from usvd.estimation import GpsFix, Heading, Imu
 from usvd.fence import Fence, Zone
 from usvd.grid import FREE, OBSTACLE
-from usvd.messages import CommandRejected
+from usvd.messages import CommandRejected, VerbCommand
 from usvd.mission import MissionState as S
 from usvd.mission import TaskStatus
 from usvd.pump import PumpFailed
@@ -309,6 +309,51 @@ def test_scans_are_mapped_only_with_a_healthy_pose(tmp_path):
         rays = dataclasses.replace(rays, ranges=np.array([14.0]))
         assert [len(d.inputs.map_scan(rays, t)) for _ in range(3)] == [0, 0, 0]
         assert (d.known.cells == before).all() and (d.mapper.evidence == evidence).all()
+    finally:
+        d.store.close()
+
+
+def test_the_rack_is_fitted_from_the_config_listed_with_the_tasks_and_reset_from_shore(tmp_path):
+    d = Daemon(config(tmp_path, POND, **{"mission.bottles": 2}))
+    try:
+        listed = asyncio.run(d.shore.tasks())
+        assert listed["bottles"] == {"rack": 1, "bottles": 2, "used": 0, "left": 2, "full": False}
+        assert listed["battery"]["consumption"] == "prior (not learned yet)"
+        assert listed["battery"]["mah_per_m"] == d.cfg.mission.battery_prior_mah_per_m
+        status = d.telemetry.status(d.helm, None)
+        assert status.bottles.left == 2 and status.battery.left_mah is None  # no autopilot yet
+        d.helm.mission.transition(S.PLANNING, "test")
+        d.helm.mission.transition(S.TRANSIT, "test")
+        d.helm.mission.transition(S.STATION_KEEPING, "test")
+        with pytest.raises(CommandRejected, match="the boat is station_keeping"):
+            asyncio.run(d.shore.bottles_reset(VerbCommand()))
+        d.helm.mission.transition(S.IDLE, "test")
+        reply = asyncio.run(d.shore.bottles_reset(VerbCommand(reason="swapped")))
+        assert reply == {"rack": 2, "bottles": 2, "used": 0}
+    finally:
+        d.store.close()
+    d = Daemon(config(tmp_path, POND))  # mission.bottles = 0: no rack to reset
+    try:
+        assert asyncio.run(d.shore.tasks())["bottles"] is None
+        with pytest.raises(CommandRejected, match="no rack"):
+            asyncio.run(d.shore.bottles_reset(VerbCommand()))
+    finally:
+        d.store.close()
+
+
+def test_a_configured_home_off_the_chart_or_on_land_is_refused_naming_the_keys(tmp_path):
+    frame = load_chart(config(tmp_path, POND)).frame
+    on_land = frame.to_geodetic(6.0, 4.0)  # row 2, col 3 of POND: '#'
+    water = frame.to_geodetic(30.0, 2.0)
+    for home, why in ((on_land, "is on land"), ((0.0, 10.0), "is off the chart")):
+        keys = {"mission.home_lat": home[0], "mission.home_lon": home[1]}
+        with pytest.raises(ConfigError, match=f"mission.home_lat, mission.home_lon: home .* {why}"):
+            Daemon(config(tmp_path, POND, **keys))
+    d = Daemon(
+        config(tmp_path, POND, **{"mission.home_lat": water[0], "mission.home_lon": water[1]})
+    )
+    try:
+        assert d.helm.home == pytest.approx((30.0, 2.0))
     finally:
         d.store.close()
 

@@ -42,10 +42,18 @@ from usvd.bus import ShoreBus
 from usvd.charts import SITL_HOME, Chart
 from usvd.charts import load_chart as read_chart
 from usvd.claim import VesselIdClash
-from usvd.config import Config, ConfigError, add_override_args, load_config, overrides_from_args
+from usvd.config import (
+    Config,
+    ConfigError,
+    ConfigIssue,
+    add_override_args,
+    load_config,
+    overrides_from_args,
+)
 from usvd.control.failsafe import Outage
 from usvd.control.route import warm_up
-from usvd.grid import FREE, ChartError, OccupancyGrid
+from usvd.geo import LocalFrame
+from usvd.grid import FREE, OBSTACLE, ChartError, OccupancyGrid
 from usvd.mapstore import MapMemory, chart_identity
 from usvd.mavsign import STATE_FILE, SigningState, read_key
 from usvd.mission import MissionStore, TaskStatus
@@ -57,6 +65,7 @@ from usvd.services.fence import FenceService
 from usvd.services.inputs import InputPipeline
 from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
+from usvd.services.resources import Resources
 from usvd.services.shore import ShoreVerbs
 from usvd.services.telemetry import Telemetry
 from usvd.services.watch import FailsafeWatch
@@ -83,6 +92,24 @@ def load_chart(cfg: Config) -> Chart:
     return Chart(grid, c.datum or SITL_HOME)
 
 
+def check_home(cfg: Config, frame: LocalFrame, chart: OccupancyGrid) -> None:
+    """A configured home (`mission.home_lat/lon`) must be water on the chart: the boat could
+    never get there otherwise. ConfigError naming the keys."""
+    home = cfg.mission.home
+    if home is None:
+        return
+    r, c = chart.cell_of(*frame.to_enu(*home))
+    h, w = chart.shape
+    where = f"home ({home[0]:.6f}, {home[1]:.6f})"
+    if not (0 <= r < h and 0 <= c < w):
+        why = f"{where} is off the chart"
+    elif chart.cells[r, c] == OBSTACLE:
+        why = f"{where} is on land or an obstacle of the chart"
+    else:
+        return
+    raise ConfigError("mission", [ConfigIssue("mission.home_lat, mission.home_lon", why)])
+
+
 class Daemon:
     """The wiring: autopilot link, input pipeline, map, planner, helm, store and shore bus."""
 
@@ -92,6 +119,7 @@ class Daemon:
         self.charted = charted or load_chart(cfg)  # the chart with its datum and no-go layer
         self.frame = self.charted.frame
         self.chart = self.charted.grid
+        check_home(cfg, self.frame, self.chart)
         self.known = self.chart.copy()
         self.mapper = ScanMapper(self.chart)
         self.store = MissionStore.open(cfg.state_path())
@@ -132,9 +160,10 @@ class Daemon:
         self.commands = AutopilotCommands(
             self.link, self.frame, cfg.mission.cruise_speed_m_s, event
         )
+        self.resources = Resources(cfg.mission, self.link, self.store)
         self.helm = Helm(
             cfg.mission, self.frame, self.inputs, self.planner, self.commands,
-            self.telemetry, self.store, self.pump, self.link,
+            self.telemetry, self.store, self.pump, self.link, self.resources,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.fence = FenceService(
@@ -188,6 +217,7 @@ class Daemon:
             self._map_changed(cells)
         self.watch.check()
         self.fence.tick()
+        self.resources.observe(self.inputs.now(), self.helm.state, self.inputs.position)
         self.telemetry.say_waits(self.helm, self.inputs.ready_to_drive)
         if not self.link.connected or (self._pump_safe is not None and self._pump_safe.done()):
             self.helm.step()
@@ -324,6 +354,9 @@ async def _serve(cfg: Config) -> int:
         daemon = Daemon(cfg, job.result())
     except ChartError as exc:  # a chart file that is no chart: a config error, not a traceback
         print(f"usvd run: chart.file: {exc}", file=sys.stderr)
+        return 2
+    except ConfigError as exc:  # e.g. a home on land
+        print(exc, file=sys.stderr)
         return 2
     try:
         await daemon.run(stop)

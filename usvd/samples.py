@@ -41,6 +41,8 @@ CSV_FIELDS = [
     "duration_s",
     "pump_result",
     "confirmed_by",
+    "rack",
+    "bottle",
 ]
 
 
@@ -73,6 +75,8 @@ def record_row(r: SampleRecord) -> dict[str, Any]:
         "duration_s": None if r.duration_s is None else round(r.duration_s, 3),
         "pump_result": r.pump_result,
         "confirmed_by": r.confirmed_by,
+        "rack": r.rack,
+        "bottle": r.bottle,
     }
 
 

@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.autopilot import streams
 from sim.autopilot.angles import bearing
+from sim.autopilot.battery import Battery, current_a
 from sim.autopilot.commands import Commands
 from sim.autopilot.config import SimConfig
 from sim.autopilot.fence import SimFence
@@ -46,6 +47,8 @@ from usvd import mavsign
 from usvd.estimation.inputs import FIX_3D
 from usvd.geo import LocalFrame
 from usvd.grid import OccupancyGrid
+
+HOME_MINCHANGE_M = 0.5  # Rover's DISTANCE_HOME_MINCHANGE
 
 
 class SimAutopilot:
@@ -96,7 +99,9 @@ class SimAutopilot:
         self._next_gps = 0.0
         self.ekf = SimEkf(cfg.ekf_s, seed=cfg.seed + 23)
         self.ekf_check = EkfCheck()
-        self.home: tuple[float, float] | None = None  # ENU metres
+        self.home: tuple[float, float] | None = None  # ENU metres; follows the boat disarmed
+        self.origin: tuple[float, float] | None = None  # the EKF origin, ENU metres
+        self._next_home = 0.0
         self.guidance = Guidance(self, heading)  # what the current mode does with the boat
         # outputs and payload
         self.throttle = 0.0
@@ -109,9 +114,8 @@ class SimAutopilot:
         self._fs_bits = False
         self._fs_start = 0.0
         self.failsafe = False
-        # battery (mAh used) and a few counters
-        self.mah_used = 0.0
-        self.current_a = 0.0
+        self.battery = Battery(self.params["BATT_CAPACITY"])
+        self.battery_failsafe = False
         self._next_prearm = 30.0
         self._last_text: list[str] = []  # recent STATUSTEXTs (in-process inspection)
         self._stop = threading.Event()
@@ -230,7 +234,8 @@ class SimAutopilot:
         self.fence.check()
         self.fence.update_upload()
         self.throttle, self.steering = self.guidance.update(dt)
-        throttle, steering = (self.throttle, self.steering) if self.armed else (0.0, 0.0)
+        powered = self.armed and not self.battery.empty  # an empty pack stops the motors
+        throttle, steering = (self.throttle, self.steering) if powered else (0.0, 0.0)
         hit = self.boat.step(dt, throttle, steering)
         if hit is not None:
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"SIM {hit.describe()}")
@@ -272,12 +277,12 @@ class SimAutopilot:
         for text in self.ekf.update(self.t, self.config.dt, fix_3d, self._gps_xy()):
             self.statustext(mavlink.MAV_SEVERITY_INFO, text)
         if self.ekf.origin_set and not aligned:
-            self.home = self.position()
+            self.origin = self.position()
+            self._set_home(self.origin)
             self.statustext(mavlink.MAV_SEVERITY_INFO, "Home set")
-            for link in self.links:
-                self.telemetry.send(link, "HOME_POSITION")
         if not self.ekf.origin_set:
             return
+        self._update_home()
         change = self.ekf_check.update(self.t, self.armed, self.ekf.position_ok)
         if change == "failsafe":
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF variance")
@@ -286,6 +291,22 @@ class SimAutopilot:
                 self.set_mode(HOLD)
         elif change == "cleared":
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "EKF failsafe cleared")
+
+    def _update_home(self) -> None:
+        """Rover::update_home, once a second while disarmed: home follows the boat when it has
+        moved DISTANCE_HOME_MINCHANGE (0.5 m), so it is where the boat armed; AP_AHRS sends
+        the new HOME_POSITION."""
+        if self.armed or self.t < self._next_home:
+            return
+        self._next_home = self.t + 1.0
+        here = self.position()
+        if self.home is None or math.dist(here, self.home) >= HOME_MINCHANGE_M:
+            self._set_home(here)
+
+    def _set_home(self, xy: tuple[float, float]) -> None:
+        self.home = xy
+        for link in self.links:
+            self.telemetry.send(link, "HOME_POSITION")
 
     @property
     def ekf_ready(self) -> bool:
@@ -362,16 +383,33 @@ class SimAutopilot:
 
     # --- battery -------------------------------------------------------------------------------
     def _update_battery(self, dt: float, throttle: float, steering: float) -> None:
-        effort = min(1.0, abs(throttle) + 0.5 * abs(steering))
-        self.current_a = 0.8 + 30.0 * effort**1.5 + (2.0 if self.pump_on else 0.0)
-        self.mah_used += self.current_a * dt / 3.6
+        b = self.battery
+        was_empty = b.empty
+        b.capacity_mah = self.params["BATT_CAPACITY"]  # PARAM_SET may change it
+        b.drain(dt, current_a(throttle, steering, self.pump_on))
+        if b.empty and not was_empty:
+            self.statustext(mavlink.MAV_SEVERITY_CRITICAL, "SIM battery empty: motors stopped")
+        self._battery_failsafe_check()
 
-    def battery_remaining(self) -> float:
-        """State of charge, 0..1."""
-        return max(0.0, 1.0 - self.mah_used / self.params["BATT_CAPACITY"])
-
-    def battery_voltage(self) -> float:
-        return 4 * (3.2 + 0.95 * self.battery_remaining()) - 0.01 * self.current_a
+    def _battery_failsafe_check(self) -> None:
+        """AP_BattMonitor's low-capacity failsafe (BATT_LOW_MAH left; armed only), once, and
+        Rover::handle_battery_failsafe's action (BATT_FS_LOW_ACT: 1 RTL, else Hold; 2 Hold)."""
+        b, p = self.battery, self.params
+        low = p["BATT_LOW_MAH"]
+        if self.battery_failsafe or not self.armed or not low:
+            return
+        if b.consumed_mah < b.capacity_mah - low:
+            return
+        self.battery_failsafe = True
+        self.statustext(
+            mavlink.MAV_SEVERITY_CRITICAL,
+            f"Battery 1 is low {b.voltage():.2f}V used {b.consumed_mah:.0f} mAh",
+        )
+        action = p["BATT_FS_LOW_ACT"]
+        if action == 1 and self.set_mode(RTL):
+            return
+        if action in (1, 2):
+            self.set_mode(HOLD)
 
     # --- messages out --------------------------------------------------------------------------
     def statustext(self, severity: int, text: str) -> None:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.demo import Shore, Stack
+from sim.demo import Shore, Stack, pick_points
 from sim.world import World, random_lake
 
 SPEEDUP = 10.0
@@ -31,9 +31,24 @@ def small_lake():
 
 
 def new_stack(workdir: Path, world: World, **kw) -> Stack:
-    """A Stack for these tests: speed-up SPEEDUP, calm water (plus any `sim_args` given)."""
+    """A Stack for these tests: speed-up SPEEDUP, calm water (plus any `sim_args` given), and
+    the boat staying where it is when its queue is empty (`mission.return_home = false`: these
+    tests drive it and look at it there), unless a test's `mission` says otherwise."""
     kw["sim_args"] = [*SIM_ARGS, *kw.get("sim_args", ())]
+    kw["mission"] = {"return_home": False, **(kw.get("mission") or {})}
     return Stack(workdir, world, **{"speedup": SPEEDUP, **kw})
+
+
+def add_points(stack: Stack, shore: Shore, world: World, n: int, seed: int, prefix: str = "k"):
+    """`n` well-spread sampling points added through rpc/sample_add; their task ids."""
+    cells = pick_points(world, n, clearance_m=world.safety_m + 4.0, seed=seed)
+    ids = []
+    for i, cell in enumerate(cells):
+        lat, lon = stack.cell_latlon(cell)
+        reply = shore.rpc("sample_add", {"task_id": f"{prefix}{i}", "lat": lat, "lon": lon})
+        assert reply["ok"], reply
+        ids.append(f"{prefix}{i}")
+    return ids
 
 
 def shore_of(stack: Stack) -> Shore:

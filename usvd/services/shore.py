@@ -1,7 +1,8 @@
 """The shore's verbs and queries (`usvd.bus.BusHandlers`): sampling points and campaigns in and
 out of the durable queue, checked against the chart first and kept in visiting order
-(`usvd.services.ordering`); mission verbs (decided by the helm); the queue and the samples.
-Every verb counts as shore contact."""
+(`usvd.services.ordering`); mission verbs (decided by the helm); a fresh bottle rack; the
+queue (with the bottles and battery left) and the samples. Every verb counts as shore
+contact."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from usvd.messages import (
     VerbCommand,
 )
 from usvd.mission.helm import Helm
+from usvd.mission.state import MissionState
 from usvd.mission.store import (
     TASK_FIELDS,
     CampaignRecord,
@@ -76,6 +78,7 @@ class ShoreVerbs:
             map_snapshot=map_snapshot,
             samples=self.samples,
             tasks=self.tasks,
+            bottles_reset=self.bottles_reset,
             on_campaign=self.campaign_load,
         )
 
@@ -242,6 +245,18 @@ class ShoreVerbs:
             self._reorder("resume")
         return out
 
+    async def bottles_reset(self, cmd: VerbCommand) -> dict:
+        """A fresh rack is on the boat: no bottle used. Not while sampling into the old one."""
+        self.shore.seen(time.monotonic())
+        if self.helm.resources.rack().bottles == 0:
+            raise CommandRejected("no rack: mission.bottles is 0")
+        if self.helm.state in (MissionState.STATION_KEEPING, MissionState.SAMPLING):
+            raise CommandRejected(f"the boat is {self.helm.state.value}: reset the rack at home")
+        rack = await self.helm.stored(self.store.reset_rack)
+        self.helm.event("bottles_reset", f"rack {rack.rack} put on: {rack.bottles} bottles",
+                        rack=rack.rack, bottles=rack.bottles, reason=cmd.reason)  # fmt: skip
+        return {"rack": rack.rack, "bottles": rack.bottles, "used": rack.used}
+
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)
         return {"samples": [dataclasses.asdict(r) for r in records]}
@@ -249,11 +264,18 @@ class ShoreVerbs:
     async def tasks(self) -> dict:
         """rpc/tasks: every task in queue order, which is the visiting order (active first),
         with its status, note and planned leg (`leg_m`, metres over water into it); `plan`:
-        the distance and time left (`usvd.messages.QueuePlanMsg`)."""
+        the distance and time left (`usvd.messages.QueuePlanMsg`); the bottles and the
+        battery left (`usvd.messages.BottlesStatus`, `BatteryState`)."""
         tasks = await self.helm.stored(self.store.tasks)
         legs, plan = self.order.left(tasks) if self.order is not None else ({}, None)
         rows = [
             {**dataclasses.asdict(t), "status": t.status.value, "leg_m": legs.get(t.task_id)}
             for t in tasks
         ]
-        return {"tasks": rows, "plan": None if plan is None else plan.model_dump()}
+        bottles, battery = self.helm.resources.status()
+        return {
+            "tasks": rows,
+            "plan": None if plan is None else plan.model_dump(),
+            "bottles": None if bottles is None else bottles.model_dump(),
+            "battery": battery.model_dump(),
+        }

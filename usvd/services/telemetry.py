@@ -185,18 +185,13 @@ class Telemetry:
 
     # --- pose, status, path -------------------------------------------------------------------
     def status(self, helm, estimate) -> StatusMsg:
-        """The status message: mission (`helm`: state, task, samples), links, pose, loop."""
+        """The status message: mission (`helm`: state, task, samples, bottles, battery), links,
+        pose, loop."""
         link = self.link
         gps = link.latest.get("GPS_RAW_INT")
-        sys_status = link.latest.get("SYS_STATUS")
-        battery_v = battery_pct = None
-        if sys_status is not None:
-            if sys_status.voltage_battery not in (0, 65535):
-                battery_v = sys_status.voltage_battery / 1000.0
-            if sys_status.battery_remaining >= 0:
-                battery_pct = float(sys_status.battery_remaining)
         age = link.heartbeat_age
         mission = helm.mission
+        bottles, battery = helm.resources.status()
         return StatusMsg(
             vessel_id=self.cfg.vessel_id,
             mission_state=mission.state.value,
@@ -204,8 +199,8 @@ class Telemetry:
             mode=link.mode,
             armed=link.armed,
             pose=pose_of(estimate),
-            battery_v=battery_v,
-            battery_pct=battery_pct,
+            battery_v=battery.voltage_v,
+            battery_pct=battery.remaining_pct,
             links=LinkHealth(
                 autopilot=link.connected,
                 autopilot_age_s=age if math.isfinite(age) else None,
@@ -222,6 +217,8 @@ class Telemetry:
             clocks=[ClockHealth(**c) for c in link.clocks.health()],
             waiting_for=self.waits.text,
             pump=self.pump.status(),
+            bottles=bottles,
+            battery=battery,
         )
 
     def publish(self, t: float, helm, estimate) -> None:
@@ -285,7 +282,7 @@ class Telemetry:
         link = self.link
         ekf, gps = link.latest.get("EKF_STATUS_REPORT"), link.latest.get("GPS_RAW_INT")
         waiting = None
-        idle = helm.mission.state == MissionState.IDLE and not helm.halted
+        idle = helm.mission.state in (MissionState.IDLE, MissionState.HOME) and not helm.halted
         if idle and link.connected and link.ekf_ok:
             waiting = helm.store.next_task()
         before = self.waits.current

@@ -1,24 +1,58 @@
-"""IDLE: no task. Start the next queued one once the pose is good enough to drive on."""
+"""IDLE: no task. Start the next queued one once the pose is good enough to drive on, if the
+rack has a bottle for it and the battery the charge for it and the way home from it
+(`usvd.mission.battery`); else, and when the queue is empty, go home (`mission.return_home`).
+HOME: the same, parked at home (held, disarmed) until a station or `resume` sets it off again.
+"""
 
 from __future__ import annotations
 
+import math
+
+from usvd.mission.battery import FitCheck
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.state import MissionState as S
+
+MEASURING = object()  # the planner is measuring the next station's legs
+STILL_M_S = 0.5  # HOME: this slow on the home point, it may be disarmed
+SETTLE_S = 15.0  # HOME: disarmed after this long (mission clock) even if not settled
 
 
 class Idle(Behaviour):
     """Takes the queue's next task: GUIDED and armed, the task marked active, then PLANNING.
-    Nothing starts while halted (after abort / rtl, until the shore says resume)."""
+    Nothing starts while halted (after abort / rtl, a full rack or a low battery, until the
+    shore says resume). A full rack (`bottles_full`) or a station that does not fit in the
+    battery (`battery_low`, with the figures) halts the mission with the stations queued, and
+    the boat goes home; so does an empty queue, once the boat has been armed."""
 
     state = S.IDLE
+
+    def __init__(self) -> None:
+        self._legs_for: str | None = None  # the task whose legs the planner measures
+        self._unknown_said = False
 
     def step(self, ctx: Context) -> Next | None:
         if ctx.halted or not ctx.ready_to_drive:
             return None
         task = ctx.store.next_task()
         if task is None:
+            return self.queue_empty(ctx)
+        queued = ctx.store.queue_length()
+        rack = ctx.resources.rack()
+        if rack.full:
+            why = f"the rack is full ({rack.used} of {rack.bottles} bottles)"
+            return self.stop(ctx, "bottles_full", f"{why}: {queued} stations stay queued",
+                             bottles=rack.bottles, used=rack.used, queued=queued)  # fmt: skip
+        fit = self.battery_check(ctx, task)
+        if fit is MEASURING:
             return None
+        if fit is not None and not fit.fits:
+            return self.stop(ctx, "battery_low",
+                             f"station {task.task_id}: {fit.text()}; {queued} stations stay queued",
+                             station=task.task_id, queued=queued, **fit.figures())  # fmt: skip
+        self.start(ctx, task)
+        return None
 
+    def start(self, ctx: Context, task) -> None:
         async def start():
             ctx.autopilot.speed_for(task.cruise_speed_m_s)  # its campaign's, else the default
             await ctx.autopilot.prepare()
@@ -26,4 +60,110 @@ class Idle(Behaviour):
             ctx.go(Next(S.PLANNING, "task_start"))
 
         ctx.autopilot.run(start(), f"start task {task.task_id}")
+
+    def queue_empty(self, ctx: Context) -> Next | None:
+        """Nothing to do: home, if the boat is out (armed) and return_home is on."""
+        if ctx.cfg.return_home and ctx.autopilot.armed and ctx.home is not None:
+            return Next(S.RETURNING, "queue empty")
         return None
+
+    def stop(self, ctx: Context, kind: str, message: str, **data) -> Next | None:
+        """No more stations (`kind`: bottles_full, battery_low): say so, halt, go home."""
+        ctx.event(kind, message, severity="warning", **data)
+        ctx.halted = True
+        if ctx.cfg.return_home and ctx.home is not None:
+            return Next(S.RETURNING, kind)
+        return None
+
+    def battery_check(self, ctx: Context, task) -> FitCheck | object | None:
+        """The way to `task`, its hold and pump time and the way home from it against the
+        battery: a FitCheck, MEASURING while the planner measures the legs, None when the
+        battery's charge is not known (said once)."""
+        pos, home, station = ctx.position, ctx.home, ctx.point_of(task)
+        if pos is None:
+            return MEASURING
+        legs = [(pos, station)] + ([(station, home)] if home is not None else [])
+        planner = ctx.planner
+        lengths: list[float | None] = [None] * len(legs)
+        if planner.running:
+            if self._legs_for != task.task_id or planner.job is None:
+                planner.drop()
+                planner.measure(legs)
+                self._legs_for = task.task_id
+                return MEASURING
+            if planner.busy:
+                return MEASURING
+            done = planner.take()
+            self._legs_for = None
+            if done is not None and done.error is None:
+                lengths = done.result
+        factor = ctx.cfg.battery_distance_factor
+        metres = [
+            d if d is not None else factor * math.dist(a, b)
+            for d, (a, b) in zip(lengths, legs, strict=True)
+        ]
+        if all(d is not None for d in lengths):
+            distances = "the planner's routes"
+        else:
+            distances = f"straight line x {factor:g} where the planner had no route"
+        if home is None:
+            distances += "; no home known"
+        hold = task.hold_s if task.hold_s is not None else ctx.cfg.hold_still_s
+        pump = task.pump_s if task.pump_s is not None else ctx.cfg.pump_s
+        home_m = metres[1] if home is not None else 0.0
+        fit = ctx.resources.check(metres[0], home_m, hold + pump, distances)
+        if fit is None and not self._unknown_said:
+            self._unknown_said = True
+            why = "the autopilot reports no charge or capacity: stations are not checked"
+            ctx.event("battery_unknown", why, severity="warning")
+        return fit
+
+
+class Home(Idle):
+    """HOME: first the boat settles on the home point (GUIDED there until it is within the
+    capture radius and slow, SETTLE_S at most, for it draws power meanwhile; motors cut at
+    speed would let it coast on, towards the shore it was launched from), then it is held and
+    disarmed (HOLD). A new
+    station sets it off again (re-arming), after the same checks as IDLE; a full rack or a low
+    battery keeps it home, halted."""
+
+    state = S.HOME
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._parked = False
+        self._since: float | None = None
+
+    def enter(self, ctx: Context, why: str) -> None:
+        self._parked, self._since = False, ctx.now()
+
+    def resume(self, ctx: Context) -> Next | None:
+        self.enter(ctx, "resume")
+        return None
+
+    def step(self, ctx: Context) -> Next | None:
+        if not self._parked:
+            self._settle(ctx)
+            return None
+        return super().step(ctx)
+
+    def _settle(self, ctx: Context) -> None:
+        pos, home, e = ctx.position, ctx.home, ctx.estimate
+        if not ctx.autopilot.armed:  # disarmed already (or by someone else)
+            self._parked = True
+            return
+        if pos is None or home is None or e is None:
+            return
+        settled = math.dist(pos, home) <= ctx.cfg.capture_radius_m and e.speed <= STILL_M_S
+        if settled or ctx.now() - (self._since or ctx.now()) >= SETTLE_S:
+            ctx.autopilot.park()
+            self._parked = True
+        elif ctx.autopilot.driving:
+            ctx.autopilot.goto(home)
+
+    def queue_empty(self, ctx: Context) -> Next | None:
+        return None
+
+    def stop(self, ctx: Context, kind: str, message: str, **data) -> Next | None:
+        super().stop(ctx, kind, message, **data)
+        return None  # home already
