@@ -13,6 +13,7 @@ import subprocess
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sim.demo import launch_cell
@@ -31,11 +32,9 @@ def test_a_plan_on_a_geojson_lake_is_sampled_once_each_in_the_planned_order_then
     make_stack,
 ):
     chart = load_chart(LAKE, RESOLUTION)
-    world = World("example", chart.grid, chart.grid, (0, 0), (0, 0), RESOLUTION, 3.0)
-    free = chart.grid.cells == 0
-    start = next((int(r), int(c)) for r, c in zip(*free.nonzero(), strict=True))
-    world = dataclasses.replace(world, start=start, goal=start)
-    world = dataclasses.replace(world, start=launch_cell(world), goal=launch_cell(world))
+    water = tuple(int(v) for v in np.argwhere(chart.grid.cells == 0)[0])
+    world = World("example", chart.grid, chart.grid, water, water, RESOLUTION, 3.0)
+    world = dataclasses.replace(world, start=launch_cell(world))  # home: the open water's middle
     stack = make_stack(
         world, datum=chart.datum, truth_file=LAKE, chart_file=LAKE, mission={"return_home": True}
     )
