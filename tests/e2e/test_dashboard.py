@@ -226,6 +226,9 @@ def test_the_page_reconnects_to_a_restarted_bridge(site):
 def test_events_fold_repeats_and_filter_and_the_cursor_shows_latitude_longitude(site):
     stack, shore, page, _ = site
     vid = stack.vessel_id
+    # the page knows the boat (after the bridge restart above it hears it again)
+    has = "return window.usvdDashboard.vessels.has(arguments[0])"
+    page.wait(lambda: page.driver.execute_script(has, vid), what="the boat on the page")
     page.driver.execute_script(
         """const v = window.usvdDashboard.vessels.get(arguments[0]);
         for (let i = 0; i < 118; i++) v.event({time: Date.now() / 1000, seq: 10000 + i,
