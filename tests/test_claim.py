@@ -45,7 +45,7 @@ def test_the_holder_wins_and_both_log_the_clash(caplog):
     with session(port, True) as a, session(port, False) as b:
         holder = VesselClaim(a, keys, wait_s=1.0)
         holder.acquire()
-        newcomer = VesselClaim(b, keys, wait_s=1.0)
+        newcomer = VesselClaim(b, keys, wait_s=1.0, connects=True)
         with caplog.at_level(logging.INFO, "usvd.claim"), pytest.raises(VesselIdClash) as clash:
             newcomer.acquire()
         assert f"already claimed by another daemon (Zenoh session {holder.zid})" in str(clash.value)

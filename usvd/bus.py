@@ -201,7 +201,10 @@ class ShoreBus:
             self.config.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope=self.keys.prefix
         )
         self._session = await self._loop.run_in_executor(None, zenoh.open, zc)
-        self._claim = VesselClaim(self._session, self.keys, self.config.zenoh.lease_s + 2.0)
+        self._claim = VesselClaim(
+            self._session, self.keys, self.config.zenoh.lease_s + 2.0,
+            connects=bool(self.config.zenoh.connect),
+        )  # fmt: skip
         try:
             # a daemon thread: a SIGTERM during the wait for an older claim need not wait for it
             await in_daemon_thread(lambda: self._claim.acquire(self._newcomer))

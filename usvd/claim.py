@@ -49,8 +49,12 @@ def describe(key: str) -> str:
 class VesselClaim:
     """Our claim on `keys`' vessel id over `session` (blocking calls: run them off the loop)."""
 
-    def __init__(self, session: zenoh.Session, keys: Keys, wait_s: float) -> None:
-        self.session, self.keys, self.wait_s = session, keys, wait_s
+    def __init__(
+        self, session: zenoh.Session, keys: Keys, wait_s: float, connects: bool = False
+    ) -> None:
+        """`connects`: the session was told to connect somewhere (a router, a peer); it asks
+        for claims only once it is connected, for at most `wait_s`."""
+        self.session, self.keys, self.wait_s, self.connects = session, keys, wait_s, connects
         self.zid = str(session.zid())
         self.key = keys.claim(self.zid)
         self._token: zenoh.LivelinessToken | None = None
@@ -61,6 +65,14 @@ class VesselClaim:
         replies = self.session.liveliness().get(self.keys.claim_all, timeout=1.0)
         keys = (str(r.ok.key_expr) for r in replies if r.ok is not None)
         return sorted(k for k in keys if k != self.key and not _name(k).startswith(WAITING))
+
+    def _wait_for_neighbours(self) -> None:
+        """Until the session has a peer or a router: a query sent before its link is up hears
+        no holder (seen under load: a newcomer took a held id beside its holder)."""
+        deadline = time.monotonic() + self.wait_s
+        info = self.session.info
+        while not (info.peers_zid() or info.routers_zid()) and time.monotonic() < deadline:
+            threading.Event().wait(0.05)
 
     def _refuse(self, holder: str) -> VesselIdClash:
         self.release()
@@ -76,6 +88,8 @@ class VesselClaim:
         """Hold the claim or raise VesselIdClash (after waiting `wait_s` for a holder)."""
         waiting = self.session.liveliness().declare_token(self.keys.claim(WAITING + self.zid))
         try:
+            if self.connects:
+                self._wait_for_neighbours()
             deadline = time.monotonic() + self.wait_s
             while holders := self._holders():
                 if time.monotonic() >= deadline:
