@@ -28,6 +28,7 @@ from usvd.messages import Keys
 log = logging.getLogger(__name__)
 
 WAITING = "wait-"  # the prefix of a newcomer's claim name: it does not hold the id
+SETTLE_S = 2.0  # a neighbour's tokens come a moment after its link: look again for this long
 
 
 class VesselIdClash(RuntimeError):
@@ -66,13 +67,21 @@ class VesselClaim:
         keys = (str(r.ok.key_expr) for r in replies if r.ok is not None)
         return sorted(k for k in keys if k != self.key and not _name(k).startswith(WAITING))
 
-    def _wait_for_neighbours(self) -> None:
-        """Until the session has a peer or a router: a query sent before its link is up hears
-        no holder (seen under load: a newcomer took a held id beside its holder)."""
+    def _first_holders(self) -> list[str]:
+        """The holders seen on the first look. A session told to connect looks once it has a
+        peer or a router, and again for SETTLE_S while it sees none: a query sent before the
+        link is up, or before the neighbour's tokens arrived, hears no holder (seen under
+        load: a newcomer took a held id beside its holder)."""
+        if not self.connects:
+            return self._holders()
         deadline = time.monotonic() + self.wait_s
         info = self.session.info
         while not (info.peers_zid() or info.routers_zid()) and time.monotonic() < deadline:
             threading.Event().wait(0.05)
+        settled = time.monotonic() + min(self.wait_s, SETTLE_S)
+        while not (holders := self._holders()) and time.monotonic() < settled:
+            threading.Event().wait(0.1)
+        return holders
 
     def _refuse(self, holder: str) -> VesselIdClash:
         self.release()
@@ -88,16 +97,16 @@ class VesselClaim:
         """Hold the claim or raise VesselIdClash (after waiting `wait_s` for a holder)."""
         waiting = self.session.liveliness().declare_token(self.keys.claim(WAITING + self.zid))
         try:
-            if self.connects:
-                self._wait_for_neighbours()
+            holders = self._first_holders()
             deadline = time.monotonic() + self.wait_s
-            while holders := self._holders():
+            while holders:
                 if time.monotonic() >= deadline:
                     raise self._refuse(holders[0])
                 log.info("vessel id claimed by %s; waiting for it to go", describe(holders[0]))
                 # (not time.sleep: under libfaketime, which the tests use to shift the wall
                 # clock, its absolute monotonic deadline fails with EINVAL)
                 threading.Event().wait(0.5)
+                holders = self._holders()
             self._token = self.session.liveliness().declare_token(self.key)
             rivals = [k for k in self._holders() if _name(k) < self.zid]
             if rivals:  # started together with us: the smaller session id holds the id

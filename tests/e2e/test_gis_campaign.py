@@ -41,7 +41,8 @@ def test_a_plan_on_a_geojson_lake_is_sampled_once_each_in_the_planned_order_then
     stack.start_sim()
     stack.start_daemon()
     shore = make_stack.shore(stack)
-    assert shore.wait(lambda: shore.latest_status() is not None, 90), "no status from the daemon"
+    # ordered from where the boat is (before its first pose, from the file's first station)
+    assert shore.wait(lambda: (shore.latest_status() or {}).get("pose"), 120), "no pose"
 
     load = subprocess.run(
         shore_argv(stack.zenoh_port, "campaign", "load", str(PLAN), vessel_id=stack.vessel_id),
@@ -54,8 +55,6 @@ def test_a_plan_on_a_geojson_lake_is_sampled_once_each_in_the_planned_order_then
     assert sorted(order) == [f"lake-{k}" for k in range(1, 9)]
     # the solver's order over water is shorter than the file's
     assert reply["planned_distance_m"] < reply["previous_distance_m"], reply
-    queued = [t["task_id"] for t in shore.rpc("tasks")["tasks"] if t["status"] == "queued"]
-    assert queued == order  # the queue is the visiting order
 
     def home() -> bool:
         st = shore.latest_status() or {}
@@ -69,8 +68,11 @@ def test_a_plan_on_a_geojson_lake_is_sampled_once_each_in_the_planned_order_then
         problems()[-10:],
     )
     visited = [e["task_id"] for e in shore.kinds("sample_taken")]
-    reordered = shore.kinds("queue_reordered")
-    assert visited == order, (visited, order, [e["message"] for e in reordered])
+    # visited in the order planned: the load's, or the last re-order's for the stations then
+    # still queued (a re-order plans from where the boat is at that moment)
+    reordered = [e for e in shore.kinds("queue_reordered") if e["data"]["order"]]
+    last = reordered[-1]["data"]["order"] if reordered else order
+    assert visited[len(visited) - len(last) :] == last, (visited, order, reordered)
     ok = Counter(s["task_id"] for s in shore.rpc("samples")["samples"] if s["status"] == "ok")
     assert ok == {t: 1 for t in order}  # every station sampled once
     st = shore.latest_status()

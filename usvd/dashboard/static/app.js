@@ -562,7 +562,9 @@ class Vessel {
     if (this.events.length > EVENTS_KEPT) this.events.splice(0, this.events.length - EVENTS_KEPT);
     if (this.eventsQueued) return;
     this.eventsQueued = true;
-    requestAnimationFrame(() => { this.eventsQueued = false; this.showEvents(); });
+    // a timer, not requestAnimationFrame: a page in a background tab gets no frames, and the
+    // list is DOM text (seen: a second page opened, the first never showed its events)
+    setTimeout(() => { this.eventsQueued = false; this.showEvents(); }, 50);
   }
 
   showEvents() {
