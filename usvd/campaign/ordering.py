@@ -120,17 +120,8 @@ def _dijkstra(blocked, width, source, targets, out):
                 if g_new >= g_score[nb]:
                     continue
                 g_score[nb] = g_new
-                # decrease-key: sift the entry up
-                i = pos[nb]
-                while i > 0:
-                    parent = (i - 1) >> 1
-                    if heap_g[parent] <= g_new:
-                        break
-                    heap_node[i], heap_g[i] = heap_node[parent], heap_g[parent]
-                    pos[heap_node[i]] = i
-                    i = parent
-                heap_node[i], heap_g[i] = nb, g_new
-                pos[nb] = i
+                # decrease-key: the entry sifts up from where it is, as a push does
+                _push(heap_node, heap_g, pos, pos[nb], nb, g_new)
             else:
                 state[nb] = 1
                 g_score[nb] = g_new
