@@ -100,9 +100,13 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     # the queue moves on to b; meanwhile the operator gives relay 5 the Relay function
     assert shore.wait(lambda: (shore.latest_status() or {}).get("current_task") == "b", 60)
     set_param(gcs_port, "RELAY6_FUNCTION", 1)
-    assert shore.wait(lambda: shore.kinds("pump_relay") and pump().get("present") is True, 30)
-    # (the start-up's "not present" event is heard too when the shore subscribed before it)
-    [found] = [e for e in shore.kinds("pump_relay") if " is present " in e["message"]]
+    # (the start-up's "not present" event is heard too when the shore subscribed before it;
+    # the status saying present may come a moment before the event does)
+    def present_events():
+        return [e for e in shore.kinds("pump_relay") if " is present " in e["message"]]
+
+    assert shore.wait(lambda: present_events() and pump().get("present") is True, 30)
+    [found] = present_events()
     assert found["severity"] == "info"
     assert (
         found["message"]
