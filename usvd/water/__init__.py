@@ -1,0 +1,1 @@
+"""Water data: readings placed on the lake, stored, exported and summarised per sample."""
