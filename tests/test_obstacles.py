@@ -146,3 +146,51 @@ def test_hits_next_to_charted_land_are_the_land_not_new_obstacles():
     for _ in range(5):  # a pose a little off: the hit lands one cell short of the shore
         m.apply(g, scan([0.0], [5.6]), 0.0, 0.0, 0.0)
     assert g.cells[15, 21] == FREE
+
+
+def free_grid(n=30, resolution=1.0):
+    return OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), resolution, (-15.0, -15.0))
+
+
+def test_an_echo_beyond_the_mapped_range_gets_no_clear_pass_in_its_cell():
+    """2 m cells, scans mapped to 1.5 m: the water out to 1.5 m would reach the cell of an
+    echo at 1.9 m (it spans 1 - 3 m), where the wall is; it stops short of it instead."""
+    g = OccupancyGrid(np.full((15, 15), FREE, dtype=np.uint8), 2.0, (-14.0, -14.0))
+    m = ScanMapper(g)
+    wall = g.cell_of(1.9, 0.0)
+    m.apply(g, scan([0.0], [1.9], max_range=1.5), 0.0, 0.0, 0.0)
+    assert m.evidence[wall] == -4 and g.cells[wall] == FREE  # no vote either way
+    m.apply(g, scan([0.0], [math.inf], max_range=1.5), 0.0, 0.0, 0.0)
+    assert m.evidence[wall] == -5  # nothing seen: free out to 1.5 m, in that cell too
+
+
+def test_held_cells_are_obstacles_at_once_that_scans_do_not_clear_until_released():
+    g = free_grid()
+    m = ScanMapper(g)
+    changed = m.hold(g, scan([0.0], [4.5]), 0.0, 0.0, 0.0)  # east, 4.5 m: cell (15, 20)
+    assert g.cells[15, 20] == OBSTACLE and (15, 20) in {tuple(c) for c in changed}
+    assert (g.cells[15, 15:20] == FREE).all() and m.fixed[15, 20]
+    for _ in range(20):  # a lidar looking through it (as through a geofence)
+        assert len(m.apply(g, scan([0.0], [math.inf]), 0.0, 0.0, 0.0)) == 0
+    assert g.cells[15, 20] == OBSTACLE
+    changed = m.release(g)
+    assert g.cells[15, 20] == FREE and [tuple(c) for c in changed] == [(15, 20)]
+    assert not m.fixed.any()
+
+
+def test_a_held_wide_beam_marks_the_middle_of_its_arc_and_the_fence_keeps_its_no_go():
+    g = free_grid()
+    m = ScanMapper(g)
+    no_go = np.zeros(g.shape, bool)
+    no_go[:, 25:] = True  # a fence 10 m east
+    m.set_no_go(g, no_go)
+    sector = RaySet(0.0, np.radians(np.arange(-22.0, 23.0)), np.full(45, 8.0), 0.2, 10.0,
+                    beam_rad=math.radians(45.0), forward=False,
+                    arc=np.abs(np.arange(-22.0, 23.0)) <= 11.25)  # fmt: skip
+    m.hold(g, sector, 0.0, 0.0, 0.0)
+    held = {tuple(c) for c in np.argwhere(m.held)}
+    assert held and all(abs(r - 15) <= 2 and c == 23 for r, c in held)  # 8 m east, +-11 deg
+    m.set_no_go(g, np.zeros(g.shape, bool))  # the fence is gone; the held cells stay
+    assert all(g.cells[c] == OBSTACLE for c in held) and (g.cells[:, 25:] == FREE).all()
+    m.release(g)
+    assert all(g.cells[c] == OBSTACLE for c in held)  # their evidence (HIGH) says obstacle

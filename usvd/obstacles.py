@@ -77,7 +77,8 @@ class ScanMapper:
         self.chart = chart.cells
         self.land = chart.cells == OBSTACLE
         self.no_go = np.zeros(chart.shape, dtype=bool)  # the fence's outside (set_no_go)
-        self.fixed = self.land.copy()  # cells no scan changes: land and no-go
+        self.held = np.zeros(chart.shape, dtype=bool)  # what the autopilot stopped for (hold)
+        self.fixed = self.land.copy()  # cells no scan changes: land, no-go and held
         # a hit in charted water touching charted land is the land, seen from a pose a few
         # decimetres off: it is not a new obstacle
         self.explained = ndimage.binary_dilation(self.fixed, np.ones((3, 3), bool)) & ~self.fixed
@@ -88,45 +89,93 @@ class ScanMapper:
         self, grid: OccupancyGrid, rays: RaySet, x: float, y: float, yaw: float, arc: int = ARC
     ) -> np.ndarray:
         """Update `grid` in place from one scan taken at (x, y) metres heading `yaw` (ENU rad);
-        `arc`: the vote of a wide beam's arc (HIGH: take it as an obstacle now).
+        `arc`: the vote of a wide beam's arc.
 
         Returns the (row, col) cells whose value changed, shape (K, 2).
         """
+        return self._commit(grid, self._votes(grid, rays, x, y, yaw, HIT, arc))
+
+    def hold(self, grid: OccupancyGrid, rays: RaySet, x: float, y: float, yaw: float) -> np.ndarray:
+        """One scan of what the autopilot's avoidance stopped the boat for: its water as ever,
+        and the cells it hits (a narrow ray's end, the middle of a wide beam's arc) obstacles
+        at once that no scan changes until `release` (the autopilot stops the boat there
+        whatever the other sensors see: a forward lidar looks through a geofence the
+        proximity reports). Returns the (row, col) cells whose value changed."""
+        votes = self._votes(grid, rays, x, y, yaw, HIGH, HIGH)
+        hit = np.concatenate([c for c, v in votes if v == HIGH] + [np.empty(0, np.intp)])
+        changed = self._commit(grid, votes)  # a hit's HIGH always makes an obstacle
+        self.held.reshape(-1)[hit[~self.fixed.reshape(-1)[hit]]] = True
+        self.fixed = self.land | self.no_go | self.held
+        return changed
+
+    def release(self, grid: OccupancyGrid) -> np.ndarray:
+        """Let the scans decide again on the cells `hold` fixed (they get the value their
+        evidence gives). Returns the (row, col) cells whose value changed."""
+        old, self.held = self.held, np.zeros_like(self.held)
+        self.fixed = self.land | self.no_go
+        return self._unfix(grid, old & ~self.fixed)
+
+    def _votes(
+        self,
+        grid: OccupancyGrid,
+        rays: RaySet,
+        x: float,
+        y: float,
+        yaw: float,
+        hit: int,
+        arc: int,
+    ) -> list[tuple[np.ndarray, int]]:
+        """One scan's evidence: (flat cells, vote) for the narrow ends, the arcs, the water."""
         valid = ~np.isnan(rays.ranges)
         if not valid.any():
-            return np.empty((0, 2), dtype=np.intp)
+            return []
         on_arc = np.ones(valid.sum(), bool) if rays.arc is None else rays.arc[valid]
         bearing = ray_bearings(rays, yaw)[valid]
         rng = rays.ranges[valid]
-        hit = np.isfinite(rng) & (rng <= rays.max_range)
-        reach = np.where(hit, rng, rays.max_range)
+        echo = np.isfinite(rng)
+        hits = echo & (rng <= rays.max_range)
         step = grid.resolution / 2
         s = np.arange(0.0, rays.max_range + step, step)
-        # water samples stop half a cell (or two range sigmas) short of the hit
+        # water samples stop half a cell (or two range sigmas) short of an echo, also of one
+        # beyond the mapped range
         short = max(step, 2.0 * rays.range_sigma)
-        free = s[None, :] <= (reach - np.where(hit, short, 0.0))[:, None]
-        narrow = reach * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
+        water_to = np.minimum(np.where(echo, rng - short, np.inf), rays.max_range)
+        free = s[None, :] <= water_to[:, None]
+        narrow = np.where(echo, rng, 0.0) * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
         ux, uy = np.cos(bearing)[:, None], np.sin(bearing)[:, None]
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
-        d = rng + min(HIT_DEPTH_M, grid.resolution / 4)
+        d = np.where(echo, rng, 0.0) + min(HIT_DEPTH_M, grid.resolution / 4)
+        ex, ey = x + np.cos(bearing) * d, y + np.sin(bearing) * d
         votes = []
-        for sel, vote in ((hit & narrow, HIT), (hit & ~narrow & on_arc, arc)):
+        for sel, vote in ((echo & narrow, hit), (echo & ~narrow & on_arc, arc)):
             if sel.any():
-                ends = _cells(
-                    grid, x + np.cos(bearing[sel]) * d[sel], y + np.sin(bearing[sel]) * d[sel]
-                )
-                water = np.setdiff1d(water, ends, assume_unique=True)  # the hit's cell: a hit
+                # the cell an echo lies in gets no clear pass (the echo may lie in its far
+                # half), and a hit if the echo is within the mapped range
+                water = np.setdiff1d(water, _cells(grid, ex[sel], ey[sel]), assume_unique=True)
+                ends = _cells(grid, ex[sel & hits], ey[sel & hits])
                 votes.append((ends[~self.explained.ravel()[ends]], vote))
         votes.append((water, MISS))
+        return votes
+
+    def _commit(
+        self,
+        grid: OccupancyGrid,
+        votes: list[tuple[np.ndarray, int]],
+        fixed: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Add `votes` to the evidence and flip the cells it decides, but for the `fixed` ones
+        (default: land, no-go and held). Returns the (row, col) cells whose value changed."""
         evidence = self.evidence.reshape(-1)  # views: cells as flat indices, row * width + col
         for cells, vote in votes:
             evidence[cells] = np.clip(evidence[cells].astype(np.int16) + vote, LOW, HIGH)
+        if not votes:
+            return np.empty((0, 2), dtype=np.intp)
         cells = np.unique(np.concatenate([c for c, _ in votes]))
         if not len(cells):
             return np.empty((0, 2), dtype=np.intp)
         e, now = evidence[cells], grid.cells.reshape(-1)[cells]
         new = np.where(e >= OCCUPIED_AT, OBSTACLE, np.where(e <= FREE_AT, FREE, now))
-        new = np.where(self.fixed.reshape(-1)[cells], now, new)
+        new = np.where((self.fixed if fixed is None else fixed).reshape(-1)[cells], now, new)
         changed = new != now
         r, c = np.divmod(cells, grid.shape[1])
         for value in (FREE, OBSTACLE):
@@ -139,16 +188,21 @@ class ScanMapper:
         scans never change. Cells it no longer holds get the value their evidence says (else
         the chart's). Returns the (row, col) cells whose value changed, shape (K, 2)."""
         old, self.no_go = self.no_go, np.asarray(no_go, dtype=bool).copy()
-        self.fixed = self.land | self.no_go
-        changed = []
+        self.fixed = self.land | self.no_go | self.held
         enter = np.nonzero(self.no_go & (grid.cells != OBSTACLE))
         grid.mark(*enter, OBSTACLE)
-        changed.append(np.stack(enter, axis=1))
-        r, c = np.nonzero(old & ~self.no_go & ~self.land)
+        freed = self._unfix(grid, old & ~self.fixed)
+        return np.concatenate((np.stack(enter, axis=1), freed)).astype(np.intp)
+
+    def _unfix(self, grid: OccupancyGrid, cells: np.ndarray) -> np.ndarray:
+        """`cells` (bool, grid shape), no longer fixed, get the value their evidence says
+        (else the chart's). Returns the (row, col) cells whose value changed."""
+        r, c = np.nonzero(cells)
         e = self.evidence[r, c]
         learned = np.where(
             e >= OCCUPIED_AT, OBSTACLE, np.where(e <= FREE_AT, FREE, self.chart[r, c])
         )
+        changed = []
         for value in (FREE, OBSTACLE, UNKNOWN):
             sel = (learned == value) & (grid.cells[r, c] != value)
             grid.mark(r[sel], c[sel], value)

@@ -11,9 +11,10 @@ notch, the way round goes down one arm, along the bottom and up the other.
 - The daemon is not told the fence (`fence.read = false`): only the proximity sectors show it,
   mapped arc by arc as the boat moves; the true track never leaves the fence by more than 0.5 m,
   and the sample is taken.
-- The proximity is mapped only within 2.5 m (`sensor.distance_sensor_range_m`), so the boat
-  runs into the fence's edge and Rover's avoidance holds it there: the daemon says so
-  (`avoidance_hold`), maps what the proximity shows and re-plans round it, and samples.
+- The proximity is mapped only within 1.5 m (`sensor.distance_sensor_range_m`), less than
+  Rover's 2 m avoidance margin, so the boat runs at the fence's edge and Rover's avoidance
+  holds it there: the daemon says so (`avoidance_hold`), maps what the proximity shows,
+  re-plans a different route round it, and samples.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import json
 
 import numpy as np
 import pytest
-from shapely.geometry import Point, box
+from shapely.geometry import LineString, Point, box
 
 from sim.clearance import TruthTrack
 from sim.demo import HOME, Stack
@@ -54,8 +55,9 @@ def inside_by(fence: Fence, track: np.ndarray) -> np.ndarray:
                      for p in track])  # fmt: skip
 
 
-def run(tmp_path, extra: dict, timeout_s: float = 400):
-    """Start the stack, ask for the station across the notch; the events and the track."""
+def run(tmp_path, extra: dict, timeout_s: float = 400, paths: bool = False):
+    """Start the stack, ask for the station across the notch; the events, the true track and
+    the map (and the routes the daemon published, with `paths`)."""
     fence = fence_file(tmp_path / "fence.plan")
     stack = Stack(
         tmp_path / "stack", OPEN, speedup=SPEEDUP,
@@ -76,13 +78,14 @@ def run(tmp_path, extra: dict, timeout_s: float = 400):
         events = list(shore.events)
         track = truth.points()
         snapshot = shore.map()
+        routes = list(shore.paths)
     finally:
         if truth is not None:
             truth.close()
         if shore is not None:
             shore.close()
         stack.close()
-    return fence, events, track, snapshot
+    return (fence, events, track, snapshot, routes) if paths else (fence, events, track, snapshot)
 
 
 PLANNING = ("planned", "replan", "avoidance_hold", "no_progress", "task_failed", "sample_taken")
@@ -126,18 +129,31 @@ def test_not_told_the_fence_the_proximity_sectors_map_it_and_the_boat_stays_insi
 
 
 @pytest.mark.timeout(600)
-def test_with_rovers_avoidance_on_the_boat_samples_and_stays_inside(tmp_path):
-    """Rover's simple avoidance (AVOID_ENABLE, margin 2 m) and proximity seen to 2.5 m only.
-    Whether Rover holds the boat first (an `avoidance_hold`, then a re-plan round the wall) or
-    the daemon maps the wall first and goes round, the station is sampled inside the fence. In
-    the merged runs of this session the daemon mapped the wall first in 3 of 3 (no hold), so
-    the held -> re-plan path is shown by tests/mission/behaviours/test_transit.py only."""
-    extra = {"fence.read": False, "sensor.distance_sensor_range_m": 2.5}
-    fence, events, track, _ = run(tmp_path, extra)
+def test_with_rovers_avoidance_on_the_boat_is_held_re_plans_round_the_wall_and_samples(tmp_path):
+    """Rover's simple avoidance (AVOID_ENABLE, margin 2 m) stops the boat short of the notch's
+    west wall; the proximity's sectors are mapped only within 1.5 m (as a user may set it),
+    so the daemon cannot see what Rover stops for until it is held. It says so, maps what the
+    proximity shows (held: the forward lidar, which looks through a fence, does not clear
+    it), re-plans a route round it, and samples inside the fence."""
+    extra = {"fence.read": False, "sensor.distance_sensor_range_m": 1.5}
+    fence, events, track, _, paths = run(tmp_path, extra, paths=True)
     holds = kinds(events, "avoidance_hold")
+    print(f"avoidance holds: {len(holds)}")
+    print("events:", [(e["kind"], e["message"]) for e in events if e["kind"] in PLANNING])
+    assert holds, notable(events)
     assert all("held by the autopilot's avoidance" in h["message"] for h in holds)
+    # each re-plan for a hold leaves the route it replaced (by more than a cell somewhere)
+    reasons = [p["reason"] for p in paths]
+    held = [i for i, r in enumerate(reasons) if r == "held by the autopilot's avoidance"]
+    assert held and all(i > 0 for i in held), reasons
+    for i in held:
+        before = LineString([(w["x"], w["y"]) for w in paths[i - 1]["waypoints"]])
+        after = LineString([(w["x"], w["y"]) for w in paths[i]["waypoints"]]).segmentize(0.5)
+        off = max(before.distance(Point(q)) for q in after.coords)
+        print(f"re-plan {i}: {paths[i - 1]['length_m']:.0f} -> {paths[i]['length_m']:.0f} m, "
+              f"leaves the old route by {off:.1f} m")  # fmt: skip
+        assert off > 2.0, "the re-plan kept the route it was held on"
     assert kinds(events, "sample_taken"), notable(events)
     margin = inside_by(fence, track)
-    print(f"avoidance holds: {len(holds)}; closest to the fence's edge: {margin.min():.2f} m")
-    print("events:", [(e["kind"], e["message"]) for e in events if e["kind"] in PLANNING])
+    print(f"closest to the fence's edge: {margin.min():.2f} m")
     assert margin.min() >= -0.5

@@ -23,7 +23,7 @@ from usvd.estimation.feed import REORDER_S, Reorder
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 from usvd.grid import OccupancyGrid
-from usvd.obstacles import ARC, HIGH, ScanMapper
+from usvd.obstacles import ScanMapper
 from usvd.scans import scan_rays
 
 LINK_GAP_S = 1.0  # link time jumping this much between two messages: we saw nothing meanwhile
@@ -31,6 +31,7 @@ MAX_MAPPING_HEADING_VAR = math.radians(5.0) ** 2  # scans are mapped only with a
 SECTOR_RAD = math.pi / 4  # DISTANCE_SENSOR orientations 0-7
 AHEAD_SECTORS = (7, 0, 1)  # port bow, bow, starboard bow
 FRESH_S = 1.5  # a sector reading older than this says nothing about now
+HOLD_KEEP_S = 600.0  # what the autopilot's avoidance stopped the boat for stays mapped this long
 
 
 def limit_rays(rays: RaySet, range_m: float, fov_deg: float) -> RaySet:
@@ -110,6 +111,7 @@ class InputPipeline:
         self._link_seen = 0.0
         self._sectors: dict[int, tuple[float, RaySet]] = {}  # latest DISTANCE_SENSOR per sector
         self._insisted: list[np.ndarray] = []  # cells map_ahead changed, for the next update
+        self._held_at: float | None = None  # when map_ahead last held cells
 
     def now(self) -> float:
         """Mission clock: the autopilot's time (stops while the link is down)."""
@@ -159,40 +161,57 @@ class InputPipeline:
         return limit_rays(rays, s.range_m if rays.forward else s.distance_sensor_range_m, s.fov_deg)
 
     def map_ahead(self, within_m: float) -> float | None:
-        """Map what the DISTANCE_SENSOR sectors off the bow (the autopilot's proximity) see
-        within `within_m` now, as obstacles at once (not arc by arc): the boat is stopped in
-        front of it. Returns the nearest such distance, None when they see nothing there."""
-        now, nearest = self.now(), None
-        for sector in AHEAD_SECTORS:
-            t, rays = self._sectors.get(sector, (-math.inf, None))
-            if rays is None or now - t > FRESH_S + REORDER_S:
-                continue
+        """Map what the DISTANCE_SENSOR sectors (the autopilot's proximity) see within
+        `within_m` now as obstacles at once, held for HOLD_KEEP_S whatever the scans say
+        (`ScanMapper.hold`), and however short the range scans are otherwise mapped to
+        (`sensor.distance_sensor_range_m`): the autopilot's avoidance stopped the boat for
+        it, which no stray reading does. Returns the nearest such distance off the bow
+        (AHEAD_SECTORS), None when those see nothing there (nothing is mapped then)."""
+        now, nearest, seen = self.now(), None, []
+        for sector, (t, rays) in self._sectors.items():
             d = rays.ranges[np.isfinite(rays.ranges)]
-            if not len(d) or d.min() > within_m:
+            if now - t > FRESH_S + REORDER_S or not len(d) or d.min() > within_m:
                 continue
-            nearest = float(d.min()) if nearest is None else min(nearest, float(d.min()))
-            cells = self.map_scan(self._cut(rays), t, arc=HIGH)
-            if len(cells):
-                self._insisted.append(cells)
+            seen.append((t, rays))
+            if sector in AHEAD_SECTORS:
+                nearest = float(d.min()) if nearest is None else min(nearest, float(d.min()))
+        if nearest is None:
+            return None
+        for t, rays in seen:
+            pose = self._mapping_pose(t)
+            if pose is not None:
+                cut = limit_rays(rays, within_m, 360.0)
+                self._insisted.append(self.mapper.hold(self.known, cut, *pose))
+        self._held_at = now
         return nearest
 
-    def map_scan(self, rays: RaySet, t: float, arc: int = ARC) -> np.ndarray:
+    def map_scan(self, rays: RaySet, t: float) -> np.ndarray:
         """Apply one scan with the pose the filter gives for its time (not the pose now: at
-        a turn the boat swings tens of degrees within a second). Only with a healthy pose: a
-        dead-reckoned one (no GPS) would write obstacles into the wrong cells, and the learned
-        map is kept across restarts."""
+        a turn the boat swings tens of degrees within a second)."""
+        pose = self._mapping_pose(t)
+        if pose is None:
+            return np.empty((0, 2), dtype=np.intp)
+        return self.mapper.apply(self.known, rays, *pose)
+
+    def _mapping_pose(self, t: float) -> tuple[float, float, float] | None:
+        """(x, y, ENU yaw) at time `t`, only from a healthy pose: a dead-reckoned one (no GPS)
+        would write obstacles into the wrong cells, and the learned map is kept across
+        restarts; nor with an unsettled heading (rays would land in the wrong cells)."""
         f = self.filter
         if f.time is None or not f.anchored:
-            return np.empty((0, 2), dtype=np.intp)
+            return None
         e = f.estimate(max(t, f.time))
         if e.health != "ok" or e.covariance[2, 2] > MAX_MAPPING_HEADING_VAR:
-            return np.empty((0, 2), dtype=np.intp)  # rays would land in the wrong cells
-        return self.mapper.apply(self.known, rays, e.x, e.y, math.pi / 2 - e.heading, arc)
+            return None
+        return e.x, e.y, math.pi / 2 - e.heading
 
     def update(self) -> np.ndarray | None:
         """Feed what is due, refresh the estimate; the cells the scans changed (or None)."""
         changed = self._feed() + self._insisted
         self._insisted = []
+        if self._held_at is not None and self.now() - self._held_at > HOLD_KEEP_S:
+            changed.append(self.mapper.release(self.known))
+            self._held_at = None
         f = self.filter
         if f.time is None or not f.anchored:
             self.estimate = None
