@@ -152,18 +152,6 @@ def free_grid(n=30, resolution=1.0):
     return OccupancyGrid(np.full((n, n), FREE, dtype=np.uint8), resolution, (-15.0, -15.0))
 
 
-def test_an_echo_beyond_the_mapped_range_gets_no_clear_pass_in_its_cell():
-    """2 m cells, scans mapped to 1.5 m: the water out to 1.5 m would reach the cell of an
-    echo at 1.9 m (it spans 1 - 3 m), where the wall is; it stops short of it instead."""
-    g = OccupancyGrid(np.full((15, 15), FREE, dtype=np.uint8), 2.0, (-14.0, -14.0))
-    m = ScanMapper(g)
-    wall = g.cell_of(1.9, 0.0)
-    m.apply(g, scan([0.0], [1.9], max_range=1.5), 0.0, 0.0, 0.0)
-    assert m.evidence[wall] == -4 and g.cells[wall] == FREE  # no vote either way
-    m.apply(g, scan([0.0], [math.inf], max_range=1.5), 0.0, 0.0, 0.0)
-    assert m.evidence[wall] == -5  # nothing seen: free out to 1.5 m, in that cell too
-
-
 def test_held_cells_are_obstacles_at_once_that_scans_do_not_clear_until_released():
     g = free_grid()
     m = ScanMapper(g)

@@ -37,7 +37,11 @@ the boat's side where it was seen obliquely.
 
 No-go cells (the outside of the autopilot's geofence, `set_no_go`) are obstacles the scans
 never change, like charted land; when the fence changes, the cells it frees get back the value
-their evidence gives (else the chart's).
+their evidence gives (else the chart's). Held cells (`hold`: what the autopilot's own avoidance
+stopped the boat for, seen by its proximity) are obstacles at once and fixed the same way until
+`release`: the autopilot stops the boat there whatever our other sensors say (a forward lidar
+looks through the geofence Rover's proximity reports, and its clear passes would undo the
+hold in a second).
 
 Every scan is processed with numpy over all rays and samples at once (half-cell steps); a cell
 gets at most one vote per scan, a hit's rather than a clear pass's when its ray ends in it.
@@ -132,39 +136,31 @@ class ScanMapper:
         on_arc = np.ones(valid.sum(), bool) if rays.arc is None else rays.arc[valid]
         bearing = ray_bearings(rays, yaw)[valid]
         rng = rays.ranges[valid]
-        echo = np.isfinite(rng)
-        hits = echo & (rng <= rays.max_range)
+        hits = np.isfinite(rng) & (rng <= rays.max_range)
+        reach = np.where(hits, rng, rays.max_range)
         step = grid.resolution / 2
         s = np.arange(0.0, rays.max_range + step, step)
-        # water samples stop half a cell (or two range sigmas) short of an echo, also of one
-        # beyond the mapped range
+        # water samples stop half a cell (or two range sigmas) short of the hit
         short = max(step, 2.0 * rays.range_sigma)
-        water_to = np.minimum(np.where(echo, rng - short, np.inf), rays.max_range)
-        free = s[None, :] <= water_to[:, None]
-        narrow = np.where(echo, rng, 0.0) * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
+        free = s[None, :] <= (reach - np.where(hits, short, 0.0))[:, None]
+        narrow = reach * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
         ux, uy = np.cos(bearing)[:, None], np.sin(bearing)[:, None]
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
-        d = np.where(echo, rng, 0.0) + min(HIT_DEPTH_M, grid.resolution / 4)
-        ex, ey = x + np.cos(bearing) * d, y + np.sin(bearing) * d
+        d = rng + min(HIT_DEPTH_M, grid.resolution / 4)
         votes = []
-        for sel, vote in ((echo & narrow, hit), (echo & ~narrow & on_arc, arc)):
+        for sel, vote in ((hits & narrow, hit), (hits & ~narrow & on_arc, arc)):
             if sel.any():
-                # the cell an echo lies in gets no clear pass (the echo may lie in its far
-                # half), and a hit if the echo is within the mapped range
-                water = np.setdiff1d(water, _cells(grid, ex[sel], ey[sel]), assume_unique=True)
-                ends = _cells(grid, ex[sel & hits], ey[sel & hits])
+                ends = _cells(
+                    grid, x + np.cos(bearing[sel]) * d[sel], y + np.sin(bearing[sel]) * d[sel]
+                )
+                water = np.setdiff1d(water, ends, assume_unique=True)  # the hit's cell: a hit
                 votes.append((ends[~self.explained.ravel()[ends]], vote))
         votes.append((water, MISS))
         return votes
 
-    def _commit(
-        self,
-        grid: OccupancyGrid,
-        votes: list[tuple[np.ndarray, int]],
-        fixed: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Add `votes` to the evidence and flip the cells it decides, but for the `fixed` ones
-        (default: land, no-go and held). Returns the (row, col) cells whose value changed."""
+    def _commit(self, grid: OccupancyGrid, votes: list[tuple[np.ndarray, int]]) -> np.ndarray:
+        """Add `votes` to the evidence and flip the cells it decides, but for the fixed ones
+        (land, no-go and held). Returns the (row, col) cells whose value changed."""
         evidence = self.evidence.reshape(-1)  # views: cells as flat indices, row * width + col
         for cells, vote in votes:
             evidence[cells] = np.clip(evidence[cells].astype(np.int16) + vote, LOW, HIGH)
@@ -175,7 +171,7 @@ class ScanMapper:
             return np.empty((0, 2), dtype=np.intp)
         e, now = evidence[cells], grid.cells.reshape(-1)[cells]
         new = np.where(e >= OCCUPIED_AT, OBSTACLE, np.where(e <= FREE_AT, FREE, now))
-        new = np.where((self.fixed if fixed is None else fixed).reshape(-1)[cells], now, new)
+        new = np.where(self.fixed.reshape(-1)[cells], now, new)
         changed = new != now
         r, c = np.divmod(cells, grid.shape[1])
         for value in (FREE, OBSTACLE):

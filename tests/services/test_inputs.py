@@ -51,18 +51,12 @@ def held_boat(tmp_path):
     d.store.close()
 
 
-def test_the_proximity_beyond_the_mapped_range_is_no_obstacle_nor_cleared(held_boat):
-    d, _, wall = held_boat
-    assert d.inputs.estimate.health == "ok"
-    assert d.known.cells[wall] == FREE  # 2.0 m: beyond the 1.5 m the sectors are mapped to
-    # and its cell (which the water out to 1.5 m reaches) got no clear pass: the echo is in it
-    assert d.mapper.evidence[wall] == -4  # charted water's prior, untouched
-
-
 def test_held_the_boat_maps_what_stopped_it_and_a_lidar_looking_through_it_does_not_clear_it(
     held_boat,
 ):
     d, t, wall = held_boat
+    assert d.inputs.estimate.health == "ok"
+    assert d.known.cells[wall] == FREE  # 2.0 m: beyond the 1.5 m the sectors are mapped to
     assert d.inputs.map_ahead(5.0) == pytest.approx(2.0)
     changed = d.inputs.update()
     assert d.known.cells[wall] == OBSTACLE and tuple(wall) in {tuple(c) for c in changed}
