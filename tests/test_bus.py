@@ -93,6 +93,8 @@ def test_put_sample_reaches_handler_validated_and_is_stored(link):
         "hold_s": None,
         "pump_s": None,
         "priority": 0,
+        "campaign": None,
+        "epoch": None,
     }
     assert shore.accepted(K.sample("p1"))[0]["data"]["result"] == {
         "task_id": "p1",

@@ -47,6 +47,7 @@ from usvd.access import access_control
 from usvd.claim import VesselClaim, VesselIdClash, describe
 from usvd.config import LOOPBACK_LISTEN, Config, ZenohConfig
 from usvd.messages import (
+    FLEET_VERBS,
     READ_VERBS,
     RPC_VERBS,
     SCHEMA,
@@ -55,8 +56,10 @@ from usvd.messages import (
     CampaignCommand,
     CancelCommand,
     CommandRejected,
+    DistancesCommand,
     EmptyCommand,
     EventMsg,
+    FleetLeaseCommand,
     MapDelta,
     MapSnapshot,
     PathMsg,
@@ -91,6 +94,8 @@ class BusHandlers:
     tasks: Callable[[], MaybeAsync] | None = None  # rpc/tasks: e.g. {"tasks": [...]}
     bottles_reset: Callable[[VerbCommand], MaybeAsync] | None = None  # rpc/bottles_reset
     on_campaign: Callable[[CampaignCommand], MaybeAsync] | None = None  # rpc/campaign_load
+    fleet_lease: Callable[[FleetLeaseCommand], MaybeAsync] | None = None  # rpc/fleet_lease
+    distances: Callable[[DistancesCommand], MaybeAsync] | None = None  # rpc/distances
 
 
 def zenoh_config(
@@ -493,9 +498,11 @@ class ShoreBus:
         work: Awaitable[dict[str, Any]],
         what: str,
         query: zenoh.Query | None = None,
+        quiet: bool = False,
     ) -> None:
         """Await a command's validation and handler; publish the event (accepted or rejected,
-        naming key and reason) and, for an rpc, send the reply."""
+        naming key and reason; `quiet`: no accepted event, for the fleet service's every few
+        seconds) and, for an rpc, send the reply."""
         try:
             result = await work
         except CommandRejected as e:
@@ -505,9 +512,10 @@ class ShoreBus:
             log.exception("handler failed for %s", key)
             self._reject(key, f"internal error: {type(e).__name__}: {e}", query)
             return
-        self.publish_event(
-            "command_accepted", what, key=key, task_id=result.get("task_id"), result=result
-        )
+        if not quiet:
+            self.publish_event(
+                "command_accepted", what, key=key, task_id=result.get("task_id"), result=result
+            )
         if query is not None:
             self._reply(query, key, RpcReply(ok=True, **result))
 
@@ -546,7 +554,7 @@ class ShoreBus:
         """A get on `rpc/<verb>` (not a read): validate, call the handler, reply and event."""
         verb = key[len(self.keys.prefix) + len("/rpc/") :]
         work = self._dispatch_rpc(key, verb, _payload(query))
-        await self._settle(key, work, f"rpc {verb}", query)
+        await self._settle(key, work, f"rpc {verb}", query, quiet=verb in FLEET_VERBS)
 
     async def _dispatch_rpc(self, key: str, verb: str, payload: bytes) -> dict[str, Any]:
         if not key.startswith(f"{self.keys.prefix}/rpc/") or any(c in key for c in "*$"):
@@ -563,6 +571,12 @@ class ShoreBus:
             if h.on_campaign is None:
                 raise CommandRejected("campaigns are not handled by this daemon")
             return await self._call(h.on_campaign, parse_command(CampaignCommand, payload))
+        if verb in FLEET_VERBS:
+            handler = h.fleet_lease if verb == "fleet_lease" else h.distances
+            if handler is None:
+                raise CommandRejected(f"{verb} is not handled by this daemon")
+            model = FleetLeaseCommand if verb == "fleet_lease" else DistancesCommand
+            return await self._call(handler, parse_command(model, payload))
         if verb == "sample_cancel":
             cmd = parse_command(CancelCommand, payload)
             return {"task_id": cmd.task_id, **await self._call(h.on_cancel, cmd)}

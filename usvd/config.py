@@ -416,6 +416,36 @@ class CampaignConfig(_Section):
     )
 
 
+class FleetConfig(_Section):
+    """One campaign for several boats (`usvd.fleet`): the fleet service's allocation and the
+    leases that keep each station sampled once. The boat reads `lease_s`; the rest is the
+    fleet service's."""
+
+    name: str = Field(
+        "fleet", pattern=r"^[A-Za-z0-9_.\-]{1,64}$",
+        description="the fleet service's key prefix usv/<name>/ (no boat may have this id)",
+    )  # fmt: skip
+    vessels: list[str] = Field(
+        default_factory=list, description="the fleet's boats; empty: every boat alive"
+    )
+    store: str = Field("", description="the fleet's SQLite file; empty: STATE_DIR/fleet.sqlite3")
+    lease_s: PositiveFloat = Field(
+        20.0, description="a fleet station starts only within this of the last renewal"
+    )
+    lease_margin_s: NonNegFloat = Field(
+        5.0, description="clock drift and delivery: reassign after lease_s + this"
+    )
+    renew_s: PositiveFloat = Field(3.0, description="leases renewed (and boats polled) this often")
+    rpc_timeout_s: PositiveFloat = Field(5.0, description="a boat's answer waited for this long")
+    lease_stations: int = Field(
+        1, ge=1, le=100, description="unstarted stations granted to a boat at a time"
+    )
+    reassign_after_s: PositiveFloat = Field(
+        300.0, description="a boat that finishes nothing for this long loses its stations"
+    )
+    allocate_time_s: PositiveFloat = Field(5.0, description="the allocation solver's time limit")
+
+
 class FailsafeConfig(_Section):
     """What the mission does when a link or the GPS goes away."""
 
@@ -449,6 +479,7 @@ class Config(_Section):
     fence: FenceConfig = Field(default_factory=FenceConfig)
     mission: MissionConfig = Field(default_factory=MissionConfig)
     campaign: CampaignConfig = Field(default_factory=CampaignConfig)
+    fleet: FleetConfig = Field(default_factory=FleetConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)
     loop: LoopConfig = Field(default_factory=LoopConfig)
 

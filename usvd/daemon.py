@@ -58,6 +58,7 @@ from usvd.mapstore import MapMemory, chart_identity
 from usvd.mavsign import STATE_FILE, SigningState, read_key
 from usvd.mission import MissionStore, TaskStatus
 from usvd.mission.helm import Helm
+from usvd.mission.lease import FleetLease
 from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
@@ -161,9 +162,10 @@ class Daemon:
             self.link, self.frame, cfg.mission.cruise_speed_m_s, event
         )
         self.resources = Resources(cfg.mission, self.link, self.store)
+        self.lease = FleetLease(cfg.fleet.lease_s)
         self.helm = Helm(
             cfg.mission, self.frame, self.inputs, self.planner, self.commands,
-            self.telemetry, self.store, self.pump, self.link, self.resources,
+            self.telemetry, self.store, self.pump, self.link, self.resources, self.lease,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.fence = FenceService(
@@ -178,6 +180,7 @@ class Daemon:
         self.shore = ShoreVerbs(
             self.frame, self.known, self.helm, self.watch.shore, self.order,
             zone_at=self.charted.zone_at, inside_fence=self.fence.contains,
+            lease=self.lease, chart_id=chart_id,
         )  # fmt: skip
         self.bus: ShoreBus | None = None
 

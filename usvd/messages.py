@@ -26,7 +26,11 @@ from usvd.grid import OccupancyGrid
 SCHEMA = 1
 VERBS = ("pause", "resume", "hold", "rtl", "abort")
 READ_VERBS = ("samples", "tasks")  # rpc verbs that only read: no command_accepted event
-RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", "campaign_load", "bottles_reset", *READ_VERBS)
+FLEET_VERBS = ("fleet_lease", "distances")  # the fleet service's (usvd.fleet): no accepted event
+RPC_VERBS = (
+    *VERBS, "sample_add", "sample_cancel", "campaign_load", "bottles_reset", *READ_VERBS,
+    *FLEET_VERBS,
+)  # fmt: skip
 TASK_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 INT64 = (-(2**63), 2**63 - 1)  # what the task store (SQLite INTEGER) can hold
 
@@ -180,6 +184,15 @@ class SampleCommand(_In):
     hold_s: Seconds | None = None
     pump_s: Annotated[float, Field(gt=0, le=3600, allow_inf_nan=False)] | None = None
     priority: Annotated[int, Field(ge=INT64[0], le=INT64[1])] = 0
+    # a fleet station (usvd.fleet): its fleet campaign and assignment epoch, given together
+    campaign: TaskId | None = None
+    epoch: Annotated[int, Field(ge=0, le=INT64[1])] | None = None
+
+    @model_validator(mode="after")
+    def _fleet_pair(self) -> SampleCommand:
+        if (self.campaign is None) != (self.epoch is None):
+            raise ValueError("campaign and epoch go together (a fleet station)")
+        return self
 
 
 class CancelCommand(_In):
@@ -214,6 +227,28 @@ class CampaignCommand(_In):
     keep_order: bool = False
     cruise_speed_m_s: Annotated[float, Field(gt=0, le=50, allow_inf_nan=False)] | None = None
     return_home: bool = False
+
+
+class FleetLeaseCommand(_In):
+    """Payload of `rpc/fleet_lease` (`usvd.mission.lease`): the fleet service's renewal. `grants`:
+    the stations the boat may start (id -> epoch); `held`: every station it holds."""
+
+    fleet: Annotated[str, Field(max_length=200)]
+    grants: Annotated[dict[TaskId, Annotated[int, Field(ge=0)]], Field(max_length=1000)]
+    held: Annotated[dict[TaskId, Annotated[int, Field(ge=0)]], Field(max_length=10000)]
+
+
+class DistancePoint(_In):
+    id: TaskId
+    lat: Lat
+    lon: Lon
+
+
+class DistancesCommand(_In):
+    """Payload of `rpc/distances`: points whose distances over water the boat's planner gives,
+    from the boat and between each other (`usvd.campaign.queue.distance_matrix`)."""
+
+    points: Annotated[list[DistancePoint], Field(min_length=1, max_length=1000)]
 
 
 class EmptyCommand(_In):

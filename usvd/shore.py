@@ -257,6 +257,26 @@ def load_campaign(call, path: str, name: str | None, keep_order: bool, partial: 
     return _print_reply(reply)
 
 
+def fleet_campaign(session: zenoh.Session, args: argparse.Namespace, timeout_of) -> int:
+    """`campaign load|status|cancel --fleet`: the fleet service's rpc (`usvd.fleet.service`)."""
+    fleet = shore_config(args).fleet.name
+    verbs = {"load": "campaign_load", "status": "status", "cancel": "cancel"}
+
+    def call(verb: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
+        name = {"campaign_load": "load"}.get(verb, verb)
+        return rpc_call(session, fleet, name, payload, timeout_s=timeout_of(verbs["load"]))
+
+    if args.campaign_command == "load":
+
+        def with_boats(verb: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
+            return call(verb, {**(payload or {}), **({"boats": args.boats} if args.boats else {})})
+
+        return load_campaign(with_boats, args.file, args.name, args.keep_order, args.partial)
+    if args.campaign_command == "cancel":
+        return _print_reply(call("cancel", {"name": args.name}))
+    return _print_reply(call("status"))
+
+
 def print_campaign(reply: dict[str, Any]) -> int:
     """`campaign status`: the queue in visiting order, then what is left."""
     if not reply.get("ok") or "tasks" not in reply:
@@ -320,7 +340,19 @@ def build_parser() -> argparse.ArgumentParser:
     load.add_argument(
         "--partial", action="store_true", help="skip .plan commands usvd does not do (warning)"
     )
-    csub.add_parser("status", help="the stations in visiting order, distance and time left")
+    status = csub.add_parser(
+        "status", help="the stations in visiting order, distance and time left"
+    )
+    fcancel = csub.add_parser("cancel", help="cancel a fleet campaign (--fleet)")
+    fcancel.add_argument("name")
+    for c in (load, status, fcancel):
+        c.add_argument(
+            "--fleet", action="store_true",
+            help="to the fleet service (usv/<fleet.name>/rpc/...), not to one boat",
+        )  # fmt: skip
+    load.add_argument(
+        "--boat", action="append", dest="boats", help="with --fleet: only this boat (repeat)"
+    )
     w = sub.add_parser("watch", help="print live status, path and events")
     w.add_argument("--duration", type=float, help="stop after this many seconds")
     w.add_argument("--pose", action="store_true", help="also print every pose (10 Hz)")
@@ -388,6 +420,11 @@ def _run(session: zenoh.Session, vessel_id: str, args: argparse.Namespace) -> in
         return _print_reply(call("sample_add", {k: v for k, v in payload.items() if v is not None}))
     if args.command == "sample":
         return _print_reply(call("sample_cancel", {"task_id": args.task_id}))
+    if args.command == "campaign" and getattr(args, "fleet", False):
+        return fleet_campaign(session, args, timeout_of)
+    if args.command == "campaign" and args.campaign_command == "cancel":
+        print("usvd shore: campaign cancel is for a fleet campaign: add --fleet", file=sys.stderr)
+        return 1
     if args.command == "campaign" and args.campaign_command == "load":
         return load_campaign(call, args.file, args.name, args.keep_order, args.partial)
     if args.command == "campaign":

@@ -64,26 +64,13 @@ def plan_queue(
     the first stop without a start) are left out and named in `refused`. `previous`: the ids in
     the queue's current order (for the old distance). `keep_order`: no solver, the `previous`
     order (then arrival), e.g. to cost it."""
-    blocked = known.inflated(safety_m).cells == OBSTACLE
-    h, w = blocked.shape
+    water = _Water(known, safety_m)
+    blocked, labels, place = water.blocked, water.labels, water.place
     refused: dict[str, str] = {}
     if blocked.all():
         return QueuePlan(
             [], {}, 0.0, 0.0, {s.task_id: "no water clear of obstacles" for s in stops}
         )
-    labels, _ = ndimage.label(~blocked)
-    _, nearest = ndimage.distance_transform_edt(blocked, return_indices=True)
-
-    def place(xy: tuple[float, float]) -> tuple[tuple[int, int], float] | None:
-        """The clear cell a point is reached from, and the way from there to the point."""
-        r, c = known.cell_of(*xy)
-        if not (0 <= r < h and 0 <= c < w) or known.cells[r, c] == OBSTACLE:
-            return None
-        if not blocked[r, c]:
-            return (r, c), 0.0
-        cell = (int(nearest[0][r, c]), int(nearest[1][r, c]))
-        cx, cy = known.cell_to_xy(*cell)
-        return cell, math.hypot(xy[0] - cx, xy[1] - cy)
 
     ends = [xy for xy in (start_xy, end_xy) if xy is not None]
     placed_ends = [place(xy) for xy in ends]
@@ -148,6 +135,66 @@ def plan_queue(
         path_length(dist, [0, *[n for g in groups for n in g], *tail]),
         refused,
     )
+
+
+class _Water:
+    """The planner's map for distances: obstacles inflated, the water's connected parts, and
+    where a point is reached from."""
+
+    def __init__(self, known: OccupancyGrid, safety_m: float) -> None:
+        self.known = known
+        self.blocked = known.inflated(safety_m).cells == OBSTACLE
+        self.labels = ndimage.label(~self.blocked)[0]
+        self._nearest = None if self.blocked.all() else ndimage.distance_transform_edt(
+            self.blocked, return_indices=True)[1]  # fmt: skip
+
+    def place(self, xy: tuple[float, float]) -> tuple[tuple[int, int], float] | None:
+        """The clear cell a point is reached from, and the way from there to the point."""
+        known, blocked = self.known, self.blocked
+        h, w = blocked.shape
+        r, c = known.cell_of(*xy)
+        if not (0 <= r < h and 0 <= c < w) or known.cells[r, c] == OBSTACLE:
+            return None
+        if not blocked[r, c]:
+            return (r, c), 0.0
+        if self._nearest is None:
+            return None
+        cell = (int(self._nearest[0][r, c]), int(self._nearest[1][r, c]))
+        cx, cy = known.cell_to_xy(*cell)
+        return cell, math.hypot(xy[0] - cx, xy[1] - cy)
+
+
+def distance_matrix(
+    known: OccupancyGrid,
+    safety_m: float,
+    start_xy: tuple[float, float],
+    points: Sequence[tuple[float, float]],
+    max_cells: int = 40_000,
+) -> tuple[np.ndarray, dict[int, str]]:
+    """Metres over water between the start (index 0) and `points` (1..K), as `plan_queue`
+    measures them; inf where there is no way. `refused`: point index (0-based in `points`)
+    -> why it cannot be reached from the start."""
+    water = _Water(known, safety_m)
+    n = len(points)
+    dist = np.full((n + 1, n + 1), np.inf)
+    np.fill_diagonal(dist, 0.0)
+    origin = water.place(start_xy)
+    if origin is None:
+        return dist, {i: "the boat is off the water of its chart" for i in range(n)}
+    refused: dict[int, str] = {}
+    nodes, where = [(*origin, start_xy)], [0]
+    for i, xy in enumerate(points):
+        p = water.place(xy)
+        if p is None:
+            refused[i] = "off the chart, on land or in a no-go zone"
+        elif water.labels[p[0]] != water.labels[origin[0]]:
+            refused[i] = "cannot be reached over water from the boat"
+        else:
+            nodes.append((*p, xy))
+            where.append(i + 1)
+    d = _distances(known, water.blocked, nodes, max_cells)
+    dist[np.ix_(where, where)] = d
+    return dist, refused
 
 
 def _distances(known: OccupancyGrid, blocked: np.ndarray, nodes, max_cells: int) -> np.ndarray:

@@ -22,6 +22,7 @@ from usvd.messages import CommandRejected
 from usvd.mission.behaviours import Behaviour, Next, all_behaviours
 from usvd.mission.behaviours.base import Visit
 from usvd.mission.decisions import DECISIONS
+from usvd.mission.lease import FleetLease
 from usvd.mission.state import IllegalTransition, Mission
 from usvd.mission.state import MissionState as S
 from usvd.mission.store import MissionStore, StoreError
@@ -50,10 +51,11 @@ class Helm:
         pump: Pump,
         link: AutopilotLink,
         resources: Resources,
+        lease: FleetLease | None = None,
     ) -> None:
         self.cfg, self.frame, self.inputs, self.planner = cfg, frame, inputs, planner
         self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
-        self.link, self.resources = link, resources
+        self.link, self.resources, self.lease = link, resources, lease
         self._home = None if cfg.home is None else frame.to_enu(*cfg.home)
         self._launch: tuple[float, float] | None = None  # the autopilot's home at first arming
         self.mission = Mission(on_transition=telemetry.on_transition, clock=timebase.DEFAULT.utc)

@@ -101,6 +101,8 @@ _MIGRATIONS = (
     " CHECK (bottles >= 0), installed REAL NOT NULL)",
     "ALTER TABLE samples ADD COLUMN rack INTEGER REFERENCES racks (rack)",
     "ALTER TABLE samples ADD COLUMN bottle INTEGER",
+    # a fleet station's assignment epoch (usvd.fleet; NULL: not a fleet station)
+    "ALTER TABLE tasks ADD COLUMN epoch INTEGER",
 )
 
 # queue order: the active task, a task put back at the front, then by priority, then the
@@ -167,6 +169,7 @@ class SampleTask:
     created_source: str = "unknown"
     updated_mission: float | None = None
     updated_source: str = "unknown"
+    epoch: int | None = None  # a fleet station's assignment epoch (usvd.mission.lease)
 
 
 @dataclass(frozen=True)
@@ -321,15 +324,40 @@ class MissionStore:
         hold_s: float | None = None,
         pump_s: float | None = None,
         priority: int = 0,
+        campaign: str = "",
+        epoch: int | None = None,
     ) -> PutResult:
         """Add a task, or update a queued one with the same id; committed when it returns.
 
         An active task cannot be changed (cancel it first); a done task cannot be re-put; a
-        cancelled / failed one is queued again at the back.
+        cancelled / failed one is queued again at the back. `epoch` (with its `campaign`): a
+        fleet station at that assignment epoch; a queued or cancelled one takes the new epoch.
         """
         task = dict(depth_m=depth_m, hold_s=hold_s, pump_s=pump_s, priority=priority)
         with self._tx() as db:
-            return self._put(db, task_id, lat, lon, **task)
+            if epoch is None:
+                return self._put(db, task_id, lat, lon, **task)
+            row = db.execute("SELECT status, epoch FROM tasks WHERE task_id=?", (task_id,))
+            before = row.fetchone()
+            result = self._put(db, task_id, lat, lon, campaign=campaign, **task)
+            moved = before is not None and before["epoch"] != epoch
+            db.execute(
+                "UPDATE tasks SET epoch=?, campaign=? WHERE task_id=? AND status='queued'",
+                (epoch, campaign, task_id),
+            )
+            if moved and result == PutResult.UNCHANGED and before["status"] == "queued":
+                return PutResult.UPDATED
+            return result
+
+    def fleet_queued(self) -> dict[str, int]:
+        """The queued fleet stations: task id -> assignment epoch."""
+        rows = self._read("SELECT task_id, epoch FROM tasks WHERE status='queued' AND epoch"
+                          " IS NOT NULL")  # fmt: skip
+        return {r[0]: int(r[1]) for r in rows}
+
+    def fleet_tasks(self) -> list[SampleTask]:
+        """Every fleet station this boat holds or held, in queue order."""
+        return [t for t in self.tasks() if t.epoch is not None]
 
     def put_tasks(
         self, tasks: list[dict[str, Any]], campaign: CampaignRecord, order: list[str] | None = None

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from usvd.bus import BusHandlers
-from usvd.campaign.queue import Stop
+from usvd.campaign.queue import Stop, distance_matrix
 from usvd.control.failsafe import Outage
 from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid
@@ -22,10 +22,13 @@ from usvd.messages import (
     CampaignStation,
     CancelCommand,
     CommandRejected,
+    DistancesCommand,
+    FleetLeaseCommand,
     SampleCommand,
     VerbCommand,
 )
 from usvd.mission.helm import Helm
+from usvd.mission.lease import FleetLease
 from usvd.mission.state import MissionState
 from usvd.mission.store import (
     TASK_FIELDS,
@@ -60,8 +63,13 @@ class ShoreVerbs:
         order: QueueOrder | None = None,
         zone_at: Callable[[int, int], str | None] = lambda r, c: None,
         inside_fence: Callable[[float, float], bool] = lambda lat, lon: True,
+        lease: FleetLease | None = None,
+        chart_id: str = "",
     ) -> None:
-        """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`)."""
+        """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`).
+        `lease`: the fleet service's lease (`rpc/fleet_lease`); `chart_id`: the chart's hash
+        (`usvd.mapstore.chart_identity`), told to the fleet service with the distances."""
+        self.lease, self.chart_id = lease, chart_id
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
         self.zone_at = zone_at
         self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
@@ -80,6 +88,8 @@ class ShoreVerbs:
             tasks=self.tasks,
             bottles_reset=self.bottles_reset,
             on_campaign=self.campaign_load,
+            fleet_lease=self.fleet_lease,
+            distances=self.distances,
         )
 
     def check_point(self, lat: float, lon: float) -> None:
@@ -145,6 +155,8 @@ class ShoreVerbs:
                 hold_s=cmd.hold_s,
                 pump_s=cmd.pump_s,
                 priority=cmd.priority,
+                campaign=cmd.campaign or "",
+                epoch=cmd.epoch,
             )
         except StoreError as exc:
             raise CommandRejected(str(exc)) from None
@@ -198,7 +210,10 @@ class ShoreVerbs:
                 f"{len(rows)} of {len(cmd.stations)} stations refused, nothing loaded: {text}",
                 refused=rows,
             )
-        tasks = [st.model_dump(exclude={"schema_version", "where"}) for st in cmd.stations]
+        tasks = [
+            st.model_dump(exclude={"schema_version", "where", "campaign", "epoch"})
+            for st in cmd.stations
+        ]
         record = CampaignRecord(
             cmd.name, cmd.cruise_speed_m_s, cmd.return_home, cmd.keep_order, len(tasks)
         )
@@ -256,6 +271,65 @@ class ShoreVerbs:
         self.helm.event("bottles_reset", f"rack {rack.rack} put on: {rack.bottles} bottles",
                         rack=rack.rack, bottles=rack.bottles, reason=cmd.reason)  # fmt: skip
         return {"rack": rack.rack, "bottles": rack.bottles, "used": rack.used}
+
+    async def fleet_lease(self, cmd: FleetLeaseCommand) -> dict:
+        """The fleet service's renewal (`usvd.mission.lease`): kept, queued fleet stations it no
+        longer holds here dropped (cancelled, `fleet_dropped`); the reply is what the fleet
+        needs to know of this boat: its fleet stations, state, position, bottles, battery."""
+        self.shore.seen(time.monotonic())
+        if self.lease is None:
+            raise CommandRejected("fleet leases are not handled by this daemon")
+        self.lease.renew(cmd.fleet, cmd.grants, cmd.held)
+        for task_id in self.lease.dropped(await self.helm.stored(self.store.fleet_queued)):
+            why = f"reassigned by the fleet service {cmd.fleet}"
+            await self.helm.stored(self.store.cancel_task, task_id, why)
+            self.helm.event("fleet_dropped", f"fleet station {task_id} dropped: {why}",
+                            task_id=task_id)  # fmt: skip
+            self._reorder("task_cancelled")
+        tasks = await self.helm.stored(self.store.fleet_tasks)
+        status = {t.task_id: t.status for t in tasks}
+        head = await self.helm.stored(self.store.next_task)
+        busy = head is not None and head.status == TaskStatus.ACTIVE
+        taken = self.lease.taken
+        busy |= taken is not None and status.get(taken[0]) == TaskStatus.QUEUED
+        fleet_head = None if head is None or head.epoch is None else (head.task_id, head.epoch)
+        taken = self.lease.commit(fleet_head, busy or self.helm.halted)
+        bottles, battery = self.helm.resources.status()
+        pos = self.helm.position
+        return {
+            "tasks": [
+                {"task_id": t.task_id, "epoch": t.epoch, "status": t.status.value, "note": t.note}
+                for t in tasks
+            ],
+            "taken": None if taken is None else taken[0],
+            "state": self.helm.state.value,
+            "halted": self.helm.halted,
+            "position": None if pos is None else [float(v) for v in self.frame.to_geodetic(*pos)],
+            "bottles_left": None if bottles is None else bottles.left,
+            "battery_pct": battery.remaining_pct,
+            "chart": self.chart_id,
+        }
+
+    async def distances(self, cmd: DistancesCommand) -> dict:
+        """rpc/distances: metres over water on this boat's map from where it is (index 0) to
+        each point and between them (null: no way), the points it cannot reach and why, and
+        its chart's hash (the fleet service compares the boats' charts)."""
+        if self.order is None:
+            raise CommandRejected("distances are not measured by this daemon")
+        start = self.helm.position or self.helm.home
+        if start is None:
+            raise CommandRejected("the boat does not know where it is yet")
+        pts = [self.frame.to_enu(p.lat, p.lon) for p in cmd.points]
+        dist, refused = await self.order.run(
+            distance_matrix, self.known.copy(), self.order.cfg.chart.safety_distance_m, start,
+            pts, self.order.cfg.campaign.matrix_cells,
+        )  # fmt: skip
+        return {
+            "chart": self.chart_id,
+            "from": [float(v) for v in self.frame.to_geodetic(*start)],
+            "matrix": dist.tolist(),
+            "refused": {cmd.points[i].id: why for i, why in refused.items()},
+        }
 
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)

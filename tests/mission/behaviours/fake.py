@@ -208,6 +208,7 @@ class Fake:
     pump: Pump = field(default_factory=Pump)
     store: Store = field(default_factory=Store)
     resources: Resources = field(default_factory=Resources)
+    lease: object | None = None  # usvd.mission.lease.FleetLease
     events: list = field(default_factory=list)
     went: list = field(default_factory=list)  # what was applied through go()
     adopted: list = field(default_factory=list)

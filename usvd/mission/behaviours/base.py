@@ -47,6 +47,7 @@ class Context(Protocol):
     pump: object  # usvd.pump.Pump
     store: object  # usvd.mission.store.MissionStore
     resources: object  # usvd.services.resources.Resources: the rack, the battery
+    lease: object | None  # usvd.mission.lease.FleetLease: may a fleet station start
 
     @property
     def state(self) -> MissionState: ...

@@ -29,6 +29,7 @@ class Idle(Behaviour):
     def __init__(self) -> None:
         self._legs_for: str | None = None  # the task whose legs the planner measures
         self._unknown_said = False
+        self._lease_said: str | None = None  # the fleet station whose wait was said
 
     def step(self, ctx: Context) -> Next | None:
         if ctx.halted or not ctx.ready_to_drive:
@@ -36,6 +37,12 @@ class Idle(Behaviour):
         task = ctx.store.next_task()
         if task is None:
             return self.queue_empty(ctx)
+        if (why := self.lease_refuses(ctx, task)) is not None:
+            if self._lease_said != task.task_id:
+                self._lease_said = task.task_id
+                ctx.event("fleet_lease_wait", f"not starting {task.task_id}: {why}",
+                          task_id=task.task_id)  # fmt: skip
+            return None
         queued = ctx.store.queue_length()
         rack = ctx.resources.rack()
         if rack.full:
@@ -51,6 +58,14 @@ class Idle(Behaviour):
                              station=task.task_id, queued=queued, **fit.figures())  # fmt: skip
         self.start(ctx, task)
         return None
+
+    def lease_refuses(self, ctx: Context, task) -> str | None:
+        """Why a fleet station may not start now (`usvd.mission.lease`), else None. A station
+        already active (resumed after a restart) is the current one: it goes on."""
+        lease = ctx.lease
+        if lease is None or getattr(task, "status", None) == "active":
+            return None
+        return lease.may_start(task.task_id, getattr(task, "epoch", None))
 
     def start(self, ctx: Context, task) -> None:
         async def start():

@@ -1,0 +1,464 @@
+"""`usvd fleet serve`: one campaign for several boats, each station sampled once.
+
+A shore process with its own Zenoh session and SQLite store (`usvd.fleet.store`):
+
+- `usv/<fleet.name>/rpc/load` (a campaign, as `rpc/campaign_load` takes it, and optionally the
+  `boats` to use), `rpc/status`, `rpc/cancel` (`{"name": ...}`); only operators may query them
+  (`[zenoh.access]`, as on a router: scope `usv/*`). Replies `{"ok": true, ...}` or
+  `{"ok": false, "error": ...}`, like the boats'.
+- Boats are found by their `usv/<v>/alive` token (only `fleet.vessels`, when listed). Their
+  distances over water come from their own planners (`rpc/distances`); a boat whose chart hash
+  differs from the others' is left out (`chart_differs`). The allocation
+  (`usvd.fleet.allocate`) runs in an executor; each boat's stations go to its queue with
+  `rpc/sample_add`, marked with the campaign and the station's assignment epoch, and a priority
+  that keeps the fleet's order (-(rank + 1): below a boat's own points).
+- Every `fleet.renew_s` each boat's lease is renewed (`rpc/fleet_lease`, `usvd.mission.lease`)
+  and its answer kept: outcomes, the station it took, its health. A boat gone (no token, no
+  answer for `lease_s + lease_margin_s + rpc_timeout_s` since the last lease it answered),
+  failed (mission fault), halted (full rack, low battery, rtl/abort), with no bottle left, or
+  that finished nothing for `fleet.reassign_after_s`, loses the stations it has not taken to
+  the other boats. A station it took stays its own until it says how it went.
+- One fleet service per fleet: it claims `usv/<fleet.name>/claim/<zid>` as a daemon claims its
+  vessel id (`usvd.claim`); a second one exits with status 3.
+- After `kill -9` it starts from its store as if it had just sent every boat a lease: nothing
+  is reassigned before a lease could have run out.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from usvd.bus import rpc_call, zenoh_config
+from usvd.claim import VesselClaim
+from usvd.config import LOOPBACK_LISTEN, Config
+from usvd.fleet.allocate import Boat, Station, allocate
+from usvd.fleet.store import FleetStation, FleetStore, FleetStoreError
+from usvd.messages import CampaignCommand, CommandRejected, RpcReply, keys, parse_command
+
+log = logging.getLogger("usvd.fleet")
+
+FLEET_VERBS = ("load", "status", "cancel")
+LOAD_TIMEOUT_S = 60.0
+STORE_NAME = "fleet.sqlite3"
+
+
+class FleetLoad(CampaignCommand):
+    """Payload of `usv/<fleet>/rpc/load`: a campaign, and the boats to put it to (default:
+    every boat of the fleet alive)."""
+
+    boats: list[str] | None = None
+
+
+@dataclass
+class BoatView:
+    """What the service knows of one boat (monotonic times of this machine)."""
+
+    name: str
+    alive: bool = False
+    last_ok: float | None = None  # the last lease it answered
+    failures: int = 0  # leases unanswered in a row
+    reply: dict[str, Any] = field(default_factory=dict)
+    unhealthy: str | None = None  # why it loses its stations
+    progress: tuple = ()
+    progress_at: float = 0.0
+
+
+def _busy(reply: dict) -> bool:
+    """The boat's last answer says it is on a fleet station (active, or taken and not done)."""
+    status = {t["task_id"]: t.get("status") for t in reply.get("tasks") or []}
+    taken = reply.get("taken")
+    return "active" in status.values() or status.get(taken) in ("queued", "active")
+
+
+class FleetService:
+    """The service; `await start()`, `await run(stop)`, `await close()`."""
+
+    def __init__(self, cfg: Config, store: FleetStore) -> None:
+        self.cfg, self.fc, self.store = cfg, cfg.fleet, store
+        self.keys = keys(self.fc.name)
+        self.boats: dict[str, BoatView] = {}
+        self.plan_finish: dict[str, float] = {}
+        self.session: zenoh.Session | None = None
+        self._claim: VesselClaim | None = None
+        self._declared: list[Any] = []
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._lock = asyncio.Lock()  # one allocation at a time
+        self._started = time.monotonic()
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    async def start(self) -> FleetService:
+        """Open the session, claim the fleet (VesselIdClash if another service holds it)."""
+        self._loop = asyncio.get_running_loop()
+        zc = zenoh_config(self.cfg.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope="usv/*")
+        self.session = await self._loop.run_in_executor(None, zenoh.open, zc)
+        self._claim = VesselClaim(self.session, self.keys, self.cfg.zenoh.lease_s + 2.0,
+                                  connects=bool(self.cfg.zenoh.connect))  # fmt: skip
+        try:
+            await self._loop.run_in_executor(None, self._claim.acquire, self._rival)
+        except Exception:
+            await self._loop.run_in_executor(None, self.session.close)
+            raise
+        now = time.monotonic()
+        self._started = now
+        for st in self.store.stations("assigned"):
+            # as if a lease had just been sent: none is reassigned before it could run out
+            self.boats.setdefault(st.boat, BoatView(st.boat, last_ok=now, progress_at=now))
+        s = self.session
+        self._declared += [
+            s.declare_queryable(f"{self.keys.prefix}/rpc/*", self._on_query),
+            s.liveliness().declare_subscriber("usv/*/alive", self._on_alive, history=True),
+        ]
+        return self
+
+    async def close(self) -> None:
+        for d in reversed(self._declared):
+            with contextlib.suppress(Exception):
+                d.undeclare()
+        if self._claim is not None:
+            with contextlib.suppress(Exception):
+                self._claim.release()
+        if self.session is not None:
+            session, self.session = self.session, None
+            await asyncio.get_running_loop().run_in_executor(None, session.close)
+
+    async def run(self, stop: asyncio.Event) -> None:
+        """Renew every boat's lease and re-allocate, every `fleet.renew_s`, until `stop`."""
+        while not stop.is_set():
+            try:
+                await self.tick()
+            except Exception:  # noqa: BLE001 - one bad round must not stop the fleet
+                log.exception("fleet round failed")
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(stop.wait(), self.fc.renew_s)
+
+    # --- Zenoh threads -------------------------------------------------------------------------
+    def _in_fleet(self, name: str) -> bool:
+        return name != self.fc.name and (not self.fc.vessels or name in self.fc.vessels)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).split("/")[1]
+        up = sample.kind == zenoh.SampleKind.PUT
+        if self._in_fleet(name) and self._loop is not None:
+            self._loop.call_soon_threadsafe(self._alive, name, up)
+
+    def _alive(self, name: str, up: bool) -> None:
+        view = self.boats.setdefault(name, BoatView(name, progress_at=time.monotonic()))
+        if view.alive != up:
+            log.info("boat %s %s", name, "up" if up else "down")
+        view.alive = up
+
+    def _rival(self, key: str) -> None:
+        log.warning("another fleet service claims %s: it must not start", self.keys.prefix)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        if self._loop is None:
+            query.drop()
+            return
+        self._loop.call_soon_threadsafe(lambda: self._loop.create_task(self._answer(query)))
+
+    async def _answer(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        verb = key.rpartition("/")[2]
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            if verb not in FLEET_VERBS:
+                raise CommandRejected(f"unknown rpc {verb!r} (known: {', '.join(FLEET_VERBS)})")
+            if verb == "load":
+                result = await self.load(parse_command(FleetLoad, payload))
+            elif verb == "cancel":
+                result = await self.cancel(json.loads(payload or b"{}").get("name", ""))
+            else:
+                result = self.status()
+            reply = RpcReply(ok=True, **result)
+        except CommandRejected as e:
+            reply = RpcReply(ok=False, error=e.reason, **e.data)
+        except FleetStoreError as e:
+            reply = RpcReply(ok=False, error=str(e))
+        except Exception as e:  # noqa: BLE001 - tell the sender, keep serving
+            log.exception("rpc %s", verb)
+            reply = RpcReply(ok=False, error=f"internal error: {type(e).__name__}: {e}")
+        if not reply.ok:
+            self.store.event("rpc_refused", f"{verb}: {reply.error}")
+        with contextlib.suppress(Exception), query:
+            query.reply(key, reply.to_json(), encoding="application/json")
+
+    # --- boats -------------------------------------------------------------------------------
+    async def _rpc(self, boat: str, verb: str, payload: dict, timeout_s: float | None = None):
+        t = timeout_s or self.fc.rpc_timeout_s
+        return await self._loop.run_in_executor(
+            None, lambda: rpc_call(self.session, boat, verb, payload, timeout_s=t)
+        )
+
+    def _usable(self, view: BoatView) -> bool:
+        return view.alive and view.unhealthy is None and view.failures == 0
+
+    async def renew(self, view: BoatView) -> None:
+        """`view`'s boat's lease renewed, its answer kept; stations it does not have put
+        again. A boat on no station is granted its next ones, and renewed again at once when
+        its answer says it is free (so it does not wait a round to take a station)."""
+        if not view.alive:
+            view.failures += 1
+            return
+        for _ in range(2):
+            mine = [s for s in self.store.stations("assigned") if s.boat == view.name]
+            grants: dict[str, int] = {}
+            if self._usable(view) and not _busy(view.reply):
+                free = [s for s in sorted(mine, key=lambda s: s.rank) if not s.started]
+                grants = {s.station_id: s.epoch for s in free[: self.fc.lease_stations]}
+            self.store.grant(view.name, list(grants))  # on disk before the boat can hear of it
+            held = {s.station_id: s.epoch for s in mine}
+            payload = {"fleet": self.fc.name, "grants": grants, "held": held}
+            reply = await self._rpc(view.name, "fleet_lease", payload)
+            if not reply.get("ok"):
+                view.failures += 1
+                if view.failures == 1:
+                    log.warning("boat %s: lease not answered: %s", view.name, reply.get("error"))
+                return
+            view.failures, view.last_ok, view.reply = 0, time.monotonic(), reply
+            self.store.report(view.name, reply.get("tasks") or [], reply.get("taken"),
+                              list(grants))  # fmt: skip
+            self._health(view)
+            have = {t["task_id"]: t.get("epoch") for t in reply.get("tasks") or []}
+            missing = [s for s in mine if have.get(s.station_id) != s.epoch]
+            if missing:
+                await self._put(view.name, missing)
+            if grants or _busy(reply) or not any(not s.started for s in mine):
+                return
+
+    def _health(self, view: BoatView) -> None:
+        r, now = view.reply, time.monotonic()
+        why = None
+        if r.get("state") == "fault":
+            why = "its mission failed (fault)"
+        elif r.get("halted"):
+            why = f"it is halted ({r.get('state')}: full rack, low battery, rtl or abort)"
+        elif r.get("bottles_left") == 0:
+            why = "no bottle left"
+        charts = Counter(v.reply.get("chart") for v in self.boats.values() if v.reply)
+        if len(charts) > 1 and r.get("chart") != charts.most_common(1)[0][0]:
+            why = f"its chart ({str(r.get('chart'))[:12]}) differs from the other boats'"
+        mark = (r.get("taken"), tuple(sorted(t["task_id"] for t in r.get("tasks") or []
+                                            if t.get("status") in ("done", "failed"))))  # fmt: skip
+        if mark != view.progress:
+            view.progress, view.progress_at = mark, now
+        holds = any(t.get("status") in ("queued", "active") for t in r.get("tasks") or [])
+        if why is None and holds and now - view.progress_at > self.fc.reassign_after_s:
+            why = f"stuck: no station finished or taken for {self.fc.reassign_after_s:g} s"
+        if why != view.unhealthy:
+            if why:
+                self.store.event("boat_unfit", f"{view.name}: {why}", boat=view.name)
+                log.warning("boat %s loses its stations: %s", view.name, why)
+            view.unhealthy = why
+
+    def _gone(self, view: BoatView, now: float) -> bool:
+        """No lease answered for lease_s + margin + rpc timeout: its lease has run out."""
+        limit = self.fc.lease_s + self.fc.lease_margin_s + self.fc.rpc_timeout_s
+        last = view.last_ok if view.last_ok is not None else self._started
+        return now - last > limit
+
+    def releases(self, now: float) -> None:
+        """The stations boats lose: never taken (not granted unanswered, not started) by a
+        boat that is gone or unfit."""
+        for st in self.store.stations("assigned"):
+            view = self.boats.setdefault(st.boat, BoatView(st.boat, progress_at=now))
+            if st.started or st.granted:
+                continue
+            if view.unhealthy is not None and view.failures == 0:
+                self.store.release([st.station_id], f"{st.boat} {view.unhealthy}")
+            elif self._gone(view, now):
+                self.store.release([st.station_id], f"{st.boat} gone: its lease ran out")
+
+    async def tick(self) -> None:
+        """A round: every boat's lease, the releases, an allocation of what is unassigned."""
+        views = [v for v in self.boats.values() if v.alive or
+                 any(s.boat == v.name for s in self.store.stations("assigned"))]  # fmt: skip
+        await asyncio.gather(*(self.renew(v) for v in views))
+        self.releases(time.monotonic())
+        if self.store.stations("unassigned"):
+            async with self._lock:
+                await self.reallocate()
+
+    # --- allocation ------------------------------------------------------------------------------
+    def _service_s(self, st: FleetStation) -> float:
+        m = self.cfg.mission
+        return (st.hold_s if st.hold_s is not None else m.hold_still_s) + (
+            st.pump_s if st.pump_s is not None else m.pump_s
+        )
+
+    async def _matrices(self, boats: list[str], pts: list[dict]) -> tuple[dict, dict[str, str]]:
+        """Each boat's distances (rpc/distances); boats left out -> why."""
+        replies = await asyncio.gather(*(
+            self._rpc(b, "distances", {"points": pts}, LOAD_TIMEOUT_S / 2) for b in boats
+        ))  # fmt: skip
+        got = {b: r for b, r in zip(boats, replies, strict=True) if r.get("ok")}
+        out = {b: f"no distances: {r.get('error')}" for b, r in zip(boats, replies, strict=True)
+               if not r.get("ok")}  # fmt: skip
+        charts = Counter(r["chart"] for r in got.values())
+        if len(charts) > 1:
+            usual = charts.most_common(1)[0][0]
+            for b, r in list(got.items()):
+                if r["chart"] != usual:
+                    why = f"its chart {r['chart'][:12]} differs from the others' {usual[:12]}"
+                    out[b] = why
+                    self.store.event("chart_differs", f"{b}: {why}; left out", boat=b)
+                    del got[b]
+        return got, out
+
+    def _boat(self, name: str, reply: dict, stations: list[FleetStation], busy_s: float,
+              only: frozenset[str]) -> Boat:  # fmt: skip
+        import numpy as np
+
+        matrix = np.array([[math.inf if d is None else d for d in row] for row in reply["matrix"]])
+        r = self.boats[name].reply if name in self.boats else {}
+        return Boat(name, matrix, self.cfg.mission.cruise_speed_m_s, busy_s,
+                    r.get("bottles_left"), None, only)  # fmt: skip
+
+    async def _solve(self, todo: list[FleetStation], names: list[str], pinned: dict[str, set]):
+        pts = [{"id": s.station_id, "lat": s.lat, "lon": s.lon} for s in todo]
+        got, left_out = await self._matrices(names, pts)
+        if not got:
+            return None, left_out
+        stations = [Station(s.station_id, self._service_s(s)) for s in todo]
+        busy = {s.boat: self._service_s(s) for s in self.store.stations("assigned") if s.started}
+        boats = [self._boat(b, got[b], todo, busy.get(b, 0.0), frozenset(pinned.get(b, ())))
+                 for b in got]  # fmt: skip
+        alloc = await self._loop.run_in_executor(
+            None, allocate, stations, boats, self.fc.allocate_time_s
+        )
+        return alloc, left_out
+
+    async def reallocate(self) -> None:
+        """The unassigned stations, and the unstarted ungranted ones of usable boats, over the
+        usable boats; each boat's stations put to it."""
+        names = sorted(b for b, v in self.boats.items() if self._usable(v) and v.reply)
+        if not names:
+            return
+        assigned = self.store.stations("assigned")
+        movable = [s for s in assigned if s.boat in names and not s.started]
+        pinned: dict[str, set] = {}
+        for s in movable:
+            if s.granted:
+                pinned.setdefault(s.boat, set()).add(s.station_id)
+        todo = self.store.stations("unassigned") + movable
+        alloc, left_out = await self._solve(todo, names, pinned)
+        if alloc is None:
+            return
+        for sid, why in alloc.refused.items():
+            self.store.event("unallocated", f"{sid}: {why}", station=sid)
+        routes = {b: r for b, r in alloc.routes.items()}
+        self.store.assign(routes)
+        self.plan_finish = dict(alloc.finish_s)
+        await self._put_routes(routes)
+
+    async def _put_routes(self, routes: dict[str, list[str]]) -> None:
+        by_id = {s.station_id: s for s in self.store.stations("assigned")}
+        await asyncio.gather(*(
+            self._put(b, [by_id[i] for i in ids if i in by_id]) for b, ids in routes.items()
+        ))  # fmt: skip
+
+    async def _put(self, boat: str, stations: list[FleetStation]) -> None:
+        """Stations to a boat's queue (rpc/sample_add); a refused one is released, named."""
+        for st in stations:
+            point = {"task_id": st.station_id, "lat": st.lat, "lon": st.lon,
+                     "campaign": st.campaign, "epoch": st.epoch,
+                     "priority": -(st.rank + 1)}  # fmt: skip
+            point |= {k: v for k in ("hold_s", "pump_s", "depth_m")
+                      if (v := getattr(st, k)) is not None}  # fmt: skip
+            reply = await self._rpc(boat, "sample_add", point)
+            error = reply.get("error") or ""
+            if not reply.get("ok") and not error.startswith("no daemon answered"):
+                self.store.release([st.station_id], f"{boat} refused it: {error}")
+
+    # --- rpc -----------------------------------------------------------------------------------
+    async def load(self, cmd: FleetLoad) -> dict:
+        """A campaign put to the fleet: allocated over the boats, or refused with nothing
+        stored (a duplicate name, a named boat that is not in the fleet, a station no boat can
+        reach)."""
+        if any(c["name"] == cmd.name for c in self.store.campaigns()):
+            raise CommandRejected(f"campaign {cmd.name!r} is already loaded on the fleet")
+        ids = [s.task_id for s in cmd.stations]
+        if len(set(ids)) != len(ids):
+            raise CommandRejected("station ids given more than once")
+        alive = sorted(b for b, v in self.boats.items() if v.alive)
+        if cmd.boats is not None:
+            unknown = [b for b in cmd.boats if b not in alive or not self._in_fleet(b)]
+            if unknown:
+                raise CommandRejected(
+                    f"no boat {', '.join(unknown)} in the fleet"
+                    f" (alive: {', '.join(alive) or 'none'})"
+                )
+        names = [b for b in (cmd.boats or alive) if self.boats[b].unhealthy is None]
+        if not names:
+            raise CommandRejected("no boat of the fleet is alive and fit to take stations")
+        spec = cmd.model_dump(exclude={"stations", "boats", "schema_version"})
+        stations = [s.model_dump(exclude={"schema_version", "where", "campaign", "epoch"})
+                    for s in cmd.stations]  # fmt: skip
+        todo = [FleetStation(cmd.name, s["task_id"], i, s["lat"], s["lon"], s.get("hold_s"),
+                             s.get("pump_s"), s.get("depth_m"), "unassigned", None, None, 0,
+                             False, False, "") for i, s in enumerate(stations)]  # fmt: skip
+        async with self._lock:
+            alloc, left_out = await self._solve(todo, names, {})
+            if alloc is None:
+                raise CommandRejected(
+                    "no boat gave its distances: "
+                    + "; ".join(f"{b}: {w}" for b, w in left_out.items())
+                )
+            if alloc.refused:
+                where = {s.task_id: s.where for s in cmd.stations}
+                rows = [{"task_id": t, "where": where[t], "reason": w}
+                        for t, w in alloc.refused.items()]  # fmt: skip
+                raise CommandRejected(
+                    f"{len(rows)} of {len(stations)} stations refused, nothing loaded: "
+                    + "; ".join(f"{r['where'] or r['task_id']}: {r['reason']}" for r in rows),
+                    refused=rows,
+                )
+            self.store.add_campaign(cmd.name, cmd.file, spec, stations)
+            epochs = self.store.assign(alloc.routes)
+            self.plan_finish = dict(alloc.finish_s)
+            await self._put_routes(alloc.routes)
+        return {
+            "campaign": cmd.name,
+            "stations": len(stations),
+            "routes": alloc.routes,
+            "epochs": epochs,
+            "makespan_s": alloc.makespan_s,
+            "left_out": left_out,
+        }
+
+    async def cancel(self, name: str) -> dict:
+        held = self.store.cancel_campaign(name)
+        return {"campaign": name, "held_by_boats": [s.station_id for s in held]}
+
+    def status(self) -> dict:
+        now = time.monotonic()
+        stations = self.store.stations()
+        counts = Counter(s.status for s in stations)
+        return {
+            "fleet": self.fc.name,
+            "campaigns": self.store.campaigns(),
+            "stations": [s.__dict__ for s in stations],
+            "counts": dict(counts),
+            "boats": {
+                b: {
+                    "alive": v.alive,
+                    "unfit": v.unhealthy,
+                    "failures": v.failures,
+                    "last_lease_s": None if v.last_ok is None else now - v.last_ok,
+                    "state": v.reply.get("state"),
+                    "position": v.reply.get("position"),
+                    "planned_finish_s": self.plan_finish.get(b),
+                }
+                for b, v in sorted(self.boats.items())
+            },  # fmt: skip
+            "events": self.store.events()[-50:],
+        }
