@@ -115,13 +115,14 @@ def allocate(
             ia = matrix_index(a, v)
             for c in range(k + m + 1):
                 ic = matrix_index(c, v)
-                if a == c or c == k + m or ia is None:
-                    continue
+                if a == c or c >= k or ia is None:
+                    continue  # into a start or the end: nothing to drive
                 if ic is None:
                     out[a][c] = big
                     continue
                 d = b.matrix[ia, ic]
-                serve = stations[todo[c]].service_s
+                # out of its start: after the station it is on (so an unused boat adds nothing)
+                serve = stations[todo[c]].service_s + (b.busy_s if a == k + v else 0.0)
                 out[a][c] = big if not math.isfinite(d) else int(
                     round((d / b.speed_m_s + serve) * SCALE))  # fmt: skip
         return out
@@ -134,11 +135,11 @@ def allocate(
         )
         time_cbs.append(cb)
         routing.SetArcCostEvaluatorOfVehicle(cb, v)
-    routing.AddDimensionWithVehicleTransits(time_cbs, 0, big * 2, False, "time")
-    span = routing.GetDimensionOrDie("time")
-    span.SetGlobalSpanCostCoefficient(100)
-    for v, b in enumerate(boats):
-        span.CumulVar(routing.Start(v)).SetValue(int(round(b.busy_s * SCALE)))
+    busiest = max(b.busy_s for b in boats)
+    routing.AddDimensionWithVehicleTransits(
+        time_cbs, 0, big * 2 + int(busiest * SCALE), True, "time"
+    )
+    routing.GetDimensionOrDie("time").SetGlobalSpanCostCoefficient(100)
     if any(b.bottles is not None for b in boats):
         demand = routing.RegisterUnaryTransitCallback(
             lambda i: 1 if manager.IndexToNode(i) < k else 0
@@ -162,7 +163,7 @@ def allocate(
         routing.AddDimensionWithVehicleTransitAndCapacity(dist_cbs, 0, caps, True, "metres")
     for node in range(k):
         index = manager.NodeToIndex(node)
-        routing.SetAllowedVehiclesForIndex(allowed[todo[node]], index)
+        routing.VehicleVar(index).SetValues([-1, *allowed[todo[node]]])  # -1: dropped
         routing.AddDisjunction([index], DROP_PENALTY)
     params = pywrapcp.DefaultRoutingSearchParameters()
     params.first_solution_strategy = (
