@@ -147,3 +147,21 @@ def test_home_parks_after_a_while_even_if_it_cannot_settle_and_at_once_when_disa
     b.enter(off, "resume")
     b.step(off)
     assert off.autopilot.calls == []
+
+
+def test_a_fleet_station_waits_for_the_fleets_lease_and_starts_once_taken_under_it():
+    from usvd.mission.lease import FleetLease
+
+    fleet = SimpleNamespace(**vars(station("f1")), epoch=7, status="queued")
+    lease = FleetLease(10.0)
+    ctx = Fake(store=Store([fleet]), lease=lease, home=None)
+    b = Idle()
+    for _ in range(3):
+        assert b.step(ctx) is None
+    assert ctx.kinds == ["fleet_lease_wait"]  # said once
+    assert ctx.autopilot.actions == [] and ctx.planner.measures == []
+    lease.renew("fleet", {"f1": 7}, {})
+    lease.commit(("f1", 7), busy=False)
+    measured(ctx, b, [50.0])
+    assert b.step(ctx) is None
+    assert [what for what, _ in ctx.autopilot.actions] == ["start task f1"]
