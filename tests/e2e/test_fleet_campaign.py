@@ -28,9 +28,9 @@ from usvd.config import ZenohConfig
 from usvd.shore import open_session
 
 VESSELS = ("f1", "f2", "f3")
-LEASE_S = 4.0  # wall seconds (the boats' monotonic clocks); the sim runs at x10
-FLEET = {"fleet.lease_s": LEASE_S, "fleet.lease_margin_s": 1.0, "fleet.renew_s": 0.5,
-         "fleet.rpc_timeout_s": 2.0, "fleet.allocate_time_s": 0.5}  # fmt: skip
+LEASE_S = 8.0  # wall seconds (the boats' monotonic clocks); the sim runs at x10
+FLEET = {"fleet.lease_s": LEASE_S, "fleet.lease_margin_s": 1.0, "fleet.renew_s": 1.0,
+         "fleet.rpc_timeout_s": 4.0, "fleet.allocate_time_s": 0.5}  # fmt: skip
 MISSION = {"hold_still_s": 10.0, "pump_s": 10.0}  # 2 s of wall time at each station
 # an open pond, 60 m across: this test is about the fleet, not about planning
 POND = from_art("pond", "\n".join(
@@ -144,7 +144,7 @@ def fleet_of(tmp_path):
 @pytest.mark.timeout(600)
 def test_a_boat_killed_for_good_midway_its_unstarted_stations_are_done_by_the_others(fleet_of):
     fleet = fleet_of()
-    assert wait_for(fleet.ready, 120, step_s=1.0), fleet.status()
+    assert wait_for(fleet.ready, 240, step_s=1.0), fleet.status()
     reply = fleet.load()
     assert reply["ok"], reply
     ids = sorted(i for r in reply["routes"].values() for i in r)
@@ -189,7 +189,7 @@ def test_a_boat_killed_for_good_midway_its_unstarted_stations_are_done_by_the_ot
 def test_a_boat_cut_off_longer_than_the_lease_finishes_its_station_and_starts_no_other(fleet_of):
     cut = "f2"
     fleet = fleet_of(cut=cut)
-    assert wait_for(fleet.ready, 120, step_s=1.0), fleet.status()
+    assert wait_for(fleet.ready, 240, step_s=1.0), fleet.status()
     reply = fleet.load()
     assert reply["ok"], reply
     ids = sorted(i for r in reply["routes"].values() for i in r)

@@ -1,0 +1,84 @@
+"""`usvd bench fleet`: the fleet's allocation against one boat and against the solver's best.
+
+Three boats at three seeded places of a random lake (lake:SIZE, islands and reefs), 30 seeded
+stations on its charted water; each boat's distances over water as its own planner gives them
+(`usvd.campaign.queue.distance_matrix`, what `rpc/distances` answers), the cruise speed and the
+hold and pump times of the default `[mission]`. Printed: the makespan (the fleet's finish, from
+each boat where it is) of the allocation with `fleet.allocate_time_s`, of the same solver given
+`--best-s` seconds, and of one boat doing every station (the same solver, that boat alone);
+the ratios, and the solve times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from sim.world import random_lake
+from usvd.campaign.queue import distance_matrix
+from usvd.config import FleetConfig, MissionConfig
+from usvd.fleet.allocate import Boat, Station, allocate
+from usvd.grid import FREE, OBSTACLE
+
+
+def case(size: int, boats: int, n: int, seed: int) -> tuple[list[Station], list[Boat]]:
+    lake = random_lake(size, seed)
+    grid, m = lake.chart, MissionConfig()
+    blocked = grid.inflated(lake.safety_m).cells == OBSTACLE
+    labels, _ = ndimage.label(~blocked)
+    free = np.argwhere((labels == labels[lake.start]) & (grid.cells == FREE) & ~blocked)
+    rng = np.random.default_rng(seed)
+    pick = free[rng.choice(len(free), n + boats, replace=False)]
+    pts = [grid.cell_to_xy(*c) for c in pick[boats:]]
+    stations = [Station(f"s{i}", m.hold_still_s + m.pump_s) for i in range(n)]
+    out = []
+    for v, cell in enumerate(pick[:boats]):
+        matrix, refused = distance_matrix(grid, lake.safety_m, grid.cell_to_xy(*cell), pts)
+        assert not refused, refused
+        out.append(Boat(f"boat{v + 1}", matrix, m.cruise_speed_m_s))
+    return stations, out
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="usvd bench fleet", description=__doc__.splitlines()[0])
+    p.add_argument("--size", type=int, default=200, help="lake size, cells a side")
+    p.add_argument("--boats", type=int, default=3)
+    p.add_argument("--stations", type=int, default=30)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--best-s", type=float, default=30.0, help="the solver's long run, seconds")
+    p.add_argument("--json", type=Path, help="write the figures here")
+    a = p.parse_args(argv)
+    limit = FleetConfig().allocate_time_s
+    t = time.perf_counter()
+    stations, boats = case(a.size, a.boats, a.stations, a.seed)
+    matrices_s = time.perf_counter() - t
+    runs = {}
+    for what, fleet, secs in (("fleet", boats, limit), ("best", boats, a.best_s),
+                              ("one boat", boats[:1], limit)):  # fmt: skip
+        t = time.perf_counter()
+        alloc = allocate(stations, fleet, secs)
+        runs[what] = {"makespan_s": alloc.makespan_s, "solve_s": time.perf_counter() - t,
+                      "limit_s": secs, "per_boat": {b: len(r) for b, r in alloc.routes.items()},
+                      "finish_s": alloc.finish_s, "refused": len(alloc.refused)}  # fmt: skip
+    f, best, one = runs["fleet"], runs["best"], runs["one boat"]
+    print(f"lake:{a.size}:{a.seed}, {a.boats} boats, {a.stations} stations "
+          f"(distance matrices {matrices_s:.1f} s)")  # fmt: skip
+    print(f"{'allocation':<12} {'limit s':>8} {'makespan s':>11} {'stations per boat':>22}")
+    for what, r in runs.items():
+        per = "/".join(str(k) for k in r["per_boat"].values())
+        print(f"{what:<12} {r['limit_s']:>8.1f} {r['makespan_s']:>11.0f} {per:>22}")
+    print(f"fleet / best {f['makespan_s'] / best['makespan_s']:.3f}   "
+          f"fleet / one boat {f['makespan_s'] / one['makespan_s']:.3f}")  # fmt: skip
+    if a.json:
+        a.json.write_text(json.dumps({"args": vars(a) | {"json": str(a.json)}, **runs}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
