@@ -178,9 +178,13 @@ def test_a_boat_killed_for_good_midway_its_unstarted_stations_are_done_by_the_ot
         assert final[i]["status"] == "done" and final[i]["boat"] != victim, final[i]
         assert final[i]["epoch"] > at_kill[i]["epoch"]
     counts = once_each(fleet, ids)  # no station sampled twice, by anyone
+    # the station it was on when killed: the fleet cannot know how it went (a boat cut off
+    # would finish it), so nobody else samples it; the victim's own store may have it
     lost = [i for i in ids if final[i]["status"] != "done"]
-    assert len(lost) <= 1 and all(counts[i] == 0 for i in lost), (lost, counts)
-    assert sorted(i for i in ids if counts[i] == 1) == sorted(set(ids) - set(lost))
+    sampled = fleet.sampled()
+    others = {t for v, got in sampled.items() if v != victim for t in got}
+    assert len(lost) <= 1 and not others & set(lost), (lost, sampled)
+    assert all(counts[i] == 1 for i in ids if i not in lost), counts
     kinds = Counter(e["kind"] for e in fleet.status()["events"])
     assert kinds["released"] >= len(unstarted) and kinds["reassigned"] >= len(unstarted)
 

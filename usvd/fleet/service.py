@@ -213,7 +213,8 @@ class FleetService:
             mine = [s for s in self.store.stations("assigned") if s.boat == view.name]
             grants: dict[str, int] = {}
             if self._usable(view) and not _busy(view.reply):
-                free = [s for s in sorted(mine, key=lambda s: s.rank) if not s.started]
+                # one it took first (back after a restart, it must take it again), then by rank
+                free = sorted(mine, key=lambda s: (not s.started, s.rank))
                 grants = {s.station_id: s.epoch for s in free[: self.fc.lease_stations]}
             self.store.grant(view.name, list(grants))  # on disk before the boat can hear of it
             held = {s.station_id: s.epoch for s in mine}

@@ -1,0 +1,235 @@
+"""The fleet service over real Zenoh sessions (a router on loopback), with stand-in boats that
+answer the boat's fleet verbs as the daemon does (distances, sample_add, fleet_lease): bad
+input refused with nothing stored or sent, one fleet service per fleet, a boat gone losing its
+unstarted stations to the others, and dropping them when it is back."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import threading
+import time
+
+import pytest
+import zenoh
+
+from tests.bus_daemon import free_port
+from usvd.bus import rpc_call, wait_for, zenoh_config
+from usvd.claim import VesselIdClash
+from usvd.config import ZenohConfig, load_config
+from usvd.fleet.service import FleetService
+from usvd.fleet.store import FleetStore
+from usvd.geo import LocalFrame
+
+FRAME = LocalFrame(47.0, 8.0)
+
+
+def latlon(x: float, y: float) -> dict:
+    lat, lon = FRAME.to_geodetic(x, y)
+    return {"lat": float(lat), "lon": float(lon)}
+
+
+class StandInBoat:
+    """A boat's fleet verbs over its own Zenoh session: straight-line distances (None to the
+    points in `unreachable`), a queue of fleet stations, the lease's drop rule."""
+
+    def __init__(self, name: str, ep: str, xy=(0.0, 0.0), chart="chart-a", unreachable=()):
+        self.name, self.xy, self.chart, self.unreachable = name, xy, chart, set(unreachable)
+        self.tasks: dict[str, dict] = {}
+        self.leases: list[dict] = []
+        self.session = zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[ep])))
+        self.queryable = self.session.declare_queryable(f"usv/{name}/rpc/*", self._on_query)
+        self.token = None
+        self.up()
+
+    def up(self) -> None:
+        self.token = self.session.liveliness().declare_token(f"usv/{self.name}/alive")
+
+    def down(self) -> None:
+        self.token.undeclare()
+
+    def _on_query(self, q: zenoh.Query) -> None:
+        verb = str(q.key_expr).rpartition("/")[2]
+        body = json.loads(q.payload.to_bytes()) if q.payload is not None else {}
+        reply = {"schema": 1, "ok": True}
+        if verb == "distances":
+            pts = [(p["id"], FRAME.to_enu(p["lat"], p["lon"])) for p in body["points"]]
+            allp = [("", self.xy), *pts]
+            reply |= {"chart": self.chart, "refused": {}, "matrix": [
+                [None if self.unreachable & {a, b} else math.dist(p, r) for b, r in allp]
+                for a, p in allp]}  # fmt: skip
+        elif verb == "sample_add":
+            self.tasks[body["task_id"]] = {"epoch": body["epoch"], "status": "queued"}
+        elif verb == "fleet_lease":
+            self.leases.append(body)
+            for t, task in self.tasks.items():
+                if task["status"] == "queued" and body["held"].get(t) != task["epoch"]:
+                    task["status"] = "cancelled"
+            tasks = [{"task_id": t, **v, "note": ""} for t, v in self.tasks.items()]
+            reply |= {"tasks": tasks, "taken": None, "state": "idle", "halted": False,
+                      "chart": self.chart, "position": list(FRAME.to_geodetic(*self.xy)),
+                      "bottles_left": None}  # fmt: skip
+        else:
+            reply = {"schema": 1, "ok": False, "error": f"unknown rpc {verb!r}"}
+        q.reply(str(q.key_expr), json.dumps(reply))
+        q.drop()
+
+    def queued(self) -> set[str]:
+        return {t for t, v in self.tasks.items() if v["status"] == "queued"}
+
+    def close(self) -> None:
+        self.session.close()
+
+
+class Running:
+    """A FleetService on a loop of its own (thread), like `usvd fleet serve`."""
+
+    def __init__(self, cfg, path) -> None:
+        self.store = FleetStore(path)
+        self.service = FleetService(cfg, self.store)
+        self.loop = asyncio.new_event_loop()
+        self.stop = asyncio.Event()
+        self.error: BaseException | None = None
+        self.started = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+        assert self.started.wait(60)
+
+    def _run(self) -> None:
+        asyncio.set_event_loop(self.loop)
+
+        async def main():
+            try:
+                await self.service.start()
+            except BaseException as e:  # noqa: BLE001 - the test looks at it
+                self.error = e
+                self.started.set()
+                return
+            self.started.set()
+            try:
+                await self.service.run(self.stop)
+            finally:
+                await self.service.close()
+
+        self.loop.run_until_complete(main())
+
+    def close(self) -> None:
+        self.loop.call_soon_threadsafe(self.stop.set)
+        self.thread.join(20)
+        self.store.close()
+
+
+@pytest.fixture
+def net(tmp_path):
+    """A router on loopback; factories for stand-in boats and fleet services; a shore."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(zenoh_config(ZenohConfig(mode="router", listen=[ep])))
+    made: list = []
+
+    def boat(name, **kw) -> StandInBoat:
+        made.append(StandInBoat(name, ep, **kw))
+        return made[-1]
+
+    def fleet(name="f.sqlite3", **keys) -> Running:
+        cfg = load_config(None, {"zenoh.mode": "client", "zenoh.connect": [ep],
+                                 "fleet.renew_s": 0.3, "fleet.lease_s": 1.5,
+                                 "fleet.lease_margin_s": 0.5, "fleet.rpc_timeout_s": 1.0,
+                                 "fleet.allocate_time_s": 0.3, **keys})  # fmt: skip
+        made.append(Running(cfg, tmp_path / name))
+        return made[-1]
+
+    shore = zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[ep])))
+
+    def rpc(verb, payload=None, timeout_s=20.0):
+        return rpc_call(shore, "fleet", verb, payload, timeout_s)
+
+    yield boat, fleet, rpc
+    shore.close()
+    for m in reversed(made):
+        m.close()
+    router.close()
+
+
+def campaign(name="c1", n=4, **kw) -> dict:
+    pts = [latlon(20.0 * i, 0.0) for i in range(n)]
+    return {"name": name, "stations": [{"task_id": f"{name}-{i}", **p} for i, p in
+                                       enumerate(pts)], **kw}  # fmt: skip
+
+
+def alive(rpc, *names) -> bool:
+    boats = rpc("status").get("boats") or {}
+    return all((boats.get(n) or {}).get("position") for n in names)
+
+
+def test_bad_loads_are_refused_and_store_or_send_nothing(net):
+    boat, fleet, rpc = net
+    a, b = boat("a", xy=(0.0, 0.0)), boat("b", xy=(60.0, 0.0), unreachable={"c1-3"})
+    f = fleet()
+    assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+    reply = rpc("load", campaign(boats=["a", "zz"]))
+    assert not reply["ok"] and "no boat zz in the fleet" in reply["error"]
+    a.unreachable.add("c1-3")  # now nobody reaches c1-3
+    reply = rpc("load", campaign())
+    assert not reply["ok"] and "c1-3: no boat can reach it over water" in reply["error"]
+    assert reply["refused"][0]["task_id"] == "c1-3"
+    assert f.store.campaigns() == [] and a.tasks == {} and b.tasks == {}
+    a.unreachable.clear()
+    reply = rpc("load", campaign())
+    assert reply["ok"], reply
+    assert "c1-3" in reply["routes"]["a"]  # only a reaches it
+    twice = rpc("load", campaign(n=2))
+    assert not twice["ok"] and "already loaded" in twice["error"]
+    other = rpc("load", {"name": "c2", "stations": campaign()["stations"][:1]})
+    assert not other["ok"] and "c1-0 (campaign c1)" in other["error"]
+    assert [c["name"] for c in f.store.campaigns()] == ["c1"]
+    assert len(f.store.stations()) == 4 and len(a.tasks) + len(b.tasks) == 4
+
+
+def test_a_boat_whose_chart_differs_is_left_out_and_said_so(net):
+    boat, fleet, rpc = net
+    boat("a"), boat("b", xy=(50.0, 0.0))
+    odd = boat("odd", xy=(30.0, 0.0), chart="chart-b")
+    f = fleet()
+    assert wait_for(lambda: alive(rpc, "a", "b", "odd"), 30, step_s=0.2)
+    reply = rpc("load", campaign(n=6))
+    assert reply["ok"], reply
+    assert "differs" in reply["left_out"]["odd"] and "odd" not in reply["routes"]
+    assert odd.tasks == {}
+    assert any(e["kind"] == "chart_differs" for e in f.store.events())
+
+
+def test_a_second_fleet_service_for_the_same_fleet_refuses_to_start(net):
+    boat, fleet, rpc = net
+    fleet("one.sqlite3")
+    second = fleet("two.sqlite3")
+    assert isinstance(second.error, VesselIdClash)
+    assert rpc("status")["ok"]  # the first one goes on
+
+
+def test_a_gone_boat_loses_its_unstarted_stations_after_the_lease_and_drops_them_when_back(net):
+    boat, fleet, rpc = net
+    a, b = boat("a", xy=(0.0, 0.0)), boat("b", xy=(60.0, 0.0))
+    f = fleet()
+    assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+    reply = rpc("load", campaign(n=4))
+    assert reply["ok"] and reply["routes"]["a"] and reply["routes"]["b"], reply
+    mine = set(reply["routes"]["a"])
+    assert wait_for(lambda: a.queued() == mine, 10)
+    cut_at = time.time() + 1.5 + 0.5  # not released before the lease and its margin ran out
+    a.queryable.undeclare()  # cut off: no answer, no token
+    a.down()
+    # a renewal in flight at the cut may have granted it one: that one stays a's (it may be
+    # on it), the others go to b
+    limbo = {s.station_id for s in f.store.stations() if s.boat == "a" and s.granted}
+    moved = mine - limbo
+    assert len(limbo) <= 1 and moved
+    assert wait_for(lambda: b.queued() >= moved, 20), (b.tasks, f.store.events()[-5:])
+    st = {s.station_id: s for s in f.store.stations()}
+    assert all(st[i].boat == "b" and st[i].epoch > reply["epochs"][i] for i in moved)
+    assert not any(e["kind"] == "released" and e["station"] in moved and e["utc"] < cut_at
+                   for e in f.store.events())  # fmt: skip
+    a.queryable = a.session.declare_queryable("usv/a/rpc/*", a._on_query)
+    a.up()
+    assert wait_for(lambda: a.queued() == limbo, 20), a.tasks  # dropped: held elsewhere now
+    assert {v["status"] for t, v in a.tasks.items() if t in moved} == {"cancelled"}
