@@ -274,7 +274,27 @@ def fleet_campaign(session: zenoh.Session, args: argparse.Namespace, timeout_of)
         return load_campaign(with_boats, args.file, args.name, args.keep_order, args.partial)
     if args.campaign_command == "cancel":
         return _print_reply(call("cancel", {"name": args.name}))
-    return _print_reply(call("status"))
+    return print_fleet(call("status"))
+
+
+def print_fleet(reply: dict[str, Any]) -> int:
+    """`campaign status --fleet`: each boat, then each station (status, boat, epoch), then the
+    last events."""
+    if not reply.get("ok"):
+        return _print_reply(reply)
+    for name, b in (reply.get("boats") or {}).items():
+        fit = "" if not b.get("unfit") else f"  unfit: {b['unfit']}"
+        print(f"boat {name:<10} alive={b.get('alive')} state={b.get('state')} "
+              f"lease answered {_fmt(b.get('last_lease_s'), '.1f')} s ago{fit}")  # fmt: skip
+    for st in reply.get("stations") or []:
+        mark = " (taken)" if st["started"] and st["status"] == "assigned" else ""
+        print(f"{st['campaign']:<12} {st['station_id']:<14} {st['status']:<10}{mark} "
+              f"boat={st['boat'] or '-'} epoch={st['epoch']} {st['note']}")  # fmt: skip
+    for e in reply.get("events") or []:
+        print(f"event {e['seq']}: {e['kind']}: {e['message']}")
+    counts = reply.get("counts") or {}
+    print(", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "no stations")
+    return 0
 
 
 def print_campaign(reply: dict[str, Any]) -> int:

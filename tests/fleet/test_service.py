@@ -8,6 +8,8 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import subprocess
+import sys
 import threading
 import time
 
@@ -144,6 +146,8 @@ def net(tmp_path):
     def rpc(verb, payload=None, timeout_s=20.0):
         return rpc_call(shore, "fleet", verb, payload, timeout_s)
 
+    rpc.ep = ep
+
     yield boat, fleet, rpc
     shore.close()
     for m in reversed(made):
@@ -233,3 +237,32 @@ def test_a_gone_boat_loses_its_unstarted_stations_after_the_lease_and_drops_them
     a.up()
     assert wait_for(lambda: a.queued() == limbo, 20), a.tasks  # dropped: held elsewhere now
     assert {v["status"] for t, v in a.tasks.items() if t in moved} == {"cancelled"}
+
+
+def test_usvd_shore_campaign_load_and_status_with_fleet(net, tmp_path):
+    boat, fleet, rpc = net
+    a, b = boat("a"), boat("b", xy=(60.0, 0.0))
+    fleet()
+    assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+    csv = tmp_path / "pond.csv"
+    rows = [f"p{i},{p['lat']:.7f},{p['lon']:.7f}" for i, p in
+            enumerate(latlon(15.0 * i, 5.0) for i in range(5))]  # fmt: skip
+    csv.write_text("id,lat,lon\n" + "\n".join(rows) + "\n")
+
+    def shore(*args):
+        cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode",
+               "client", "--timeout", "60", "campaign", *args]  # fmt: skip
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+    r = shore("load", str(csv), "--fleet")
+    assert r.returncode == 0, r.stderr
+    reply = json.loads(r.stdout)
+    assert sorted(t for route in reply["routes"].values() for t in route) == [
+        f"p{i}" for i in range(5)]  # fmt: skip
+    assert len(a.tasks) + len(b.tasks) == 5
+    r = shore("status", "--fleet")
+    assert r.returncode == 0 and "p4" in r.stdout and "boat a " in r.stdout, r.stdout
+    again = shore("load", str(csv), "--fleet")
+    assert again.returncode == 1 and "already loaded" in again.stderr
+    r = shore("cancel", "pond", "--fleet")
+    assert r.returncode == 0 and json.loads(r.stdout)["campaign"] == "pond"
