@@ -28,9 +28,9 @@ from usvd.config import ZenohConfig
 from usvd.shore import open_session
 
 VESSELS = ("f1", "f2", "f3")
-LEASE_S = 8.0  # wall seconds (the boats' monotonic clocks); the sim runs at x10
+LEASE_S = 10.0  # wall seconds (the boats' monotonic clocks); the sim runs at x10
 FLEET = {"fleet.lease_s": LEASE_S, "fleet.lease_margin_s": 1.0, "fleet.renew_s": 1.0,
-         "fleet.rpc_timeout_s": 4.0, "fleet.allocate_time_s": 0.5}  # fmt: skip
+         "fleet.rpc_timeout_s": 5.0, "fleet.allocate_time_s": 0.5}  # fmt: skip
 MISSION = {"hold_still_s": 10.0, "pump_s": 10.0}  # 2 s of wall time at each station
 # an open pond, 60 m across: this test is about the fleet, not about planning
 POND = from_art("pond", "\n".join(

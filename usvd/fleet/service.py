@@ -49,6 +49,7 @@ log = logging.getLogger("usvd.fleet")
 
 FLEET_VERBS = ("load", "status", "cancel")
 LOAD_TIMEOUT_S = 60.0
+UNANSWERED = ("no daemon answered", "no reply from")  # rpc_call's errors of its own
 STORE_NAME = "fleet.sqlite3"
 
 
@@ -262,10 +263,11 @@ class FleetService:
             view.unhealthy = why
 
     def _gone(self, view: BoatView, now: float) -> bool:
-        """No lease answered for lease_s + margin + rpc timeout: its lease has run out."""
+        """Its lease has run out (none answered for lease_s + margin + rpc timeout) and its
+        token is gone, or it has answered none for `reassign_after_s` (alive but stuck)."""
         limit = self.fc.lease_s + self.fc.lease_margin_s + self.fc.rpc_timeout_s
         last = view.last_ok if view.last_ok is not None else self._started
-        return now - last > limit
+        return now - last > (limit if not view.alive else max(limit, self.fc.reassign_after_s))
 
     def releases(self, now: float) -> None:
         """The stations boats lose: never taken (not granted unanswered, not started) by a
@@ -278,6 +280,7 @@ class FleetService:
                 self.store.release([st.station_id], f"{st.boat} {view.unhealthy}")
             elif self._gone(view, now):
                 self.store.release([st.station_id], f"{st.boat} gone: its lease ran out")
+                log.warning("%s: %s gone, its lease ran out: released", st.station_id, st.boat)
 
     async def tick(self) -> None:
         """A round: every boat's lease, the releases, an allocation of what is unassigned."""
@@ -377,7 +380,8 @@ class FleetService:
                       if (v := getattr(st, k)) is not None}  # fmt: skip
             reply = await self._rpc(boat, "sample_add", point)
             error = reply.get("error") or ""
-            if not reply.get("ok") and not error.startswith("no daemon answered"):
+            # no answer is not a refusal (it may have arrived): the next renewal says
+            if not reply.get("ok") and not error.startswith(UNANSWERED):
                 self.store.release([st.station_id], f"{boat} refused it: {error}")
 
     # --- rpc -----------------------------------------------------------------------------------
