@@ -95,6 +95,7 @@ class FleetService:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._lock = asyncio.Lock()  # one allocation at a time
         self._started = time.monotonic()
+        self._usable_seen: set[str] = set()  # boats fit to take stations at the last round
 
     # --- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> FleetService:
@@ -288,7 +289,10 @@ class FleetService:
                  any(s.boat == v.name for s in self.store.stations("assigned"))]  # fmt: skip
         await asyncio.gather(*(self.renew(v) for v in views))
         self.releases(time.monotonic())
-        if self.store.stations("unassigned"):
+        usable = {b for b, v in self.boats.items() if self._usable(v) and v.reply}
+        joined, self._usable_seen = usable - self._usable_seen, usable
+        # what is unassigned, and a boat fit again (back, or it answers again): all re-shared
+        if self.store.stations("unassigned") or (joined and self.store.stations("assigned")):
             async with self._lock:
                 await self.reallocate()
 
