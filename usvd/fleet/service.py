@@ -289,10 +289,12 @@ class FleetService:
                  any(s.boat == v.name for s in self.store.stations("assigned"))]  # fmt: skip
         await asyncio.gather(*(self.renew(v) for v in views))
         self.releases(time.monotonic())
+        assigned = self.store.stations("assigned")
         usable = {b for b, v in self.boats.items() if self._usable(v) and v.reply}
         joined, self._usable_seen = usable - self._usable_seen, usable
-        # what is unassigned, and a boat fit again (back, or it answers again): all re-shared
-        if self.store.stations("unassigned") or (joined and self.store.stations("assigned")):
+        idle = joined - {s.boat for s in assigned}
+        # what is unassigned, and a boat fit again with nothing to do (back, or new): re-shared
+        if self.store.stations("unassigned") or (idle and assigned):
             async with self._lock:
                 await self.reallocate()
 
