@@ -238,4 +238,6 @@ def test_a_boat_cut_off_longer_than_the_lease_finishes_its_station_and_starts_no
                                             " status='cancelled' AND note LIKE 'reassigned%'")]
     # no sample begun while it was cut off, after the station it was on
     assert not [t for t, s in started if cut_at + LEASE_S < s < restored_at and t != current]
-    assert sorted(dropped) == sorted(theirs)  # what the others took it dropped when back
+    final = fleet.stations()
+    moved = [i for i in theirs if final[i]["boat"] != cut]  # (one may come back to it later)
+    assert moved and sorted(dropped) == sorted(moved)  # what the others took it dropped
