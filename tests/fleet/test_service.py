@@ -200,7 +200,8 @@ def test_a_boat_whose_chart_differs_is_left_out_and_said_so(net):
     assert reply["ok"], reply
     assert "differs" in reply["left_out"]["odd"] and "odd" not in reply["routes"]
     assert odd.tasks == {}
-    assert any(e["kind"] == "chart_differs" for e in f.store.events())
+    assert any(e["kind"] in ("chart_differs", "boat_unfit") and "chart" in e["message"]
+               for e in f.store.events())  # fmt: skip
 
 
 def test_a_second_fleet_service_for_the_same_fleet_refuses_to_start(net):

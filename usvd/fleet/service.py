@@ -33,6 +33,7 @@ import logging
 import math
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -81,11 +82,32 @@ def _busy(reply: dict) -> bool:
     return "active" in status.values() or status.get(taken) in ("queued", "active")
 
 
+class _OffLoop:
+    """The store's methods as coroutines, run one at a time in a thread of their own."""
+
+    def __init__(self, store: FleetStore) -> None:
+        self._store = store
+        self._executor = ThreadPoolExecutor(1, thread_name_prefix="usvd-fleet-store")
+
+    def __getattr__(self, name: str):
+        fn = getattr(self._store, name)
+
+        async def call(*args, **kwargs):
+            loop = asyncio.get_running_loop()
+            return await loop.run_in_executor(self._executor, lambda: fn(*args, **kwargs))
+
+        return call
+
+    def shutdown(self) -> None:
+        self._executor.shutdown(wait=True)
+
+
 class FleetService:
     """The service; `await start()`, `await run(stop)`, `await close()`."""
 
     def __init__(self, cfg: Config, store: FleetStore) -> None:
         self.cfg, self.fc, self.store = cfg, cfg.fleet, store
+        self.db = _OffLoop(store)  # the store's calls (each commit an fsync) off the loop
         self.keys = keys(self.fc.name)
         self.boats: dict[str, BoatView] = {}
         self.plan_finish: dict[str, float] = {}
@@ -112,7 +134,7 @@ class FleetService:
             raise
         now = time.monotonic()
         self._started = now
-        for st in self.store.stations("assigned"):
+        for st in await self.db.stations("assigned"):
             # as if a lease had just been sent: none is reassigned before it could run out
             self.boats.setdefault(st.boat, BoatView(st.boat, last_ok=now, progress_at=now))
         s = self.session
@@ -132,6 +154,7 @@ class FleetService:
         if self.session is not None:
             session, self.session = self.session, None
             await asyncio.get_running_loop().run_in_executor(None, session.close)
+        self.db.shutdown()
 
     async def run(self, stop: asyncio.Event) -> None:
         """Renew every boat's lease and re-allocate, every `fleet.renew_s`, until `stop`."""
@@ -180,7 +203,7 @@ class FleetService:
             elif verb == "cancel":
                 result = await self.cancel(json.loads(payload or b"{}").get("name", ""))
             else:
-                result = self.status()
+                result = await self.status()
             reply = RpcReply(ok=True, **result)
         except CommandRejected as e:
             reply = RpcReply(ok=False, error=e.reason, **e.data)
@@ -190,7 +213,7 @@ class FleetService:
             log.exception("rpc %s", verb)
             reply = RpcReply(ok=False, error=f"internal error: {type(e).__name__}: {e}")
         if not reply.ok:
-            self.store.event("rpc_refused", f"{verb}: {reply.error}")
+            await self.db.event("rpc_refused", f"{verb}: {reply.error}")
         with contextlib.suppress(Exception), query:
             query.reply(key, reply.to_json(), encoding="application/json")
 
@@ -212,13 +235,13 @@ class FleetService:
             view.failures += 1
             return
         for _ in range(2):
-            mine = [s for s in self.store.stations("assigned") if s.boat == view.name]
+            mine = [s for s in await self.db.stations("assigned") if s.boat == view.name]
             grants: dict[str, int] = {}
             if self._usable(view) and not _busy(view.reply):
                 # one it took first (back after a restart, it must take it again), then by rank
                 free = sorted(mine, key=lambda s: (not s.started, s.rank))
                 grants = {s.station_id: s.epoch for s in free[: self.fc.lease_stations]}
-            self.store.grant(view.name, list(grants))  # on disk before the boat can hear of it
+            await self.db.grant(view.name, list(grants))  # on disk before the boat can hear of it
             held = {s.station_id: s.epoch for s in mine}
             payload = {"fleet": self.fc.name, "grants": grants, "held": held}
             reply = await self._rpc(view.name, "fleet_lease", payload)
@@ -228,9 +251,9 @@ class FleetService:
                     log.warning("boat %s: lease not answered: %s", view.name, reply.get("error"))
                 return
             view.failures, view.last_ok, view.reply = 0, time.monotonic(), reply
-            self.store.report(view.name, reply.get("tasks") or [], reply.get("taken"),
+            await self.db.report(view.name, reply.get("tasks") or [], reply.get("taken"),
                               list(grants))  # fmt: skip
-            self._health(view)
+            await self._health(view)
             have = {t["task_id"]: t.get("epoch") for t in reply.get("tasks") or []}
             missing = [s for s in mine if have.get(s.station_id) != s.epoch]
             if missing:
@@ -238,7 +261,7 @@ class FleetService:
             if grants or _busy(reply) or not any(not s.started for s in mine):
                 return
 
-    def _health(self, view: BoatView) -> None:
+    async def _health(self, view: BoatView) -> None:
         r, now = view.reply, time.monotonic()
         why = None
         if r.get("state") == "fault":
@@ -259,7 +282,7 @@ class FleetService:
             why = f"stuck: no station finished or taken for {self.fc.reassign_after_s:g} s"
         if why != view.unhealthy:
             if why:
-                self.store.event("boat_unfit", f"{view.name}: {why}", boat=view.name)
+                await self.db.event("boat_unfit", f"{view.name}: {why}", boat=view.name)
                 log.warning("boat %s loses its stations: %s", view.name, why)
             view.unhealthy = why
 
@@ -270,31 +293,31 @@ class FleetService:
         last = view.last_ok if view.last_ok is not None else self._started
         return now - last > (limit if not view.alive else max(limit, self.fc.reassign_after_s))
 
-    def releases(self, now: float) -> None:
+    async def releases(self, now: float) -> None:
         """The stations boats lose: never taken (not granted unanswered, not started) by a
         boat that is gone or unfit."""
-        for st in self.store.stations("assigned"):
+        for st in await self.db.stations("assigned"):
             view = self.boats.setdefault(st.boat, BoatView(st.boat, progress_at=now))
             if st.started or st.granted:
                 continue
             if view.unhealthy is not None and view.failures == 0:
-                self.store.release([st.station_id], f"{st.boat} {view.unhealthy}")
+                await self.db.release([st.station_id], f"{st.boat} {view.unhealthy}")
             elif self._gone(view, now):
-                self.store.release([st.station_id], f"{st.boat} gone: its lease ran out")
+                await self.db.release([st.station_id], f"{st.boat} gone: its lease ran out")
                 log.warning("%s: %s gone, its lease ran out: released", st.station_id, st.boat)
 
     async def tick(self) -> None:
         """A round: every boat's lease, the releases, an allocation of what is unassigned."""
-        views = [v for v in self.boats.values() if v.alive or
-                 any(s.boat == v.name for s in self.store.stations("assigned"))]  # fmt: skip
+        held = {s.boat for s in await self.db.stations("assigned")}
+        views = [v for v in self.boats.values() if v.alive or v.name in held]
         await asyncio.gather(*(self.renew(v) for v in views))
-        self.releases(time.monotonic())
-        assigned = self.store.stations("assigned")
+        await self.releases(time.monotonic())
+        assigned = await self.db.stations("assigned")
         usable = {b for b, v in self.boats.items() if self._usable(v) and v.reply}
         joined, self._usable_seen = usable - self._usable_seen, usable
         idle = joined - {s.boat for s in assigned}
         # what is unassigned, and a boat fit again with nothing to do (back, or new): re-shared
-        if self.store.stations("unassigned") or (idle and assigned):
+        if await self.db.stations("unassigned") or (idle and assigned):
             async with self._lock:
                 await self.reallocate()
 
@@ -320,7 +343,7 @@ class FleetService:
                 if r["chart"] != usual:
                     why = f"its chart {r['chart'][:12]} differs from the others' {usual[:12]}"
                     out[b] = why
-                    self.store.event("chart_differs", f"{b}: {why}; left out", boat=b)
+                    await self.db.event("chart_differs", f"{b}: {why}; left out", boat=b)
                     del got[b]
         return got, out
 
@@ -339,7 +362,8 @@ class FleetService:
         if not got:
             return None, left_out
         stations = [Station(s.station_id, self._service_s(s)) for s in todo]
-        busy = {s.boat: self._service_s(s) for s in self.store.stations("assigned") if s.started}
+        taken = [s for s in await self.db.stations("assigned") if s.started]
+        busy = {s.boat: self._service_s(s) for s in taken}
         boats = [self._boat(b, got[b], todo, busy.get(b, 0.0), frozenset(pinned.get(b, ())))
                  for b in got]  # fmt: skip
         alloc = await self._loop.run_in_executor(
@@ -353,25 +377,25 @@ class FleetService:
         names = sorted(b for b, v in self.boats.items() if self._usable(v) and v.reply)
         if not names:
             return
-        assigned = self.store.stations("assigned")
+        assigned = await self.db.stations("assigned")
         movable = [s for s in assigned if s.boat in names and not s.started]
         pinned: dict[str, set] = {}
         for s in movable:
             if s.granted:
                 pinned.setdefault(s.boat, set()).add(s.station_id)
-        todo = self.store.stations("unassigned") + movable
+        todo = await self.db.stations("unassigned") + movable
         alloc, left_out = await self._solve(todo, names, pinned)
         if alloc is None:
             return
         for sid, why in alloc.refused.items():
-            self.store.event("unallocated", f"{sid}: {why}", station=sid)
+            await self.db.event("unallocated", f"{sid}: {why}", station=sid)
         routes = {b: r for b, r in alloc.routes.items()}
-        self.store.assign(routes)
+        await self.db.assign(routes)
         self.plan_finish = dict(alloc.finish_s)
         await self._put_routes(routes)
 
     async def _put_routes(self, routes: dict[str, list[str]]) -> None:
-        by_id = {s.station_id: s for s in self.store.stations("assigned")}
+        by_id = {s.station_id: s for s in await self.db.stations("assigned")}
         await asyncio.gather(*(
             self._put(b, [by_id[i] for i in ids if i in by_id]) for b, ids in routes.items()
         ))  # fmt: skip
@@ -388,14 +412,14 @@ class FleetService:
             error = reply.get("error") or ""
             # no answer is not a refusal (it may have arrived): the next renewal says
             if not reply.get("ok") and not error.startswith(UNANSWERED):
-                self.store.release([st.station_id], f"{boat} refused it: {error}")
+                await self.db.release([st.station_id], f"{boat} refused it: {error}")
 
     # --- rpc -----------------------------------------------------------------------------------
     async def load(self, cmd: FleetLoad) -> dict:
         """A campaign put to the fleet: allocated over the boats, or refused with nothing
         stored (a duplicate name, a named boat that is not in the fleet, a station no boat can
         reach)."""
-        if any(c["name"] == cmd.name for c in self.store.campaigns()):
+        if any(c["name"] == cmd.name for c in await self.db.campaigns()):
             raise CommandRejected(f"campaign {cmd.name!r} is already loaded on the fleet")
         ids = [s.task_id for s in cmd.stations]
         if len(set(ids)) != len(ids):
@@ -408,7 +432,9 @@ class FleetService:
                     f"no boat {', '.join(unknown)} in the fleet"
                     f" (alive: {', '.join(alive) or 'none'})"
                 )
-        names = [b for b in (cmd.boats or alive) if self.boats[b].unhealthy is None]
+        unfit = {b: self.boats[b].unhealthy for b in (cmd.boats or alive)
+                 if self.boats[b].unhealthy is not None}  # fmt: skip
+        names = [b for b in (cmd.boats or alive) if b not in unfit]
         if not names:
             raise CommandRejected("no boat of the fleet is alive and fit to take stations")
         spec = cmd.model_dump(exclude={"stations", "boats", "schema_version"})
@@ -433,8 +459,8 @@ class FleetService:
                     + "; ".join(f"{r['where'] or r['task_id']}: {r['reason']}" for r in rows),
                     refused=rows,
                 )
-            self.store.add_campaign(cmd.name, cmd.file, spec, stations)
-            epochs = self.store.assign(alloc.routes)
+            await self.db.add_campaign(cmd.name, cmd.file, spec, stations)
+            epochs = await self.db.assign(alloc.routes)
             self.plan_finish = dict(alloc.finish_s)
             await self._put_routes(alloc.routes)
         return {
@@ -443,20 +469,20 @@ class FleetService:
             "routes": alloc.routes,
             "epochs": epochs,
             "makespan_s": alloc.makespan_s,
-            "left_out": left_out,
+            "left_out": {**unfit, **left_out},
         }
 
     async def cancel(self, name: str) -> dict:
-        held = self.store.cancel_campaign(name)
+        held = await self.db.cancel_campaign(name)
         return {"campaign": name, "held_by_boats": [s.station_id for s in held]}
 
-    def status(self) -> dict:
+    async def status(self) -> dict:
         now = time.monotonic()
-        stations = self.store.stations()
+        stations = await self.db.stations()
         counts = Counter(s.status for s in stations)
         return {
             "fleet": self.fc.name,
-            "campaigns": self.store.campaigns(),
+            "campaigns": await self.db.campaigns(),
             "stations": [s.__dict__ for s in stations],
             "counts": dict(counts),
             "boats": {
@@ -471,5 +497,5 @@ class FleetService:
                 }
                 for b, v in sorted(self.boats.items())
             },  # fmt: skip
-            "events": self.store.events()[-50:],
+            "events": (await self.db.events())[-50:],
         }
