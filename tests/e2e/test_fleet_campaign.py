@@ -169,24 +169,28 @@ def test_a_boat_killed_for_good_midway_its_unstarted_stations_are_done_by_the_ot
     def settled() -> bool:
         st = fleet.stations()
         open_ = [s for s in st.values() if s["status"] not in ("done", "failed")]
-        # what is left is at most the station the victim was on: its outcome is the boat's
-        return all(s["boat"] == victim and s["started"] for s in open_)
+        # what is left is at most the station the victim was on, or was granted in a renewal
+        # whose answer was lost: it may be on it, so its outcome is the boat's to tell
+        return all(s["boat"] == victim and (s["started"] or s["granted"]) for s in open_)
 
     assert wait_for(settled, 240, step_s=1.0), fleet.stations()
     final = fleet.stations()
-    for i in unstarted:  # done by another boat, at a newer epoch
+    # the station it was on when killed (or granted in a renewal whose answer was lost): the
+    # fleet cannot know how it went (a boat cut off would finish it), so nobody else samples it
+    lost = [i for i in ids if final[i]["status"] != "done"]
+    assert len(lost) <= 1, lost
+    moved = [i for i in unstarted if i not in lost]
+    assert moved, (unstarted, lost)
+    for i in moved:  # done by another boat, at a newer epoch
         assert final[i]["status"] == "done" and final[i]["boat"] != victim, final[i]
         assert final[i]["epoch"] > at_kill[i]["epoch"]
     counts = once_each(fleet, ids)  # no station sampled twice, by anyone
-    # the station it was on when killed: the fleet cannot know how it went (a boat cut off
-    # would finish it), so nobody else samples it; the victim's own store may have it
-    lost = [i for i in ids if final[i]["status"] != "done"]
     sampled = fleet.sampled()
     others = {t for v, got in sampled.items() if v != victim for t in got}
-    assert len(lost) <= 1 and not others & set(lost), (lost, sampled)
+    assert not others & set(lost), (lost, sampled)
     assert all(counts[i] == 1 for i in ids if i not in lost), counts
     kinds = Counter(e["kind"] for e in fleet.status()["events"])
-    assert kinds["released"] >= len(unstarted) and kinds["reassigned"] >= len(unstarted)
+    assert kinds["released"] >= len(moved) and kinds["reassigned"] >= len(moved)
 
 
 @pytest.mark.timeout(600)
