@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("sim.autopilot.cli", "simulated boat and ArduPilot Rover autopilot over MAVLink"),
     "shore": ("usvd.shore", "shore-side client: add/cancel samples, watch, list samples"),
     "router": ("usvd.router", "shore-side Zenoh router for a fleet (TLS, access control)"),
+    "fleet": ("usvd.fleet.cli", "the fleet service: one campaign over several boats"),
     "certs": ("usvd.certs", "fleet CA: `certs init DIR`, `certs issue`, `certs revoke`"),
     "config": ("usvd.config", "configuration tools: `config check FILE`"),
     "samples": ("usvd.samples", "sample records: `samples export`"),
@@ -37,6 +38,7 @@ BENCHES: dict[str, str] = {
     "chart": "a 5 km x 3 km GIS lake at 2 m: first load and cached load",
     "reads": "an operator's pause / resume while a viewer floods the boat with reads",
     "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
+    "fleet": "the fleet allocation's makespan: 3 boats, 30 stations, vs one boat and the 30 s best",
     "nmea": "the loop's lateness while UDP and serial sondes send NMEA garbage; parse cost",
 }
 

@@ -25,13 +25,13 @@ import math
 import sqlite3
 import threading
 import uuid
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
+from usvd import sqlitefile
 from usvd.messages import INT64, CommandRejected
 from usvd.timebase import DEFAULT, Stamp
 
@@ -101,6 +101,8 @@ _MIGRATIONS = (
     " CHECK (bottles >= 0), installed REAL NOT NULL)",
     "ALTER TABLE samples ADD COLUMN rack INTEGER REFERENCES racks (rack)",
     "ALTER TABLE samples ADD COLUMN bottle INTEGER",
+    # a fleet station's assignment epoch (usvd.fleet; NULL: not a fleet station)
+    "ALTER TABLE tasks ADD COLUMN epoch INTEGER",
 )
 
 # queue order: the active task, a task put back at the front, then by priority, then the
@@ -167,6 +169,7 @@ class SampleTask:
     created_source: str = "unknown"
     updated_mission: float | None = None
     updated_source: str = "unknown"
+    epoch: int | None = None  # a fleet station's assignment epoch (usvd.mission.lease)
 
 
 @dataclass(frozen=True)
@@ -252,13 +255,7 @@ class MissionStore:
         self.path = Path(path)
         self._clock = clock
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(
-            self.path, timeout=10.0, isolation_level=None, check_same_thread=False
-        )
-        self._db.row_factory = sqlite3.Row
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
-        self._db.execute("PRAGMA foreign_keys=ON")
+        self._db = sqlitefile.connect(self.path)
         with self._tx() as db:
             for stmt in filter(str.strip, _SCHEMA.split(";")):
                 db.execute(stmt)
@@ -289,17 +286,9 @@ class MissionStore:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    @contextmanager
-    def _tx(self) -> Iterator[sqlite3.Connection]:
+    def _tx(self):
         """One write transaction (BEGIN IMMEDIATE: take the write lock before reading)."""
-        with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")
-            try:
-                yield self._db
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
-            self._db.execute("COMMIT")
+        return sqlitefile.write(self._lock, self._db)
 
     def _read(self, sql: str, args: tuple = ()) -> list[sqlite3.Row]:
         with self._lock:
@@ -321,15 +310,40 @@ class MissionStore:
         hold_s: float | None = None,
         pump_s: float | None = None,
         priority: int = 0,
+        campaign: str = "",
+        epoch: int | None = None,
     ) -> PutResult:
         """Add a task, or update a queued one with the same id; committed when it returns.
 
         An active task cannot be changed (cancel it first); a done task cannot be re-put; a
-        cancelled / failed one is queued again at the back.
+        cancelled / failed one is queued again at the back. `epoch` (with its `campaign`): a
+        fleet station at that assignment epoch; a queued or cancelled one takes the new epoch.
         """
         task = dict(depth_m=depth_m, hold_s=hold_s, pump_s=pump_s, priority=priority)
         with self._tx() as db:
-            return self._put(db, task_id, lat, lon, **task)
+            if epoch is None:
+                return self._put(db, task_id, lat, lon, **task)
+            row = db.execute("SELECT status, epoch FROM tasks WHERE task_id=?", (task_id,))
+            before = row.fetchone()
+            result = self._put(db, task_id, lat, lon, campaign=campaign, **task)
+            moved = before is not None and before["epoch"] != epoch
+            db.execute(
+                "UPDATE tasks SET epoch=?, campaign=? WHERE task_id=? AND status='queued'",
+                (epoch, campaign, task_id),
+            )
+            if moved and result == PutResult.UNCHANGED and before["status"] == "queued":
+                return PutResult.UPDATED
+            return result
+
+    def fleet_queued(self) -> dict[str, int]:
+        """The queued fleet stations: task id -> assignment epoch."""
+        rows = self._read("SELECT task_id, epoch FROM tasks WHERE status='queued' AND epoch"
+                          " IS NOT NULL")  # fmt: skip
+        return {r[0]: int(r[1]) for r in rows}
+
+    def fleet_tasks(self) -> list[SampleTask]:
+        """Every fleet station this boat holds or held, in queue order."""
+        return [t for t in self.tasks() if t.epoch is not None]
 
     def put_tasks(
         self, tasks: list[dict[str, Any]], campaign: CampaignRecord, order: list[str] | None = None
