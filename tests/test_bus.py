@@ -276,20 +276,24 @@ def test_clean_shutdown_removes_the_token(tmp_path):
         boat.stop()
 
 
+def open_router(port: int) -> zenoh.Session:
+    zc = ZenohConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
+    return zenoh.open(zenoh_config(zc))
+
+
+def open_client(port: int) -> zenoh.Session:
+    return zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"])))
+
+
 def test_boat_and_shore_as_clients_of_a_router(tmp_path):
     """No peer-to-peer link: both connect to a Zenoh router (here a router-mode session)."""
     port = free_port()
-    router = zenoh.open(
-        zenoh_config(
-            ZenohConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
-        )
-    )
+    router = open_router(port)
     boat = Boat(tmp_path, port, "r1", mode="client", connect=True)
     shore = None
     try:
         assert boat.wait_line(lambda x: x == "READY"), boat.lines
-        zc = ZenohConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"])
-        shore = zenoh.open(zenoh_config(zc))
+        shore = open_client(port)
         r = rpc_call(shore, "r1", "sample_add", {"task_id": "via-router", "lat": 1.0, "lon": 1.0})
         assert r == {"schema": 1, "ok": True, "task_id": "via-router", "result": "added"}
         assert stored(boat) == {"via-router": TaskStatus.QUEUED}
@@ -298,6 +302,29 @@ def test_boat_and_shore_as_clients_of_a_router(tmp_path):
             shore.close()
         boat.stop()
         router.close()
+
+
+def test_a_client_whose_router_is_not_up_waits_for_it_and_then_serves(tmp_path):
+    """A boat started before its router (a router restarted, the boat rebooted first) does
+    not exit: it retries, and once the router is up it serves the shore through it."""
+    port = free_port()
+    boat = Boat(tmp_path, port, "late", mode="client", connect=True)
+    router = shore = None
+    try:
+        time.sleep(3.0)
+        assert boat.proc.poll() is None, "the boat exited without its router"
+        assert "READY" not in boat.lines
+        router = open_router(port)
+        assert boat.wait_line(lambda x: x == "READY", 30), boat.lines
+        shore = open_client(port)
+        r = rpc_call(shore, "late", "sample_add", {"task_id": "late", "lat": 1.0, "lon": 1.0})
+        assert r["ok"], r
+    finally:
+        if shore is not None:
+            shore.close()
+        boat.stop()
+        if router is not None:
+            router.close()
 
 
 def test_zenoh_config_maps_every_setting(tmp_path):

@@ -142,6 +142,28 @@ def zenoh_config(
     return c
 
 
+UNREACHABLE = "Unable to connect"  # Zenoh's words when no endpoint of `connect` answers
+RETRY_MAX_S = 30.0
+
+
+async def open_session(zc: zenoh.Config, what: str) -> zenoh.Session:
+    """Open a Zenoh session, retrying with back-off (1 s doubling to RETRY_MAX_S) while none
+    of its `connect` endpoints answers: a client whose router is down or not up yet (a
+    router restarted, a boat rebooted first) waits for it rather than exiting. Any other
+    error (a bad certificate, a port in use) is raised at once."""
+    loop = asyncio.get_running_loop()
+    delay = 1.0
+    while True:
+        try:
+            return await loop.run_in_executor(None, zenoh.open, zc)
+        except zenoh.ZError as exc:
+            if UNREACHABLE not in str(exc):
+                raise
+            log.warning("%s: %s: retrying in %.0f s", what, str(exc).split("!")[0], delay)
+        await asyncio.sleep(delay)
+        delay = min(2 * delay, RETRY_MAX_S)
+
+
 _QUERIES = ("rpc", "map", "read")  # hand-over kinds that carry a Query to reply to
 _READS = ("map", "read")  # ... and go to the read queue
 ANONYMOUS = "anonymous"  # the read bucket of queriers that give no source id
@@ -205,7 +227,7 @@ class ShoreBus:
         zc = zenoh_config(
             self.config.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope=self.keys.prefix
         )
-        self._session = await self._loop.run_in_executor(None, zenoh.open, zc)
+        self._session = await open_session(zc, "shore bus")
         self._claim = VesselClaim(
             self._session, self.keys, self.config.zenoh.lease_s + 2.0,
             connects=bool(self.config.zenoh.connect),
