@@ -304,3 +304,29 @@ def test_the_datum_is_set_whole_or_not_at_all():
     )  # fmt: skip
     with pytest.raises(ConfigError, match="set together or not at all"):
         load_config(None, {"chart.datum_lat": 47.0})
+
+
+def test_instruments_and_water_depth_read_and_show_back(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text(
+        DOC_FILE.read_text().replace("instruments = []\n", "")
+        + '\n[[instruments]]\nname = "sonde"\nurl = "udp:127.0.0.1:10110"\n'
+        '[instruments.xdr]\nPH = { quantity = "ph", unit = "pH", min = 0, max = 14 }\n'
+        '"C1.T" = { quantity = "t2", unit = "degC", min = -5, max = 50 }\n'
+        '\n[[instruments]]\nname = "sounder"\nurl = "serial:/dev/ttyUSB0:4800"\n'
+        "depth = { min = 0, max = 120 }\n"
+    )
+    c = load_config(f)
+    assert [i.name for i in c.instruments] == ["sonde", "sounder"]
+    assert c.instruments[0].xdr["PH"].quantity == "ph" and c.instruments[1].depth.max == 120
+    again = tmp_path / "again.toml"
+    again.write_text(cfg.to_toml(c))
+    assert load_config(again) == c
+
+
+def test_a_udp_instrument_off_loopback_is_a_config_error_naming_its_key(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text('[[instruments]]\nname = "sonde"\nurl = "udp:0.0.0.0:10110"\n')
+    with pytest.raises(ConfigError) as e:
+        load_config(f)
+    assert "instruments" in str(e.value) and "senders" in str(e.value)

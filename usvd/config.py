@@ -24,6 +24,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from usvd.instruments.config import InstrumentList, WaterDepthConfig
 from usvd.mavsign import key_file_problem, read_key
 
 if sys.version_info >= (3, 11):
@@ -451,6 +452,9 @@ class Config(_Section):
     campaign: CampaignConfig = Field(default_factory=CampaignConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)
     loop: LoopConfig = Field(default_factory=LoopConfig)
+    # water instruments (usvd.instruments): NMEA 0183 ones, and the autopilot's WATER_DEPTH
+    instruments: InstrumentList = Field(default_factory=list)
+    water_depth: WaterDepthConfig = Field(default_factory=WaterDepthConfig)
 
     @field_validator("vessel_id")
     @classmethod
@@ -637,18 +641,31 @@ def _toml_value(v: Any) -> str:
     raise TypeError(f"cannot write {type(v).__name__} as TOML")
 
 
+def _toml_key(k: str) -> str:
+    """A key bare when TOML allows it, else quoted (an XDR transducer name like `C1.T`)."""
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
 def to_toml(config: Config) -> str:
     """The config as TOML text that `load_config` reads back to an equal Config."""
     out: list[str] = []
 
-    def table(prefix: str, data: dict[str, Any]) -> None:
-        scalars = {k: v for k, v in data.items() if not isinstance(v, dict) and v is not None}
-        tables = {k: v for k, v in data.items() if isinstance(v, dict)}
-        if prefix:
-            out.append(f"\n[{prefix}]")
-        out.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
-        for k, v in tables.items():
-            table(f"{prefix}.{k}" if prefix else k, v)
+    def is_tables(v: Any) -> bool:  # an array of tables: `[[instruments]]`
+        return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+
+    def table(prefix: str, data: dict[str, Any], header: str | None = None) -> None:
+        if header is not None:
+            out.append(f"\n{header}")
+        for k, v in data.items():
+            if v is not None and not isinstance(v, dict) and not is_tables(v):
+                out.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in data.items():
+            name = f"{prefix}.{_toml_key(k)}" if prefix else _toml_key(k)
+            if isinstance(v, dict):
+                table(name, v, f"[{name}]")
+            elif is_tables(v):
+                for item in v:  # its sub-tables follow each [[name]], belonging to it
+                    table(name, item, f"[[{name}]]")
 
     table("", config.model_dump())
     return "\n".join(out).lstrip("\n") + "\n"
