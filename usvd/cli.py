@@ -38,6 +38,7 @@ BENCHES: dict[str, str] = {
     "reads": "an operator's pause / resume while a viewer floods the boat with reads",
     "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
     "nmea": "the loop's lateness while UDP and serial sondes send NMEA garbage; parse cost",
+    "water": "the water store: bytes per hour and per day at 10 Hz x 4 quantities, insert rate",
 }
 
 
