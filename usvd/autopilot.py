@@ -79,6 +79,7 @@ DEFAULT_RATES: dict[str, float] = {
     "SYSTEM_TIME": 1.0,
     "DISTANCE_SENSOR": 5.0,  # the proximity sectors: 8 per round (usvd.services.inputs)
     "RELAY_STATUS": 2.0,  # confirms the sampling pump (usvd.pump)
+    "WATER_DEPTH": 2.0,  # id 11038, in Rover's EXTRA3: a boat's echosounder (usvd.services.water)
 }
 
 MISSION_REPLIES = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"})

@@ -7,18 +7,18 @@ asyncio loop.
 Threading: Zenoh runs callbacks on its own threads. They never block: each sample or query is
 handed to the asyncio loop (`call_soon_threadsafe`) into one queue, drained in arrival order by
 one task, so a PUT then DELETE of the same task are handled in that order. Reads (`map`,
-`rpc/samples`, `rpc/tasks`) have a queue and a task of their own, so a viewer flooding reads
-never delays an operator's command: each sender is rate-limited on the Zenoh thread already
-(`READ_RATE_HZ`, `READ_BURST`; the sender is the querier's source id when its query carries one,
-as `rpc_call`'s do - Zenoh does not authenticate it - else one shared "anonymous" bucket; and
-all senders together to `READS_TOTAL_HZ`, so forged ids cannot load the loop either), and
-a read refused (rate, a full read queue, a bad payload) gets an error reply and is counted
-(`reads_refused`, in status `links.shore_reads_refused`), never an event. Handlers run on the
-loop (a handler may be a coroutine function; the store commit it awaits in an executor happens
-before the rpc reply is sent, so an acknowledged task is durable). A query is replied from the
-loop after the handler decided; zenoh-python allows replying from any thread while the Query
-object is alive, and `drop()` finalises it. The status queryable answers on the Zenoh thread
-from the latest published bytes.
+`rpc/samples`, `rpc/tasks`, `rpc/water`) have a queue and a task of their own, so a viewer
+flooding reads never delays an operator's command: each sender is rate-limited on the Zenoh
+thread already (`READ_RATE_HZ`, `READ_BURST`; the sender is the querier's source id when its
+query carries one, as `rpc_call`'s do - Zenoh does not authenticate it - else one shared
+"anonymous" bucket; and all senders together to `READS_TOTAL_HZ`, so forged ids cannot load the
+loop either), and a read refused (rate, a full read queue, a bad payload) gets an error reply
+and is counted (`reads_refused`, in status `links.shore_reads_refused`), never an event.
+Handlers run on the loop (a handler may be a coroutine function; the store commit it awaits in
+an executor happens before the rpc reply is sent, so an acknowledged task is durable). A query
+is replied from the loop after the handler decided; zenoh-python allows replying from any
+thread while the Query object is alive, and `drop()` finalises it. The status queryable answers
+on the Zenoh thread from the latest published bytes.
 
 A command that is malformed, not JSON, NaN, has bad fields, an unknown verb, or that a handler
 rejects (`CommandRejected`, e.g. off the chart or unknown task) changes nothing and produces an
@@ -65,6 +65,8 @@ from usvd.messages import (
     SampleCommand,
     StatusMsg,
     VerbCommand,
+    WaterMsg,
+    WaterQuery,
     keys,
     parse_command,
 )
@@ -91,6 +93,7 @@ class BusHandlers:
     tasks: Callable[[], MaybeAsync] | None = None  # rpc/tasks: e.g. {"tasks": [...]}
     bottles_reset: Callable[[VerbCommand], MaybeAsync] | None = None  # rpc/bottles_reset
     on_campaign: Callable[[CampaignCommand], MaybeAsync] | None = None  # rpc/campaign_load
+    water: Callable[[WaterQuery], MaybeAsync] | None = None  # rpc/water: {"readings", "next"}
 
 
 def zenoh_config(
@@ -213,7 +216,7 @@ class ShoreBus:
             await self._loop.run_in_executor(None, session.close)
             raise
         s, k = self._session, self.keys
-        for key in (k.status, k.pose, k.path, k.map_delta, k.events):
+        for key in (k.status, k.pose, k.path, k.map_delta, k.events, k.water):
             self._publishers[key] = s.declare_publisher(key)
         self._declared += [
             s.declare_subscriber(k.cmd_all, self._on_sample),
@@ -309,6 +312,9 @@ class ShoreBus:
 
     def publish_map_delta(self, msg: MapDelta) -> None:
         self._put(self.keys.map_delta, msg.to_json())
+
+    def publish_water(self, msg: WaterMsg) -> None:
+        self._put(self.keys.water, msg.to_json())
 
     def publish_event(
         self,
@@ -467,14 +473,20 @@ class ShoreBus:
             await asyncio.sleep(0)  # a full read queue must not hold the loop: let it run
 
     async def _handle_read(self, key: str, query: zenoh.Query) -> None:
-        """`rpc/samples` or `rpc/tasks`: the listing, or an error reply counted (no event)."""
+        """`rpc/samples`, `rpc/tasks` (the listing) or `rpc/water` (a page of readings), or
+        an error reply counted (no event)."""
         verb = key.rpartition("/")[2]
+        h = self.handlers
         try:
-            parse_command(EmptyCommand, _payload(query), allow_empty=True)
-            read = self.handlers.samples if verb == "samples" else self.handlers.tasks
+            if verb == "water":
+                args: tuple = (parse_command(WaterQuery, _payload(query), allow_empty=True),)
+                read = h.water
+            else:
+                parse_command(EmptyCommand, _payload(query), allow_empty=True)
+                args, read = (), h.samples if verb == "samples" else h.tasks
             if read is None:
                 raise CommandRejected(f"{verb} listing not available")
-            result = await self._call(read)
+            result = await self._call(read, *args)
         except CommandRejected as e:
             self.reads_refused += 1
             self._reply(query, key, RpcReply(ok=False, error=e.reason))

@@ -13,6 +13,9 @@ runs on it:
 - planning runs in its own one-thread executor, one job at a time (`usvd.services.planner`);
   the SQLite store's writes (each an fsync) run in the default executor; autopilot commands
   are awaited off the tick (`usvd.services.commands`);
+- water instruments (`usvd.services.water`): NMEA readers off the loop, WATER_DEPTH from the
+  input path, readings placed with the pose history each tick and stored once a second in an
+  executor;
 - shore commands arrive from Zenoh callbacks through `ShoreBus`, which hands them to the loop
   (`usvd.services.shore`).
 
@@ -69,7 +72,9 @@ from usvd.services.resources import Resources
 from usvd.services.shore import ShoreVerbs
 from usvd.services.telemetry import Telemetry
 from usvd.services.watch import FailsafeWatch
+from usvd.services.water import WaterService
 from usvd.waits import PLANNER, Wait, WaitLog, in_daemon_thread
+from usvd.water.store import WaterStore
 
 log = logging.getLogger("usvd")
 
@@ -174,10 +179,12 @@ class Daemon:
         )  # fmt: skip
         self.fence.restore()
         self.telemetry.fence = self.fence
+        self.water = WaterService(cfg, self.link.clocks, WaterStore.open(cfg.state_path()))
+        self.telemetry.water = self.helm.water = self.water
         self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
         self.shore = ShoreVerbs(
             self.frame, self.known, self.helm, self.watch.shore, self.order,
-            zone_at=self.charted.zone_at, inside_fence=self.fence.contains,
+            zone_at=self.charted.zone_at, inside_fence=self.fence.contains, water=self.water,
         )  # fmt: skip
         self.bus: ShoreBus | None = None
 
@@ -215,6 +222,7 @@ class Daemon:
         cells = self.inputs.update()
         if cells is not None:
             self._map_changed(cells)
+        self.water.tick(t, self.inputs.estimate, self.inputs.now())
         self.watch.check()
         self.fence.tick()
         self.resources.observe(self.inputs.now(), self.helm.state, self.inputs.position)
@@ -233,9 +241,11 @@ class Daemon:
         self.link.subscribe(self._on_mavlink)
         self.link.subscribe(self.inputs.on_mavlink)
         self.link.subscribe(self.fence.on_mavlink)
+        self.link.subscribe(self.water.on_mavlink)
         self.link.on_link(self._on_link)
         self.link.on_link(self.watch.on_link)
         await self.link.start()
+        await self.water.start()
         # load the planner's compiled code before the loop ticks (a first call holds the GIL
         # for a while, seconds when numba compiles)
         if not await self._unless_stopped(in_daemon_thread(warm_up), stop, PLANNER):
@@ -297,8 +307,8 @@ class Daemon:
         self.notifier.status(f"waiting for {text}" if text else "running")
 
     async def close(self) -> None:
-        """Shut down in order: commands, the pump off, shore, autopilot link, planner, map
-        memory, store."""
+        """Shut down in order: commands, the pump off, shore, autopilot link, water (its last
+        readings written), planner, map memory, store."""
         self.commands.cancel()
         await self.fence.close()
         if self.link.connected:  # whatever the exit: nothing left running that nobody controls
@@ -307,6 +317,7 @@ class Daemon:
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()
+        await self.water.close()
         self.planner.close()
         self.order.close()
         await self.memory.close()

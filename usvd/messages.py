@@ -25,7 +25,7 @@ from usvd.grid import OccupancyGrid
 
 SCHEMA = 1
 VERBS = ("pause", "resume", "hold", "rtl", "abort")
-READ_VERBS = ("samples", "tasks")  # rpc verbs that only read: no command_accepted event
+READ_VERBS = ("samples", "tasks", "water")  # rpc verbs that only read: no command_accepted event
 RPC_VERBS = (*VERBS, "sample_add", "sample_cancel", "campaign_load", "bottles_reset", *READ_VERBS)
 TASK_ID = re.compile(r"^[A-Za-z0-9_.\-]{1,64}$")
 INT64 = (-(2**63), 2**63 - 1)  # what the task store (SQLite INTEGER) can hold
@@ -70,6 +70,10 @@ class Keys:
     @property
     def events(self) -> str:
         return f"{self.prefix}/events"
+
+    @property
+    def water(self) -> str:
+        return f"{self.prefix}/water"
 
     @property
     def alive(self) -> str:
@@ -216,6 +220,18 @@ class CampaignCommand(_In):
     return_home: bool = False
 
 
+class WaterQuery(_In):
+    """`rpc/water`: the stored readings with `since <= time <= until` (mission clock, s; null:
+    no bound) of one `quantity` (null: all), a page of at most `limit`, after the cursor
+    `after` (the `next` of the previous page; null: from the start)."""
+
+    since: float | None = Field(None, allow_inf_nan=False)
+    until: float | None = Field(None, allow_inf_nan=False)
+    quantity: str | None = Field(None, min_length=1, max_length=64)
+    limit: int = Field(1000, ge=1, le=10_000)
+    after: int | None = Field(None, ge=0, le=INT64[1])
+
+
 class EmptyCommand(_In):
     """Payload of read-only rpc verbs (`samples`, `tasks`)."""
 
@@ -354,6 +370,42 @@ class ClockHealth(BaseModel):
     by_arrival: dict[str, int] = Field(default_factory=dict)
 
 
+class WaterValue(BaseModel):
+    """The latest reading of one quantity from one instrument (mission-clock `time`)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    instrument: str
+    quantity: str
+    value: float
+    unit: str
+    time: float
+
+
+class InstrumentStatus(BaseModel):
+    """One water instrument (`usvd.instruments.latest`): readings made, drops by reason, its
+    latest values, their age; stale (nothing for its `stale_s`, or never) or unhealthy (its
+    port is not open; WATER_DEPTH's last `healthy` was 0)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    name: str
+    readings: int = 0
+    dropped: dict[str, int] = Field(default_factory=dict)
+    latest: list[WaterValue] = Field(default_factory=list)
+    age_s: float | None = None
+    stale: bool = True
+    unhealthy: bool = False
+    port: dict[str, Any] | None = Field(None, description="url, connected, opens, losses, error")
+    healthy: bool | None = Field(None, description="WATER_DEPTH: the last message's flag")
+    no_temperature: int | None = Field(None, description="WATER_DEPTH without a temperature")
+
+
+class WaterMsg(_Stamped):
+    """`usv/<v>/water` (1 Hz): the latest value of each quantity of each instrument."""
+
+    vessel_id: str
+    values: list[WaterValue] = Field(default_factory=list)
+
+
 class StatusMsg(_Stamped):
     """`usv/<v>/status` (~2 Hz, and answered by the status queryable)."""
 
@@ -377,6 +429,9 @@ class StatusMsg(_Stamped):
     pump: PumpStatus | None = None
     bottles: BottlesStatus | None = Field(None, description="the rack; None without one")
     battery: BatteryState | None = None
+    instruments: list[InstrumentStatus] = Field(
+        default_factory=list, description="water instruments (usvd.services.water)"
+    )
 
 
 class Waypoint(BaseModel):

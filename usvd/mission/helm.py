@@ -68,6 +68,7 @@ class Helm:
         self.samples_taken = 0
         self.paused_by: str | None = None  # the failsafe that paused, to resume when it clears
         self.event = telemetry.event
+        self.water = None  # usvd.services.water.WaterService: a sample's water statistics
 
     # --- the behaviours' context ------------------------------------------------------------
     @property

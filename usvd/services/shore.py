@@ -1,8 +1,8 @@
 """The shore's verbs and queries (`usvd.bus.BusHandlers`): sampling points and campaigns in and
 out of the durable queue, checked against the chart first and kept in visiting order
 (`usvd.services.ordering`); mission verbs (decided by the helm); a fresh bottle rack; the
-queue (with the bottles and battery left) and the samples. Every verb counts as shore
-contact."""
+queue (with the bottles and battery left), the samples and the water readings. Every verb
+counts as shore contact."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from usvd.messages import (
     CommandRejected,
     SampleCommand,
     VerbCommand,
+    WaterQuery,
 )
 from usvd.mission.helm import Helm
 from usvd.mission.state import MissionState
@@ -36,6 +37,7 @@ from usvd.mission.store import (
     TaskStatus,
 )
 from usvd.services.ordering import QueueOrder
+from usvd.services.water import WaterService
 
 CHANGED = (PutResult.ADDED, PutResult.UPDATED, PutResult.REQUEUED)
 
@@ -60,6 +62,7 @@ class ShoreVerbs:
         order: QueueOrder | None = None,
         zone_at: Callable[[int, int], str | None] = lambda r, c: None,
         inside_fence: Callable[[float, float], bool] = lambda lat, lon: True,
+        water: WaterService | None = None,
     ) -> None:
         """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`)."""
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
@@ -67,6 +70,7 @@ class ShoreVerbs:
         self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
         self.store = helm.store
         self.order = order
+        self.water = water
         self._labels: tuple[int, np.ndarray] | None = None
 
     def handlers(self, map_snapshot) -> BusHandlers:
@@ -80,6 +84,7 @@ class ShoreVerbs:
             tasks=self.tasks,
             bottles_reset=self.bottles_reset,
             on_campaign=self.campaign_load,
+            water=self.water_readings if self.water is not None else None,
         )
 
     def check_point(self, lat: float, lon: float) -> None:
@@ -260,6 +265,12 @@ class ShoreVerbs:
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)
         return {"samples": [dataclasses.asdict(r) for r in records]}
+
+    async def water_readings(self, query: WaterQuery) -> dict:
+        """rpc/water: a page of the stored readings (`usvd.messages.WaterQuery`)."""
+        assert self.water is not None
+        q = query
+        return await self.water.page(q.since, q.until, q.quantity, q.limit, q.after)
 
     async def tasks(self) -> dict:
         """rpc/tasks: every task in queue order, which is the visiting order (active first),

@@ -1,5 +1,6 @@
-"""What the daemon publishes, and when: events, pose and status at their rates, map deltas,
-paths, the map snapshot; loop timing; what the daemon waits for (`usvd.waits`)."""
+"""What the daemon publishes, and when: events, pose and status at their rates, the latest water
+values at 1 Hz, map deltas, paths, the map snapshot; loop timing; what the daemon waits for
+(`usvd.waits`)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from usvd.geo import LocalFrame
 from usvd.grid import OBSTACLE, OccupancyGrid
 from usvd.messages import (
     ClockHealth,
+    InstrumentStatus,
     LinkHealth,
     LoopStats,
     MapDelta,
@@ -29,6 +31,8 @@ from usvd.messages import (
     Pose,
     PoseMsg,
     StatusMsg,
+    WaterMsg,
+    WaterValue,
     Waypoint,
 )
 from usvd.mission import MissionState, Transition
@@ -36,6 +40,8 @@ from usvd.pump import Pump
 from usvd.waits import OffChart, WaitLog, blocker
 
 log = logging.getLogger("usvd")
+
+WATER_PERIOD_S = 1.0  # usv/<v>/water: the latest values once a second
 
 
 @dataclasses.dataclass
@@ -110,6 +116,8 @@ class Telemetry:
         self.timer = LoopTimer(1.0 / cfg.loop.rate_hz)
         self.bus: ShoreBus | None = None
         self.fence = None  # usvd.services.fence.FenceService, once the daemon has one
+        self.water = None  # usvd.services.water.WaterService, once the daemon has one
+        self._next_water = 0.0
         self._delta: list[np.ndarray] = []
         self._delta_base = known.version
         self._next_status = 0.0
@@ -219,6 +227,9 @@ class Telemetry:
             pump=self.pump.status(),
             bottles=bottles,
             battery=battery,
+            instruments=[]
+            if self.water is None
+            else [InstrumentStatus(**s) for s in self.water.status(self.link.clock.now())],
         )
 
     def publish(self, t: float, helm, estimate) -> None:
@@ -235,6 +246,10 @@ class Telemetry:
         if t >= self._next_status - slack:
             self._next_status = max(self._next_status + 1.0 / self.cfg.loop.status_hz, t - slack)
             self.bus.publish_status(self.status(helm, estimate))
+        if self.water is not None and t >= self._next_water - slack:
+            self._next_water = max(self._next_water + WATER_PERIOD_S, t - slack)
+            values = [WaterValue(**v) for v in self.water.values()]
+            self.bus.publish_water(WaterMsg(vessel_id=self.cfg.vessel_id, values=values))
 
     def publish_path(self, route: Route, reason: str, task_id: str | None) -> None:
         if self.bus is None:

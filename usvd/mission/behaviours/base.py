@@ -47,6 +47,7 @@ class Context(Protocol):
     pump: object  # usvd.pump.Pump
     store: object  # usvd.mission.store.MissionStore
     resources: object  # usvd.services.resources.Resources: the rack, the battery
+    water: object | None  # usvd.services.water.WaterService (None: no water data)
 
     @property
     def state(self) -> MissionState: ...
