@@ -28,6 +28,7 @@ import numpy as np
 from usvd.bus import BusHandlers, ShoreBus, wait_for
 from usvd.charts import SITL_HOME
 from usvd.claim import VesselIdClash
+from usvd.clocks import Clocks
 from usvd.config import load_config
 from usvd.messages import (
     CancelCommand,
@@ -39,6 +40,8 @@ from usvd.messages import (
     VerbCommand,
 )
 from usvd.mission.store import MissionStore
+from usvd.services.water import WaterService
+from usvd.water.store import WaterStore
 
 
 def free_port() -> int:
@@ -174,7 +177,13 @@ async def main(argv: list[str]) -> int:
     def shore(n: int) -> None:
         say({"call": "shore", "present": n})
 
+    water = WaterService(config, Clocks(), WaterStore.open(args.state_dir))  # what is in it
+
+    def water_page(q):
+        return water.page(q.since, q.until, q.quantity, q.limit, q.after)
+
     handlers = BusHandlers(on_sample, on_cancel, on_command, snapshot, samples, shore, tasks)
+    handlers.water = water_page
     stop = asyncio.Event()
     loop.add_signal_handler(signal.SIGTERM, stop.set)
     bus = ShoreBus(config, handlers)
@@ -204,6 +213,7 @@ async def main(argv: list[str]) -> int:
                 await asyncio.wait_for(stop.wait(), 0.2)
     finally:
         await bus.close()
+    await water.close()
     store.close()
     say("CLOSED")
     return 0

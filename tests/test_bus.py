@@ -388,3 +388,52 @@ def test_a_flood_of_reads_is_rate_limited_counted_and_never_delays_a_command(lin
     [reply] = list(shore.session.get(K.status, timeout=5.0))
     refused = json.loads(reply.ok.payload.to_bytes())["links"]["shore_reads_refused"]
     assert refused >= f.refused - 64, (refused, f)  # (the last replies may be in flight)
+
+
+def test_rpc_water_pages_the_stored_readings_on_the_read_path(tmp_path):
+    """A boat whose water store holds 25 readings: a time range and a quantity, in pages,
+    every row whole; a bad query is an error reply and no event."""
+    from usvd.water.placed import PlacedReading
+    from usvd.water.store import WaterStore
+
+    with WaterStore.open(tmp_path) as store:
+        store.append(
+            [
+                PlacedReading(10.0 + k, q, k + 0.5, unit, "sonde", k, -k, 47.0, 8.0, 1.0, 0, 1.0)
+                for k in range(25)
+                for q, unit in (("ph", "pH"), ("temperature", "degC"))
+                if q == "ph" or k < 5
+            ]
+        )
+    port = free_port()
+    boat = Boat(tmp_path, port, "w1")
+    shore = None
+    try:
+        assert boat.wait_line(lambda x: x == "READY"), boat.lines
+        shore = Shore(port)
+        pages, after = [], None
+        while True:
+            q = {"since": 12.0, "until": 30.0, "quantity": "ph", "limit": 8, "after": after}
+            reply = rpc_call(shore.session, "w1", "water", q)
+            assert reply["ok"], reply
+            pages.append(reply["readings"])
+            after = reply.get("next")  # absent on the last page
+            if after is None:
+                break
+        assert [len(p) for p in pages] == [8, 8, 3]
+        rows = [r for p in pages for r in p]
+        assert [r["time"] for r in rows] == [float(t) for t in range(12, 31)]
+        assert {r["quantity"] for r in rows} == {"ph"}
+        assert rows[0]["value"] == 2.5 and rows[0]["x"] == 2.0 and rows[0]["cov_yy"] == 1.0
+        everything = rpc_call(shore.session, "w1", "water")
+        assert everything["ok"] and len(everything["readings"]) == 30
+        for bad, why in (({"limit": 0}, "limit"), ({"since": "soon"}, "since"),
+                         ({"what": 1}, "unknown field")):  # fmt: skip
+            reply = rpc_call(shore.session, "w1", "water", bad)
+            assert not reply["ok"] and why in reply["error"], reply
+        time.sleep(0.3)
+        assert not [e for e in shore.events if "rpc/water" in (e.get("key") or "")]
+    finally:
+        if shore is not None:
+            shore.close()
+        boat.stop()

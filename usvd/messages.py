@@ -223,7 +223,7 @@ class CampaignCommand(_In):
 class WaterQuery(_In):
     """`rpc/water`: the stored readings with `since <= time <= until` (mission clock, s; null:
     no bound) of one `quantity` (null: all), a page of at most `limit`, after the cursor
-    `after` (the `next` of the previous page; null: from the start)."""
+    `after` (the reply's `next`, absent on the last page; null: from the start)."""
 
     since: float | None = Field(None, allow_inf_nan=False)
     until: float | None = Field(None, allow_inf_nan=False)

@@ -141,11 +141,14 @@ def test_a_sample_record_says_how_the_pump_was_confirmed(store):
     assert [r.confirmed_by for r in store.samples()] == ["ack+relay_status"]
 
 
-def test_a_store_from_before_confirmation_was_kept_is_migrated(tmp_path):
-    """A file with the first schema (no samples.confirmed_by): opened, its records are kept
-    and say 'unconfirmed'; new records say how they were confirmed; reopening changes nothing."""
-    db = sqlite3.connect(tmp_path / DB_NAME)
+def old_store(path, migrations: int) -> None:
+    """A store file of an older usvd (the schema and its first `migrations`) with one task
+    'old', done, and its sample 's0'."""
+    db = sqlite3.connect(path / DB_NAME)
     db.executescript(store_module._SCHEMA)
+    for stmt in store_module._MIGRATIONS[:migrations]:
+        db.execute(stmt)
+    db.execute(f"PRAGMA user_version = {migrations}")
     db.execute(
         "INSERT INTO tasks (task_id, lat, lon, seq, status, created, updated)"
         " VALUES ('old', 1.0, 2.0, 1, 'done', 0, 0)"
@@ -156,6 +159,12 @@ def test_a_store_from_before_confirmation_was_kept_is_migrated(tmp_path):
     )
     db.commit()
     db.close()
+
+
+def test_a_store_from_before_confirmation_was_kept_is_migrated(tmp_path):
+    """A file with the first schema (no samples.confirmed_by): opened, its records are kept
+    and say 'unconfirmed'; new records say how they were confirmed; reopening changes nothing."""
+    old_store(tmp_path, migrations=0)
     for _ in range(2):
         with MissionStore.open(tmp_path) as s:
             [old] = s.samples("old")
@@ -464,3 +473,21 @@ def test_utc_comes_from_the_autopilots_gps_once_it_gave_one(tmp_path):
     clock.wall += 3600.0
     t = tb.now()
     assert (t.utc, t.utc_source, t.mission_s) == (1_800_000_005.0, "gps", 105.0)
+
+
+def test_a_sample_keeps_the_water_of_its_pump_time_and_older_records_have_none(tmp_path):
+    """A store from before water statistics (every earlier migration): its records read with
+    no water; a new sample keeps its statistics; a NaN or an unknown sample changes nothing."""
+    old_store(tmp_path, migrations=len(store_module._MIGRATIONS) - 1)
+    stats = {"temperature": {"mean": 17.2, "min": 17.0, "max": 17.5, "n": 30, "unit": "degC"}}
+    with MissionStore.open(tmp_path) as s:
+        assert s.samples()[0].water == {}
+        sid = sample_into_next_bottle(s, "new")
+        s.set_sample_water(sid, stats)
+        bad = {"ph": {"mean": math.nan, "min": 7.0, "max": 7.1, "n": 2, "unit": "pH"}}
+        with pytest.raises(StoreError, match="water.ph.mean"):
+            s.set_sample_water(sid, bad)
+        with pytest.raises(StoreError, match="no sample"):
+            s.set_sample_water("nope", stats)
+    with MissionStore.open(tmp_path) as s:
+        assert [r.water for r in s.samples()] == [{}, stats]

@@ -27,7 +27,7 @@ import threading
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any
@@ -101,6 +101,8 @@ _MIGRATIONS = (
     " CHECK (bottles >= 0), installed REAL NOT NULL)",
     "ALTER TABLE samples ADD COLUMN rack INTEGER REFERENCES racks (rack)",
     "ALTER TABLE samples ADD COLUMN bottle INTEGER",
+    # the water over the pump time (usvd.services.water): {quantity: {mean, min, max, n, unit}}
+    "ALTER TABLE samples ADD COLUMN water TEXT NOT NULL DEFAULT '{}'",
 )
 
 # queue order: the active task, a task put back at the front, then by priority, then the
@@ -207,6 +209,8 @@ class SampleRecord:
 
     rack: int | None = None  # the rack on the boat (None: no rack, `mission.bottles = 0`)
     bottle: int | None = None  # its bottle this sample filled, 1..bottles
+    # per quantity over the pump time: {"temperature": {"mean", "min", "max", "n", "unit"}}
+    water: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float | None:
@@ -662,6 +666,21 @@ class MissionStore:
             rows = self._read("SELECT * FROM samples WHERE task_id=? ORDER BY rowid", (task_id,))
         return [_sample(r) for r in rows]
 
+    def set_sample_water(self, sample_id: str, water: dict[str, dict[str, Any]]) -> None:
+        """The water statistics of a sample's pump time (`WaterStore.stats`), kept with it."""
+        for q, st in water.items():
+            for k in ("mean", "min", "max"):
+                _finite(f"water.{q}.{k}", st.get(k))
+        with self._tx() as db:
+            if (
+                db.execute("SELECT 1 FROM samples WHERE sample_id=?", (sample_id,)).fetchone()
+                is None
+            ):
+                raise StoreError(f"no sample {sample_id}")
+            db.execute(
+                "UPDATE samples SET water=? WHERE sample_id=?", (json.dumps(water), sample_id)
+            )
+
     def confirm_sample(self, sample_id: str, confirmed_by: str) -> None:
         """The pump of a pumping sample is known to run now, confirmed by `confirmed_by`."""
         with self._tx() as db:
@@ -758,4 +777,5 @@ def _task(row: sqlite3.Row) -> SampleTask:
 def _sample(row: sqlite3.Row) -> SampleRecord:
     d = dict(row)
     d["cov"] = json.loads(d["cov"])
+    d["water"] = json.loads(d["water"])
     return SampleRecord(**d)

@@ -151,6 +151,10 @@ class Store:
 
     def finish_sample(self, sample_id, **kw):
         self.calls.append(("finish_sample", sample_id, kw["ok"], kw["pump_result"]))
+        return SimpleNamespace(sample_id=sample_id, started_mission=70.0, ended_mission=100.0)
+
+    def set_sample_water(self, sample_id, water):
+        self.calls.append(("set_sample_water", sample_id, water))
 
     def confirm_sample(self, sample_id, confirmed_by):
         self.calls.append(("confirm_sample", sample_id, confirmed_by))
@@ -208,6 +212,7 @@ class Fake:
     pump: Pump = field(default_factory=Pump)
     store: Store = field(default_factory=Store)
     resources: Resources = field(default_factory=Resources)
+    water: object | None = None
     events: list = field(default_factory=list)
     went: list = field(default_factory=list)  # what was applied through go()
     adopted: list = field(default_factory=list)

@@ -28,6 +28,40 @@ def test_after_the_pump_time_the_pump_stops_and_the_sample_is_recorded():
     assert ctx.events == [("sample_taken", "sample s1 at 1.5 m from the point")]
 
 
+class Water:
+    """The water service's statistics over a time range, as the store gives them."""
+
+    def __init__(self, stats) -> None:
+        self.asked, self._stats = [], stats
+
+    async def stats(self, since, until):
+        self.asked.append((since, until))
+        return self._stats
+
+
+def test_the_sample_keeps_the_water_of_its_pump_time():
+    temp = {"mean": 17.23456, "min": 17.1, "max": 17.4, "n": 30, "unit": "degC"}
+    ctx, b = sampling(), Sample()
+    ctx.water = Water({"temperature": temp})
+    b.enter(ctx, "pump on")
+    ctx.t += 30.0
+    b.step(ctx)
+    ctx.autopilot.run_actions()
+    assert ctx.water.asked == [(70.0, 100.0)]  # the record's pump time on the mission clock
+    assert ctx.store.calls[-1] == ("set_sample_water", "s1", {"temperature": temp})
+    assert ctx.ended == ["sample taken"]
+
+
+def test_without_water_data_the_sample_is_taken_as_before():
+    ctx, b = sampling(), Sample()
+    ctx.water = Water({})
+    b.enter(ctx, "pump on")
+    ctx.t += 30.0
+    b.step(ctx)
+    ctx.autopilot.run_actions()
+    assert [c[0] for c in ctx.store.calls] == ["finish_sample"] and ctx.samples_taken == 1
+
+
 def test_the_tasks_own_pump_time_counts():
     ctx, b = sampling(pump_s=5.0), Sample()
     b.enter(ctx, "pump on")

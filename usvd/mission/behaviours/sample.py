@@ -2,14 +2,35 @@
 
 from __future__ import annotations
 
+import logging
+
 from usvd.mission.behaviours.base import Behaviour, Context, Next, distance_to_task
 from usvd.mission.state import MissionState as S
+
+log = logging.getLogger(__name__)
+
+
+async def sample_water(ctx: Context, record) -> dict[str, dict]:
+    """The water over a finished sample's pump time (mean, min, max per quantity), kept with
+    its record; {} without water data. A failure here loses the statistics, not the sample."""
+    if ctx.water is None or record.started_mission is None or record.ended_mission is None:
+        return {}
+    t0, t1 = record.started_mission, record.ended_mission
+    try:
+        stats = await ctx.water.stats(t0, t1)
+        if stats:
+            await ctx.stored(ctx.store.set_sample_water, record.sample_id, stats)
+    except Exception:  # noqa: BLE001 - the sample is taken whatever the water store says
+        log.exception("sample %s: water statistics not kept", record.sample_id)
+        return {}
+    return stats
 
 
 class Sample(Behaviour):
     """Pumps for the task's `pump_s` (or `mission.pump_s`) on the mission clock; then the
     pump off, the sample finished in the store, `sample_taken`, and the task done. A pause
-    stops the pump: after it the point is visited and sampled again."""
+    stops the pump: after it the point is visited and sampled again. The record keeps the
+    water over the pump time (`sample_water`)."""
 
     state = S.SAMPLING
 
@@ -31,12 +52,13 @@ class Sample(Behaviour):
 
         async def finish():
             await ctx.pump.switch(False)
-            await ctx.stored(
+            record = await ctx.stored(
                 ctx.store.finish_sample,
                 sample_id,
                 ok=True,
                 pump_result=f"relay {ctx.cfg.pump_relay} on for {pump:.0f} s",
             )
+            water = await sample_water(ctx, record)
             ctx.samples_taken += 1
             err = distance_to_task(ctx)
             ctx.event(
@@ -47,6 +69,7 @@ class Sample(Behaviour):
                 lat=e.lat,
                 lon=e.lon,
                 error_m=err,
+                water={q: round(st["mean"], 4) for q, st in water.items()},
             )
             ctx.end_task("sample taken")
 
