@@ -133,6 +133,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
     ap.add_argument(
+        "--nmea", metavar="udp:HOST:PORT",
+        help="a sonde on the boat sending MTW, DPT and XDR (pH, DO, COND) there at 1.5 Hz",
+    )  # fmt: skip
+    ap.add_argument(
         "--signing-key-file", metavar="FILE",
         help="MAVLink 2 signing: sign what we send, drop and count unsigned/invalid frames",
     )  # fmt: skip
@@ -213,6 +217,9 @@ def main(argv: list[str] | None = None) -> int:
             link = sim.add_link(url)
             verb = "listening on" if not link.url.startswith("udp:") else "sending to"
             print(f"{verb} {link.url}", flush=True)
+        if args.nmea:
+            sim.attach_sonde(args.nmea)
+            print(f"sonde sending NMEA to {args.nmea}", flush=True)
     except ChartError as exc:
         print(f"usvd sim: --truth {exc}", file=sys.stderr)
         return 1

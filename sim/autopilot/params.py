@@ -44,6 +44,12 @@ ROVER_PARAMS: dict[str, float] = {
     "PRX1_TYPE": 0,  # 10: SITL proximity, eight sectors to obstacles and the fence
     "AVOID_ENABLE": 3,  # bits: 1 stop at the fence, 2 use the proximity sensor
     "AVOID_MARGIN": 2.0,  # m kept from obstacles by simple avoidance
+    # the boat's echosounder (sim.autopilot.echosounder): Rover's default is no rangefinder;
+    # the simulated boat carries an NMEA one (17) looking down (25), so Rover sends WATER_DEPTH
+    "RNGFND1_TYPE": 17,  # 0: none
+    "RNGFND1_ORIENT": 25,  # ROTATION_PITCH_270; anything else: no WATER_DEPTH
+    "RNGFND1_MIN_CM": 30,
+    "RNGFND1_MAX_CM": 5000,
     **RELAY_PARAMS,  # RELAYn_FUNCTION: relay 0 only, as on Rover SITL
 }
 
@@ -82,6 +88,10 @@ PARAM_RANGES: dict[str, tuple[float, float, bool]] = {
     "PRX1_TYPE": (0, 10, True),
     "AVOID_ENABLE": (0, 7, True),
     "AVOID_MARGIN": (0.0, 10.0, False),
+    "RNGFND1_TYPE": (0, 40, True),
+    "RNGFND1_ORIENT": (0, 101, True),
+    "RNGFND1_MIN_CM": (0, 32767, True),
+    "RNGFND1_MAX_CM": (1, 32767, True),
     **RELAY_PARAM_RANGES,
 }
 

@@ -35,6 +35,7 @@ STREAMS: dict[int, tuple[str, ...]] = {
         "BATTERY_STATUS",
         "EKF_STATUS_REPORT",
         "DISTANCE_SENSOR",
+        "WATER_DEPTH",
     ),
 }
 

@@ -84,6 +84,7 @@ class Telemetry:
             "RELAY_STATUS": self.relay_status,
             "AUTOPILOT_VERSION": self.autopilot_version,
             "FENCE_STATUS": vehicle.fence.fence_status,
+            "WATER_DEPTH": vehicle.echosounder.water_depth,
         }
 
     def message_name(self, msg_id: float) -> str | None:

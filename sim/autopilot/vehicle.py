@@ -21,6 +21,7 @@ from sim.autopilot.angles import bearing
 from sim.autopilot.battery import Battery, current_a
 from sim.autopilot.commands import Commands
 from sim.autopilot.config import SimConfig
+from sim.autopilot.echosounder import Echosounder
 from sim.autopilot.fence import SimFence
 from sim.autopilot.guidance import Guidance
 from sim.autopilot.links import Link, open_link
@@ -43,6 +44,8 @@ from sim.relays import Relays
 from sim.routing import Router
 from sim.scanner import Scanner
 from sim.sensors import GpsModel, HeadingModel, ImuModel
+from sim.sonde import Sonde
+from sim.water import LakeFields
 from usvd import mavsign
 from usvd.estimation.inputs import FIX_3D
 from usvd.geo import LocalFrame
@@ -134,6 +137,9 @@ class SimAutopilot:
         self.router = Router(self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.fence = SimFence(self, cfg.fence)  # the geofence, its protocol and breach action
         self.proximity = Proximity(self)  # PRX1_TYPE 10 sectors, simple avoidance
+        self.water = LakeFields(truth, cfg.seed)  # depth and water quality of the lake
+        self.echosounder = Echosounder(self, self.water, cfg.seed + 29)  # WATER_DEPTH
+        self.sonde: Sonde | None = None  # an NMEA sonde on the boat (`attach_sonde`)
         self.telemetry = Telemetry(self, cfg.seed + 19)  # what it says on its links
         self.commands = Commands(self)  # what it obeys
 
@@ -172,10 +178,17 @@ class SimAutopilot:
             if self.router.check_and_forward(port, msg):
                 self.commands.handle(port, msg)
 
+    def attach_sonde(self, url: str) -> Sonde:
+        """A sonde on the boat sending NMEA to `url` (`udp:HOST:PORT`, `sim.sonde`)."""
+        self.sonde = Sonde(url, self.water, self.config.seed)
+        return self.sonde
+
     def close(self) -> None:
         for link in self.links:
             link.close()
         self.links.clear()
+        if self.sonde is not None:
+            self.sonde.close()
 
     def stop(self) -> None:
         self._stop.set()
@@ -241,6 +254,8 @@ class SimAutopilot:
             self.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"SIM {hit.describe()}")
         self._update_battery(dt, throttle, steering)
         self._scanner_step()
+        if self.sonde is not None:
+            self.sonde.step(self.t, self.boat.state.x, self.boat.state.y)
         self.telemetry.send_due()
 
     # --- boot, GPS, EKF ----------------------------------------------------------------------

@@ -3,6 +3,8 @@ the mission clock, placed with the pose history, written to a real water store i
 
 import asyncio
 import socket
+import threading
+import time
 
 import pytest
 
@@ -10,6 +12,7 @@ from tests.estimation.test_history import estimate
 from tests.instruments.test_nmea import XDR, nmea
 from tests.instruments.test_readers import free_udp_port, until
 from tests.instruments.test_water_depth import Rover
+from usvd.autopilot import DEFAULT_RATES, AutopilotLink, mavlink
 from usvd.clocks import Clocks
 from usvd.config import load_config
 from usvd.services import water as water_service
@@ -17,13 +20,16 @@ from usvd.services.water import WaterService
 from usvd.water.store import WaterStore
 
 
-def service(tmp_path, port: int | None = None, **water_depth):
+def service(tmp_path, port: int | None = None, clocks: Clocks | None = None, **water_depth):
+    """The service with a sonde on UDP `port` (if given), on `clocks` (else its own, whose
+    autopilot is (1, 1), the Rover of test_water_depth)."""
     instruments = []
     if port is not None:
         instruments = [{"name": "sonde", "url": f"udp:127.0.0.1:{port}", "xdr": XDR}]
     cfg = load_config(overrides={"instruments": instruments, "water_depth": water_depth})
-    clocks = Clocks()
-    clocks.set_autopilot(1, 1)  # the Rover of test_water_depth
+    if clocks is None:
+        clocks = Clocks()
+        clocks.set_autopilot(1, 1)
     return WaterService(cfg, clocks, WaterStore.open(tmp_path)), clocks
 
 
@@ -159,3 +165,84 @@ def test_a_batch_the_store_cannot_write_is_tried_again_with_the_next(tmp_path, m
     asyncio.run(run())
     with WaterStore.open(tmp_path) as store:
         assert store.count() == 4
+
+
+class TcpRover:
+    """A TCP autopilot (1, 1) that heartbeats, sends the WATER_DEPTH messages given (as
+    pymavlink packs them, each once the link asked for message 11038) and records the
+    message intervals it was asked for."""
+
+    def __init__(self, messages: list[tuple[int, float, float, int]]) -> None:
+        self.messages = messages  # (time_boot_ms, distance, temperature, healthy)
+        self.intervals: dict[int, float] = {}
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        conn, _ = self.server.accept()
+        conn.settimeout(0.05)
+        tx, rx = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None)
+        beat, sent = 0.0, False
+        while not self._stop.is_set():
+            if time.monotonic() - beat > 0.2:
+                beat = time.monotonic()
+                boat, ardupilot = mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                conn.sendall(tx.heartbeat_encode(boat, ardupilot, 0, 15, 4).pack(tx))
+            if 11038 in self.intervals and not sent:
+                sent = True
+                for ms, distance, temperature, healthy in self.messages:
+                    m = tx.water_depth_encode(ms, 0, healthy, 473977000, 85456000, 1.0, 0.0,
+                                              0.0, 0.5, distance, temperature)  # fmt: skip
+                    conn.sendall(m.pack(tx))
+            try:
+                data = conn.recv(4096)
+            except TimeoutError:
+                continue
+            for msg in rx.parse_buffer(data) or []:
+                if msg.get_type() == "COMMAND_LONG":
+                    if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                        self.intervals[int(msg.param1)] = msg.param2
+                    ack = tx.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED)
+                    conn.sendall(ack.pack(tx))
+        conn.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self.server.close()
+
+
+def test_water_depth_through_the_daemons_mavlink_input_path(tmp_path):
+    """The link asks for WATER_DEPTH (id 11038, 2 Hz); what Rover sends comes through the
+    link's subscribers: healthy readings stored at their send time, unhealthy ones counted."""
+    rover = TcpRover([(30_000, 4.2, 17.5, 1), (30_500, 50.0, 17.5, 0), (31_000, 4.3, 0.0, 1)])
+
+    async def run():
+        link = AutopilotLink(f"tcp:127.0.0.1:{rover.port}")
+        svc, _ = service(tmp_path, clocks=link.clocks)  # as the daemon wires it
+        link.subscribe(svc.on_mavlink)
+        await link.start()
+        try:
+            await until(lambda: svc.depth.readings + svc.depth.drops.counts["unhealthy"] == 4, 20)
+            await svc.flush()
+            return svc.status(31.0), link.clock.now()
+        finally:
+            await link.close()
+            await svc.close()
+
+    try:
+        (echo,), now = asyncio.run(run())
+    finally:
+        rover.close()
+    assert rover.intervals[11038] == pytest.approx(1e6 / DEFAULT_RATES["WATER_DEPTH"])
+    assert echo["readings"] == 3 and echo["dropped"] == {"unhealthy": 1}
+    assert echo["no_temperature"] == 1 and echo["healthy"] is True
+    with WaterStore.open(tmp_path) as store:
+        rows, _ = store.readings()
+    assert sorted((r.time, r.quantity, round(r.value, 3)) for r in rows) == [
+        (30.0, "depth", 4.2), (30.0, "temperature", 17.5), (31.0, "depth", 4.3),
+    ]  # fmt: skip
+    assert now >= 31.0
