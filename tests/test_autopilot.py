@@ -186,64 +186,85 @@ def test_position_only_mask_sets_the_acceleration_ignore_bits_rover_requires():
 FENCE = mavlink.MAV_MISSION_TYPE_FENCE
 
 
-class Autopilot:
-    """A TCP autopilot that heartbeats and answers the mission protocol, ignoring the first
-    `drop` requests of each kind (lost on a radio link); `silent`: never answers."""
+class TcpAutopilot:
+    """A TCP autopilot (1, 1) that heartbeats every 0.2 s; `handle(msg, send)` each message
+    the client sends, `tick(send)` each turn (`send(message)` packs and sends one)."""
 
-    def __init__(self, items: int, drop: int = 0, silent: bool = False) -> None:
-        self.items, self.drop, self.silent = items, drop, silent
-        self.requests: list[str] = []  # what the client sent, in order
-        self.acked: list[int] = []
+    def __init__(self) -> None:
         self.server = socket.create_server(("127.0.0.1", 0))
         self.port = self.server.getsockname()[1]
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
+    def handle(self, msg, send) -> None:
+        """One message from the client (default: nothing)."""
+
+    def tick(self, send) -> None:
+        """One turn of the loop (default: nothing)."""
+
     def _run(self) -> None:
         conn, _ = self.server.accept()
         conn.settimeout(0.05)
-        mav = mavlink.MAVLink(None, 1, 1)
-        seen: dict[str, int] = {}
+        self.mav = mav = mavlink.MAVLink(None, 1, 1)
+        rx = mavlink.MAVLink(None)
+
+        def send(msg) -> None:
+            conn.sendall(msg.pack(mav))
+
         beat = 0.0
         while not self._stop.is_set():
             if time.monotonic() - beat > 0.2:
                 beat = time.monotonic()
                 boat, ardupilot = mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-                hb = mav.heartbeat_encode(boat, ardupilot, 0, 15, 4)
-                conn.sendall(hb.pack(mav))
+                send(mav.heartbeat_encode(boat, ardupilot, 0, 15, 4))
+            self.tick(send)
             try:
                 data = conn.recv(4096)
             except TimeoutError:
                 continue
             if not data:
                 break
-            for msg in mav.parse_buffer(data) or []:
-                kind = msg.get_type()
-                if kind not in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_ACK"):
-                    continue
-                self.requests.append(kind)
-                if kind == "MISSION_ACK":
-                    self.acked.append(msg.type)
-                    continue
-                key = f"{kind}:{getattr(msg, 'seq', '')}"
-                seen[key] = seen.get(key, 0) + 1
-                if self.silent or seen[key] <= self.drop:
-                    continue
-                if kind == "MISSION_REQUEST_LIST":
-                    reply = mav.mission_count_encode(1, 191, self.items, FENCE)
-                else:
-                    reply = mav.mission_item_int_encode(
-                        1, 191, msg.seq, 0, 5003, 0, 0, 10.0 + msg.seq, 0, 0, 0, 470000000,
-                        80000000, 0, FENCE,
-                    )  # fmt: skip
-                conn.sendall(reply.pack(mav))
+            for msg in rx.parse_buffer(data) or []:
+                self.handle(msg, send)
         conn.close()
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(2)
         self.server.close()
+
+
+class Autopilot(TcpAutopilot):
+    """A TCP autopilot that answers the mission protocol, ignoring the first `drop` requests
+    of each kind (lost on a radio link); `silent`: never answers."""
+
+    def __init__(self, items: int, drop: int = 0, silent: bool = False) -> None:
+        self.items, self.drop, self.silent = items, drop, silent
+        self.requests: list[str] = []  # what the client sent, in order
+        self.acked: list[int] = []
+        self._seen: dict[str, int] = {}
+        super().__init__()
+
+    def handle(self, msg, send) -> None:
+        kind, mav = msg.get_type(), self.mav
+        if kind not in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_ACK"):
+            return
+        self.requests.append(kind)
+        if kind == "MISSION_ACK":
+            self.acked.append(msg.type)
+            return
+        key = f"{kind}:{getattr(msg, 'seq', '')}"
+        self._seen[key] = self._seen.get(key, 0) + 1
+        if self.silent or self._seen[key] <= self.drop:
+            return
+        if kind == "MISSION_REQUEST_LIST":
+            send(mav.mission_count_encode(1, 191, self.items, FENCE))
+        else:
+            send(mav.mission_item_int_encode(
+                1, 191, msg.seq, 0, 5003, 0, 0, 10.0 + msg.seq, 0, 0, 0, 470000000,
+                80000000, 0, FENCE,
+            ))  # fmt: skip
 
 
 def download(ap: Autopilot, **kw):

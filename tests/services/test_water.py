@@ -3,8 +3,6 @@ the mission clock, placed with the pose history, written to a real water store i
 
 import asyncio
 import socket
-import threading
-import time
 
 import pytest
 
@@ -12,6 +10,7 @@ from tests.estimation.test_history import estimate
 from tests.instruments.test_nmea import XDR, nmea
 from tests.instruments.test_readers import free_udp_port, until
 from tests.instruments.test_water_depth import Rover
+from tests.test_autopilot import TcpAutopilot
 from usvd.autopilot import DEFAULT_RATES, AutopilotLink, mavlink
 from usvd.clocks import Clocks
 from usvd.config import load_config
@@ -167,52 +166,29 @@ def test_a_batch_the_store_cannot_write_is_tried_again_with_the_next(tmp_path, m
         assert store.count() == 4
 
 
-class TcpRover:
-    """A TCP autopilot (1, 1) that heartbeats, sends the WATER_DEPTH messages given (as
-    pymavlink packs them, each once the link asked for message 11038) and records the
-    message intervals it was asked for."""
+class TcpRover(TcpAutopilot):
+    """A TCP autopilot that sends the WATER_DEPTH messages given (as pymavlink packs them)
+    once the link asked for message 11038, acknowledging every command and recording the
+    message intervals asked for."""
 
     def __init__(self, messages: list[tuple[int, float, float, int]]) -> None:
         self.messages = messages  # (time_boot_ms, distance, temperature, healthy)
         self.intervals: dict[int, float] = {}
-        self.server = socket.create_server(("127.0.0.1", 0))
-        self.port = self.server.getsockname()[1]
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        self._sent = False
+        super().__init__()
 
-    def _run(self) -> None:
-        conn, _ = self.server.accept()
-        conn.settimeout(0.05)
-        tx, rx = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None)
-        beat, sent = 0.0, False
-        while not self._stop.is_set():
-            if time.monotonic() - beat > 0.2:
-                beat = time.monotonic()
-                boat, ardupilot = mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-                conn.sendall(tx.heartbeat_encode(boat, ardupilot, 0, 15, 4).pack(tx))
-            if 11038 in self.intervals and not sent:
-                sent = True
-                for ms, distance, temperature, healthy in self.messages:
-                    m = tx.water_depth_encode(ms, 0, healthy, 473977000, 85456000, 1.0, 0.0,
-                                              0.0, 0.5, distance, temperature)  # fmt: skip
-                    conn.sendall(m.pack(tx))
-            try:
-                data = conn.recv(4096)
-            except TimeoutError:
-                continue
-            for msg in rx.parse_buffer(data) or []:
-                if msg.get_type() == "COMMAND_LONG":
-                    if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                        self.intervals[int(msg.param1)] = msg.param2
-                    ack = tx.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED)
-                    conn.sendall(ack.pack(tx))
-        conn.close()
+    def handle(self, msg, send) -> None:
+        if msg.get_type() == "COMMAND_LONG":
+            if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                self.intervals[int(msg.param1)] = msg.param2
+            send(self.mav.command_ack_encode(msg.command, mavlink.MAV_RESULT_ACCEPTED))
 
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(5)
-        self.server.close()
+    def tick(self, send) -> None:
+        if 11038 in self.intervals and not self._sent:
+            self._sent = True
+            for ms, distance, temperature, healthy in self.messages:
+                send(self.mav.water_depth_encode(ms, 0, healthy, 473977000, 85456000, 1.0,
+                                                 0.0, 0.0, 0.5, distance, temperature))  # fmt: skip
 
 
 def test_water_depth_through_the_daemons_mavlink_input_path(tmp_path):
