@@ -1,18 +1,22 @@
 """`usvd bench nmea`: the asyncio loop's lateness while sondes flood it with NMEA garbage.
 
 A 10 ms ticker on the loop measures how late each tick wakes (the control loop's beat), first
-with no instrument, then while two instruments are fed at `--rate` lines/s each: one over UDP
-on loopback, one over a pseudo-terminal serial port, both read by `usvd.instruments.readers`
-into `NmeaInstrument`. The lines are mostly bad (bad checksums, garbage, binary noise, 10 kB
-lines, NaN), a tenth good. Target: p99 lateness with the flood within 10 ms of without.
-Also reported: the parse cost per line, lines taken and dropped by reason (a `--rate` above the
-instruments' `max_rate` shows `too_fast`). Timings on a shared machine are noisy.
+with the instruments idle, then while two instruments are fed at `--rate` lines/s each: one over
+UDP on loopback, one over a pseudo-terminal serial port. Both are the daemon's water service
+(`usvd.services.water`: its readers, parsers, pose history, and the water store written once a
+second in an executor, in a temporary state directory), ticked on every beat as the control loop
+ticks it, with a boat moving at 1.5 m/s on the mission clock. The lines are mostly bad (bad
+checksums, garbage, binary noise, 10 kB lines, NaN), a tenth good. Target: p99 lateness with the
+flood within 10 ms of without. Also reported: the parse cost per line, lines taken and dropped
+by reason (a `--rate` above the instruments' `max_rate` shows `too_fast`). Timings on a shared
+machine are noisy.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import os
 import socket
 import tempfile
@@ -23,9 +27,13 @@ from pathlib import Path
 import numpy as np
 import pynmea2
 
+from usvd.clocks import Clocks
+from usvd.config import load_config
+from usvd.estimation import Estimate
 from usvd.instruments.config import InstrumentConfig
 from usvd.instruments.nmea import NmeaInstrument
-from usvd.instruments.readers import open_reader
+from usvd.services.water import WaterService
+from usvd.water.store import WaterStore
 
 TICK_S = 0.01
 
@@ -62,12 +70,28 @@ def _lateness(ticks: list[float]) -> dict:
     }
 
 
-async def _ticker(seconds: float) -> list[float]:
+def _estimate(t: float) -> Estimate:
+    """The boat at mission time `t`, heading east at 1.5 m/s, 0.5 m sigma."""
+    x = 1.5 * t
+    return Estimate(
+        t=t, lat=47.0, lon=8.0 + x * 1.3e-5, x=x, y=0.0, heading=math.pi / 2, speed=1.5,
+        course=math.pi / 2, vel_e=1.5, vel_n=0.0, yaw_rate=0.0, gyro_bias=0.0,
+        current=(0.0, 0.0), state=np.zeros(10), covariance=np.eye(10) * 0.25, sigma_pos_m=0.5,
+        health="ok", health_reasons=(),
+    )  # fmt: skip
+
+
+async def _ticker(seconds: float, service: WaterService, clocks: Clocks) -> list[float]:
+    """Lateness of each 10 ms beat; each beat the mission clock moves and the service ticks."""
     late = []
-    end = time.monotonic() + seconds
+    start = time.monotonic()
+    end = start + seconds
     while (now := time.monotonic()) < end:
         await asyncio.sleep(TICK_S)
-        late.append(time.monotonic() - now - TICK_S)
+        t = time.monotonic()
+        late.append(t - now - TICK_S)
+        mission = clocks.autopilot.ms(int((t - start + 1.0) * 1000))
+        service.tick(t, _estimate(mission), mission)
     return late
 
 
@@ -88,29 +112,25 @@ XDR = {
 }
 
 
-async def _instruments(max_rate: float, tty: str) -> tuple[list, list, int]:
-    """A UDP and a serial instrument, reading: their parsers, their readers, the UDP port."""
+def _service(max_rate: float, tty: str, state_dir: str) -> tuple[WaterService, Clocks, int]:
+    """The water service with a UDP and a serial instrument; its clocks; the UDP port."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    configs = [
-        InstrumentConfig(name="udp", url=f"udp:127.0.0.1:{port}", max_rate=max_rate, xdr=XDR),
-        InstrumentConfig(name="serial", url=f"serial:{tty}:115200", max_rate=max_rate, xdr=XDR),
+    instruments = [
+        {"name": "udp", "url": f"udp:127.0.0.1:{port}", "max_rate": max_rate, "xdr": XDR},
+        {"name": "serial", "url": f"serial:{tty}:115200", "max_rate": max_rate, "xdr": XDR},
     ]
-    instruments = [NmeaInstrument(c) for c in configs]
-    readers = [
-        open_reader(c, lambda line, t, inst=inst: inst.line(line, t), inst.drops)
-        for c, inst in zip(configs, instruments, strict=True)
-    ]
-    for r in readers:
-        await r.start()
-    return instruments, readers, port
+    cfg = load_config(overrides={"instruments": instruments})
+    clocks = Clocks()
+    return WaterService(cfg, clocks, WaterStore.open(state_dir)), clocks, port
 
 
-async def _run(args, tty: str, master: int) -> dict:
-    quiet = _lateness(await _ticker(args.seconds))
-    instruments, readers, port = await _instruments(args.max_rate, tty)
+async def _run(args, tty: str, master: int, state_dir: str) -> dict:
+    service, clocks, port = _service(args.max_rate, tty, state_dir)
+    await service.start()
     await asyncio.sleep(0.5)  # the serial thread opens its port
+    quiet = _lateness(await _ticker(args.seconds, service, clocks))
     stop = threading.Event()
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     senders = [
@@ -121,20 +141,20 @@ async def _run(args, tty: str, master: int) -> dict:
     ]
     for t in senders:
         t.start()
-    flooded = _lateness(await _ticker(args.seconds))
+    flooded = _lateness(await _ticker(args.seconds, service, clocks))
     stop.set()
     for t in senders:
         t.join()
     await asyncio.sleep(0.3)
-    for r in readers:
-        await r.close()
-    udp.close()
-    return {
+    figures = {
         "quiet": quiet,
         "flooded": flooded,
-        "instruments": [i.health() for i in instruments],
-        "ports": [r.health() for r in readers],
+        "instruments": [i.health() for i in service.nmea],
+        "ports": [r.health() for r in service.readers],
     }
+    await service.close()
+    figures["stored"], figures["store_errors"] = service.stored, service.store_errors
+    return figures
 
 
 def _parse_cost(n: int = 20_000) -> float:
@@ -158,7 +178,7 @@ def main(argv: list[str]) -> int:
         tty = str(Path(tmp) / "ttyUSB0")
         os.symlink(os.ttyname(slave), tty)
         try:
-            figures = asyncio.run(_run(args, tty, master))
+            figures = asyncio.run(_run(args, tty, master, tmp))
         finally:
             os.close(master)
             os.close(slave)
@@ -173,4 +193,5 @@ def main(argv: list[str]) -> int:
     for inst in figures["instruments"]:
         dropped = ", ".join(f"{k} {v}" for k, v in sorted(inst["dropped"].items()))
         print(f"{inst['name']}: readings {inst['readings']}; dropped: {dropped}")
+    print(f"water store: {figures['stored']} readings written, {figures['store_errors']} errors")
     return 0

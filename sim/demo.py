@@ -43,6 +43,7 @@ from shapely.geometry import Point
 from shapely.geometry.base import BaseGeometry
 
 from sim.clearance import TruthTrack, clearance
+from sim.sonde import free_udp_url, sonde_instrument
 from sim.world import World
 from usvd.bus import rpc_call
 from usvd.campaign.files import CampaignFileError, read_campaign
@@ -332,6 +333,7 @@ class Shore:
         self.paths: list[dict] = []
         self.poses: list[dict] = []
         self.deltas: list[dict] = []
+        self.water: list[dict] = []  # usv/<v>/water: the latest water values, 1 Hz
         self.arrivals: dict[str, list[float]] = {"status": [], "pose": []}
         self._subs = [
             self.session.declare_subscriber(self.keys.events, self._keep(self.events)),
@@ -339,6 +341,7 @@ class Shore:
             self.session.declare_subscriber(self.keys.path, self._keep(self.paths)),
             self.session.declare_subscriber(self.keys.pose, self._keep(self.poses, "pose")),
             self.session.declare_subscriber(self.keys.map_delta, self._keep(self.deltas)),
+            self.session.declare_subscriber(self.keys.water, self._keep(self.water)),
         ]
 
     def _keep(self, into: list, stamp: str | None = None) -> Callable:
@@ -492,6 +495,17 @@ def campaign_world(chart_file: Path, campaign_file: Path, workdir: Path) -> tupl
     return dataclasses.replace(world, start=launch_cell(world)), truth_file
 
 
+def water_per_sample(shore: Shore) -> dict[str, dict]:
+    """Each sample taken's water over its pump time (`rpc/samples`): task id -> quantity ->
+    mean, min, max, n, unit."""
+    reply = shore.rpc("samples")
+    return {
+        s["task_id"]: dict(sorted(s.get("water", {}).items()))
+        for s in reply.get("samples", [])
+        if s["status"] == "ok"
+    }
+
+
 def run_demo(
     workdir: Path,
     speedup: float,
@@ -512,9 +526,11 @@ def run_demo(
     hidden = int(((world.truth.cells == OBSTACLE) & (world.chart.cells == UNKNOWN)).sum())
     say(f"lake {chart_file.name}: {world.truth.shape[1]}x{world.truth.shape[0]} cells of "
         f"{world.resolution:g} m, {hidden} reef cells no chart shows")  # fmt: skip
+    sonde = free_udp_url()  # the boat's sonde (`usvd sim --nmea`), beside its echosounder
     stack = Stack(
         workdir, world, speedup=speedup, seed=seed, mission={"return_home": True},
-        datum=datum, truth_file=truth_file, chart_file=chart_file,
+        datum=datum, truth_file=truth_file, chart_file=chart_file, sim_args=["--nmea", sonde],
+        extra={"instruments": [sonde_instrument(sonde)]},
     )  # fmt: skip
     with stack:
         port = stack.start_sim()
@@ -584,6 +600,10 @@ def run_demo(
             say(f"minimum clearance of the executed track (simulator truth): {charted:.2f} m "
                 f"to charted land, {anywhere:.2f} m to any obstacle, reefs included "
                 f"(safety distance {world.safety_m:g} m)")  # fmt: skip
+            water = water_per_sample(shore)
+            for task_id, means in water.items():
+                said = (f"{q} {m['mean']:.2f} {m['unit']} (n={m['n']})" for q, m in means.items())
+                say(f"water at {task_id}: " + ", ".join(said))
             summary = {
                 "chart": str(chart_file),
                 "campaign": str(campaign_file),
@@ -607,6 +627,7 @@ def run_demo(
                 "min_clearance_any_m": round(anywhere, 2),
                 "safety_distance_m": world.safety_m,
                 "loop": loop,
+                "water_per_sample": water,
                 "png": str(out_png),
             }
             if dashboard:

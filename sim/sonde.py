@@ -31,6 +31,13 @@ SONDE_XDR = {
 }
 
 
+def free_udp_url() -> str:
+    """`udp:127.0.0.1:PORT` on a port free now: where a daemon's sonde listener can bind."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return f"udp:127.0.0.1:{s.getsockname()[1]}"
+
+
 def sonde_instrument(url: str, name: str = "sonde") -> dict:
     """The daemon's `[[instruments]]` entry for a sonde listening at `url` (`udp:HOST:PORT`)."""
     return {"name": name, "url": url, "xdr": SONDE_XDR}

@@ -18,3 +18,4 @@ def test_a_short_run_prints_both_phases_and_the_drops(capsys):
     out = capsys.readouterr().out
     assert "loop lateness   quiet" in out and "loop lateness flooded" in out
     assert "udp: readings" in out and "serial: readings" in out and "checksum" in out
+    assert "water store:" in out and ", 0 errors" in out
