@@ -3,8 +3,11 @@
 A reading arrives stamped with its own time (the echosounder's send time, a sonde line's
 arrival), and the boat moves a metre or two a second: it is placed with the pose interpolated
 at that time between the two estimates around it, and that pose's position covariance. A time
-outside the history, or in a gap longer than `max_gap_s` (no estimate then: no fix, a lost
-link), has no pose: it is never extrapolated or bridged.
+outside the history, or in a gap longer than `max_gap_s` (no estimate then: the filter not
+anchored, or lost), has no pose: it is never extrapolated or bridged. The daemon adds an
+estimate every tick, dead-reckoned ones included, and the mission clock stops while the link
+is down, so a gap is an estimate missing; `max_gap_s` is a few ticks of mission time, more
+than a loaded loop's (or a sped-up simulator's) tick, less than a boat turning round.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ class PastPose:
 class PoseHistory:
     """Estimates in time order, the last `span_s` of them kept."""
 
-    def __init__(self, span_s: float = 120.0, max_gap_s: float = 1.0) -> None:
+    def __init__(self, span_s: float = 120.0, max_gap_s: float = 5.0) -> None:
         self.span_s, self.max_gap_s = span_s, max_gap_s
         self._poses: deque[PastPose] = deque()
         self._times: deque[float] = deque()

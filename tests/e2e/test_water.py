@@ -1,0 +1,99 @@
+"""Water data end to end: the simulator's echosounder (WATER_DEPTH) and sonde (NMEA over UDP),
+the daemon, a shore; a mission of three stations on the simulated lake's seeded fields."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim.sonde import free_udp_url, sonde_instrument
+from sim.water import LakeFields
+from usvd.charts import load_chart
+
+from .conftest import add_points
+
+QUANTITIES = {"depth", "temperature", "ph", "dissolved_oxygen", "conductivity"}
+NEAR_M = 4.0  # the boat's excursion while it pumps (loiter radius) plus the pose's error
+
+
+def field_range(fields: LakeFields, q: str, x: float, y: float) -> tuple[float, float]:
+    """The lowest and highest value of `q` within NEAR_M of (x, y)."""
+    r = np.linspace(-NEAR_M, NEAR_M, 9)
+    values = [fields.at(q, x + dx, y + dy) for dx in r for dy in r if math.hypot(dx, dy) <= NEAR_M]
+    return min(values), max(values)
+
+
+def all_readings(shore) -> list[dict]:
+    rows, after = [], None
+    while True:
+        reply = shore.rpc("water", {"limit": 10_000, "after": after})
+        assert reply["ok"], reply
+        rows += reply["readings"]
+        after = reply.get("next")
+        if after is None:
+            return rows
+
+
+def test_three_stations_each_sample_carries_the_water_of_its_place(make_stack, small_lake):
+    url = free_udp_url()
+    stack = make_stack(
+        small_lake,
+        sim_args=["--nmea", url],
+        extra={"instruments": [sonde_instrument(url)]},
+        mission={"pump_s": 10.0},
+    )
+    stack.start_sim()
+    stack.start_daemon()
+    shore = make_stack.shore(stack)
+    assert shore.wait(lambda: shore.latest_status() is not None, 180), "no status from the daemon"
+    ids = add_points(stack, shore, small_lake, 3, seed=5, prefix="w")
+    done = shore.wait(lambda: len(shore.kinds("sample_taken")) == 3, 600)
+    assert done, [e["message"] for e in shore.events if e["severity"] != "info"][-10:]
+
+    fields = LakeFields(
+        load_chart(stack.truth_file, small_lake.resolution, datum=stack.datum).grid, stack.seed
+    )
+    samples = [s for s in shore.rpc("samples")["samples"] if s["status"] == "ok"]
+    assert sorted(s["task_id"] for s in samples) == sorted(ids)
+    for s in samples:
+        x, y = stack.frame.to_enu(s["lat"], s["lon"])
+        water = s["water"]
+        assert set(water) == QUANTITIES, water
+        for q, st in water.items():
+            lo, hi = field_range(fields, q, x, y)
+            sigma = fields.noise(q, hi)
+            slack = 4 * sigma / math.sqrt(st["n"]) + 1e-3
+            assert st["n"] >= 5 and st["min"] <= st["mean"] <= st["max"], (q, st)
+            assert lo - slack <= st["mean"] <= hi + slack, (s["task_id"], q, st, lo, hi)
+            assert st["unit"] == fields.unit(q)
+        event = next(e for e in shore.kinds("sample_taken") if e["task_id"] == s["task_id"])
+        assert set(event["data"]["water"]) == QUANTITIES
+
+    # the track's readings are stored with their positions, and the positions are right
+    rows = all_readings(shore)
+    placed = [r for r in rows if r.get("x") is not None]  # (a reply leaves out what is null)
+    # before the loop's first estimate (the daemon loads its planner first) nothing is placed
+    since = min(r["time"] for r in placed)
+    after = [r for r in rows if r["time"] >= since]
+    assert len(placed) > 0.95 * len(after) and len(placed) > 300, (len(placed), len(after))
+    depth_err = [
+        r["value"] - fields.depth(r["x"], r["y"]) for r in placed if r["quantity"] == "depth"
+    ]
+    assert np.median(np.abs(depth_err)) < 0.3, np.percentile(np.abs(depth_err), [50, 90])
+    assert {r["instrument"] for r in rows} == {"sonde", "echosounder.0"}
+    assert all(r["cov_xx"] > 0 and r["cov_yy"] > 0 for r in placed)
+    times = [r["time"] for r in rows]
+    assert times == sorted(times)
+
+    # the latest values at 1 Hz, and each instrument in the status
+    assert shore.wait(lambda: len(shore.water) >= 5, 10)
+    latest = {(v["instrument"], v["quantity"]) for v in shore.water[-1]["values"]}
+    assert {("echosounder.0", "depth"), ("sonde", "conductivity"), ("sonde", "ph")} <= latest
+    instruments = {i["name"]: i for i in shore.latest_status()["instruments"]}
+    assert set(instruments) == {"sonde", "echosounder"}
+    sonde, echo = instruments["sonde"], instruments["echosounder"]
+    assert sonde["port"]["connected"] and sonde["readings"] > 100 and not sonde["stale"]
+    assert set(sonde["dropped"]) <= {"checksum", "garbage"} and sum(sonde["dropped"].values()) > 0
+    assert echo["readings"] > 100 and not echo["stale"]
+    assert set(echo["dropped"]) <= {"unhealthy"}
