@@ -530,7 +530,7 @@ def run_demo(
     stack = Stack(
         workdir, world, speedup=speedup, seed=seed, mission={"return_home": True},
         datum=datum, truth_file=truth_file, chart_file=chart_file, sim_args=["--nmea", sonde],
-        extra={"instruments": [sonde_instrument(sonde)]},
+        extra={"instruments": [sonde_instrument(sonde, speedup)]},
     )  # fmt: skip
     with stack:
         port = stack.start_sim()

@@ -18,7 +18,7 @@ import numpy as np
 import pynmea2
 
 from sim.water import LakeFields
-from usvd.instruments.config import UdpUrl, parse_url
+from usvd.instruments.config import InstrumentConfig, UdpUrl, parse_url
 
 RATE_HZ = 1.5
 BAD_CHECKSUM_CHANCE = 1 / 25
@@ -38,9 +38,11 @@ def free_udp_url() -> str:
         return f"udp:127.0.0.1:{s.getsockname()[1]}"
 
 
-def sonde_instrument(url: str, name: str = "sonde") -> dict:
-    """The daemon's `[[instruments]]` entry for a sonde listening at `url` (`udp:HOST:PORT`)."""
-    return {"name": name, "url": url, "xdr": SONDE_XDR}
+def sonde_instrument(url: str, speedup: float = 1.0, name: str = "sonde") -> dict:
+    """The daemon's `[[instruments]]` entry for a sonde listening at `url` (`udp:HOST:PORT`),
+    its `max_rate` (lines/s of wall time) scaled with the simulator's speed-up as its time is."""
+    max_rate = InstrumentConfig.model_fields["max_rate"].default * speedup
+    return {"name": name, "url": url, "xdr": SONDE_XDR, "max_rate": max_rate}
 
 
 class Sonde:

@@ -11,7 +11,7 @@ from sim.sonde import free_udp_url, sonde_instrument
 from sim.water import LakeFields
 from usvd.charts import load_chart
 
-from .conftest import add_points
+from .conftest import SPEEDUP, add_points
 
 QUANTITIES = {"depth", "temperature", "ph", "dissolved_oxygen", "conductivity"}
 NEAR_M = 4.0  # the boat's excursion while it pumps (loiter radius) plus the pose's error
@@ -40,7 +40,7 @@ def test_three_stations_each_sample_carries_the_water_of_its_place(make_stack, s
     stack = make_stack(
         small_lake,
         sim_args=["--nmea", url],
-        extra={"instruments": [sonde_instrument(url)]},
+        extra={"instruments": [sonde_instrument(url, SPEEDUP)]},
         mission={"pump_s": 10.0},
     )
     stack.start_sim()
@@ -73,10 +73,12 @@ def test_three_stations_each_sample_carries_the_water_of_its_place(make_stack, s
     # the track's readings are stored with their positions, and the positions are right
     rows = all_readings(shore)
     placed = [r for r in rows if r.get("x") is not None]  # (a reply leaves out what is null)
-    # before the loop's first estimate (the daemon loads its planner first) nothing is placed
+    # before the loop's first estimate (the daemon loads its planner first) nothing is placed;
+    # after it, only what fell in a gap of over 5 s of mission time between two ticks (0.5 s
+    # of a loaded machine's time at x10: 9 % in a run at load 30 on 2 cores)
     since = min(r["time"] for r in placed)
     after = [r for r in rows if r["time"] >= since]
-    assert len(placed) > 0.95 * len(after) and len(placed) > 300, (len(placed), len(after))
+    assert len(placed) > 0.8 * len(after) and len(placed) > 300, (len(placed), len(after))
     depth_err = [
         r["value"] - fields.depth(r["x"], r["y"]) for r in placed if r["quantity"] == "depth"
     ]
