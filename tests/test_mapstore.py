@@ -15,8 +15,9 @@ import textwrap
 import numpy as np
 
 from usvd.autopilot import RaySet
+from usvd.config import ChartConfig
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, OccupancyGrid
-from usvd.mapstore import FLUSH_S, MAP_DB_NAME, MapMemory, chart_identity
+from usvd.mapstore import FLUSH_S, MAP_DB_NAME, MapMemory, chart_identity, stored_chart_config
 from usvd.obstacles import ScanMapper
 
 DATUM = (47.0, 8.0)
@@ -180,3 +181,19 @@ def test_stored_cells_off_the_grid_or_with_bad_values_are_ignored(tmp_path):
     assert memory.restore().cells == 1
     assert known.cells[3, 4] == OBSTACLE and mapper.evidence[3, 4] == 5
     assert (known.cells[5] == UNKNOWN).all()
+
+
+def test_the_chart_section_is_kept_for_offline_tools_with_its_file_absolute(tmp_path, monkeypatch):
+    assert stored_chart_config(tmp_path) is None
+    (tmp_path / "lake.npy").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)  # the daemon's config names the file relative to its cwd
+    section = ChartConfig(file="lake.npy", resolution_m=2.0, datum_lat=47.0, datum_lon=8.0)
+    c = chart()
+    memory = MapMemory.open(
+        tmp_path, c.copy(), ScanMapper(c), chart_identity(c, DATUM), "lake.npy",
+        chart_config=section.portable(),
+    )  # fmt: skip
+    memory.restore()
+    got = stored_chart_config(tmp_path)
+    assert got["file"] == str(tmp_path / "lake.npy") and got["resolution_m"] == 2.0
+    assert ChartConfig(**got).datum == (47.0, 8.0)

@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "certs": ("usvd.certs", "fleet CA: `certs init DIR`, `certs issue`, `certs revoke`"),
     "config": ("usvd.config", "configuration tools: `config check FILE`"),
     "samples": ("usvd.samples", "sample records: `samples export`"),
+    "data": ("usvd.water.cli", "water readings: `data export` (CSV, GeoJSON, GeoTIFF surface)"),
     "plan": ("usvd.plan", "plan a path on a chart file and print or draw it"),
     "chart": ("usvd.charts.cli", "chart files: `chart check FILE`, `chart show FILE --png OUT`"),
 }

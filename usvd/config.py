@@ -312,6 +312,14 @@ class ChartConfig(_Section):
         """The datum set (lat, lon), or None: a GIS chart's centre, else SITL's home."""
         return None if self.datum_lat is None else (self.datum_lat, self.datum_lon)
 
+    def portable(self) -> dict:
+        """This section as plain data with the file absolute: the same chart loaded again from
+        another directory (kept in the state directory for `usvd data export`)."""
+        c = self.model_dump()
+        if c["file"]:
+            c["file"] = str(Path(c["file"]).resolve())
+        return c
+
 
 class ApfConfig(_Section):
     """Improved APF parameters (the paper's Table 6)."""

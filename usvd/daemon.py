@@ -125,8 +125,9 @@ class Daemon:
         self.store = MissionStore.open(cfg.state_path())
         chart_id = chart_identity(self.chart, self.charted.datum)
         self.memory = MapMemory.open(
-            cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file
-        )
+            cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file,
+            chart_config=cfg.chart.portable(),
+        )  # fmt: skip
         self.restored = self.memory.restore()
         m = cfg.mavlink
         key = read_key(m.signing_key_file) if m.signing_key_file else None

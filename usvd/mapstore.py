@@ -10,6 +10,9 @@ without touching a task).
   resolution, origin and datum. At start the stored map is applied only when it matches;
   otherwise it is not applied, the log says what changed (file, shape, hash), and the file
   starts over for the chart in use.
+- The chart section of the config the daemon used (`chart_config`, its file made absolute) is
+  kept beside the map, so an offline tool (`usvd data export`) places its output on the
+  daemon's chart with only the state directory (`stored_chart_config`).
 - Once a second (`flush`, from the event loop) the grid and the evidence are compared with what
   was last written (one numpy comparison of the whole grid, about a millisecond for 10^6
   cells) and the changed cells go to a writer thread as one transaction with the version,
@@ -22,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hashlib
+import json
 import logging
 import sqlite3
 import struct
@@ -97,10 +101,12 @@ class MapMemory:
         mapper: HasEvidence,
         chart_id: str,
         chart_file: str = "",
+        chart_config: dict | None = None,
     ) -> None:
         self.path = Path(path)
         self.grid, self.mapper = grid, mapper
         self.chart_id, self.chart_file = chart_id, chart_file
+        self.chart_config = chart_config
         self._db = _connect(self.path)
         self._saved_cells = grid.cells.copy()
         self._saved_evidence = mapper.evidence.copy()
@@ -117,20 +123,22 @@ class MapMemory:
         mapper: HasEvidence,
         chart_id: str,
         chart_file: str = "",
+        chart_config: dict | None = None,
     ) -> MapMemory:
-        """Open (creating) the state directory's map file; an unreadable one is moved aside."""
+        """Open (creating) the state directory's map file; an unreadable one is moved aside.
+        `chart_config`: the config's chart section, kept for offline tools."""
         state_dir = Path(state_dir)
         state_dir.mkdir(parents=True, exist_ok=True)
         path = state_dir / MAP_DB_NAME
         try:
-            return cls(path, grid, mapper, chart_id, chart_file)
+            return cls(path, grid, mapper, chart_id, chart_file, chart_config)
         except sqlite3.DatabaseError as exc:
             aside = path.with_name(f"{path.name}.unreadable-{int(time.time())}")
             log.error("learned map %s unreadable (%s): moved to %s, started anew", path, exc, aside)
             for suffix in ("", "-wal", "-shm"):
                 with contextlib.suppress(FileNotFoundError):
                     Path(f"{path}{suffix}").rename(f"{aside}{suffix}")
-            return cls(path, grid, mapper, chart_id, chart_file)
+            return cls(path, grid, mapper, chart_id, chart_file, chart_config)
 
     # --- start --------------------------------------------------------------------------------
     def restore(self) -> Restored:
@@ -165,6 +173,7 @@ class MapMemory:
             self._saved_evidence[r, c] = e
             count = int(ok.sum())
         self.grid.continue_version(version)
+        self._keep_chart_config()
         msg = f"learned map restored from {self.path}: {count} cells, version {version}"
         log.info(msg)
         return Restored(True, count, version, msg)
@@ -182,6 +191,16 @@ class MapMemory:
                     ("shape", "x".join(map(str, self.grid.shape))),
                     ("version", str(self.grid.version)),
                 ],
+            )
+        self._keep_chart_config()
+
+    def _keep_chart_config(self) -> None:
+        if self.chart_config is None:
+            return
+        with self._db:
+            self._db.execute(
+                "INSERT OR REPLACE INTO meta (key, value) VALUES ('chart_config', ?)",
+                (json.dumps(self.chart_config),),
             )
 
     # --- while running ------------------------------------------------------------------------
@@ -245,6 +264,22 @@ class MapMemory:
             except sqlite3.Error as exc:
                 log.error("learned map: last changes not saved (%s)", exc)
         self._db.close()
+
+
+def stored_chart_config(state_dir: str | Path) -> dict | None:
+    """The chart section the daemon last ran with in `state_dir`, or None (no map file, or
+    one from before it was kept)."""
+    path = Path(state_dir) / MAP_DB_NAME
+    if not path.is_file():
+        return None
+    db = sqlite3.connect(path, timeout=10.0)
+    try:
+        row = db.execute("SELECT value FROM meta WHERE key = 'chart_config'").fetchone()
+    except sqlite3.DatabaseError:
+        return None
+    finally:
+        db.close()
+    return None if row is None else json.loads(row[0])
 
 
 def _connect(path: Path) -> sqlite3.Connection:

@@ -35,6 +35,8 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from usvd.water.placed import PlacedReading
 
 WATER_DB_NAME = "water.sqlite3"
@@ -285,6 +287,21 @@ class WaterStore:
         return StoredReading(
             (rid // SLOTS) / 1e3, q, value, unit, instrument, x, y, lat, lon, cxx, cxy, cyy, id=rid
         )
+
+    def placed(
+        self, since: float | None = None, until: float | None = None, quantity: str | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, y (m) and value of every placed reading in the range, as arrays (for a surface:
+        millions of readings without a Python object each)."""
+        where, args = self._where(since, until, quantity)
+        with self._lock:
+            rows = self._db.execute(
+                f"SELECT x_mm, y_mm, value FROM readings WHERE {where} AND x_mm IS NOT NULL "
+                "AND y_mm IS NOT NULL",
+                args,
+            ).fetchall()
+        a = np.array(rows, dtype=float).reshape(-1, 3)
+        return a[:, 0] / 1e3, a[:, 1] / 1e3, a[:, 2]
 
     def stats(self, since: float | None, until: float | None) -> dict[str, dict]:
         """Per quantity over `since <= time <= until`: {quantity: {mean, min, max, n, unit}}
