@@ -95,3 +95,36 @@ def test_unwritable_output_is_a_clear_error(state, tmp_path, capsys):
     assert samples.main(["--state-dir", str(state), "export", "--csv", str(out)]) == 1
     err = capsys.readouterr().err
     assert "cannot write" in err and str(out) in err
+
+
+def with_water(r, water):
+    """The record as the daemon writes it with the water over its pump time (`water`)."""
+    object.__setattr__(r, "water", water)
+    return r
+
+
+def test_water_statistics_are_columns_and_properties_per_quantity(state, tmp_path):
+    with MissionStore(state / "usvd.sqlite3") as s:
+        a, b = s.samples()
+    temp = {"mean": 14.25, "min": 14.0, "max": 14.5, "n": 300, "unit": "degC"}
+    ph = {"mean": 7.5, "min": 7.4, "max": 7.6, "n": 60, "unit": "pH"}
+    records = [with_water(a, {"temperature": temp, "ph": ph}), with_water(b, {"ph": ph})]
+    out = tmp_path / "s.csv"
+    samples.write_csv(records, out)
+    rows = list(csv.DictReader(out.open()))
+    assert list(rows[0])[-10:] == [
+        f"{q}_{s}" for q in ("temperature", "ph") for s in ("mean", "min", "max", "n", "unit")
+    ]
+    assert (rows[0]["temperature_mean"], rows[0]["temperature_unit"]) == ("14.25", "degC")
+    assert (rows[1]["temperature_mean"], rows[1]["ph_n"]) == ("", "60")
+    p = samples.to_geojson(records)["features"][0]["properties"]
+    assert p["water"] == {"temperature": temp, "ph": ph} and p["ph_max"] == 7.6
+
+
+def test_records_without_water_export_as_before(state, tmp_path):
+    with MissionStore(state / "usvd.sqlite3") as s:
+        records = s.samples()
+    out = tmp_path / "s.csv"
+    samples.write_csv(records, out)
+    assert list(csv.DictReader(out.open()))[0].keys() == set(samples.CSV_FIELDS)
+    assert "water" not in samples.to_geojson(records)["features"][0]["properties"]

@@ -6,6 +6,10 @@ stays active). Every record is exported, failed and interrupted ones too, with i
 `--ok-only`, in the order the samples were begun. Each UTC time says where it came from
 (`*_utc_source`: gps, system, system_unsynced - a clock not to be believed - or unknown, for
 records from before usvd kept it); `duration_s` is the mission clock's (`usvd.timebase`).
+The water over each sample's pump time (the record's `water`: {quantity: {mean, min, max, n,
+unit}}, from `usvd.water.store.WaterStore.stats`) is in columns `<quantity>_mean`, `_min`,
+`_max`, `_n` and `_unit`, one set for each quantity any record has (empty where a record has
+none), and as the same properties and the whole `water` object in the GeoJSON.
 """
 
 from __future__ import annotations
@@ -20,18 +24,15 @@ from typing import Any
 
 from usvd.config import ConfigError, load_config
 from usvd.mission.store import DB_NAME, MissionStore, SampleRecord
+from usvd.water.placed import PLACE_FIELDS
+
+WATER_STATS = ("mean", "min", "max", "n", "unit")
 
 CSV_FIELDS = [
     "sample_id",
     "task_id",
     "status",
-    "lat",
-    "lon",
-    "x",
-    "y",
-    "cov_xx",
-    "cov_xy",
-    "cov_yy",
+    *PLACE_FIELDS,
     "depth_m",
     "started_utc",
     "started_utc_source",
@@ -52,9 +53,27 @@ def _iso(t: float | None) -> str | None:
     return datetime.fromtimestamp(t, tz=timezone.utc).isoformat(timespec="milliseconds")
 
 
+def water_of(r: SampleRecord) -> dict[str, dict]:
+    """The record's per-quantity statistics over its pump time ({} for records without)."""
+    water = getattr(r, "water", None)
+    return water if isinstance(water, dict) else {}
+
+
+def water_columns(records: list[SampleRecord]) -> list[str]:
+    """`<quantity>_<stat>` for every quantity of any record, in the order first seen."""
+    quantities = dict.fromkeys(q for r in records for q in water_of(r))
+    return [f"{q}_{stat}" for q in quantities for stat in WATER_STATS]
+
+
 def record_row(r: SampleRecord) -> dict[str, Any]:
     """One record as flat fields (the CSV columns; also the GeoJSON properties)."""
     cov = r.cov if len(r.cov) >= 2 and len(r.cov[0]) >= 2 else [[None, None], [None, None]]
+    water = {
+        f"{q}_{stat}": stats.get(stat)
+        for q, stats in water_of(r).items()
+        if isinstance(stats, dict)
+        for stat in WATER_STATS
+    }
     return {
         "sample_id": r.sample_id,
         "task_id": r.task_id,
@@ -77,6 +96,7 @@ def record_row(r: SampleRecord) -> dict[str, Any]:
         "confirmed_by": r.confirmed_by,
         "rack": r.rack,
         "bottle": r.bottle,
+        **water,
     }
 
 
@@ -86,6 +106,8 @@ def to_geojson(records: list[SampleRecord]) -> dict[str, Any]:
     for r in records:
         props = record_row(r)
         props["cov"] = r.cov
+        if water_of(r):
+            props["water"] = water_of(r)
         features.append(
             {
                 "type": "Feature",
@@ -98,9 +120,10 @@ def to_geojson(records: list[SampleRecord]) -> dict[str, Any]:
 
 
 def write_csv(records: list[SampleRecord], path: Path) -> None:
-    """The records as CSV (columns `CSV_FIELDS`; empty for a missing value)."""
+    """The records as CSV (columns `CSV_FIELDS` and `water_columns`; empty for a missing
+    value)."""
     with path.open("w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS + water_columns(records), restval="")
         w.writeheader()
         for r in records:
             w.writerow({k: ("" if v is None else v) for k, v in record_row(r).items()})

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from usvd.water.placed import PLACE_FIELDS
 from usvd.water.store import PAGE_MAX, StoredReading, WaterStore
 
 CSV_FIELDS = [
@@ -23,13 +24,7 @@ CSV_FIELDS = [
     "value",
     "unit",
     "instrument",
-    "lat",
-    "lon",
-    "x",
-    "y",
-    "cov_xx",
-    "cov_xy",
-    "cov_yy",
+    *PLACE_FIELDS,
 ]
 
 
@@ -50,20 +45,9 @@ def each_reading(
 
 def reading_row(r: StoredReading) -> dict[str, Any]:
     """One reading as flat fields (the CSV columns; also the GeoJSON properties)."""
-    return {
-        "time_mission_s": r.time,
-        "quantity": r.quantity,
-        "value": r.value,
-        "unit": r.unit,
-        "instrument": r.instrument,
-        "lat": r.lat,
-        "lon": r.lon,
-        "x": r.x,
-        "y": r.y,
-        "cov_xx": r.cov_xx,
-        "cov_xy": r.cov_xy,
-        "cov_yy": r.cov_yy,
-    }
+    row: dict[str, Any] = {"time_mission_s": r.time}
+    row.update((f, getattr(r, f)) for f in CSV_FIELDS[1:])
+    return row
 
 
 def write_csv(readings: Iterator[StoredReading], path: Path) -> int:

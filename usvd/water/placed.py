@@ -5,6 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+# a placed thing's position fields, in the order the exports write them (readings and samples)
+PLACE_FIELDS = ("lat", "lon", "x", "y", "cov_xx", "cov_xy", "cov_yy")
+
 
 @dataclass(frozen=True)
 class PlacedReading:
