@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import json
 import math
 import sqlite3
 import subprocess
@@ -171,3 +173,15 @@ def test_pages_are_in_time_order_whatever_order_the_batches_came_in(tmp_path):
         s.append([reading(2.0)])  # a late reading
         page, _ = s.readings()
     assert [r.time for r in page] == [1.0, 2.0, 3.0]
+
+
+def test_text_pages_quote_names_and_leave_a_missing_position_empty(tmp_path):
+    with WaterStore.open(tmp_path) as s:
+        s.append([reading(1.0, inst='sonde, "A"'), reading(2.0, placed=False)])
+        lines = [line for page in s.text_pages("csv", page=1) for line in page]
+        features = [f for page in s.text_pages("geojson") for f in page]
+        assert s.unplaced() == 1
+    rows = list(csv.reader(lines))
+    assert rows[0][:5] == ["1.0", "temperature", "12.5", "degC", 'sonde, "A"']
+    assert rows[1][5:] == [""] * 7
+    assert len(features) == 1 and json.loads(features[0])["properties"]["x"] == 11.25

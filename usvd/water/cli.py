@@ -19,7 +19,7 @@ from usvd.charts.chart import Chart
 from usvd.config import ChartConfig, Config, ConfigError, load_config
 from usvd.grid import ChartError
 from usvd.mapstore import stored_chart_config
-from usvd.water.export import each_reading, write_csv, write_geojson
+from usvd.water.export import write_csv, write_geojson
 from usvd.water.store import WATER_DB_NAME, WaterStore, WaterStoreError
 from usvd.water.surface import SurfaceError, interpolate, write_geotiff
 
@@ -77,11 +77,11 @@ def export(args: argparse.Namespace, state_dir: Path, config: Config | None) -> 
         span = (args.since, args.until, args.quantity)
         if args.csv:
             t = time.perf_counter()
-            n = write_csv(each_reading(store, *span), args.csv)
+            n = write_csv(store, span, args.csv)
             done.append(f"{n} reading(s) -> {args.csv} ({time.perf_counter() - t:.1f} s)")
         if args.geojson:
             t = time.perf_counter()
-            n, unplaced = write_geojson(each_reading(store, *span), args.geojson)
+            n, unplaced = write_geojson(store, span, args.geojson)
             done.append(
                 f"{n} placed reading(s) -> {args.geojson} ({unplaced} unplaced left out, "
                 f"{time.perf_counter() - t:.1f} s)"

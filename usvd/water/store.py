@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import sqlite3
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -67,6 +68,52 @@ CREATE TABLE IF NOT EXISTS readings (
 
 # scale of each stored integer column: stored = round(value * scale)
 _SCALES = (1e3, 1e3, 1e7, 1e7, 1e6, 1e6, 1e6)  # x, y, lat, lon, cov_xx, cov_xy, cov_yy
+_SHIFT = SLOTS.bit_length() - 1  # SLOTS is a power of two: t_ms = id >> _SHIFT
+
+# each exported field as SQL over `readings r JOIN series s` (the export's columns, in order):
+# SQLite formats the numbers (REAL as 15 significant digits) - a day's millions of readings
+# are text at C speed, not a Python object each
+_FIELDS_SQL = {
+    "time_mission_s": f"(r.id >> {_SHIFT}) / 1000.0",
+    "quantity": "s.quantity",
+    "value": "r.value",
+    "unit": "s.unit",
+    "instrument": "s.instrument",
+    "lat": "r.lat_e7 / 10000000.0",
+    "lon": "r.lon_e7 / 10000000.0",
+    "x": "r.x_mm / 1000.0",
+    "y": "r.y_mm / 1000.0",
+    "cov_xx": "r.cxx / 1000000.0",
+    "cov_xy": "r.cxy / 1000000.0",
+    "cov_yy": "r.cyy / 1000000.0",
+}
+_TEXT = ("quantity", "unit", "instrument")
+FIELDS = tuple(_FIELDS_SQL)  # the exports' fields, in order
+
+
+def _csv_sql() -> str:
+    """One CSV line per reading (RFC 4180: names quoted, an empty field for NULL)."""
+    parts = [
+        f"""'"' || replace({sql}, '"', '""') || '"'""" if name in _TEXT else f"coalesce({sql}, '')"
+        for name, sql in _FIELDS_SQL.items()
+    ]
+    return " || ',' || ".join(parts)
+
+
+def _geojson_sql() -> str:
+    """One GeoJSON Feature per placed reading, its fields as properties."""
+    props = ", ".join(f"'{name}', {sql}" for name, sql in _FIELDS_SQL.items())
+    return (
+        "json_object('type', 'Feature', 'id', r.id, 'geometry', json_object('type', 'Point', "
+        f"'coordinates', json_array({_FIELDS_SQL['lon']}, {_FIELDS_SQL['lat']})), "
+        f"'properties', json_object({props}))"
+    )
+
+
+_FORMATS = {
+    "csv": (_csv_sql(), ""),
+    "geojson": (_geojson_sql(), " AND r.lat_e7 IS NOT NULL AND r.lon_e7 IS NOT NULL"),
+}
 
 
 class WaterStoreError(ValueError):
@@ -234,18 +281,20 @@ class WaterStore:
         return [sid for sid, (q, _, _) in self._names.items() if q == quantity]
 
     def _where(
-        self, since: float | None, until: float | None, quantity: str | None
+        self, since: float | None, until: float | None, quantity: str | None, table: str = ""
     ) -> tuple[str, list]:
+        """The SQL condition (on the readings table, named `table` if not "") and its args."""
+        t = f"{table}." if table else ""
         clauses, args = [], []
         if since is not None:
-            clauses.append("id >= ?")
+            clauses.append(f"{t}id >= ?")
             args.append(_ms(since, "since") * SLOTS)
         if until is not None:
-            clauses.append("id < ?")
+            clauses.append(f"{t}id < ?")
             args.append((_ms(until, "until") + 1) * SLOTS)
         sids = self._series_of(quantity)
         if sids is not None:
-            clauses.append(f"series IN ({','.join('?' * len(sids))})" if sids else "0")
+            clauses.append(f"{t}series IN ({','.join('?' * len(sids))})" if sids else "0")
             args += sids
         return " AND ".join(clauses) or "1", args
 
@@ -287,6 +336,46 @@ class WaterStore:
         return StoredReading(
             (rid // SLOTS) / 1e3, q, value, unit, instrument, x, y, lat, lon, cxx, cxy, cyy, id=rid
         )
+
+    def text_pages(
+        self,
+        fmt: str,
+        since: float | None = None,
+        until: float | None = None,
+        quantity: str | None = None,
+        page: int = 50_000,
+    ) -> Iterator[list[str]]:
+        """The readings in the range as text, a page of lines at a time, in time order: `csv`
+        (the fields of `FIELDS`, one line each) or `geojson` (one Feature each, placed readings
+        only). The lock is held for a page, not for the whole export."""
+        sql, extra = _FORMATS[fmt]
+        where, args = self._where(since, until, quantity, table="r")
+        where += extra
+        after = None
+        while True:
+            cond = where if after is None else f"{where} AND r.id > {int(after)}"
+            with self._lock:
+                rows = self._db.execute(
+                    f"SELECT r.id, {sql} FROM readings r JOIN series s ON s.id = r.series "
+                    f"WHERE {cond} ORDER BY r.id LIMIT ?",
+                    [*args, page],
+                ).fetchall()
+            if not rows:
+                return
+            after = rows[-1][0]
+            yield [row[1] for row in rows]
+
+    def unplaced(
+        self, since: float | None = None, until: float | None = None, quantity: str | None = None
+    ) -> int:
+        """How many readings in the range have no position."""
+        where, args = self._where(since, until, quantity)
+        with self._lock:
+            return self._db.execute(
+                f"SELECT COUNT(*) FROM readings WHERE {where} "
+                "AND (lat_e7 IS NULL OR lon_e7 IS NULL)",
+                args,
+            ).fetchone()[0]
 
     def placed(
         self, since: float | None = None, until: float | None = None, quantity: str | None = None
