@@ -4,6 +4,9 @@ Each boat publishes pose (10 Hz) and status (2 Hz) of a boat driving a circle on
 reveals a few unknown cells now and then (`map/delta`), answers the `map` queryable and the
 rpc verbs (a task list kept in memory: no autopilot, planner or store behind it). It stands in
 for a fleet of whole daemons where only the traffic matters: `usvd bench dashboard` runs three.
+Given a water store (`usvd.water.store`, a real SQLite file: `survey` fills one), a boat
+answers `rpc/water` from it; it publishes `water_values` on `usv/<v>/water` (1 Hz) and
+`instruments` in its status, as the daemon does, when a test sets them.
 
     python -m sim.fleet --boats 3 --listen tcp/127.0.0.1:PORT [--size 1000]
 
@@ -15,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import math
 import signal
 import sys
@@ -39,7 +43,11 @@ from usvd.messages import (
     SampleCommand,
     StatusMsg,
     VerbCommand,
+    WaterMsg,
+    WaterQuery,
 )
+from usvd.water.placed import PlacedReading
+from usvd.water.store import WaterStore, WaterStoreError
 
 DATUM = (47.0, 8.0)
 
@@ -57,6 +65,7 @@ class SyntheticBoat:
         pose_hz: float = 10.0,
         status_hz: float = 2.0,
         phase: float = 0.0,
+        water: WaterStore | None = None,
     ) -> None:
         self.config = load_config(
             None, {"vessel_id": vessel_id, **{f"zenoh.{k}": v for k, v in zenoh.items()}}
@@ -70,6 +79,10 @@ class SyntheticBoat:
         self.pose_hz, self.status_hz, self.phase = pose_hz, status_hz, phase
         self.state = "transit"
         self.tasks: dict[str, dict[str, Any]] = {}
+        self.water = water
+        # what the daemon's instruments would say, as a test or the benchmark sets it
+        self.instruments: list[dict[str, Any]] = []  # status.instruments
+        self.water_values: list[dict[str, Any]] = []  # usv/<v>/water's latest values
         self.bus = ShoreBus(
             self.config,
             BusHandlers(
@@ -79,6 +92,7 @@ class SyntheticBoat:
                 map_snapshot=self._snapshot,
                 samples=lambda: {"samples": []},
                 tasks=lambda: {"tasks": list(self.tasks.values())},
+                water=self._water_page if water is not None else None,
             ),
         )
         self.published = {"pose": 0, "status": 0}
@@ -124,6 +138,13 @@ class SyntheticBoat:
             raise CommandRejected(f"nothing to resume in {self.state}")
         self.state = {"pause": "paused", "hold": "paused", "resume": "transit"}.get(verb, "idle")
         return {"state": self.state}
+
+    def _water_page(self, q: WaterQuery) -> dict[str, Any]:
+        try:
+            rows, cursor = self.water.readings(q.since, q.until, q.quantity, q.limit, q.after)
+        except WaterStoreError as e:
+            raise CommandRejected(str(e)) from None
+        return {"readings": [dataclasses.asdict(r) for r in rows], "next": cursor}
 
     def _snapshot(self) -> MapSnapshot:
         return MapSnapshot.from_cells(
@@ -188,6 +209,7 @@ class SyntheticBoat:
             battery_pct=87.0,
             links=LinkHealth(autopilot=True, autopilot_age_s=0.1, gps_fix=3, satellites=12),
             queue_length=len(queued),
+            instruments=self.instruments,
         )
 
     async def run(self, stop: asyncio.Event) -> None:
@@ -208,11 +230,44 @@ class SyntheticBoat:
                 next_status += 1 / self.status_hz
             if now >= next_reveal:
                 self._reveal(pose)
+                if self.water_values:
+                    self.bus.publish_water(
+                        WaterMsg(vessel_id=self.vessel_id, time=time.time(),
+                                 values=self.water_values)
+                    )  # fmt: skip
                 next_reveal += 1.0
             wait = min(next_pose, next_status, next_reveal) - time.monotonic()
             if wait > 0:
                 with contextlib.suppress(asyncio.TimeoutError):
                     await asyncio.wait_for(stop.wait(), wait)
+
+
+def survey(store: WaterStore, chart: np.ndarray, resolution: float, n: int, seed: int = 1) -> None:
+    """`n` readings of temperature (degC) along lanes over the chart's water, 10 Hz at 1.5 m/s,
+    a field that warms to the east with a warm plume, noise of 0.05 degC: a survey's data."""
+    rng = np.random.default_rng(seed)
+    rows, cols = chart.shape
+    w, h = cols * resolution, rows * resolution
+    lane_m = max(w - 2 * resolution, 1.0)
+    d = 0.15 * np.arange(n)
+    lane, along = np.divmod(d, lane_m)
+    x = resolution + np.where(lane % 2 == 0, along, lane_m - along)
+    y = (resolution + lane * 5.0 * resolution) % max(h - 2 * resolution, 1.0) + resolution
+    r = np.clip((y / resolution).astype(int), 0, rows - 1)
+    c = np.clip((x / resolution).astype(int), 0, cols - 1)
+    wet = chart[r, c] != 1
+    plume = 3.0 * np.exp(-((x - 0.6 * w) ** 2 + (y - 0.4 * h) ** 2) / (0.02 * w * h))
+    value = 12.0 + 4.0 * x / w + plume + rng.normal(0, 0.05, n)
+    frame = LocalFrame(*DATUM)
+    lat, lon = frame.to_geodetic(x, y)
+    t = np.arange(n) / 10.0
+    batch = [
+        PlacedReading(float(t[i]), "temperature", float(value[i]), "degC", "sonde",
+                      float(x[i]), float(y[i]), float(lat[i]), float(lon[i]), 0.04, 0.0, 0.04)
+        for i in np.nonzero(wet)[0]
+    ]  # fmt: skip
+    for i in range(0, len(batch), 50_000):
+        store.append(batch[i : i + 50_000])
 
 
 async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:

@@ -6,7 +6,9 @@ boat's keys, not `usv/*/...`: a boat's access control grants a shore its own ves
 only (`usvd.access`) - and declares a shore liveliness token (`usv/<v>/shore/dashboard-...`),
 as `usvd shore watch` does, so the boat knows a shore is watching. It fetches the boat's `map`
 queryable once, then follows `map/delta` (fetching again on a gap), and asks `rpc/tasks` and
-`rpc/samples` when the boat says its queue or samples moved (`Vessel.wants`).
+`rpc/samples` when the boat says its queue or samples moved (`Vessel.wants`). A water layer's
+readings (`water_history`) are asked of `rpc/water` when a page wants them, the pages after
+the last reading held (`usvd.dashboard.water`).
 
 Threading: Zenoh calls back on its own threads; each sample is handed to the asyncio loop
 (`call_soon_threadsafe`) and applied there in arrival order. Queries block, so they run in a
@@ -33,11 +35,13 @@ import zenoh
 
 from usvd.bus import rpc_call, source_info
 from usvd.dashboard.state import Fleet
+from usvd.dashboard.water import QuantityHistory
 from usvd.messages import MapSnapshot, keys
 
 log = logging.getLogger(__name__)
 
-SUBSCRIBED = ("status", "pose", "path", "events", "map/delta")
+WATER_PAGE = 10_000  # readings asked per rpc/water page (the boat's most)
+SUBSCRIBED = ("status", "pose", "path", "events", "map/delta", "water")
 TICK_S = 0.25  # how often presence (live / stale) is re-evaluated
 RETRY_S = 2.0  # a failed fetch is tried again after this
 FETCH_TIMEOUT_S = 15.0  # a background fetch (nobody waits on it) may take a busy boat longer
@@ -73,6 +77,7 @@ class Bridge:
         self._failed_at: dict[tuple[str, str], float] = {}
         self._ticker: asyncio.Task | None = None
         self._closing = False
+        self._water: dict[tuple[str, str], asyncio.Lock] = {}
         self.received = 0  # messages handed over from Zenoh (for the benchmark)
 
     async def start(self) -> Bridge:
@@ -232,6 +237,31 @@ class Bridge:
             for vessel_id, v in list(self.fleet.vessels.items()):
                 if v.wants:
                     self._follow(vessel_id)
+
+    # --- water layers ------------------------------------------------------------------------
+    async def water_history(self, vessel_id: str, quantity: str) -> QuantityHistory:
+        """The boat's placed readings of `quantity`, brought up to date with its `rpc/water`
+        pages after the last one held (one fetch at a time per boat and quantity)."""
+        v = self.fleet.vessel(vessel_id)
+        h = v.histories.get(quantity)
+        if h is None:
+            h = v.histories[quantity] = QuantityHistory(quantity)
+        lock = self._water.setdefault((vessel_id, quantity), asyncio.Lock())
+        async with lock:
+            while True:
+                query = {"quantity": quantity, "limit": WATER_PAGE, "after": h.cursor}
+                reply = await self._loop.run_in_executor(
+                    self._pool, rpc_call, self.session, vessel_id, "water", query,
+                    FETCH_TIMEOUT_S,
+                )  # fmt: skip
+                if not reply.get("ok"):
+                    raise RuntimeError(reply.get("error") or "rpc/water refused")
+                rows = reply.get("readings")
+                if not isinstance(rows, list):
+                    raise RuntimeError("rpc/water reply without a readings list")
+                h.add_page(rows)
+                if reply.get("next") is None or not rows:
+                    return h
 
     # --- the page's actions ------------------------------------------------------------------
     async def rpc(self, vessel_id: str, verb: str, payload: dict[str, Any]) -> dict[str, Any]:

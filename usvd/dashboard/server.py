@@ -8,11 +8,13 @@
 Routes: `/` the page (and `/static/`), `/ws` the feed (first a snapshot of the whole fleet,
 then every change; a browser too far behind is dropped and reconnects to a fresh snapshot),
 `/api/fleet` the same snapshot once, `/api/token` the page's token (after a restart),
-`/api/vessels/<v>/chart` a boat's map for the page, and `POST /api/vessels/<v>/rpc/<verb>`
-the page's actions: the JSON body goes to the boat's `rpc/<verb>` and the boat's reply comes
-back (a sampling point may be given in chart metres, `x`/`y`, converted here with the boat's
-own datum). A body that is not a JSON object, has a non-finite number, or a verb the boats do
-not have, is refused here (400 / 404) and nothing is sent.
+`/api/vessels/<v>/chart` a boat's map for the page, `/api/vessels/<v>/water?quantity=Q&from=N`
+a water layer's readings (from the Nth the page holds; `usvd.dashboard.water`) and
+`/api/vessels/<v>/water/surface?quantity=Q` its interpolated surface over the map, and `POST
+/api/vessels/<v>/rpc/<verb>` the page's actions: the JSON body goes to the boat's `rpc/<verb>`
+and the boat's reply comes back (a sampling point may be given in chart metres, `x`/`y`,
+converted here with the boat's own datum). A body that is not a JSON object, has a non-finite
+number, or a verb the boats do not have, is refused here (400 / 404) and nothing is sent.
 
 Every request passes `usvd.dashboard.guard` first: Host and Origin on the allowlist, the page
 token on every POST and on the feed, a Content-Security-Policy on every response, and the login
@@ -42,8 +44,10 @@ from usvd.dashboard.guard import TOKEN_COOKIE, Guard, https_context, is_loopback
 from usvd.dashboard.passwords import PasswordFileError
 from usvd.dashboard.passwords import load as load_passwords
 from usvd.dashboard.state import Fleet, pack_layers
+from usvd.dashboard.water import surface
 from usvd.messages import RPC_VERBS, CommandRejected, parse_json
 from usvd.shore import add_session_args, open_session, shore_config
+from usvd.water.surface import SurfaceError
 
 STATIC = Path(__file__).with_name("static")
 FEED_BEHIND_MAX = 5000  # feed messages a browser may lag before it is dropped
@@ -106,6 +110,51 @@ async def _chart(request: web.Request) -> web.Response:
         layers = await loop.run_in_executor(None, pack_layers, cells, revealed)
         hit = cache[vessel_id] = (header["version"], json.dumps({**header, "layers": layers}))
     return web.Response(text=hit[1], content_type="application/json")
+
+
+def _quantity(request: web.Request) -> str:
+    q = request.query.get("quantity", "")
+    if not (0 < len(q) <= 64):
+        raise web.HTTPBadRequest(text="quantity=Q (1 to 64 characters) is needed")
+    return q
+
+
+async def _history(request: web.Request):
+    """The boat's water history of ?quantity, brought up to date (a 502 when the boat cannot)."""
+    vessel_id = request.match_info["vessel"]
+    bridge = request.app[BRIDGE]
+    if vessel_id not in bridge.fleet.vessels:
+        raise web.HTTPNotFound(text=f"no vessel {vessel_id!r}")
+    try:
+        return await bridge.water_history(vessel_id, _quantity(request))
+    except (RuntimeError, zenoh.ZError) as e:
+        raise web.HTTPBadGateway(text=f"rpc/water of {vessel_id}: {e}") from None
+
+
+async def _water(request: web.Request) -> web.Response:
+    """A water layer's readings, from the page's `from` index on, packed off the loop."""
+    try:
+        start = int(request.query.get("from", "0"))
+    except ValueError:
+        return _error(400, "from must be an integer index")
+    h = await _history(request)
+    loop = asyncio.get_running_loop()
+    packed = await loop.run_in_executor(None, h.packed, start)
+    return web.json_response({"schema": 1, "ok": True, **packed})
+
+
+async def _surface(request: web.Request) -> web.Response:
+    """The interpolated surface of a quantity over the boat's map (computed off the loop)."""
+    h = await _history(request)
+    v = request.app[BRIDGE].fleet.vessels[request.match_info["vessel"]]
+    if v.chart is None:
+        return _error(404, "no map of the boat yet to lay the surface on")
+    cells, geometry = v.chart.cells.copy(), dict(v.chart.geometry)
+    try:
+        s = await asyncio.get_running_loop().run_in_executor(None, surface, h, cells, geometry)
+    except SurfaceError as e:
+        return _error(404, str(e))
+    return web.json_response({"schema": 1, "ok": True, **s})
 
 
 def _to_latlon(bridge: Bridge, vessel_id: str, payload: dict[str, Any]) -> None:
@@ -197,6 +246,8 @@ def make_app(bridge: Bridge, guard: Guard) -> web.Application:
     app.router.add_get("/api/fleet", _fleet)
     app.router.add_get("/api/token", _token)
     app.router.add_get("/api/vessels/{vessel}/chart", _chart)
+    app.router.add_get("/api/vessels/{vessel}/water", _water)
+    app.router.add_get("/api/vessels/{vessel}/water/surface", _surface)
     app.router.add_post("/api/vessels/{vessel}/rpc/{verb}", _action)
     return app
 

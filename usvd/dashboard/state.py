@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ValidationError
 
+from usvd.dashboard.water import QuantityHistory
 from usvd.fence import Fence, FenceError
 from usvd.geo import LocalFrame
 from usvd.messages import (
@@ -37,6 +38,7 @@ from usvd.messages import (
     PathMsg,
     PoseMsg,
     StatusMsg,
+    WaterMsg,
     parse_json,
     validation_reason,
 )
@@ -50,6 +52,7 @@ MODELS: dict[str, type[BaseModel]] = {
     "path": PathMsg,
     "events": EventMsg,
     "map/delta": MapDelta,
+    "water": WaterMsg,
 }
 LIVE, STALE, GONE = "live", "stale", "gone"  # the link word: talking, silent, token gone
 # event kinds after which the queue (and the sample list) may have moved
@@ -157,6 +160,8 @@ class Vessel:
     chart: Chart | None = None
     bad: dict[str, dict[str, Any]] = field(default_factory=dict)  # kind -> count, last reason
     wants: set[str] = field(default_factory=lambda: set(EVERYTHING))
+    water: dict[str, dict[str, Any]] = field(default_factory=dict)  # instrument/quantity -> latest
+    histories: dict[str, QuantityHistory] = field(default_factory=dict)  # the water layers
 
     def to_page(self, now: float) -> dict[str, Any]:
         return {
@@ -172,6 +177,7 @@ class Vessel:
             "track": [list(p) for p in self.track],
             "chart": None if self.chart is None else self.chart.header(),
             "bad": self.bad,
+            "water": list(self.water.values()),
         }
 
 
@@ -252,6 +258,10 @@ class Fleet:
         if kind == "path":
             v.path = data
             return [_msg("path", vid, data=data)]
+        if kind == "water":
+            for value in data.get("values", []):
+                v.water[f"{value['instrument']}/{value['quantity']}"] = value
+            return [_msg("water", vid, data=data.get("values", []))]
         if kind == "events":
             v.events.append(data)
             ek = data.get("kind")
