@@ -11,7 +11,12 @@ Three synthetic boats (`sim.fleet`: real ShoreBus sessions in one process, pose 
   core - target <= 10 %;
 - chart load: navigation start -> each boat's chart drawn, once the bridge holds the charts
   (a reload; the first load, when the bridge also fetches them from the boats, is shown too) -
-  target <= 2 s for a 1000 x 1000 chart.
+  target <= 2 s for a 1000 x 1000 chart;
+- water track: boat1 has a survey of `--water` readings (100,000; a real water store answering
+  `rpc/water`); the page's layer switch is set to the track coloured by temperature, and
+  reported are the render of every reading (segments into 64 colour paths, stroked and
+  rasterised; the median of a few redraws at new zooms) and choice -> first drawn (the bridge
+  paging rpc/water, the transfer, decoding, drawing) - target <= 1 s.
 
 Timings on a shared 2-core machine are noisy; run it twice.
 """
@@ -51,6 +56,37 @@ def _charts_drawn(driver, timeout_s: float) -> dict[str, float]:
     raise SystemExit(f"charts not drawn within {timeout_s} s: {drawn}")
 
 
+def _water_track(driver, readings: int, redraws: int = 5) -> dict:
+    """Choose boat1's temperature track; wait until all its placed readings are drawn; redraw
+    at new zooms. The figures of the page's renders (`usvdDashboard.waterDraws`)."""
+    driver.execute_script(
+        """const s = document.querySelector('#vessel-boat1 select.layer');
+        s.value = 'track:temperature'; s.dispatchEvent(new Event('change'));"""
+    )
+    end = time.monotonic() + 120.0
+    first = None
+    while time.monotonic() < end:
+        first = driver.execute_script("return window.usvdDashboard.waterDraws.boat1 || null")
+        if first and first["readings"] >= readings:
+            break
+        time.sleep(0.1)
+    else:
+        raise SystemExit(f"the water track was not drawn within 120 s: {first}")
+    renders = [first["renderMs"]]
+    for i in range(redraws):
+        driver.execute_script(
+            "const v = window.usvdDashboard.vessels.get('boat1');"
+            f"v.chart.view.s *= {1.0 + 0.01 * (i + 1)}; v.requestDraw();"
+        )
+        time.sleep(0.5)
+        renders.append(
+            driver.execute_script("return window.usvdDashboard.waterDraws.boat1")["renderMs"]
+        )
+    return {"readings": first["readings"], "segments": first["segments"],
+            "first_render_ms": first["renderMs"], "render_ms_median": float(np.median(renders)),
+            "render_ms_max": float(max(renders)), "ready_ms": first["readyMs"]}  # fmt: skip
+
+
 def _pct(values, q) -> float:
     return float(np.percentile(values, q))
 
@@ -62,6 +98,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--size", type=int, default=1000, help="chart cells a side")
     parser.add_argument("--duration", type=float, default=60.0, help="measuring window, s")
     parser.add_argument("--json", help="also write the figures here")
+    parser.add_argument("--water", type=int, default=100_000, help="readings of boat1's survey")
     args = parser.parse_args(argv)
     why = missing()
     if why:
@@ -73,7 +110,8 @@ def main(argv: list[str]) -> int:
         log = open(Path(tmp) / "fleet.log", "wb")  # noqa: SIM115 - closed below
         fleet = subprocess.Popen(
             [sys.executable, "-m", "sim.fleet", "--boats", str(len(BOATS)),
-             "--size", str(args.size), "--listen", f"tcp/127.0.0.1:{port}"],
+             "--size", str(args.size), "--listen", f"tcp/127.0.0.1:{port}",
+             "--water", str(args.water), "--water-dir", str(Path(tmp) / "water")],
             stdout=subprocess.PIPE, stderr=log,
         )  # fmt: skip
         serve = browser = None
@@ -93,6 +131,7 @@ def main(argv: list[str]) -> int:
             lat_ms = 1000.0 * np.array(
                 d.execute_script("return window.usvdDashboard.statusLatency")
             )
+            water = _water_track(d, args.water) if args.water else None
         finally:
             if browser is not None:
                 browser.quit()
@@ -121,6 +160,7 @@ def main(argv: list[str]) -> int:
         "bridge_cpu_pct_of_one_core": 100.0 * (cpu1 - cpu0) / (t1 - t0),
         "chart_load_ms_warm": {b: round(warm[b], 1) for b in BOATS},
         "chart_load_ms_cold": {b: round(cold[b], 1) for b in BOATS},
+        "water_track": water,
     }
     s = figures["status_to_browser_ms"]
     rows = [
@@ -135,6 +175,14 @@ def main(argv: list[str]) -> int:
         ("chart load, first (bridge fetching from the boats)",
          f"{max(cold[b] for b in BOATS):.0f} ms", ""),
     ]  # fmt: skip
+    if water:
+        rows += [
+            (f"water track: {water['readings']:,} readings drawn (median of redraws)",
+             f"{water['render_ms_median']:.0f} ms (max {water['render_ms_max']:.0f})",
+             "<= 1000 ms"),
+            ("water track: chosen -> first drawn (fetch, decode, draw)",
+             f"{water['ready_ms']:.0f} ms", ""),
+        ]  # fmt: skip
     print(f"usvd bench dashboard: {len(BOATS)} synthetic boats, {args.duration:g} s window")
     for name, value, target in rows:
         print(f"  {name:<52} {value:<28} {target}")

@@ -9,6 +9,7 @@ answers `rpc/water` from it; it publishes `water_values` on `usv/<v>/water` (1 H
 `instruments` in its status, as the daemon does, when a test sets them.
 
     python -m sim.fleet --boats 3 --listen tcp/127.0.0.1:PORT [--size 1000]
+        [--water N --water-dir DIR]   # the first boat with a survey of N readings
 
 prints READY once every boat is declared, and stops on SIGTERM.
 """
@@ -242,38 +243,54 @@ class SyntheticBoat:
                     await asyncio.wait_for(stop.wait(), wait)
 
 
-def survey(store: WaterStore, chart: np.ndarray, resolution: float, n: int, seed: int = 1) -> None:
-    """`n` readings of temperature (degC) along lanes over the chart's water, 10 Hz at 1.5 m/s,
-    a field that warms to the east with a warm plume, noise of 0.05 degC: a survey's data."""
+def survey(
+    store: WaterStore, chart: np.ndarray, resolution: float, n: int, seed: int = 1
+) -> PlacedReading | None:
+    """`n` readings of temperature (degC) over the chart's water along lanes 5 cells apart, at
+    10 Hz and 1.5 m/s (the legs over land are not stored), of a field that warms to the east
+    with a warm plume, noise of 0.05 degC: a survey's data. The last reading stored."""
     rng = np.random.default_rng(seed)
     rows, cols = chart.shape
     w, h = cols * resolution, rows * resolution
-    lane_m = max(w - 2 * resolution, 1.0)
-    d = 0.15 * np.arange(n)
-    lane, along = np.divmod(d, lane_m)
-    x = resolution + np.where(lane % 2 == 0, along, lane_m - along)
-    y = (resolution + lane * 5.0 * resolution) % max(h - 2 * resolution, 1.0) + resolution
-    r = np.clip((y / resolution).astype(int), 0, rows - 1)
-    c = np.clip((x / resolution).astype(int), 0, cols - 1)
-    wet = chart[r, c] != 1
-    plume = 3.0 * np.exp(-((x - 0.6 * w) ** 2 + (y - 0.4 * h) ** 2) / (0.02 * w * h))
-    value = 12.0 + 4.0 * x / w + plume + rng.normal(0, 0.05, n)
+    lane_m, span_m = max(w - 2 * resolution, 1.0), max(h - 2 * resolution, 1.0)
     frame = LocalFrame(*DATUM)
-    lat, lon = frame.to_geodetic(x, y)
-    t = np.arange(n) / 10.0
-    batch = [
-        PlacedReading(float(t[i]), "temperature", float(value[i]), "degC", "sonde",
-                      float(x[i]), float(y[i]), float(lat[i]), float(lon[i]), 0.04, 0.0, 0.04)
-        for i in np.nonzero(wet)[0]
-    ]  # fmt: skip
-    for i in range(0, len(batch), 50_000):
-        store.append(batch[i : i + 50_000])
+    stored, start, last = 0, 0, None
+    while stored < n and start < 1000 * n:
+        d = 0.15 * np.arange(start, start + 4 * n)
+        start += 4 * n
+        lane, along = np.divmod(d, lane_m)
+        x = resolution + np.where(lane % 2 == 0, along, lane_m - along)
+        y = resolution + (lane * 5.0 * resolution) % span_m
+        r = np.clip((y / resolution).astype(int), 0, rows - 1)
+        c = np.clip((x / resolution).astype(int), 0, cols - 1)
+        wet = np.nonzero(chart[r, c] != 1)[0][: n - stored]
+        x, y, t = x[wet], y[wet], d[wet] / 1.5
+        plume = 3.0 * np.exp(-((x - 0.6 * w) ** 2 + (y - 0.4 * h) ** 2) / (0.02 * w * h))
+        value = 12.0 + 4.0 * x / w + plume + rng.normal(0, 0.05, len(x))
+        lat, lon = frame.to_geodetic(x, y)
+        batch = [
+            PlacedReading(float(t[i]), "temperature", float(value[i]), "degC", "sonde",
+                          float(x[i]), float(y[i]), float(lat[i]), float(lon[i]), 0.04, 0.0, 0.04)
+            for i in range(len(x))
+        ]  # fmt: skip
+        for i in range(0, len(batch), 50_000):
+            store.append(batch[i : i + 50_000])
+        stored += len(batch)
+        last = batch[-1] if batch else last
+    return last
 
 
-async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
+async def run_fleet(
+    n: int, size: int, listen: str, seed: int, ready, water: int = 0, water_dir: str = ""
+) -> None:
     """`n` boats on one lake (`size` cells of 1 m), the first listening on `listen`, the
-    others connected to it; until SIGTERM."""
+    others connected to it; until SIGTERM. With `water`, the first boat has a store of a
+    survey of that many readings in `water_dir`."""
     chart = random_lake(size, seed, resolution=1.0).chart.cells
+    store = last = None
+    if water:
+        store = WaterStore.open(water_dir)
+        last = survey(store, chart, 1.0, water)
     boats = []
     for i in range(n):
         zenoh: dict[str, Any] = {"multicast_scouting": False}
@@ -281,7 +298,17 @@ async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
             zenoh["listen"] = [listen]
         else:  # connected to the first, and reachable on loopback (an empty list: port 7447)
             zenoh |= {"connect": [listen], "listen": ["tcp/127.0.0.1:0"]}
-        boats.append(await SyntheticBoat(f"boat{i + 1}", chart, 1.0, zenoh, phase=2.0 * i).start())
+        boats.append(
+            await SyntheticBoat(
+                f"boat{i + 1}", chart, 1.0, zenoh, phase=2.0 * i, water=store if i == 0 else None
+            ).start()
+        )
+    if last is not None:  # the first boat's sonde says its last reading
+        value = {"instrument": last.instrument, "quantity": last.quantity, "value": last.value,
+                 "unit": last.unit, "time": last.time}  # fmt: skip
+        boats[0].water_values = [value]
+        boats[0].instruments = [{"name": last.instrument, "readings": water, "latest": [value],
+                                 "stale": False, "age_s": 0.5}]  # fmt: skip
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -292,6 +319,8 @@ async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
     finally:
         for b in boats:
             await b.close()
+        if store is not None:
+            store.close()
 
 
 def main(argv: list[str]) -> int:
@@ -300,9 +329,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--size", type=int, default=200, help="lake cells a side (1 m cells)")
     p.add_argument("--listen", required=True, help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--water", type=int, default=0, help="readings of the first boat's survey")
+    p.add_argument("--water-dir", default="", help="where its water store is written")
     args = p.parse_args(argv)
+    if args.water and not args.water_dir:
+        p.error("--water needs --water-dir DIR")
+    ready = lambda: print("READY", flush=True)  # noqa: E731
     asyncio.run(
-        run_fleet(args.boats, args.size, args.listen, args.seed, lambda: print("READY", flush=True))
+        run_fleet(args.boats, args.size, args.listen, args.seed, ready, args.water, args.water_dir)
     )
     return 0
 

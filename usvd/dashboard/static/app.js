@@ -29,6 +29,7 @@ const dashboard = (window.usvdDashboard = {
   vessels,
   statusLatency: [], // seconds from a status's own time to the frame that shows it
   chartDrawnMs: {}, // vessel -> performance.now() when its chart was first drawn
+  waterDraws: {}, // vessel -> the water track's last render: readings, renderMs, readyMs
   toCanvasOffset(id, x, y) {
     const v = vessels.get(id);
     return v ? v.chart.offsetFromCentre(x, y) : null;
@@ -82,8 +83,18 @@ class Chart {
     this.loading = false;
     this.wanted = null;
     this.dirty = true;
+    this.layer = null; // a WaterLayer, or none
     this.resize();
     this.bindMouse();
+  }
+
+  setLayer(choice) {
+    // "track:<quantity>", "surface:<quantity>" or "" (none)
+    if (this.layer) this.layer.close();
+    const at = choice.indexOf(":");
+    this.layer = at < 0 ? null : new WaterLayer(this, choice.slice(0, at), choice.slice(at + 1));
+    this.v.showColourBar();
+    this.v.requestDraw();
   }
 
   resize() {
@@ -235,8 +246,10 @@ class Chart {
         const word = cell === null ? "off the map"
           : ["water", "obstacle", "unknown"][cell & 3] + (cell & REVEALED ? " (revealed)" : "");
         const [lat, lon] = toLatLon(this.map, x, y);
+        const under = this.layer ? this.layer.valueAt(x, y) : null;
+        const water = under ? `; ${this.layer.quantity} ${fmtValue(under.value)} ${this.layer.unit}` : "";
         this.v.q(".cursor").textContent =
-          `${hemi(lat, "N", "S")} ${hemi(lon, "E", "W")} (east ${x.toFixed(1)} m, north ${y.toFixed(1)} m): ${word}`;
+          `${hemi(lat, "N", "S")} ${hemi(lon, "E", "W")} (east ${x.toFixed(1)} m, north ${y.toFixed(1)} m): ${word}${water}`;
       }
     });
     cv.addEventListener("mouseup", (ev) => {
@@ -274,7 +287,9 @@ class Chart {
     ctx.imageSmoothingEnabled = false;
     ctx.drawImage(this.map.image, ax, ay, bx - ax, by - ay);
     this.fence(this.map.fence || []);
-    this.line(v.track, "#1f6fd1", 1.5, []);
+    const layer = this.layer;
+    if (layer) layer.draw(ctx);
+    if (!layer || layer.kind !== "track") this.line(v.track, "#1f6fd1", 1.5, []);
     const idle = !v.status || v.status.mission_state === "idle"; // the last path is done
     const wps = v.path && !idle ? v.path.waypoints.map((w) => [w.x, w.y]) : [];
     this.line(wps, "#c2185b", 2, [6, 4]);
@@ -309,7 +324,9 @@ class Chart {
     }
     for (const s of v.samples) {
       const [px, py] = this.toScreen(s.x, s.y);
-      ctx.fillStyle = s.status === "ok" ? "#f1c40f" : "#e67e22";
+      const stats = layer && s.water && s.water[layer.quantity];
+      // over a water layer, a sample is filled with its mean over the pump time
+      ctx.fillStyle = stats && layer.min !== null ? layer.colour(stats.mean) : s.status === "ok" ? "#f1c40f" : "#e67e22";
       ctx.strokeStyle = "#333";
       ctx.lineWidth = 1;
       ctx.beginPath();
@@ -407,6 +424,193 @@ class Chart {
   }
 }
 
+// --- water layers -------------------------------------------------------------------------
+// A quantity on the chart: the track coloured by its readings, or its interpolated surface
+// (from the bridge: /api/vessels/<v>/water and /water/surface), on a 64-step viridis scale.
+const SCALE_STEPS = 64;
+const SCALE_ANCHORS = [[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]];
+const SCALE = Array.from({ length: SCALE_STEPS }, (_, i) => {
+  const f = (i / (SCALE_STEPS - 1)) * (SCALE_ANCHORS.length - 1);
+  const k = Math.min(Math.floor(f), SCALE_ANCHORS.length - 2), u = f - k;
+  return SCALE_ANCHORS[k].map((c, j) => Math.round(c + (SCALE_ANCHORS[k + 1][j] - c) * u));
+});
+const SCALE_CSS = SCALE.map(([r, g, b]) => `rgb(${r},${g},${b})`);
+const TRACK_GAP_M = 25, TRACK_GAP_S = 30; // no segment across a gap in space or time
+const WATER_REFRESH_MS = 5000, SURFACE_REFRESH_MS = 20000;
+const CURSOR_PX = 10; // the track reading under the cursor: the nearest within this
+
+function floats(b64) {
+  // little-endian float32, base64 (usvd.dashboard.water)
+  const raw = atob(b64), bytes = new Uint8Array(raw.length);
+  for (let i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
+  return new Float32Array(bytes.buffer);
+}
+
+function joined(a, b) {
+  if (!a.length) return b;
+  const out = new Float32Array(a.length + b.length);
+  out.set(a);
+  out.set(b, a.length);
+  return out;
+}
+
+function scaleIndex(v, lo, hi) {
+  if (!(hi > lo)) return SCALE_STEPS >> 1;
+  const k = Math.floor(((v - lo) / (hi - lo)) * SCALE_STEPS);
+  return k < 0 ? 0 : k >= SCALE_STEPS ? SCALE_STEPS - 1 : k;
+}
+
+const fmtValue = (v) => String(Number(Number(v).toPrecision(4))); // 14.25, 7.512, 6400, 0.1534
+
+class WaterLayer {
+  constructor(chart, kind, quantity) {
+    this.chart = chart;
+    this.kind = kind; // "track" | "surface"
+    this.quantity = quantity;
+    this.x = new Float32Array(0); this.y = this.x; this.v = this.x; this.t = this.x;
+    this.unit = ""; this.min = null; this.max = null; this.unplaced = 0;
+    this.surface = null;
+    this.cache = null; // the track drawn for one view: {key, canvas}
+    this.error = null;
+    this.timer = null;
+    this.closed = false;
+    this.startedAt = performance.now();
+    this.load();
+  }
+
+  async get(path) {
+    const res = await fetch(path, { cache: "no-store" });
+    const text = await res.text();
+    let m = null;
+    try { m = JSON.parse(text); } catch (err) { /* an error page: its text is the reason */ }
+    if (!res.ok || !m || !m.ok) throw new Error((m && m.error) || text || res.statusText);
+    return m;
+  }
+
+  async load() {
+    const id = encodeURIComponent(this.chart.v.id), q = encodeURIComponent(this.quantity);
+    try {
+      if (this.kind === "track") {
+        const m = await this.get(`/api/vessels/${id}/water?quantity=${q}&from=${this.x.length}`);
+        if (this.closed) return;
+        const cols = ["x", "y", "value", "time"].map((c) => floats(m[c]));
+        if (m.start !== this.x.length) this.x = this.y = this.v = this.t = new Float32Array(0);
+        if (cols[0].length) {
+          [this.x, this.y, this.v, this.t] = [this.x, this.y, this.v, this.t].map((a, i) => joined(a, cols[i]));
+          this.cache = null;
+        }
+        Object.assign(this, { unit: m.unit, min: m.min, max: m.max, unplaced: m.unplaced });
+      } else {
+        const m = await this.get(`/api/vessels/${id}/water/surface?quantity=${q}`);
+        if (this.closed) return;
+        this.buildSurface(m);
+      }
+      this.error = null;
+    } catch (err) {
+      this.error = String(err.message || err);
+    }
+    if (this.closed) return;
+    this.chart.v.showColourBar();
+    this.chart.v.requestDraw();
+    this.timer = setTimeout(() => this.load(), this.kind === "track" ? WATER_REFRESH_MS : SURFACE_REFRESH_MS);
+  }
+
+  close() {
+    this.closed = true;
+    clearTimeout(this.timer);
+  }
+
+  buildSurface(m) {
+    const values = floats(m.values), img = document.createElement("canvas");
+    img.width = m.cols;
+    img.height = m.rows;
+    const ictx = img.getContext("2d"), data = ictx.createImageData(m.cols, m.rows);
+    const px = new Uint32Array(data.data.buffer);
+    const lut = SCALE.map(([r, g, b]) => ((0xe0 << 24) | (b << 16) | (g << 8) | r) >>> 0);
+    for (let i = 0; i < values.length; i++) {
+      const v = values[i];
+      px[i] = Number.isNaN(v) ? 0 : lut[scaleIndex(v, m.min, m.max)]; // row 0 is the north edge
+    }
+    ictx.putImageData(data, 0, 0);
+    this.surface = { ...m, values, image: img };
+    Object.assign(this, { unit: m.unit, min: m.min, max: m.max });
+  }
+
+  count() { return this.kind === "track" ? this.x.length : this.surface ? this.surface.readings : 0; }
+
+  colour(v) { return SCALE_CSS[scaleIndex(v, this.min, this.max)]; }
+
+  draw(ctx) {
+    const c = this.chart;
+    if (this.kind === "surface") {
+      const s = this.surface;
+      if (!s) return;
+      const [ax, ay] = c.toScreen(s.west, s.north);
+      const [bx, by] = c.toScreen(s.west + s.cols * s.resolution_m, s.north - s.rows * s.resolution_m);
+      ctx.imageSmoothingEnabled = false;
+      ctx.drawImage(s.image, ax, ay, bx - ax, by - ay);
+      return;
+    }
+    if (!this.x.length) return;
+    const { s, tx, ty } = c.view;
+    const key = `${s}|${tx}|${ty}|${c.w}|${c.h}|${this.x.length}|${this.min}|${this.max}`;
+    if (!this.cache || this.cache.key !== key) this.render(key);
+    ctx.drawImage(this.cache.canvas, 0, 0, c.w, c.h);
+  }
+
+  render(key) {
+    // every segment into one of 64 paths by its colour, 64 strokes: 100,000 readings in one go
+    const t0 = performance.now(), c = this.chart, { s, tx, ty } = c.view;
+    const canvas = (this.cache && this.cache.canvas) || document.createElement("canvas");
+    const dpr = window.devicePixelRatio || 1;
+    canvas.width = Math.round(c.w * dpr);
+    canvas.height = Math.round(c.h * dpr);
+    const g = canvas.getContext("2d");
+    g.setTransform(dpr, 0, 0, dpr, 0, 0);
+    const paths = SCALE.map(() => new Path2D());
+    const { x, y, v, t, min, max } = this, gap2 = TRACK_GAP_M * TRACK_GAP_M;
+    let segments = 0;
+    for (let i = 1; i < x.length; i++) {
+      const dx = x[i] - x[i - 1], dy = y[i] - y[i - 1];
+      if (dx * dx + dy * dy > gap2 || Math.abs(t[i] - t[i - 1]) > TRACK_GAP_S) continue;
+      const p = paths[scaleIndex(v[i], min, max)];
+      p.moveTo(x[i - 1] * s + tx, -y[i - 1] * s + ty);
+      p.lineTo(x[i] * s + tx, -y[i] * s + ty);
+      segments++;
+    }
+    g.lineWidth = 3;
+    g.lineCap = "round";
+    paths.forEach((p, k) => { g.strokeStyle = SCALE_CSS[k]; g.stroke(p); });
+    g.getImageData(0, 0, 1, 1); // the strokes rasterised now, inside the time measured
+    this.cache = { key, canvas };
+    const now = performance.now();
+    if (this.readyMs === undefined) this.readyMs = now - this.startedAt; // chosen -> first drawn
+    dashboard.waterDraws[c.v.id] = {
+      quantity: this.quantity, readings: x.length, segments, renderMs: now - t0, readyMs: this.readyMs,
+    };
+  }
+
+  valueAt(wx, wy) {
+    // the reading under the cursor (world metres): the surface's pixel, or the nearest
+    // track reading within CURSOR_PX
+    if (this.kind === "surface") {
+      const s = this.surface;
+      if (!s) return null;
+      const col = Math.floor((wx - s.west) / s.resolution_m), row = Math.floor((s.north - wy) / s.resolution_m);
+      if (row < 0 || col < 0 || row >= s.rows || col >= s.cols) return null;
+      const v = s.values[row * s.cols + col];
+      return Number.isNaN(v) ? null : { value: v };
+    }
+    const r = CURSOR_PX / this.chart.view.s, { x, y } = this;
+    let best = r * r, at = -1;
+    for (let i = 0; i < x.length; i++) {
+      const dx = x[i] - wx, dy = y[i] - wy, d = dx * dx + dy * dy;
+      if (d < best) { best = d; at = i; }
+    }
+    return at < 0 ? null : { value: this.v[at], time: this.t[at] };
+  }
+}
+
 // --- one boat -----------------------------------------------------------------------------
 class Vessel {
   constructor(id) {
@@ -426,6 +630,8 @@ class Vessel {
     this.events = []; // the boat's events and this page's notes, oldest first
     this.link = "stale";
     this.heardAt = null;
+    this.water = []; // usv/<v>/water: the latest value of each instrument's quantities
+    this.quantities = "";
     this.chart = new Chart(this, this.q("canvas.chart"));
     this.bindActions();
   }
@@ -446,6 +652,7 @@ class Vessel {
     this.onSamples(s.samples);
     this.presence(s.link, s.age_s);
     this.showBad(s.bad);
+    this.onWater(s.water || []);
     if (s.chart) this.chart.want(s.chart.version);
     this.requestDraw();
   }
@@ -487,6 +694,7 @@ class Vessel {
     this.set("links", `${ap}, shore ${links.shore ? "seen" : links.shore === false ? "not seen" : "-"}`);
     this.set("loop", `${fmt(loop.period_ms_p99, 1, " ms")} (plan ${fmt(loop.plan_ms_last, 0, " ms")})`);
     this.set("task", `${st.current_task || "none"}; ${st.queue_length} queued, ${st.samples_taken} sampled`);
+    this.showWater();
     this.requestDraw(); // the path is drawn only while the boat has somewhere to go
   }
 
@@ -534,6 +742,81 @@ class Vessel {
     this.requestDraw();
   }
 
+  onWater(values) {
+    this.water = values;
+    this.showWater();
+  }
+
+  showWater() {
+    // the status panel's latest readings, one line per instrument, stale / unhealthy marked
+    // (status.instruments), values from usv/<v>/water when newer than the status's
+    const instruments = (this.status && this.status.instruments) || [];
+    const latest = new Map();
+    const keep = (w) => {
+      const k = `${w.instrument}/${w.quantity}`, old = latest.get(k);
+      if (!old || w.time >= old.time) latest.set(k, w);
+    };
+    instruments.forEach((i) => (i.latest || []).forEach(keep));
+    this.water.forEach(keep);
+    const byName = new Map(instruments.map((i) => [i.name, i]));
+    for (const w of latest.values()) if (!byName.has(w.instrument)) byName.set(w.instrument, null);
+    const rows = [...byName].map(([name, inst]) => {
+      const values = [...latest.values()].filter((w) => w.instrument === name)
+        .map((w) => `${w.quantity} ${fmtValue(w.value)} ${w.unit}`);
+      const li = el("li", `${name}: ${values.length ? values.join(", ") : "no reading yet"}`);
+      li.dataset.instrument = name;
+      if (inst) {
+        if (inst.age_s !== null && inst.age_s !== undefined) li.append(el("span", ` (${fmt(inst.age_s, 1, " s")} ago)`, "hint"));
+        const drops = Object.entries(inst.dropped || {});
+        if (drops.length) li.title = `dropped: ${drops.map(([k, n]) => `${k} ${n}`).join(", ")}`;
+        for (const flag of ["unhealthy", "stale"]) {
+          if (!inst[flag]) continue;
+          li.classList.add(flag);
+          li.append(el("span", flag.toUpperCase(), "flag"));
+        }
+      }
+      return li;
+    });
+    this.q("ul.water-latest").replaceChildren(...(rows.length ? rows : [el("li", "no instrument", "hint")]));
+    const names = new Set([...latest.values()].map((w) => w.quantity));
+    this.samples.forEach((s) => Object.keys(s.water || {}).forEach((q) => names.add(q)));
+    this.showLayers([...names].sort());
+  }
+
+  showLayers(quantities) {
+    // the layer switch: the track coloured by, or the surface of, each quantity known
+    const key = quantities.join("\n");
+    if (key === this.quantities) return;
+    this.quantities = key;
+    const select = this.q("select.layer"), chosen = select.value;
+    const options = [["", "no water layer"]];
+    for (const q of quantities) options.push([`track:${q}`, `track by ${q}`], [`surface:${q}`, `surface of ${q}`]);
+    if (chosen && !options.some(([k]) => k === chosen)) options.push([chosen, chosen.replace(":", " ")]);
+    select.replaceChildren(...options.map(([k, label]) => {
+      const o = el("option", label);
+      o.value = k;
+      return o;
+    }));
+    select.value = chosen;
+  }
+
+  showColourBar() {
+    const layer = this.chart.layer, bar = this.q(".colourbar");
+    bar.hidden = !layer;
+    if (!layer) return;
+    const cb = this.q("canvas.cb"), g = cb.getContext("2d");
+    SCALE_CSS.forEach((c, k) => {
+      g.fillStyle = c;
+      g.fillRect((k * cb.width) / SCALE_STEPS, 0, cb.width / SCALE_STEPS + 1, cb.height);
+    });
+    const known = layer.min !== null && layer.min !== undefined;
+    this.q(".cb-min").textContent = known ? fmtValue(layer.min) : "-";
+    this.q(".cb-max").textContent = known ? fmtValue(layer.max) : "-";
+    this.q(".cb-unit").textContent = `${layer.quantity} (${layer.unit || "?"})`;
+    const n = layer.count(), off = layer.unplaced ? `, ${layer.unplaced} unplaced` : "";
+    this.q(".cb-note").textContent = layer.error ? `: ${layer.error}` : `: ${n} readings${off}`;
+  }
+
   onSamples(samples) {
     this.samples = samples;
     this.q("table.samples tbody").replaceChildren(...samples.map((s) => {
@@ -542,6 +825,7 @@ class Vessel {
       tr.append(el("td", s.task_id), el("td", s.status, `st ${s.status}`), el("td", clock(s.started)), el("td", s.pump_result || ""));
       return tr;
     }));
+    this.showWater(); // the samples' water statistics add quantities to the layer switch
     this.requestDraw();
   }
 
@@ -629,6 +913,7 @@ class Vessel {
       });
     });
     this.q(".fit").addEventListener("click", () => this.chart.fit());
+    this.q("select.layer").addEventListener("change", (ev) => this.chart.setLayer(ev.target.value));
     for (const sel of [".ev-kind", ".ev-sev"]) this.q(sel).addEventListener("change", () => this.showEvents());
     this.q("form.add").addEventListener("submit", (ev) => {
       ev.preventDefault();
@@ -710,6 +995,7 @@ const HANDLERS = {
   event(m) { vessel(m.vessel).event(m.data); },
   tasks(m) { vessel(m.vessel).onTasks(m.data); },
   samples(m) { vessel(m.vessel).onSamples(m.data); },
+  water(m) { vessel(m.vessel).onWater(m.data); },
   presence(m) { vessel(m.vessel).presence(m.link, m.age_s); },
   chart(m) { vessel(m.vessel).chart.want(m.chart.version); },
   chart_delta(m) { vessel(m.vessel).chart.delta(m); },
