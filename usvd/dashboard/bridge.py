@@ -250,18 +250,22 @@ class Bridge:
         async with lock:
             while True:
                 query = {"quantity": quantity, "limit": WATER_PAGE, "after": h.cursor}
-                reply = await self._loop.run_in_executor(
-                    self._pool, rpc_call, self.session, vessel_id, "water", query,
-                    FETCH_TIMEOUT_S,
-                )  # fmt: skip
-                if not reply.get("ok"):
-                    raise RuntimeError(reply.get("error") or "rpc/water refused")
-                rows = reply.get("readings")
-                if not isinstance(rows, list):
-                    raise RuntimeError("rpc/water reply without a readings list")
-                h.add_page(rows)
-                if reply.get("next") is None or not rows:
+                done = await self._loop.run_in_executor(
+                    self._pool, self._water_page, vessel_id, query, h
+                )
+                if done:
                     return h
+
+    def _water_page(self, vessel_id: str, query: dict[str, Any], h: QuantityHistory) -> bool:
+        """Blocking (pool thread): one rpc/water page into `h`; whether it was the last."""
+        reply = rpc_call(self.session, vessel_id, "water", query, FETCH_TIMEOUT_S)
+        if not reply.get("ok"):
+            raise RuntimeError(reply.get("error") or "rpc/water refused")
+        rows = reply.get("readings")
+        if not isinstance(rows, list):
+            raise RuntimeError("rpc/water reply without a readings list")
+        h.add_page(rows)
+        return reply.get("next") is None or not rows
 
     # --- the page's actions ------------------------------------------------------------------
     async def rpc(self, vessel_id: str, verb: str, payload: dict[str, Any]) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import base64
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +45,8 @@ class QuantityHistory:
     bad: int = 0  # rows that were not a reading (counted, left out)
     _cols: dict[str, list[np.ndarray]] = field(default_factory=dict)
     _n: int = 0
+    # pages are added in the bridge's fetch thread while a page's ask packs in another
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def add_page(self, rows: list[Any]) -> int:
         """Take one `rpc/water` page's readings; returns how many were placed and kept."""
@@ -66,33 +69,37 @@ class QuantityHistory:
                 keep[c].append(float(r[c]))
         n = len(keep["x"])
         if n:
-            for c in COLUMNS:
-                self._cols.setdefault(c, []).append(np.array(keep[c], dtype=np.float64))
-            self._n += n
+            with self._lock:
+                for c in COLUMNS:
+                    self._cols.setdefault(c, []).append(np.array(keep[c], dtype=np.float64))
+                self._n += n
         return n
 
     def __len__(self) -> int:
         return self._n
 
     def column(self, name: str) -> np.ndarray:
-        parts = self._cols.get(name, [])
-        if len(parts) > 1:  # fold the pages into one array (kept so)
-            self._cols[name] = parts = [np.concatenate(parts)]
-        return parts[0] if parts else np.zeros(0)
+        with self._lock:
+            parts = self._cols.get(name, [])
+            if len(parts) > 1:  # fold the pages into one array (kept so)
+                self._cols[name] = parts = [np.concatenate(parts)]
+            return parts[0] if parts else np.zeros(0)
 
     def packed(self, since_index: int = 0) -> dict[str, Any]:
         """The readings from `since_index` on, for the page (see the module docstring)."""
-        start = min(max(0, since_index), self._n)
+        with self._lock:
+            total = self._n
+        start = min(max(0, since_index), total)
         out: dict[str, Any] = {
             "quantity": self.quantity,
             "unit": self.unit,
             "start": start,
-            "total": self._n,
+            "total": total,
             "unplaced": self.unplaced,
         }
         for c in COLUMNS:
-            out[c] = _b64(self.column(c)[start:])
-        v = self.column("value")
+            out[c] = _b64(self.column(c)[start:total])
+        v = self.column("value")[:total]
         out["min"], out["max"] = (float(v.min()), float(v.max())) if len(v) else (None, None)
         return out
 

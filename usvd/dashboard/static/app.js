@@ -559,7 +559,9 @@ class WaterLayer {
   }
 
   render(key) {
-    // every segment into one of 64 paths by its colour, 64 strokes: 100,000 readings in one go
+    // each stretch of the track into the path of its colour (one of 64), then 64 strokes. A
+    // reading less than a pixel from the last one drawn is skipped (at a lake's zoom most are:
+    // 10 Hz at 1.5 m/s is 0.15 m), and a stretch of one colour is one polyline
     const t0 = performance.now(), c = this.chart, { s, tx, ty } = c.view;
     const canvas = (this.cache && this.cache.canvas) || document.createElement("canvas");
     const dpr = window.devicePixelRatio || 1;
@@ -569,17 +571,23 @@ class WaterLayer {
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
     const paths = SCALE.map(() => new Path2D());
     const { x, y, v, t, min, max } = this, gap2 = TRACK_GAP_M * TRACK_GAP_M;
-    let segments = 0;
+    let segments = 0, last = 0, lastBin = -1, lx = x[0] * s + tx, ly = -y[0] * s + ty;
     for (let i = 1; i < x.length; i++) {
-      const dx = x[i] - x[i - 1], dy = y[i] - y[i - 1];
-      if (dx * dx + dy * dy > gap2 || Math.abs(t[i] - t[i - 1]) > TRACK_GAP_S) continue;
-      const p = paths[scaleIndex(v[i], min, max)];
-      p.moveTo(x[i - 1] * s + tx, -y[i - 1] * s + ty);
-      p.lineTo(x[i] * s + tx, -y[i] * s + ty);
+      const dx = x[i] - x[last], dy = y[i] - y[last];
+      if (dx * dx + dy * dy > gap2 || Math.abs(t[i] - t[last]) > TRACK_GAP_S) {
+        last = i; lastBin = -1; lx = x[i] * s + tx; ly = -y[i] * s + ty; // a gap: start anew
+        continue;
+      }
+      const px = x[i] * s + tx, py = -y[i] * s + ty;
+      if (Math.abs(px - lx) < 1 && Math.abs(py - ly) < 1) continue; // within the pixel
+      const bin = scaleIndex(v[i], min, max), p = paths[bin];
+      if (bin !== lastBin) p.moveTo(lx, ly);
+      p.lineTo(px, py);
+      last = i; lastBin = bin; lx = px; ly = py;
       segments++;
     }
     g.lineWidth = 3;
-    g.lineCap = "round";
+    g.lineJoin = "bevel";
     paths.forEach((p, k) => { g.strokeStyle = SCALE_CSS[k]; g.stroke(p); });
     g.getImageData(0, 0, 1, 1); // the strokes rasterised now, inside the time measured
     this.cache = { key, canvas };
