@@ -97,18 +97,14 @@ def test_unwritable_output_is_a_clear_error(state, tmp_path, capsys):
     assert "cannot write" in err and str(out) in err
 
 
-def with_water(r, water):
-    """The record as the daemon writes it with the water over its pump time (`water`)."""
-    object.__setattr__(r, "water", water)
-    return r
-
-
 def test_water_statistics_are_columns_and_properties_per_quantity(state, tmp_path):
-    with MissionStore(state / "usvd.sqlite3") as s:
-        a, b = s.samples()
     temp = {"mean": 14.25, "min": 14.0, "max": 14.5, "n": 300, "unit": "degC"}
     ph = {"mean": 7.5, "min": 7.4, "max": 7.6, "n": 60, "unit": "pH"}
-    records = [with_water(a, {"temperature": temp, "ph": ph}), with_water(b, {"ph": ph})]
+    with MissionStore(state / "usvd.sqlite3") as s:
+        a, b = s.samples()
+        s.set_sample_water(a.sample_id, {"temperature": temp, "ph": ph})
+        s.set_sample_water(b.sample_id, {"ph": ph})
+        records = s.samples()
     out = tmp_path / "s.csv"
     samples.write_csv(records, out)
     rows = list(csv.DictReader(out.open()))

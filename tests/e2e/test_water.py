@@ -1,15 +1,25 @@
 """Water data end to end: the simulator's echosounder (WATER_DEPTH) and sonde (NMEA over UDP),
-the daemon, a shore; a mission of three stations on the simulated lake's seeded fields."""
+the daemon, a shore; a mission of three stations on the simulated lake's seeded fields; the
+data exported by `usvd data export` while the daemon runs."""
 
 from __future__ import annotations
 
+import csv
+import json
 import math
+import subprocess
 
 import numpy as np
+import pyproj
+import pytest
+import rasterio
 
+from sim.demo import PYTHON
 from sim.sonde import free_udp_url, sonde_instrument
 from sim.water import LakeFields
 from usvd.charts import load_chart
+from usvd.grid import OBSTACLE
+from usvd.water.surface import NODATA, local_crs
 
 from .conftest import add_points
 
@@ -97,3 +107,40 @@ def test_three_stations_each_sample_carries_the_water_of_its_place(make_stack, s
     assert set(sonde["dropped"]) <= {"checksum", "garbage"} and sum(sonde["dropped"].values()) > 0
     assert echo["readings"] > 100 and not echo["stale"]
     assert set(echo["dropped"]) <= {"unhealthy"}
+
+    # usvd data export while the daemon runs: CSV and GeoJSON of every reading, and a GeoTIFF
+    # of the temperature on the daemon's chart, as rasterio reads it back
+    out = stack.workdir / "export"
+    out.mkdir()
+    base = [PYTHON, "-m", "usvd.cli", "data", "export", "--state-dir", str(stack.workdir / "state")]
+    for args in (
+        ["--csv", str(out / "w.csv"), "--geojson", str(out / "w.geojson")],
+        ["--geotiff", str(out / "t.tif"), "--quantity", "temperature", "--resolution", "2"],
+    ):
+        done = subprocess.run([*base, *args], capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+    with (out / "w.csv").open() as f:
+        exported = list(csv.DictReader(f))
+    assert len(exported) >= len(rows)  # the daemon kept writing
+    assert {r["quantity"] for r in exported} == QUANTITIES
+    features = json.loads((out / "w.geojson").read_text())["features"]
+    assert len(features) >= len(placed)
+    chart = load_chart(stack.chart_file, small_lake.resolution, datum=stack.datum).grid
+    with rasterio.open(out / "t.tif") as tif:
+        assert pyproj.CRS(tif.crs.to_wkt()).equals(pyproj.CRS(local_crs(stack.datum)))
+        west, north = (
+            chart.origin[0] - chart.resolution / 2,
+            chart.origin[1] + (chart.shape[0] - 0.5) * chart.resolution,
+        )
+        assert tuple(tif.transform)[:6] == pytest.approx((2.0, 0, west, 0, -2.0, north))
+        band = tif.read(1)
+        index = tif.index
+    land_r, land_c = np.nonzero(chart.cells == OBSTACLE)
+    x, y = chart.cell_to_xy(land_r[0], land_c[0])
+    assert band[index(x, y)] == NODATA
+    temps = [r for r in placed if r["quantity"] == "temperature"]
+    for r in temps[:: max(1, len(temps) // 20)]:
+        v = band[index(r["x"], r["y"])]
+        lo, hi = field_range(fields, "temperature", r["x"], r["y"])
+        slack = 4 * fields.noise("temperature", hi)
+        assert lo - slack <= v <= hi + slack, (r, v, lo, hi)

@@ -19,11 +19,14 @@ each reading of the same millisecond), so the table itself is ordered by time an
 (a sample's pump time, a page) is a range of the key, with no index. Measured on 30 minutes of
 readings (B/reading after VACUUM): a rowid table with an index on the time 62.2; the same with
 REAL positions 90.3; WITHOUT ROWID keyed (t, series) 46.8; the time as the row id 47.6, chosen
-(as small, and one integer is the key, the order and the paging cursor).
+(as small, and one integer is the key, the order and the paging cursor). A whole day: 49.9
+B/reading, 172.5 MB (`usvd bench water`).
 
 A reading read back has its time rounded to the millisecond and its position to the millimetre.
 Pages are in time order: a reader paging while the daemon writes sees every reading whose time
-is after its cursor, not one that arrives later with an earlier time.
+is after its cursor, not one that arrives later with an earlier time. The mission clock is the
+autopilot's boot time: readings of a run after the autopilot and the daemon both restarted lie
+among the earlier run's times (a time range then spans both runs).
 `append` blocks for an fsync: from asyncio, run it in an executor.
 """
 
