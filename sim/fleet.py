@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import dataclasses
 import math
 import signal
 import sys
@@ -145,7 +144,7 @@ class SyntheticBoat:
             rows, cursor = self.water.readings(q.since, q.until, q.quantity, q.limit, q.after)
         except WaterStoreError as e:
             raise CommandRejected(str(e)) from None
-        return {"readings": [dataclasses.asdict(r) for r in rows], "next": cursor}
+        return {"readings": [r.as_dict() for r in rows], "next": cursor}
 
     def _snapshot(self) -> MapSnapshot:
         return MapSnapshot.from_cells(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import sqlite3
@@ -185,3 +186,10 @@ def test_text_pages_quote_names_and_leave_a_missing_position_empty(tmp_path):
     assert rows[0][:5] == ["1.0", "temperature", "12.5", "degC", 'sonde, "A"']
     assert rows[1][5:] == [""] * 7
     assert len(features) == 1 and json.loads(features[0])["properties"]["x"] == 11.25
+
+
+def test_a_stored_reading_as_a_dict_is_its_fields(tmp_path):
+    with WaterStore.open(tmp_path) as s:
+        s.append([reading(1.0)])
+        [r], _ = s.readings()
+    assert r.as_dict() == dataclasses.asdict(r) and r.as_dict()["id"] == r.id

@@ -18,7 +18,6 @@ loses at most the last second. A batch the store could not write is tried again 
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import functools
 import logging
 
@@ -167,7 +166,7 @@ class WaterService:
             rows, cursor = await loop.run_in_executor(None, read)
         except WaterStoreError as e:
             raise CommandRejected(str(e)) from None
-        return {"readings": [dataclasses.asdict(r) for r in rows], "next": cursor}
+        return {"readings": [r.as_dict() for r in rows], "next": cursor}
 
     # --- what the shore sees ------------------------------------------------------------------
     def values(self) -> list[dict]:
