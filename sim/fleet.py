@@ -4,8 +4,12 @@ Each boat publishes pose (10 Hz) and status (2 Hz) of a boat driving a circle on
 reveals a few unknown cells now and then (`map/delta`), answers the `map` queryable and the
 rpc verbs (a task list kept in memory: no autopilot, planner or store behind it). It stands in
 for a fleet of whole daemons where only the traffic matters: `usvd bench dashboard` runs three.
+Given a water store (`usvd.water.store`, a real SQLite file: `survey` fills one), a boat
+answers `rpc/water` from it; it publishes `water_values` on `usv/<v>/water` (1 Hz) and
+`instruments` in its status, as the daemon does, when a test sets them.
 
     python -m sim.fleet --boats 3 --listen tcp/127.0.0.1:PORT [--size 1000]
+        [--water N --water-dir DIR]   # the first boat with a survey of N readings
 
 prints READY once every boat is declared, and stops on SIGTERM.
 """
@@ -39,7 +43,11 @@ from usvd.messages import (
     SampleCommand,
     StatusMsg,
     VerbCommand,
+    WaterMsg,
+    WaterQuery,
 )
+from usvd.water.placed import PlacedReading
+from usvd.water.store import WaterStore, WaterStoreError
 
 DATUM = (47.0, 8.0)
 
@@ -57,6 +65,7 @@ class SyntheticBoat:
         pose_hz: float = 10.0,
         status_hz: float = 2.0,
         phase: float = 0.0,
+        water: WaterStore | None = None,
     ) -> None:
         self.config = load_config(
             None, {"vessel_id": vessel_id, **{f"zenoh.{k}": v for k, v in zenoh.items()}}
@@ -70,6 +79,10 @@ class SyntheticBoat:
         self.pose_hz, self.status_hz, self.phase = pose_hz, status_hz, phase
         self.state = "transit"
         self.tasks: dict[str, dict[str, Any]] = {}
+        self.water = water
+        # what the daemon's instruments would say, as a test or the benchmark sets it
+        self.instruments: list[dict[str, Any]] = []  # status.instruments
+        self.water_values: list[dict[str, Any]] = []  # usv/<v>/water's latest values
         self.bus = ShoreBus(
             self.config,
             BusHandlers(
@@ -79,6 +92,7 @@ class SyntheticBoat:
                 map_snapshot=self._snapshot,
                 samples=lambda: {"samples": []},
                 tasks=lambda: {"tasks": list(self.tasks.values())},
+                water=self._water_page if water is not None else None,
             ),
         )
         self.published = {"pose": 0, "status": 0}
@@ -124,6 +138,13 @@ class SyntheticBoat:
             raise CommandRejected(f"nothing to resume in {self.state}")
         self.state = {"pause": "paused", "hold": "paused", "resume": "transit"}.get(verb, "idle")
         return {"state": self.state}
+
+    def _water_page(self, q: WaterQuery) -> dict[str, Any]:
+        try:
+            rows, cursor = self.water.readings(q.since, q.until, q.quantity, q.limit, q.after)
+        except WaterStoreError as e:
+            raise CommandRejected(str(e)) from None
+        return {"readings": [r.as_dict() for r in rows], "next": cursor}
 
     def _snapshot(self) -> MapSnapshot:
         return MapSnapshot.from_cells(
@@ -188,6 +209,7 @@ class SyntheticBoat:
             battery_pct=87.0,
             links=LinkHealth(autopilot=True, autopilot_age_s=0.1, gps_fix=3, satellites=12),
             queue_length=len(queued),
+            instruments=self.instruments,
         )
 
     async def run(self, stop: asyncio.Event) -> None:
@@ -208,6 +230,11 @@ class SyntheticBoat:
                 next_status += 1 / self.status_hz
             if now >= next_reveal:
                 self._reveal(pose)
+                if self.water_values:
+                    self.bus.publish_water(
+                        WaterMsg(vessel_id=self.vessel_id, time=time.time(),
+                                 values=self.water_values)
+                    )  # fmt: skip
                 next_reveal += 1.0
             wait = min(next_pose, next_status, next_reveal) - time.monotonic()
             if wait > 0:
@@ -215,10 +242,54 @@ class SyntheticBoat:
                     await asyncio.wait_for(stop.wait(), wait)
 
 
-async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
+def survey(
+    store: WaterStore, chart: np.ndarray, resolution: float, n: int, seed: int = 1
+) -> PlacedReading | None:
+    """`n` readings of temperature (degC) over the chart's water along lanes 5 cells apart, at
+    10 Hz and 1.5 m/s (the legs over land are not stored), of a field that warms to the east
+    with a warm plume, noise of 0.05 degC: a survey's data. The last reading stored."""
+    rng = np.random.default_rng(seed)
+    rows, cols = chart.shape
+    w, h = cols * resolution, rows * resolution
+    lane_m, span_m = max(w - 2 * resolution, 1.0), max(h - 2 * resolution, 1.0)
+    frame = LocalFrame(*DATUM)
+    stored, start, last = 0, 0, None
+    while stored < n and start < 1000 * n:
+        d = 0.15 * np.arange(start, start + 4 * n)
+        start += 4 * n
+        lane, along = np.divmod(d, lane_m)
+        x = resolution + np.where(lane % 2 == 0, along, lane_m - along)
+        y = resolution + (lane * 5.0 * resolution) % span_m
+        r = np.clip((y / resolution).astype(int), 0, rows - 1)
+        c = np.clip((x / resolution).astype(int), 0, cols - 1)
+        wet = np.nonzero(chart[r, c] != 1)[0][: n - stored]
+        x, y, t = x[wet], y[wet], d[wet] / 1.5
+        plume = 3.0 * np.exp(-((x - 0.6 * w) ** 2 + (y - 0.4 * h) ** 2) / (0.02 * w * h))
+        value = 12.0 + 4.0 * x / w + plume + rng.normal(0, 0.05, len(x))
+        lat, lon = frame.to_geodetic(x, y)
+        batch = [
+            PlacedReading(float(t[i]), "temperature", float(value[i]), "degC", "sonde",
+                          float(x[i]), float(y[i]), float(lat[i]), float(lon[i]), 0.04, 0.0, 0.04)
+            for i in range(len(x))
+        ]  # fmt: skip
+        for i in range(0, len(batch), 50_000):
+            store.append(batch[i : i + 50_000])
+        stored += len(batch)
+        last = batch[-1] if batch else last
+    return last
+
+
+async def run_fleet(
+    n: int, size: int, listen: str, seed: int, ready, water: int = 0, water_dir: str = ""
+) -> None:
     """`n` boats on one lake (`size` cells of 1 m), the first listening on `listen`, the
-    others connected to it; until SIGTERM."""
+    others connected to it; until SIGTERM. With `water`, the first boat has a store of a
+    survey of that many readings in `water_dir`."""
     chart = random_lake(size, seed, resolution=1.0).chart.cells
+    store = last = None
+    if water:
+        store = WaterStore.open(water_dir)
+        last = survey(store, chart, 1.0, water)
     boats = []
     for i in range(n):
         zenoh: dict[str, Any] = {"multicast_scouting": False}
@@ -226,7 +297,17 @@ async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
             zenoh["listen"] = [listen]
         else:  # connected to the first, and reachable on loopback (an empty list: port 7447)
             zenoh |= {"connect": [listen], "listen": ["tcp/127.0.0.1:0"]}
-        boats.append(await SyntheticBoat(f"boat{i + 1}", chart, 1.0, zenoh, phase=2.0 * i).start())
+        boats.append(
+            await SyntheticBoat(
+                f"boat{i + 1}", chart, 1.0, zenoh, phase=2.0 * i, water=store if i == 0 else None
+            ).start()
+        )
+    if last is not None:  # the first boat's sonde says its last reading
+        value = {"instrument": last.instrument, "quantity": last.quantity, "value": last.value,
+                 "unit": last.unit, "time": last.time}  # fmt: skip
+        boats[0].water_values = [value]
+        boats[0].instruments = [{"name": last.instrument, "readings": water, "latest": [value],
+                                 "stale": False, "age_s": 0.5}]  # fmt: skip
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -237,6 +318,8 @@ async def run_fleet(n: int, size: int, listen: str, seed: int, ready) -> None:
     finally:
         for b in boats:
             await b.close()
+        if store is not None:
+            store.close()
 
 
 def main(argv: list[str]) -> int:
@@ -245,9 +328,14 @@ def main(argv: list[str]) -> int:
     p.add_argument("--size", type=int, default=200, help="lake cells a side (1 m cells)")
     p.add_argument("--listen", required=True, help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--water", type=int, default=0, help="readings of the first boat's survey")
+    p.add_argument("--water-dir", default="", help="where its water store is written")
     args = p.parse_args(argv)
+    if args.water and not args.water_dir:
+        p.error("--water needs --water-dir DIR")
+    ready = lambda: print("READY", flush=True)  # noqa: E731
     asyncio.run(
-        run_fleet(args.boats, args.size, args.listen, args.seed, lambda: print("READY", flush=True))
+        run_fleet(args.boats, args.size, args.listen, args.seed, ready, args.water, args.water_dir)
     )
     return 0
 

@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "certs": ("usvd.certs", "fleet CA: `certs init DIR`, `certs issue`, `certs revoke`"),
     "config": ("usvd.config", "configuration tools: `config check FILE`"),
     "samples": ("usvd.samples", "sample records: `samples export`"),
+    "data": ("usvd.water.cli", "water readings: `data export` (CSV, GeoJSON, GeoTIFF surface)"),
     "plan": ("usvd.plan", "plan a path on a chart file and print or draw it"),
     "chart": ("usvd.charts.cli", "chart files: `chart check FILE`, `chart show FILE --png OUT`"),
 }
@@ -40,6 +41,7 @@ BENCHES: dict[str, str] = {
     "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
     "fleet": "the fleet allocation's makespan: 3 boats, 30 stations, vs one boat and the 30 s best",
     "nmea": "the loop's lateness while UDP and serial sondes send NMEA garbage; parse cost",
+    "water": "the water store: bytes per hour and per day at 10 Hz x 4 quantities, insert rate",
 }
 
 

@@ -1,8 +1,8 @@
 """The shore's verbs and queries (`usvd.bus.BusHandlers`): sampling points and campaigns in and
 out of the durable queue, checked against the chart first and kept in visiting order
 (`usvd.services.ordering`); mission verbs (decided by the helm); a fresh bottle rack; the
-queue (with the bottles and battery left) and the samples. Every verb counts as shore
-contact."""
+queue (with the bottles and battery left), the samples and the water readings. Every verb
+counts as shore contact."""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from usvd.messages import (
     FleetLeaseCommand,
     SampleCommand,
     VerbCommand,
+    WaterQuery,
 )
 from usvd.mission.helm import Helm
 from usvd.mission.lease import FleetLease
@@ -39,6 +40,7 @@ from usvd.mission.store import (
     TaskStatus,
 )
 from usvd.services.ordering import QueueOrder
+from usvd.services.water import WaterService
 
 CHANGED = (PutResult.ADDED, PutResult.UPDATED, PutResult.REQUEUED)
 
@@ -65,6 +67,7 @@ class ShoreVerbs:
         inside_fence: Callable[[float, float], bool] = lambda lat, lon: True,
         lease: FleetLease | None = None,
         chart_id: str = "",
+        water: WaterService | None = None,
     ) -> None:
         """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`).
         `lease`: the fleet service's lease (`rpc/fleet_lease`); `chart_id`: the chart's hash
@@ -75,6 +78,7 @@ class ShoreVerbs:
         self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
         self.store = helm.store
         self.order = order
+        self.water = water
         self._labels: tuple[int, np.ndarray] | None = None
 
     def handlers(self, map_snapshot) -> BusHandlers:
@@ -90,6 +94,7 @@ class ShoreVerbs:
             on_campaign=self.campaign_load,
             fleet_lease=self.fleet_lease,
             distances=self.distances,
+            water=self.water_readings if self.water is not None else None,
         )
 
     def check_point(self, lat: float, lon: float) -> None:
@@ -334,6 +339,12 @@ class ShoreVerbs:
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)
         return {"samples": [dataclasses.asdict(r) for r in records]}
+
+    async def water_readings(self, query: WaterQuery) -> dict:
+        """rpc/water: a page of the stored readings (`usvd.messages.WaterQuery`)."""
+        assert self.water is not None
+        q = query
+        return await self.water.page(q.since, q.until, q.quantity, q.limit, q.after)
 
     async def tasks(self) -> dict:
         """rpc/tasks: every task in queue order, which is the visiting order (active first),
