@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import json
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ import pytest
 from sim.fleet import SyntheticBoat, survey
 from tests.bus_daemon import free_port
 from tests.dashboard.test_bridge import CHART, dashboard, eventually, feed_until, run
+from usvd.dashboard.state import Fleet
 from usvd.dashboard.water import QuantityHistory
 from usvd.water.placed import PlacedReading
 from usvd.water.store import WaterStore
@@ -171,3 +173,20 @@ def test_a_history_keeps_placed_readings_of_its_quantity_and_counts_the_rest():
     assert (len(h), h.unplaced, h.bad, h.cursor, h.unit) == (1, 1, 4, 10, "pH")
     p = h.packed(5)
     assert (p["start"], p["total"], floats(p["value"]).size) == (1, 1, 0)
+
+
+def test_water_messages_keep_the_latest_value_per_instrument_and_quantity():
+    fleet = Fleet()
+    value = {"instrument": "sonde", "quantity": "ph", "value": 7.5, "unit": "pH", "time": 3.0}
+    msg = {"schema": 1, "vessel_id": "b1", "time": 1.0, "values": [value]}
+    [_, out] = fleet.apply("water", "b1", json.dumps(msg).encode())
+    assert out == {"type": "water", "vessel": "b1", "data": [value]}
+    newer = {**value, "value": 7.6, "time": 4.0}
+    fleet.apply("water", "b1", json.dumps({**msg, "values": [newer]}).encode())
+    assert fleet.snapshot()["vessels"][0]["water"] == [newer]
+    for bad in (b'{"schema": 1, "vessel_id": "b1", "time": 1, "values": [{"value": 1}]}',
+                b'{"schema": 1, "vessel_id": "b1", "time": 1, "values": [{"value": NaN}]}',
+                b"garbage"):  # fmt: skip
+        [m] = fleet.apply("water", "b1", bad)
+        assert m["type"] == "bad" and m["kind"] == "water"
+    assert fleet.snapshot()["vessels"][0]["water"] == [newer]
