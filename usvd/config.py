@@ -426,6 +426,17 @@ class FailsafeConfig(_Section):
     shore_link_timeout_s: PositiveFloat = 60.0
 
 
+class StorageConfig(_Section):
+    """The state directory's free space (`usvd.storage`)."""
+
+    min_free_bytes: int = Field(
+        8 * 1024 * 1024, ge=0, description="below this free, no new work is taken"
+    )
+    reserve_bytes: int = Field(
+        4 * 1024 * 1024, ge=0, description="a file kept for the work held, freed when low"
+    )
+
+
 class LoopConfig(_Section):
     """Control-loop and publishing rates."""
 
@@ -450,6 +461,7 @@ class Config(_Section):
     mission: MissionConfig = Field(default_factory=MissionConfig)
     campaign: CampaignConfig = Field(default_factory=CampaignConfig)
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig)
+    storage: StorageConfig = Field(default_factory=StorageConfig)
     loop: LoopConfig = Field(default_factory=LoopConfig)
 
     @field_validator("vessel_id")

@@ -67,8 +67,10 @@ from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
 from usvd.services.resources import Resources
 from usvd.services.shore import ShoreVerbs
+from usvd.services.storage import StorageWatch
 from usvd.services.telemetry import Telemetry
 from usvd.services.watch import FailsafeWatch
+from usvd.storage import DiskSpace
 from usvd.waits import PLANNER, Wait, WaitLog, in_daemon_thread
 
 log = logging.getLogger("usvd")
@@ -122,6 +124,8 @@ class Daemon:
         check_home(cfg, self.frame, self.chart)
         self.known = self.chart.copy()
         self.mapper = ScanMapper(self.chart)
+        disk = DiskSpace(cfg.state_path(), cfg.storage.min_free_bytes, cfg.storage.reserve_bytes)
+        space = disk.check()  # before the stores open: a low disk gives them its reserve
         self.store = MissionStore.open(cfg.state_path())
         chart_id = chart_identity(self.chart, self.charted.datum)
         self.memory = MapMemory.open(
@@ -152,6 +156,8 @@ class Daemon:
             cfg, self.frame, self.chart, self.known, self.link, self.pump, self.waits
         )
         event = self.telemetry.event
+        self.storage = StorageWatch(disk, space, self.store, event)
+        self.telemetry.storage = self.storage
         self.pump.event = event
         gps = Outage(cfg.failsafe.gps_lost_timeout_s)
         self.inputs = InputPipeline(cfg, self.frame, self.link, self.known, self.mapper, gps, event)
@@ -177,7 +183,7 @@ class Daemon:
         self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
         self.shore = ShoreVerbs(
             self.frame, self.known, self.helm, self.watch.shore, self.order,
-            zone_at=self.charted.zone_at, inside_fence=self.fence.contains,
+            zone_at=self.charted.zone_at, inside_fence=self.fence.contains, storage=self.storage,
         )  # fmt: skip
         self.bus: ShoreBus | None = None
 
@@ -223,7 +229,9 @@ class Daemon:
             self.helm.step()
         self.order.map_changed(t)  # revealed obstacles: re-order, rate-limited
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
-        self.memory.flush(self._loop, t)
+        self.storage.check(self._loop, t)
+        if not self.storage.space.low:  # the room left is for the tasks held
+            self.memory.flush(self._loop, t)
         self.notifier.watchdog()
 
     async def run(self, stop: asyncio.Event) -> None:
@@ -248,6 +256,7 @@ class Daemon:
             return
         self.telemetry.bus = self.watch.bus = self.bus
         event = self.telemetry.event
+        self.storage.announce()
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             event("resumed_queue", f"{len(recovered)} tasks in the queue after start")

@@ -33,6 +33,7 @@ from typing import Protocol
 import numpy as np
 
 from usvd.grid import UNKNOWN, OccupancyGrid
+from usvd.storage import is_disk_full
 
 log = logging.getLogger(__name__)
 
@@ -108,6 +109,7 @@ class MapMemory:
         self._next_flush = 0.0
         self.writes = 0
         self.failed = 0
+        self._start_pending = False  # the file is to be started over for this chart first
 
     @classmethod
     def open(
@@ -125,6 +127,8 @@ class MapMemory:
         try:
             return cls(path, grid, mapper, chart_id, chart_file)
         except sqlite3.DatabaseError as exc:
+            if is_disk_full(exc):  # no room is not an unreadable file: keep it
+                raise
             aside = path.with_name(f"{path.name}.unreadable-{int(time.time())}")
             log.error("learned map %s unreadable (%s): moved to %s, started anew", path, exc, aside)
             for suffix in ("", "-wal", "-shm"):
@@ -170,6 +174,17 @@ class MapMemory:
         return Restored(True, count, version, msg)
 
     def _start_over(self) -> None:
+        """The file emptied for this chart; on a full disk, left as it was until the first
+        write (which starts it over first), so the daemon still starts."""
+        try:
+            self._write_start()
+        except sqlite3.OperationalError as exc:
+            if not is_disk_full(exc):
+                raise
+            log.error("learned map %s not started over (%s): at the first save", self.path, exc)
+            self._start_pending = True
+
+    def _write_start(self) -> None:
         with self._db:
             self._db.execute("DELETE FROM cells")
             self._db.execute("DELETE FROM meta")
@@ -195,6 +210,9 @@ class MapMemory:
 
     def write(self, batch: _Batch) -> None:
         """Commit one batch (in a worker thread; one at a time), then count it as written."""
+        if self._start_pending:
+            self._write_start()
+            self._start_pending = False
         with self._db:
             self._db.executemany(
                 "INSERT OR REPLACE INTO cells (row, col, value, evidence) VALUES (?, ?, ?, ?)",

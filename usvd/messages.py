@@ -312,6 +312,19 @@ class BottlesStatus(BaseModel):
     full: bool
 
 
+class StorageStatus(BaseModel):
+    """The state directory's file system (`usvd.storage`): below `min_free_bytes` the boat
+    takes no new work and finishes what it holds."""
+
+    model_config = ConfigDict(extra="forbid")
+    free_bytes: int
+    min_free_bytes: int
+    low: bool
+    recovery_pending: bool = Field(
+        False, description="crash recovery waits for room to be written (no task starts)"
+    )
+
+
 class BatteryState(BaseModel):
     """The battery as the autopilot reports it, and what the boat learned it uses."""
 
@@ -377,6 +390,7 @@ class StatusMsg(_Stamped):
     pump: PumpStatus | None = None
     bottles: BottlesStatus | None = Field(None, description="the rack; None without one")
     battery: BatteryState | None = None
+    storage: StorageStatus | None = None
 
 
 class Waypoint(BaseModel):

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from usvd.messages import INT64, CommandRejected
+from usvd.storage import is_disk_full
 from usvd.timebase import DEFAULT, Stamp
 
 DB_NAME = "usvd.sqlite3"
@@ -259,6 +260,9 @@ class MissionStore:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.execute("PRAGMA foreign_keys=ON")
+        self.recovery_pending = False  # crash recovery could not be written yet (a full disk)
+        if self._read("PRAGMA user_version")[0][0] >= len(_MIGRATIONS):
+            return  # up to date: nothing written (a store on a full disk still opens)
         with self._tx() as db:
             for stmt in filter(str.strip, _SCHEMA.split(";")):
                 db.execute(stmt)
@@ -271,12 +275,19 @@ class MissionStore:
     def open(
         cls, state_dir: str | Path, recover: bool = True, clock: Callable[[], Stamp] = DEFAULT.now
     ) -> MissionStore:
-        """Open (creating) `state_dir/usvd.sqlite3`; with `recover`, run crash recovery."""
+        """Open (creating) `state_dir/usvd.sqlite3`; with `recover`, run crash recovery. On a
+        full disk the recovery is left `recovery_pending` (the file as it was: nothing lost)
+        for `recover()` to do once there is room, instead of failing the start."""
         state_dir = Path(state_dir)
         state_dir.mkdir(parents=True, exist_ok=True)
         store = cls(state_dir / DB_NAME, clock)
         if recover:
-            store.recover()
+            try:
+                store.recover()
+            except sqlite3.OperationalError as exc:
+                if not is_disk_full(exc):
+                    raise
+                store.recovery_pending = True
         return store
 
     def close(self) -> None:
@@ -566,6 +577,7 @@ class MissionStore:
                 " pump_result='interrupted by daemon restart' WHERE status='pumping'",
                 (now[0], now[2]),
             )
+        self.recovery_pending = False
         return ids
 
     # --- samples -------------------------------------------------------------------------------
@@ -694,8 +706,11 @@ class MissionStore:
             current = db.execute("SELECT MAX(rack) FROM racks").fetchone()[0]
             if current is None:
                 self._put_on_rack(db, bottles)
-            else:
-                db.execute("UPDATE racks SET bottles=? WHERE rack=?", (bottles, current))
+            else:  # only a change is written: a start on a full disk writes nothing here
+                db.execute(
+                    "UPDATE racks SET bottles=? WHERE rack=? AND bottles<>?",
+                    (bottles, current, bottles),
+                )
             return _rack(db)
 
     def rack(self) -> Rack:

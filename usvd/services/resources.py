@@ -4,7 +4,9 @@ battery as the autopilot reports it, and what the boat has learned it uses
 
 from __future__ import annotations
 
+import logging
 import math
+import sqlite3
 
 from usvd.autopilot import AutopilotLink
 from usvd.config import MissionConfig
@@ -21,6 +23,9 @@ from usvd.mission.battery import (
 )
 from usvd.mission.state import MissionState as S
 from usvd.mission.store import MissionStore, Rack
+from usvd.storage import is_disk_full
+
+log = logging.getLogger("usvd.resources")
 
 ACTIVITY = {S.TRANSIT: DRIVE, S.RETURNING: DRIVE, S.STATION_KEEPING: HOLD, S.SAMPLING: HOLD}
 
@@ -39,7 +44,12 @@ class Resources:
         )
         self.meter = Meter(self.estimator)
         self._leg: tuple[float, float] | None = None  # (planned m, metres driven at its start)
-        store.fit_rack(cfg.bottles)
+        try:
+            store.fit_rack(cfg.bottles)
+        except sqlite3.OperationalError as exc:  # the rack as stored until there is room
+            if not is_disk_full(exc):
+                raise
+            log.error("mission.bottles = %d not stored (%s): the rack as before", cfg.bottles, exc)
 
     def leg_planned(self, length_m: float) -> None:
         """A route to a station or home was planned (not a re-plan of one): a new leg."""

@@ -36,6 +36,7 @@ from usvd.mission.store import (
     TaskStatus,
 )
 from usvd.services.ordering import QueueOrder
+from usvd.services.storage import StorageWatch
 
 CHANGED = (PutResult.ADDED, PutResult.UPDATED, PutResult.REQUEUED)
 
@@ -60,11 +61,14 @@ class ShoreVerbs:
         order: QueueOrder | None = None,
         zone_at: Callable[[int, int], str | None] = lambda r, c: None,
         inside_fence: Callable[[float, float], bool] = lambda lat, lon: True,
+        storage: StorageWatch | None = None,
     ) -> None:
-        """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`)."""
+        """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`);
+        `storage`: refuses new work while the state directory is full."""
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
         self.zone_at = zone_at
         self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
+        self.storage = storage
         self.store = helm.store
         self.order = order
         self._labels: tuple[int, np.ndarray] | None = None
@@ -134,6 +138,7 @@ class ShoreVerbs:
         """Add or update a sampling point; durable when this returns."""
         self.shore.seen(time.monotonic())
         task_id = cmd.task_id
+        self._room_for_work()
         self.check_point(cmd.lat, cmd.lon)
         try:
             result = await self.helm.stored(
@@ -153,6 +158,12 @@ class ShoreVerbs:
             self._reorder("task_added")
         return {"task_id": task_id, "result": result.value}
 
+    def _room_for_work(self) -> None:
+        """New work only while the state directory has room (CommandRejected with the bytes
+        free otherwise)."""
+        if self.storage is not None:
+            self.storage.refuse_if_low()
+
     def _reorder(self, reason: str) -> None:
         if self.order is not None:
             self.order.request(reason)
@@ -165,6 +176,7 @@ class ShoreVerbs:
         self.shore.seen(time.monotonic())
         if self.order is None:
             raise CommandRejected("campaigns are not handled by this daemon")
+        self._room_for_work()
         ids = [st.task_id for st in cmd.stations]
         twice = sorted({t for t in ids if ids.count(t) > 1})
         if twice:

@@ -110,6 +110,7 @@ class Telemetry:
         self.timer = LoopTimer(1.0 / cfg.loop.rate_hz)
         self.bus: ShoreBus | None = None
         self.fence = None  # usvd.services.fence.FenceService, once the daemon has one
+        self.storage = None  # usvd.services.storage.StorageWatch, once the daemon has one
         self._delta: list[np.ndarray] = []
         self._delta_base = known.version
         self._next_status = 0.0
@@ -219,6 +220,7 @@ class Telemetry:
             pump=self.pump.status(),
             bottles=bottles,
             battery=battery,
+            storage=self.storage.status() if self.storage is not None else None,
         )
 
     def publish(self, t: float, helm, estimate) -> None:

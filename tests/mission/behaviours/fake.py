@@ -131,9 +131,10 @@ class Pump:
 
 
 class Store:
-    def __init__(self, queued=()) -> None:
+    def __init__(self, queued=(), recovery_pending: bool = False) -> None:
         self.queued = list(queued)
         self.calls: list[tuple] = []
+        self.recovery_pending = recovery_pending
 
     def next_task(self):
         return self.queued[0] if self.queued else None

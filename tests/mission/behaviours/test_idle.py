@@ -38,9 +38,10 @@ def test_the_next_task_is_checked_against_the_battery_then_made_ready_and_planne
     assert ctx.went == [Next(S.PLANNING, "task_start")]
 
 
-def test_nothing_starts_while_halted_without_a_pose_or_with_an_empty_queue():
+def test_nothing_starts_while_halted_without_a_pose_with_an_empty_queue_or_before_recovery():
     for ctx in (
         Fake(store=Store([station()]), halted=True),
+        Fake(store=Store([station()], recovery_pending=True)),  # a full disk at start
         Fake(store=Store([station()]), ready_to_drive=False),
         Fake(store=Store([])),
     ):

@@ -31,8 +31,8 @@ class Idle(Behaviour):
         self._unknown_said = False
 
     def step(self, ctx: Context) -> Next | None:
-        if ctx.halted or not ctx.ready_to_drive:
-            return None
+        if ctx.halted or not ctx.ready_to_drive or ctx.store.recovery_pending:
+            return None  # recovery pending: a full disk, nothing could be recorded
         task = ctx.store.next_task()
         if task is None:
             return self.queue_empty(ctx)
