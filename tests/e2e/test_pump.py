@@ -100,7 +100,6 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     # the queue moves on to b; meanwhile the operator gives relay 5 the Relay function
     assert shore.wait(lambda: (shore.latest_status() or {}).get("current_task") == "b", 60)
     set_param(gcs_port, "RELAY6_FUNCTION", 1)
-
     # (the start-up's "not present" event is heard too when the shore subscribed before it;
     # the status saying present may come a moment before the event does)
     def present_events():
