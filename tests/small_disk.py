@@ -1,17 +1,20 @@
 """A real small file system for the full-disk tests: a tmpfs of a few MB mounted for the test
-(root only; the tests that need it are skipped otherwise, saying why), and a filler file that
-takes every byte left."""
+(root only; the tests that need it are skipped otherwise, saying why), and `sim.disk.fill`,
+a filler file that takes every byte left."""
 
 from __future__ import annotations
 
 import contextlib
-import errno
 import os
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from sim.disk import fill
+
+__all__ = ["fill", "small_disk"]
 
 
 @contextlib.contextmanager
@@ -30,23 +33,3 @@ def small_disk(where: Path, size: str = "4m") -> Iterator[Path]:
         yield where
     finally:
         subprocess.run(["umount", "-l", str(where)], check=False)
-
-
-def fill(where: Path, name: str = "filler") -> Path:
-    """A file in `where` that grows until the file system has no byte left."""
-    path = where / name
-    block = b"x" * 65536
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
-    try:
-        for size in (65536, 4096, 1):
-            while True:
-                try:
-                    if os.write(fd, block[:size]) == 0:
-                        break
-                except OSError as exc:
-                    if exc.errno != errno.ENOSPC:
-                        raise
-                    break
-    finally:
-        os.close(fd)
-    return path

@@ -39,6 +39,7 @@ BENCHES: dict[str, str] = {
     "reads": "an operator's pause / resume while a viewer floods the boat with reads",
     "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
     "nmea": "the loop's lateness while UDP and serial sondes send NMEA garbage; parse cost",
+    "chaos": "a fleet soaked with faults (kill -9, cuts, partitions, full disk): invariants",
 }
 
 
