@@ -53,6 +53,8 @@ def report_lines(report: dict, baseline: dict | None) -> list[str]:
         lines.append(f"  FAILED  {inv}:")
         lines += [f"          {v['station'] or '-'}: {v['detail']}" for v in got]
     lines.append(f"samples (ok records) per boat: {report['samples']}")
+    if report.get("open_in_fleet"):
+        lines.append(f"still open in the fleet's store: {report['open_in_fleet']}")
     lines.append(f"min truth clearance: {fmt_clearance(report)}")
     t = f"campaign time: {report['campaign_s']:.1f} s ({report['ended']})"
     if baseline is not None:

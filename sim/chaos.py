@@ -515,6 +515,12 @@ class Soak:
         self.later(delay, lambda: self._restart("router", self.start_router))
         return None
 
+    def _undo(self, b: Boat, kind: str, fn: Callable[..., None], *args: Any) -> None:
+        """A fault's end (unless its boat is lost meanwhile), in the history."""
+        if not b.lost:
+            fn(*args)
+            self.note("undone", b.name, kind)
+
     def _restart(self, name: str, start: Callable[[], None]) -> None:
         self._down.discard(name)
         start()
@@ -525,7 +531,7 @@ class Soak:
             return False
         b.mavlink.cut()
         self.note("mavlink_cut", b.name, f"MAVLink relay cut for {delay:.1f} s")
-        self.later(delay, b.mavlink.restore)
+        self.later(delay, lambda: self._undo(b, "mavlink_cut", b.mavlink.restore))
         return None
 
     def _partition(self, b: Boat, delay: float) -> bool | None:
@@ -534,18 +540,22 @@ class Soak:
         span = LEASE_S + FLEET["fleet.lease_margin_s"] + delay
         b.zenoh.cut()
         self.note("partition", b.name, f"Zenoh relay cut for {span:.1f} s (lease {LEASE_S} s)")
-        self.later(span, b.zenoh.restore)
+        self.later(span, lambda: self._undo(b, "partition", b.zenoh.restore))
         return None
 
     def _gps_outage(self, b: Boat, delay: float) -> None:
         b.truth.param_set("SIM_GPS1_ENABLE", 0)
         self.note("gps_outage", b.name, f"SIM_GPS1_ENABLE 0 for {delay:.1f} s")
-        self.later(delay, lambda: b.truth.param_set("SIM_GPS1_ENABLE", 1))
+        self.later(
+            delay, lambda: self._undo(b, "gps_outage", b.truth.param_set, "SIM_GPS1_ENABLE", 1)
+        )
 
     def _pump_refusal(self, b: Boat, delay: float) -> None:
         b.truth.param_set("RELAY1_FUNCTION", 0)
         self.note("pump_refusal", b.name, f"RELAY1_FUNCTION 0 for {delay:.1f} s")
-        self.later(delay, lambda: b.truth.param_set("RELAY1_FUNCTION", 1))
+        self.later(
+            delay, lambda: self._undo(b, "pump_refusal", b.truth.param_set, "RELAY1_FUNCTION", 1)
+        )
 
     def _bad_puts(self, b: Boat, delay: float) -> None:
         n = len(self.bad_ids)
@@ -576,7 +586,7 @@ class Soak:
                 b.filler.unlink()
                 b.filler = None
 
-        self.later(delay, free)
+        self.later(delay, lambda: self._undo(b, "full_disk", free))
         return None
 
     def _boat_lost(self, b: Boat, delay: float) -> bool | None:
@@ -648,6 +658,7 @@ class Soak:
             "history": self.history,
             "violations": [dataclasses.asdict(v) for v in violations],
             "min_clearance_m": self.min_clearance,
+            "open_in_fleet": self.open_in_fleet,
             "samples": self.sample_counts,
         }
 
@@ -661,6 +672,13 @@ class Soak:
             fleet_stations(self.cfg.workdir / "fleet" / "fleet.sqlite3") if self.cfg.fleet else None
         )
         found = check(ids, records, fleet, self.world.truth, self.bad_ids, self.exits)
+        # sampled (or failed) by the boats' own records, yet never closed in the fleet's store
+        # (a boat lost after its sample, before it could report): said, not an invariant
+        self.open_in_fleet = {
+            t: f"{st} to {boat}"
+            for t, (st, boat, _) in (fleet or {}).items()
+            if st in ("unassigned", "assigned")
+        }
         self.sample_counts = {
             r.boat: sum(1 for _, st, _ in r.samples if st == "ok") for r in records
         }
