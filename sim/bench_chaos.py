@@ -29,7 +29,7 @@ INVARIANTS = (
     "no station lost",
     "no collision",
     "bad puts change nothing",
-    "no process exits by itself",
+    "no process crashes",
 )
 
 
@@ -53,6 +53,8 @@ def report_lines(report: dict, baseline: dict | None) -> list[str]:
         lines.append(f"  FAILED  {inv}:")
         lines += [f"          {v['station'] or '-'}: {v['detail']}" for v in got]
     lines.append(f"samples (ok records) per boat: {report['samples']}")
+    for e in report.get("exits") or []:
+        lines.append(f"restarted (as systemd would) after it exited by itself: {e['what']}")
     if report.get("open_in_fleet"):
         lines.append(f"still open in the fleet's store: {report['open_in_fleet']}")
     lines.append(f"min truth clearance: {fmt_clearance(report)}")

@@ -140,11 +140,11 @@ def check(
     fleet: dict[str, tuple[str, str | None, str]] | None,
     truth: OccupancyGrid,
     bad_ids: list[str] = (),
-    exits: list[str] = (),
+    crashes: list[str] = (),
 ) -> list[Violation]:
     """The soak's invariants over what the boats (and the fleet, None without one) recorded
     and where the boats truly went: every broken one, with its station."""
-    out = [Violation("no process exits by itself", None, e) for e in exits]
+    out = [Violation("no process crashes", None, e) for e in crashes]
     ok: Counter = Counter()
     failed: dict[str, str] = {}
     for b in boats:
@@ -274,7 +274,7 @@ class Soak:
         self.skipped: Counter = Counter()
         self.history: list[dict] = []
         self.bad_ids: list[str] = []
-        self.exits: list[str] = []  # processes that exited without the soak killing them
+        self.exits: list[dict] = []  # processes that exited without the soak killing them
         self.t0 = time.monotonic()
         self._down: set[str] = set()  # killed by the soak, restart pending
 
@@ -296,22 +296,32 @@ class Soak:
         return where
 
     def watch(self) -> None:
-        """A router, fleet service or daemon that exited though the soak did not kill it:
-        noted (a finding) and started again, so the soak goes on."""
-        for name, proc, start in (
-            ("router", self.router, self.start_router),
-            ("fleet", self.fleet, self.start_fleet),
-        ):
-            if proc is not None and proc.poll() is not None and name not in self._down:
-                self.exits.append(f"{name} exited with {proc.returncode}")
-                self.note("exit", None, f"the {name} exited with {proc.returncode}: restarted")
-                start()
-        for b in self.boats.values():
-            d = b.stack.daemon
-            if not (b.lost or b.down) and d is not None and d.poll() is not None:
-                self.exits.append(f"{b.name}'s daemon exited with {d.returncode}")
-                self.note("exit", b.name, f"the daemon exited with {d.returncode}: restarted")
-                b.start()
+        """A router, fleet service or daemon that exited though the soak did not kill it is
+        started again, as systemd's Restart=on-failure would, and reported; one whose log
+        ends in a Python traceback (a crash, not a refusal to start) breaks an invariant."""
+        logs = self.cfg.workdir
+        procs = [
+            ("router", self.router, self.start_router, logs / "router.log"),
+            ("fleet", self.fleet, self.start_fleet, logs / "fleet.log"),
+        ]
+        procs += [
+            (f"{v}'s daemon", b.stack.daemon, b.start, b.workdir / "daemon.log")
+            for v, b in self.boats.items()
+            if not (b.lost or b.down)
+        ]
+        for name, proc, start, log in procs:
+            if proc is None or proc.poll() is None or name in self._down:
+                continue
+            tail = log.read_bytes()[-4000:].decode(errors="replace") if log.exists() else ""
+            last = (tail.strip().splitlines() or [""])[-1][:200]
+            self.exits.append(
+                {
+                    "what": f"{name} exited with {proc.returncode}: {last}",
+                    "crash": "Traceback" in tail,
+                }
+            )
+            self.note("exit", None, f"the {name} exited with {proc.returncode} ({last}): restarted")
+            start()
 
     def start_router(self) -> None:
         self.router = subprocess.Popen(
@@ -659,6 +669,7 @@ class Soak:
             "violations": [dataclasses.asdict(v) for v in violations],
             "min_clearance_m": self.min_clearance,
             "open_in_fleet": self.open_in_fleet,
+            "exits": self.exits,
             "samples": self.sample_counts,
         }
 
@@ -671,7 +682,8 @@ class Soak:
         fleet = (
             fleet_stations(self.cfg.workdir / "fleet" / "fleet.sqlite3") if self.cfg.fleet else None
         )
-        found = check(ids, records, fleet, self.world.truth, self.bad_ids, self.exits)
+        crashes = [e["what"] for e in self.exits if e["crash"]]
+        found = check(ids, records, fleet, self.world.truth, self.bad_ids, crashes)
         # sampled (or failed) by the boats' own records, yet never closed in the fleet's store
         # (a boat lost after its sample, before it could report): said, not an invariant
         self.open_in_fleet = {

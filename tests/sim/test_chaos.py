@@ -52,10 +52,10 @@ def test_each_broken_invariant_is_named_with_its_station(tmp_path):
     fleet = {"c0": ("done", "b1", ""), "c1": ("done", "b2", ""), "c2": ("done", "b3", ""),
              "c3": ("assigned", "b3", ""), "c4": ("failed", "b1", "")}  # fmt: skip
     found = check(["c0", "c1", "c2", "c3", "c4"], boats, fleet, WORLD.truth,
-                  exits=["router exited with 1"])  # fmt: skip
+                  crashes=["router exited with 1"])  # fmt: skip
     assert kinds(found) == [
         ("every station sampled exactly once", "c1"),
-        ("no process exits by itself", None),
+        ("no process crashes", None),
         ("no sample without a confirmed pump", "c2"),
         ("no station lost", "c3"),  # left assigned
         ("no station lost", "c4"),  # failed without a reason
