@@ -79,6 +79,7 @@ FLEET = {
 KB = 1024
 STORAGE = {"storage.min_free_bytes": 1024 * KB, "storage.reserve_bytes": 512 * KB}
 DISK = "16m"  # each boat's tmpfs
+START_S = 300.0  # a simulator's start, at most
 LOST_GRACE_S = 30.0  # the soak ends this long after only a lost boat's stations are open
 
 
@@ -224,7 +225,12 @@ class Boat:
             extra=extra,
             sim_args=["--calm", "--gps-fix-after", "1", "--ekf-after", "3"],
         )
-        self.stack.start_sim()
+        try:
+            self.stack.start_sim(timeout_s=START_S)  # a loaded machine takes its time
+        except RuntimeError:
+            self.stack.close()
+            self.zenoh.close()
+            raise
         self.mavlink = TcpProxy(self.stack.sim_port)
         self.truth = Controls(self.stack.truth_port, self.stack.datum)
         self.lost = False

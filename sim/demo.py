@@ -164,8 +164,9 @@ class Stack:
         self._logs.append(f)
         return f
 
-    def start_sim(self, port: int = 0) -> int:
-        """Start `usvd sim` on the world; return its MAVLink TCP port."""
+    def start_sim(self, port: int = 0, timeout_s: float = 60.0) -> int:
+        """Start `usvd sim` on the world; return its MAVLink TCP port (said within
+        `timeout_s`)."""
         r, c = self.world.start
         cmd = [
             PYTHON, "-m", "usvd.cli", "sim",
@@ -182,7 +183,7 @@ class Stack:
         self.sim = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=self._log("sim"), cwd=self.workdir
         )
-        self.sim_port, self.truth_port = _wait_listening(self.sim, 2, timeout_s=60.0)
+        self.sim_port, self.truth_port = _wait_listening(self.sim, 2, timeout_s=timeout_s)
         return self.sim_port
 
     def config_file(self, mavlink_port: int | None = None) -> Path:
