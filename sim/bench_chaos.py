@@ -78,6 +78,14 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--lake", type=int, default=60, help="the lake's cells a side (2 m)")
     parser.add_argument("--timeout-s", type=float, default=1800.0)
     parser.add_argument("--per-boat", action="store_true", help="no fleet service")
+    parser.add_argument(
+        "--without",
+        action="append",
+        default=[],
+        choices=KINDS,
+        metavar="KIND",
+        help="leave this fault kind out (repeatable)",
+    )
     parser.add_argument("--baseline", action="store_true", help="a fault-free run first")
     parser.add_argument("--workdir", metavar="DIR", help="keep the processes' files here")
     parser.add_argument("--json", metavar="FILE", help="also write the report here")
@@ -101,6 +109,7 @@ def main(argv: list[str]) -> int:
             lake=args.lake,
             fleet=not args.per_boat,
             timeout_s=args.timeout_s,
+            without=tuple(args.without),
             workdir=work / name,
             log=lambda line: print(line, flush=True),
         )

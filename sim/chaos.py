@@ -94,6 +94,7 @@ class SoakConfig:
     pump_s: float = 10.0
     lake: int = 60  # cells a side, 2 m cells
     fleet: bool = True
+    without: tuple[str, ...] = ()  # fault kinds left out
     timeout_s: float = 1800.0
     workdir: Path = Path("chaos")
     log: Callable[[str], None] = print
@@ -482,8 +483,12 @@ class Soak:
             f.write(line + "\n")
 
     def kinds(self) -> list[str]:
-        kinds = [k for k in KINDS if self.cfg.fleet or k not in FLEET_KINDS]
-        if not self.root:
+        kinds = [
+            k
+            for k in KINDS
+            if (self.cfg.fleet or k not in FLEET_KINDS) and k not in self.cfg.without
+        ]
+        if not self.root and "full_disk" in kinds:
             kinds.remove("full_disk")
         return kinds
 
