@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import signal
 
+import pytest
+
 from sim.demo import pick_points
 from tests.e2e.conftest import add_points
 from tests.small_disk import fill, small_disk
@@ -19,6 +21,7 @@ def storage(shore) -> dict:
     return (shore.latest_status() or {}).get("storage") or {}
 
 
+@pytest.mark.timeout(600)  # two daemon starts and three stations on a shared machine
 def test_full_disk_refuses_new_work_finishes_what_it_holds_and_survives_kill_9(
     make_stack, small_lake
 ):
@@ -49,7 +52,7 @@ def test_full_disk_refuses_new_work_finishes_what_it_holds_and_survives_kill_9(
         fill(state, "filler2")
         n_status = len(shore.status)
         stack.start_daemon()
-        assert shore.wait(lambda: len(shore.status) > n_status, 90), "restarted daemon not heard"
+        assert shore.wait(lambda: len(shore.status) > n_status, 180), "restarted daemon not heard"
         assert shore.wait(lambda: storage(shore).get("low") is True, 15)
         assert len(shore.kinds("disk_full")) == 2
         log = (stack.workdir / "daemon.log").read_text(errors="replace")
