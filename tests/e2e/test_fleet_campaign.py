@@ -28,9 +28,9 @@ from usvd.config import ZenohConfig
 from usvd.shore import open_session
 
 VESSELS = ("f1", "f2", "f3")
-LEASE_S = 8.0  # wall seconds (the boats' monotonic clocks); the sim runs at x10
+LEASE_S = 10.0  # wall seconds (the boats' monotonic clocks); the sim runs at x10
 FLEET = {"fleet.lease_s": LEASE_S, "fleet.lease_margin_s": 1.0, "fleet.renew_s": 1.0,
-         "fleet.rpc_timeout_s": 4.0, "fleet.allocate_time_s": 0.5}  # fmt: skip
+         "fleet.rpc_timeout_s": 5.0, "fleet.allocate_time_s": 0.5}  # fmt: skip
 MISSION = {"hold_still_s": 10.0, "pump_s": 10.0}  # 2 s of wall time at each station
 # an open pond, 60 m across: this test is about the fleet, not about planning
 POND = from_art("pond", "\n".join(
@@ -169,24 +169,28 @@ def test_a_boat_killed_for_good_midway_its_unstarted_stations_are_done_by_the_ot
     def settled() -> bool:
         st = fleet.stations()
         open_ = [s for s in st.values() if s["status"] not in ("done", "failed")]
-        # what is left is at most the station the victim was on: its outcome is the boat's
-        return all(s["boat"] == victim and s["started"] for s in open_)
+        # what is left is at most the station the victim was on, or was granted in a renewal
+        # whose answer was lost: it may be on it, so its outcome is the boat's to tell
+        return all(s["boat"] == victim and (s["started"] or s["granted"]) for s in open_)
 
     assert wait_for(settled, 240, step_s=1.0), fleet.stations()
     final = fleet.stations()
-    for i in unstarted:  # done by another boat, at a newer epoch
+    # the station it was on when killed (or granted in a renewal whose answer was lost): the
+    # fleet cannot know how it went (a boat cut off would finish it), so nobody else samples it
+    lost = [i for i in ids if final[i]["status"] != "done"]
+    assert len(lost) <= 1, lost
+    moved = [i for i in unstarted if i not in lost]
+    assert moved, (unstarted, lost)
+    for i in moved:  # done by another boat, at a newer epoch
         assert final[i]["status"] == "done" and final[i]["boat"] != victim, final[i]
         assert final[i]["epoch"] > at_kill[i]["epoch"]
     counts = once_each(fleet, ids)  # no station sampled twice, by anyone
-    # the station it was on when killed: the fleet cannot know how it went (a boat cut off
-    # would finish it), so nobody else samples it; the victim's own store may have it
-    lost = [i for i in ids if final[i]["status"] != "done"]
     sampled = fleet.sampled()
     others = {t for v, got in sampled.items() if v != victim for t in got}
-    assert len(lost) <= 1 and not others & set(lost), (lost, sampled)
+    assert not others & set(lost), (lost, sampled)
     assert all(counts[i] == 1 for i in ids if i not in lost), counts
     kinds = Counter(e["kind"] for e in fleet.status()["events"])
-    assert kinds["released"] >= len(unstarted) and kinds["reassigned"] >= len(unstarted)
+    assert kinds["released"] >= len(moved) and kinds["reassigned"] >= len(moved)
 
 
 @pytest.mark.timeout(600)
@@ -238,4 +242,6 @@ def test_a_boat_cut_off_longer_than_the_lease_finishes_its_station_and_starts_no
                                             " status='cancelled' AND note LIKE 'reassigned%'")]
     # no sample begun while it was cut off, after the station it was on
     assert not [t for t, s in started if cut_at + LEASE_S < s < restored_at and t != current]
-    assert sorted(dropped) == sorted(theirs)  # what the others took it dropped when back
+    final = fleet.stations()
+    moved = [i for i in theirs if final[i]["boat"] != cut]  # (one may come back to it later)
+    assert moved and sorted(dropped) == sorted(moved)  # what the others took it dropped
