@@ -42,6 +42,7 @@ BENCHES: dict[str, str] = {
     "fleet": "the fleet allocation's makespan: 3 boats, 30 stations, vs one boat and the 30 s best",
     "nmea": "the loop's lateness while UDP and serial sondes send NMEA garbage; parse cost",
     "water": "the water store: bytes per hour and per day at 10 Hz x 4 quantities, insert rate",
+    "chaos": "a fleet soaked with faults (kill -9, cuts, partitions, full disk): invariants",
 }
 
 

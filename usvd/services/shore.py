@@ -40,6 +40,7 @@ from usvd.mission.store import (
     TaskStatus,
 )
 from usvd.services.ordering import QueueOrder
+from usvd.services.storage import StorageWatch
 from usvd.services.water import WaterService
 
 CHANGED = (PutResult.ADDED, PutResult.UPDATED, PutResult.REQUEUED)
@@ -68,14 +69,17 @@ class ShoreVerbs:
         lease: FleetLease | None = None,
         chart_id: str = "",
         water: WaterService | None = None,
+        storage: StorageWatch | None = None,
     ) -> None:
         """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`).
         `lease`: the fleet service's lease (`rpc/fleet_lease`); `chart_id`: the chart's hash
-        (`usvd.mapstore.chart_identity`), told to the fleet service with the distances."""
+        (`usvd.mapstore.chart_identity`), told to the fleet service with the distances;
+        `storage`: refuses new work while the state directory is full."""
         self.lease, self.chart_id = lease, chart_id
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
         self.zone_at = zone_at
         self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
+        self.storage = storage
         self.store = helm.store
         self.order = order
         self.water = water
@@ -149,6 +153,7 @@ class ShoreVerbs:
         """Add or update a sampling point; durable when this returns."""
         self.shore.seen(time.monotonic())
         task_id = cmd.task_id
+        self._room_for_work()
         self.check_point(cmd.lat, cmd.lon)
         try:
             result = await self.helm.stored(
@@ -170,6 +175,12 @@ class ShoreVerbs:
             self._reorder("task_added")
         return {"task_id": task_id, "result": result.value}
 
+    def _room_for_work(self) -> None:
+        """New work only while the state directory has room (CommandRejected with the bytes
+        free otherwise)."""
+        if self.storage is not None:
+            self.storage.refuse_if_low()
+
     def _reorder(self, reason: str) -> None:
         if self.order is not None:
             self.order.request(reason)
@@ -182,6 +193,7 @@ class ShoreVerbs:
         self.shore.seen(time.monotonic())
         if self.order is None:
             raise CommandRejected("campaigns are not handled by this daemon")
+        self._room_for_work()
         ids = [st.task_id for st in cmd.stations]
         twice = sorted({t for t in ids if ids.count(t) > 1})
         if twice:

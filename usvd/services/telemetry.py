@@ -118,6 +118,7 @@ class Telemetry:
         self.fence = None  # usvd.services.fence.FenceService, once the daemon has one
         self.water = None  # usvd.services.water.WaterService, once the daemon has one
         self._next_water = 0.0
+        self.storage = None  # usvd.services.storage.StorageWatch, once the daemon has one
         self._delta: list[np.ndarray] = []
         self._delta_base = known.version
         self._next_status = 0.0
@@ -230,6 +231,7 @@ class Telemetry:
             instruments=[]
             if self.water is None
             else [InstrumentStatus(**s) for s in self.water.status(self.link.clock.now())],
+            storage=self.storage.status() if self.storage is not None else None,
         )
 
     def publish(self, t: float, helm, estimate) -> None:
