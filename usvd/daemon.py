@@ -232,7 +232,8 @@ class Daemon:
         cells = self.inputs.update()
         if cells is not None:
             self._map_changed(cells)
-        self.water.tick(t, self.inputs.estimate, self.inputs.now())
+        room = not self.storage.space.low  # a low disk's room is for the tasks held: water
+        self.water.tick(t, self.inputs.estimate, self.inputs.now(), store=room)  # waits in memory
         self.watch.check()
         self.fence.tick()
         self.resources.observe(self.inputs.now(), self.helm.state, self.inputs.position)

@@ -116,6 +116,7 @@ class MapMemory:
         self.writes = 0
         self.failed = 0
         self._start_pending = False  # the file is to be started over for this chart first
+        self._config_pending = False  # the chart settings are to be written at the next save
 
     @classmethod
     def open(
@@ -177,7 +178,7 @@ class MapMemory:
             self._saved_evidence[r, c] = e
             count = int(ok.sum())
         self.grid.continue_version(version)
-        self._keep_chart_config()
+        self._keep_chart_config(meta.get("chart_config"))
         msg = f"learned map restored from {self.path}: {count} cells, version {version}"
         log.info(msg)
         return Restored(True, count, version, msg)
@@ -209,14 +210,25 @@ class MapMemory:
             )
         self._keep_chart_config()
 
-    def _keep_chart_config(self) -> None:
-        if self.chart_config is None:
+    def _keep_chart_config(self, saved: str | None = None) -> None:
+        """The chart's settings beside the map (for `usvd data export`), written only when
+        they differ from `saved`; on a full disk at the next save, so the daemon still starts."""
+        text = None if self.chart_config is None else json.dumps(self.chart_config)
+        self._config_pending = False
+        if text is None or text == saved:
             return
-        with self._db:
-            self._db.execute(
-                "INSERT OR REPLACE INTO meta (key, value) VALUES ('chart_config', ?)",
-                (json.dumps(self.chart_config),),
+        try:
+            with self._db:
+                self._db.execute(
+                    "INSERT OR REPLACE INTO meta (key, value) VALUES ('chart_config', ?)", (text,)
+                )
+        except sqlite3.OperationalError as exc:
+            if not is_disk_full(exc):
+                raise
+            log.error(
+                "learned map %s: chart settings not kept (%s): at the next save", self.path, exc
             )
+            self._config_pending = True
 
     # --- while running ------------------------------------------------------------------------
     def changes(self) -> _Batch | None:
@@ -232,6 +244,8 @@ class MapMemory:
         if self._start_pending:
             self._write_start()
             self._start_pending = False
+        if self._config_pending:
+            self._keep_chart_config()
         with self._db:
             self._db.executemany(
                 "INSERT OR REPLACE INTO cells (row, col, value, evidence) VALUES (?, ?, ?, ?)",

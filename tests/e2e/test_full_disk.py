@@ -54,7 +54,8 @@ def test_full_disk_refuses_new_work_finishes_what_it_holds_and_survives_kill_9(
         stack.start_daemon()
         assert shore.wait(lambda: len(shore.status) > n_status, 180), "restarted daemon not heard"
         assert shore.wait(lambda: storage(shore).get("low") is True, 15)
-        assert len(shore.kinds("disk_full")) == 2
+        # (the status may come a moment before the event)
+        assert shore.wait(lambda: len(shore.kinds("disk_full")) == 2, 15), shore.kinds("disk_full")
         log = (stack.workdir / "daemon.log").read_text(errors="replace")
         assert "disk_full" in log and "bytes free" in log
 

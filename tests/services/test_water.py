@@ -166,6 +166,37 @@ def test_a_batch_the_store_cannot_write_is_tried_again_with_the_next(tmp_path, m
         assert store.count() == 4
 
 
+def test_on_a_low_disk_readings_wait_in_memory_and_are_written_once_there_is_room(
+    tmp_path, monkeypatch
+):
+    """A low disk's room is for the tasks held: nothing is written while `store` is off, the
+    backlog is bounded (the oldest lost, counted), and it is written once there is room."""
+
+    async def run():
+        svc, clocks = service(tmp_path)
+        rover = Rover()
+        advance(svc, clocks, 1.0, 0.0)
+        for i in range(3):
+            svc.on_mavlink(rover.water_depth(1_000 + 10 * i, 2.0, 14.0))
+        svc.tick(water_service.FLUSH_S, estimate(1.1, 0.0, 0.0), 1.1, store=False)
+        svc.tick(2 * water_service.FLUSH_S, estimate(1.2, 0.0, 0.0), 1.2, store=False)
+        await asyncio.sleep(0.1)
+        held = (svc.stored, svc.store.count(), len(svc._placed))
+        monkeypatch.setattr(water_service, "BACKLOG_MAX", 4)
+        svc.tick(3 * water_service.FLUSH_S, estimate(1.3, 0.0, 0.0), 1.3, store=False)
+        trimmed = (len(svc._placed), svc.lost)
+        advance(svc, clocks, 1.4, 0.0, t=4 * water_service.FLUSH_S)  # room again
+        await until(lambda: svc.stored == 4)
+        await svc.close()
+        return held, trimmed
+
+    held, trimmed = asyncio.run(run())
+    assert held == (0, 0, 6)  # depth and temperature of three messages, none written
+    assert trimmed == (4, 2)
+    with WaterStore.open(tmp_path) as store:
+        assert store.count() == 4
+
+
 class TcpRover(TcpAutopilot):
     """A TCP autopilot that sends the WATER_DEPTH messages given (as pymavlink packs them)
     once the link asked for message 11038, acknowledging every command and recording the

@@ -90,12 +90,15 @@ class WaterService:
             self._pending.extend(readings)
 
     # --- placing and storing ------------------------------------------------------------------
-    def tick(self, t: float, estimate, now: float) -> None:
+    def tick(self, t: float, estimate, now: float, *, store: bool = True) -> None:
         """One loop turn (monotonic `t`, mission clock `now`): the estimate into the history,
-        due readings placed, a batch written when a second has passed."""
+        due readings placed, a batch written when a second has passed. Without `store` (a
+        low disk: its room is for the tasks held) they wait in the backlog instead."""
         self.history.add(estimate)
         self._place(now)
-        if t >= self._next_flush and self._placed and self._writing is None:
+        if not store:
+            self._trim()
+        elif t >= self._next_flush and self._placed and self._writing is None:
             self._next_flush = t + FLUSH_S
             self._writing = asyncio.ensure_future(self._write())
 
@@ -128,12 +131,16 @@ class WaterService:
             if self.store_errors == 1 or self.store_errors % 100 == 0:
                 log.exception("water store: %d readings not written (tried again)", len(batch))
             self._placed = batch + self._placed
-            over = len(self._placed) - BACKLOG_MAX
-            if over > 0:
-                self.lost += over
-                del self._placed[:over]
+            self._trim()
         finally:
             self._writing = None
+
+    def _trim(self) -> None:
+        """The backlog kept to BACKLOG_MAX readings: the oldest beyond it are lost, counted."""
+        over = len(self._placed) - BACKLOG_MAX
+        if over > 0:
+            self.lost += over
+            del self._placed[:over]
 
     async def flush(self) -> None:
         """Everything read so far placed (as far as the history allows) and written."""
