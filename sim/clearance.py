@@ -3,8 +3,10 @@
 `TruthTrack` listens on a spare port of the simulator (`usvd sim --listen ...` twice, as one
 would use SITL's extra TCP port 5762) and asks it for SIMSTATE, ArduPilot's message for the
 simulator's truth, at 20 Hz with MAV_CMD_SET_MESSAGE_INTERVAL. It keeps the positions in local
-metres around the chart datum. It sends nothing else (no heartbeat), so the daemon and the
-autopilot do not see another ground station.
+metres around the chart datum, and the runs of them while the simulated pump ran (between the
+simulator's STATUSTEXTs "SIM pump on" and "SIM pump off", which come on the same link, in order
+with SIMSTATE). It sends nothing else (no heartbeat), so the daemon and the autopilot do not
+see another ground station.
 
 `clearance` is the distance from each point to the nearest obstacle cell of a grid, measured to
 the cell's square (not its centre): the distance the safety margin is about.
@@ -63,6 +65,8 @@ class TruthTrack:
         )
         self._lock = threading.Lock()
         self._points: list[tuple[float, float]] = []
+        self._pumped: list[list[tuple[float, float]]] = []  # one run per pump on .. off
+        self._pump_on = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="truth-track", daemon=True)
         self._thread.start()
@@ -80,19 +84,39 @@ class TruthTrack:
                 self._ask()  # until the first SIMSTATE comes: the sim may not have accepted yet
                 asked = time.monotonic()
             try:
-                msg = self._conn.recv_match(type="SIMSTATE", blocking=True, timeout=0.5)
+                msg = self._conn.recv_match(
+                    type=["SIMSTATE", "STATUSTEXT"], blocking=True, timeout=0.5
+                )
             except (OSError, ValueError):
                 return  # connection closed
             if msg is None:
                 continue
+            if msg.get_type() == "STATUSTEXT":
+                self._on_text(msg.text)
+                continue
             x, y = self.frame.to_enu(msg.lat / 1e7, msg.lng / 1e7)
             with self._lock:
                 self._points.append((float(x), float(y)))
+                if self._pump_on:
+                    self._pumped[-1].append((float(x), float(y)))
+
+    def _on_text(self, text: str) -> None:
+        with self._lock:
+            if text == "SIM pump on" and not self._pump_on:
+                self._pump_on = True
+                self._pumped.append([])
+            elif text == "SIM pump off":
+                self._pump_on = False
 
     def points(self) -> np.ndarray:
         """(N, 2) truth positions so far, local metres (x east, y north)."""
         with self._lock:
             return np.array(self._points, dtype=float).reshape(-1, 2)
+
+    def pumped(self) -> list[np.ndarray]:
+        """The truth positions (N, 2) of each run of the pump so far, in order."""
+        with self._lock:
+            return [np.array(run, dtype=float).reshape(-1, 2) for run in self._pumped]
 
     def close(self) -> None:
         self._stop.set()

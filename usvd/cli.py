@@ -37,6 +37,7 @@ BENCHES: dict[str, str] = {
     "chart": "a 5 km x 3 km GIS lake at 2 m: first load and cached load",
     "reads": "an operator's pause / resume while a viewer floods the boat with reads",
     "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
+    "station": "samples' true distance from their stations, breeze and calm (SIMSTATE)",
     "nmea": "the loop's lateness while UDP and serial sondes send NMEA garbage; parse cost",
 }
 
