@@ -69,7 +69,8 @@ def run_stations(workdir: Path, calm: bool, n: int, seed: int, speedup: float, t
                 raise SystemExit("no status from the daemon within 300 s")
             for i, cell in enumerate(cells):
                 lat, lon = stack.cell_latlon(cell)
-                reply = shore.rpc("sample_add", {"task_id": f"st{i}", "lat": lat, "lon": lon})
+                payload = {"task_id": f"st{i}", "lat": lat, "lon": lon}
+                reply = shore.rpc("sample_add", payload, timeout_s=60.0)
                 if not reply.get("ok"):
                     raise SystemExit(f"station refused: {reply}")
                 stations[f"st{i}"] = stack.frame.to_enu(lat, lon)
