@@ -292,6 +292,7 @@ class AutopilotLink:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tasks: list[asyncio.Task] = []
         self._acks: dict[int, asyncio.Future] = {}
+        self._param_replies: dict[str, asyncio.Future] = {}  # `param`'s PARAM_VALUE, by name
         self._command_lock: asyncio.Lock | None = None
         self._mission_lock: asyncio.Lock | None = None
         self._mission_replies: asyncio.Queue | None = None  # a download's MISSION_* answers
@@ -479,8 +480,12 @@ class AutopilotLink:
                 mavsign.follow_utc(conn.mav, msg.time_unix_usec)  # signing starts from it
         elif mtype in MISSION_REPLIES and self._mission_replies is not None:
             self._mission_replies.put_nowait(msg)
-        elif mtype == "PARAM_VALUE" and msg.param_id in READ_PARAMS:
-            self.params[msg.param_id] = float(msg.param_value)
+        elif mtype == "PARAM_VALUE":
+            if msg.param_id in READ_PARAMS:
+                self.params[msg.param_id] = float(msg.param_value)
+            waiter = self._param_replies.pop(msg.param_id, None)
+            if waiter is not None and not waiter.done():
+                waiter.set_result(float(msg.param_value))
         for handler in self._subscribers:
             try:
                 handler(msg)
@@ -687,6 +692,39 @@ class AutopilotLink:
                 if msg.get_type() == answer and (seq is None or msg.seq == seq):
                     return msg
         raise CommandError(name, f"no {answer}", [])
+
+    async def param(self, name: str, value: float | None = None) -> float:
+        """The autopilot's parameter `name` (PARAM_REQUEST_READ), or set to `value` first
+        (PARAM_SET): the value of the PARAM_VALUE it answers with. Asked again after
+        `command_timeout` without one, `command_retries` times; CommandError on silence, or
+        when the value that stays is not `value` (ArduPilot answers a refused set with the old
+        one)."""
+        assert self._loop is not None, "start() first"
+        if value is not None and not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+        started = time.monotonic()
+        for _ in range(1 + self.command_retries):
+            fut = self._loop.create_future()
+            self._param_replies[name] = fut
+            if value is None:
+                self.send("param_request_read", self.target_system, self.target_component,
+                          name.encode(), -1)  # fmt: skip
+            else:
+                self.send("param_set", self.target_system, self.target_component, name.encode(),
+                          float(value), mavlink.MAV_PARAM_TYPE_REAL32)  # fmt: skip
+            try:
+                got = await asyncio.wait_for(fut, self.command_timeout)
+            except asyncio.TimeoutError:
+                continue
+            finally:
+                self._param_replies.pop(name, None)
+            # PARAM_VALUE carries a float32: compare at its precision
+            if value is not None and abs(got - value) > 1e-6 * max(1.0, abs(value)):
+                raise CommandError(f"PARAM_SET {name}={value:g}", f"it stays {got:g}",
+                                   self._texts_since(started))  # fmt: skip
+            return got
+        what = "PARAM_REQUEST_READ" if value is None else "PARAM_SET"
+        raise CommandError(f"{what} {name}", "no PARAM_VALUE", self._texts_since(started))
 
     def _texts_since(self, t0: float) -> list[str]:
         return [text for t, _, text in self.statustexts if t >= t0 - 0.5]

@@ -367,6 +367,9 @@ class MissionConfig(_Section):
     cruise_speed_m_s: PositiveFloat = 1.5
     capture_radius_m: PositiveFloat = 2.0
     hold_still_s: NonNegFloat = Field(10.0, description="station-keep this long before pumping")
+    sample_radius_m: PositiveFloat = Field(
+        0.5, description="pump only after hold_still_s this close to the station"
+    )
     pump_relay: int = Field(0, ge=0, le=15, description="autopilot relay driving the pump")
     pump_s: PositiveFloat = Field(30.0, description="pump run time per sample")
     pump_attempts: int = Field(3, ge=1, le=100, description="pump starts before the task fails")

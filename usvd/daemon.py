@@ -62,6 +62,7 @@ from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.fence import FenceService
+from usvd.services.hold_tuning import HOLD_FILE, HOLD_FRACTION, HoldTuning
 from usvd.services.inputs import InputPipeline
 from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
@@ -161,9 +162,11 @@ class Daemon:
             self.link, self.frame, cfg.mission.cruise_speed_m_s, event
         )
         self.resources = Resources(cfg.mission, self.link, self.store)
+        hold = HoldTuning(self.link, cfg.mission.sample_radius_m * HOLD_FRACTION,
+                          cfg.state_path() / HOLD_FILE, event)  # fmt: skip
         self.helm = Helm(
             cfg.mission, self.frame, self.inputs, self.planner, self.commands,
-            self.telemetry, self.store, self.pump, self.link, self.resources,
+            self.telemetry, self.store, self.pump, self.link, self.resources, hold,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.fence = FenceService(
@@ -304,6 +307,7 @@ class Daemon:
         if self.link.connected:  # whatever the exit: nothing left running that nobody controls
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self.pump.switch_off("shutdown", SHUTDOWN_OFF_S), 1.2)
+            await self.helm.hold.restore_now(SHUTDOWN_OFF_S)
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()

@@ -5,7 +5,11 @@ Reads the store without recovery, so it is safe while the daemon runs (a task it
 stays active). Every record is exported, failed and interrupted ones too, with its status, unless
 `--ok-only`, in the order the samples were begun. Each UTC time says where it came from
 (`*_utc_source`: gps, system, system_unsynced - a clock not to be believed - or unknown, for
-records from before usvd kept it); `duration_s` is the mission clock's (`usvd.timebase`).
+records from before usvd kept it); `duration_s` is the mission clock's (`usvd.timebase`). The
+position is where the water came from: `position_of` 'pump_mean', the mean of the estimate over
+the pump time (cov the mean of its covariances), with `stray_m` the farthest the boat was from
+the station while pumping; 'pump_start' (records from before it, unfinished ones): the estimate
+when the pump started.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ CSV_FIELDS = [
     "cov_xx",
     "cov_xy",
     "cov_yy",
+    "position_of",
+    "stray_m",
     "depth_m",
     "started_utc",
     "started_utc_source",
@@ -66,6 +72,8 @@ def record_row(r: SampleRecord) -> dict[str, Any]:
         "cov_xx": cov[0][0],
         "cov_xy": cov[0][1],
         "cov_yy": cov[1][1],
+        "position_of": r.position_of,
+        "stray_m": r.stray_m,
         "depth_m": r.depth_m,
         "started_utc": _iso(r.started),
         "started_utc_source": r.started_source,

@@ -16,6 +16,7 @@ from usvd.mission import store as store_module
 from usvd.mission.store import (
     DB_NAME,
     MissionStore,
+    PumpedPosition,
     PutResult,
     StoreError,
     TaskConflict,
@@ -132,6 +133,32 @@ def test_sample_record_and_task_done_together(store):
         store.finish_sample(sid, True, "twice")
 
 
+def test_a_finished_sample_is_where_its_water_came_from_and_says_how_far_the_boat_strayed(store):
+    store.put_task("t1", 47.0, 8.0)
+    store.mark_active("t1")
+    sid = store.begin_sample("t1", lat=47.0, lon=8.0, x=1.0, y=2.0, cov=COV)
+    assert store.samples()[0].position_of == "pump_start"  # until it is finished
+    where = PumpedPosition(47.000001, 8.000002, 1.1, 2.2, [[0.04, 0.01], [0.01, 0.09]], 0.42)
+    done = store.finish_sample(sid, True, "relay 0 on for 30 s", where=where)
+    assert (done.lat, done.lon, done.x, done.y) == (47.000001, 8.000002, 1.1, 2.2)
+    assert done.cov == [[0.04, 0.01], [0.01, 0.09]]
+    assert (done.position_of, done.stray_m) == ("pump_mean", 0.42)
+    assert store.samples() == [done]
+
+
+def test_a_pumped_position_with_nan_is_refused_and_the_sample_stays_pumping(store):
+    store.put_task("t1", 47.0, 8.0)
+    store.mark_active("t1")
+    sid = store.begin_sample("t1", lat=47.0, lon=8.0, x=1.0, y=2.0, cov=COV)
+    bad = PumpedPosition(47.0, 8.0, 1.0, 2.0, [[math.nan, 0.0], [0.0, 1.0]], 0.1)
+    with pytest.raises(StoreError, match="cov must be finite"):
+        store.finish_sample(sid, True, "x", where=bad)
+    with pytest.raises(StoreError, match="stray_m must be a finite number"):
+        store.finish_sample(sid, True, "x", where=PumpedPosition(47.0, 8.0, 1, 2, COV, math.inf))
+    [rec] = store.samples()
+    assert (rec.status, rec.x, rec.position_of) == ("pumping", 1.0, "pump_start")
+
+
 def test_a_sample_record_says_how_the_pump_was_confirmed(store):
     store.put_task("a", 10.0, 20.0)
     store.mark_active("a")
@@ -160,6 +187,7 @@ def test_a_store_from_before_confirmation_was_kept_is_migrated(tmp_path):
         with MissionStore.open(tmp_path) as s:
             [old] = s.samples("old")
             assert (old.sample_id, old.status, old.confirmed_by) == ("s0", "ok", "unconfirmed")
+            assert (old.position_of, old.stray_m) == ("pump_start", None)  # what it always was
     with MissionStore.open(tmp_path) as s:
         s.put_task("new", 1.0, 2.0)
         s.mark_active("new")

@@ -3,7 +3,8 @@ current task's lifecycle; the failsafes' and shore verbs' decisions (`usvd.missi
 
 It is the behaviours' context (`usvd.mission.behaviours.base.Context`): the pose from the
 input pipeline, the planner service, the autopilot commands, the store, the pump, telemetry,
-the rack and the battery (`resources`); home (`mission.home_lat/lon`, else where it armed).
+the rack and the battery (`resources`), the autopilot's radii for a hold (`hold`); home
+(`mission.home_lat/lon`, else where it armed).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from usvd.mission.state import MissionState as S
 from usvd.mission.store import MissionStore, StoreError
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
+from usvd.services.hold_tuning import HoldTuning
 from usvd.services.inputs import InputPipeline
 from usvd.services.planner import PlannerService
 from usvd.services.resources import Resources
@@ -50,10 +52,11 @@ class Helm:
         pump: Pump,
         link: AutopilotLink,
         resources: Resources,
+        hold: HoldTuning,
     ) -> None:
         self.cfg, self.frame, self.inputs, self.planner = cfg, frame, inputs, planner
         self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
-        self.link, self.resources = link, resources
+        self.link, self.resources, self.hold = link, resources, hold
         self._home = None if cfg.home is None else frame.to_enu(*cfg.home)
         self._launch: tuple[float, float] | None = None  # the autopilot's home at first arming
         self.mission = Mission(on_transition=telemetry.on_transition, clock=timebase.DEFAULT.utc)
@@ -119,8 +122,9 @@ class Helm:
     def step(self) -> None:
         """One tick of the current state's behaviour (none while paused or while an
         autopilot action runs or backs off); first, the pump off unless it should run; home
-        latched at the first arming."""
+        latched at the first arming; the autopilot's radii narrowed while holding a station."""
         self.pump.enforce_off(self.pumping, self.mission.state.value)
+        self.hold.want(self.mission.state in (S.STATION_KEEPING, S.SAMPLING))
         if self._launch is None and self.link.armed:  # armed: the autopilot's home is fixed
             self._launch = self.inputs.home
         behaviour = self.behaviours.get(self.mission.state)

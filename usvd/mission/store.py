@@ -101,6 +101,12 @@ _MIGRATIONS = (
     " CHECK (bottles >= 0), installed REAL NOT NULL)",
     "ALTER TABLE samples ADD COLUMN rack INTEGER REFERENCES racks (rack)",
     "ALTER TABLE samples ADD COLUMN bottle INTEGER",
+    # where the water came from: the mean of the estimate over the pump time with its
+    # covariance ('pump_mean'), or, for records from before it and unfinished ones, the
+    # estimate when the pump started ('pump_start'); and the farthest the estimate strayed
+    # from the station while pumping (NULL: not kept)
+    "ALTER TABLE samples ADD COLUMN position_of TEXT NOT NULL DEFAULT 'pump_start'",
+    "ALTER TABLE samples ADD COLUMN stray_m REAL",
 )
 
 # queue order: the active task, a task put back at the front, then by priority, then the
@@ -182,8 +188,23 @@ class CampaignRecord:
 
 
 @dataclass(frozen=True)
+class PumpedPosition:
+    """Where a sample's water came from: the mean of the estimate over the pump time, the
+    mean of its covariances (the estimate's error is slow, so the mean's is not smaller), and
+    the farthest the boat was from the station while pumping, metres."""
+
+    lat: float
+    lon: float
+    x: float
+    y: float
+    cov: list[list[float]]
+    stray_m: float
+
+
+@dataclass(frozen=True)
 class SampleRecord:
-    """A sample taken (or begun): where the boat was when pumping started, and what happened."""
+    """A sample taken (or begun): where the water came from (`position_of`), and what
+    happened."""
 
     sample_id: str
     task_id: str
@@ -207,6 +228,10 @@ class SampleRecord:
 
     rack: int | None = None  # the rack on the boat (None: no rack, `mission.bottles = 0`)
     bottle: int | None = None  # its bottle this sample filled, 1..bottles
+    # lat/lon/x/y/cov: "pump_mean", the mean of the estimate over the pump time (cov: the mean
+    # of its covariances), or "pump_start", the estimate when the pump started
+    position_of: str = "pump_start"
+    stray_m: float | None = None  # the farthest the boat was from the station while pumping
 
     @property
     def duration_s(self) -> float | None:
@@ -589,12 +614,7 @@ class MissionStore:
             _finite(name, v)
         if not isinstance(confirmed_by, str) or not confirmed_by:
             raise StoreError(f"confirmed_by must be a non-empty string, got {confirmed_by!r}")
-        try:
-            cov_list = [[float(c) for c in row] for row in cov]
-        except (TypeError, ValueError):
-            raise StoreError(f"cov must be a matrix of numbers, got {cov!r}") from None
-        if not all(math.isfinite(c) for row in cov_list for c in row):
-            raise StoreError("cov must be finite (it is exported as JSON)")
+        cov_list = _cov_list(cov)
         sample_id = str(uuid.uuid4())
         with self._tx() as db:
             _require_active(db, task_id)
@@ -626,9 +646,20 @@ class MissionStore:
             )
         return sample_id
 
-    def finish_sample(self, sample_id: str, ok: bool, pump_result: str) -> SampleRecord:
+    def finish_sample(
+        self,
+        sample_id: str,
+        ok: bool,
+        pump_result: str,
+        where: PumpedPosition | None = None,
+    ) -> SampleRecord:
         """Close a pumping sample. ok=True also marks its task done (same transaction);
-        ok=False leaves the task active for the daemon to retry or fail."""
+        ok=False leaves the task active for the daemon to retry or fail. `where`: the
+        position over the pump time, which replaces the one at its start."""
+        if where is not None:
+            for name in ("lat", "lon", "x", "y", "stray_m"):
+                _finite(name, getattr(where, name))
+            _cov_list(where.cov)
         with self._tx() as db:
             row = db.execute(
                 "SELECT task_id, status FROM samples WHERE sample_id=?", (sample_id,)
@@ -643,6 +674,13 @@ class MissionStore:
                 " pump_result=? WHERE sample_id=?",
                 ("ok" if ok else "failed", *now, pump_result, sample_id),
             )
+            if where is not None:
+                db.execute(
+                    "UPDATE samples SET lat=?, lon=?, x=?, y=?, cov=?, stray_m=?,"
+                    " position_of='pump_mean' WHERE sample_id=?",
+                    (where.lat, where.lon, where.x, where.y, json.dumps(_cov_list(where.cov)),
+                     where.stray_m, sample_id),
+                )  # fmt: skip
             if ok:
                 db.execute(
                     "UPDATE tasks SET status='done', note=?, updated=?, updated_mission=?,"
@@ -753,6 +791,17 @@ def _task(row: sqlite3.Row) -> SampleTask:
     d["front"] = bool(d["front"])
     d["status"] = TaskStatus(d["status"])
     return SampleTask(**d)
+
+
+def _cov_list(cov: Any) -> list[list[float]]:
+    """A covariance as a list of lists of finite floats (StoreError if it is not one)."""
+    try:
+        cov_list = [[float(c) for c in row] for row in cov]
+    except (TypeError, ValueError):
+        raise StoreError(f"cov must be a matrix of numbers, got {cov!r}") from None
+    if not all(math.isfinite(c) for row in cov_list for c in row):
+        raise StoreError("cov must be finite (it is exported as JSON)")
+    return cov_list
 
 
 def _sample(row: sqlite3.Row) -> SampleRecord:

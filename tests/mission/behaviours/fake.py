@@ -18,11 +18,13 @@ from usvd.mission.state import MissionState as S
 from usvd.mission.store import Rack
 
 
-def estimate(x: float, y: float, speed: float = 0.0, heading_deg: float = 0.0):
-    """A pose estimate at (x, y) with a settled heading (compass degrees)."""
+def estimate(x: float, y: float, speed: float = 0.0, heading_deg: float = 0.0,
+             current: tuple[float, float] = (0.0, 0.0)):  # fmt: skip
+    """A pose estimate at (x, y) with a settled heading (compass degrees) and set and drift
+    (`current`, east and north m/s)."""
     return SimpleNamespace(
         x=x, y=y, lat=47.0 + y * 1e-5, lon=8.0 + x * 1e-5, speed=speed,
-        heading=math.radians(heading_deg), covariance=np.eye(3) * 0.01,
+        heading=math.radians(heading_deg), covariance=np.eye(3) * 0.01, current=current,
     )  # fmt: skip
 
 
@@ -151,6 +153,7 @@ class Store:
 
     def finish_sample(self, sample_id, **kw):
         self.calls.append(("finish_sample", sample_id, kw["ok"], kw["pump_result"]))
+        self.where = kw.get("where")
 
     def confirm_sample(self, sample_id, confirmed_by):
         self.calls.append(("confirm_sample", sample_id, confirmed_by))
@@ -191,6 +194,7 @@ class Fake:
     pos: tuple[float, float] | None = (0.0, 0.0)
     speed: float = 0.0
     heading_deg: float = 0.0
+    current: tuple[float, float] = (0.0, 0.0)  # the estimate's set and drift
     home: tuple[float, float] | None = (0.0, 0.0)
     point: tuple[float, float] = (50.0, 0.0)
     ready_to_drive: bool = True
@@ -208,6 +212,7 @@ class Fake:
     pump: Pump = field(default_factory=Pump)
     store: Store = field(default_factory=Store)
     resources: Resources = field(default_factory=Resources)
+    hold: SimpleNamespace = field(default_factory=lambda: SimpleNamespace(applied=True))
     events: list = field(default_factory=list)
     went: list = field(default_factory=list)  # what was applied through go()
     adopted: list = field(default_factory=list)
@@ -217,7 +222,9 @@ class Fake:
 
     @property
     def estimate(self):
-        return None if self.pos is None else estimate(*self.pos, self.speed, self.heading_deg)
+        if self.pos is None:
+            return None
+        return estimate(*self.pos, self.speed, self.heading_deg, self.current)
 
     @property
     def position(self):

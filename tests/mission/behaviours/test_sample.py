@@ -1,5 +1,10 @@
-"""SAMPLING pumps for the pump time on the mission clock, then stops the pump, records the
-sample and ends the task."""
+"""SAMPLING pumps for the pump time on the mission clock holding the point, then stops the pump,
+records the sample where its water came from (the mean of the estimate over the pump time) and
+ends the task; a boat pushed out of the sample radius meanwhile is driven back and the sample
+marked."""
+
+import numpy as np
+import pytest
 
 from usvd.mission.behaviours import Next, Sample
 from usvd.mission.state import MissionState as S
@@ -8,8 +13,8 @@ from .fake import Fake, task
 
 
 def sampling(**kw) -> Fake:
-    ctx = Fake(state=S.SAMPLING, task=task(**kw), pos=(50.0, 1.5))
-    ctx.visit.sample_id = "s1"
+    ctx = Fake(state=S.SAMPLING, task=task(**kw), pos=(50.0, 0.3))
+    ctx.visit.sample_id, ctx.visit.target = "s1", ctx.point  # held there by STATION_KEEPING
     return ctx
 
 
@@ -25,7 +30,45 @@ def test_after_the_pump_time_the_pump_stops_and_the_sample_is_recorded():
     assert ctx.pump.switched == [False]
     assert ctx.store.calls == [("finish_sample", "s1", True, "relay 5 on for 30 s")]
     assert ctx.samples_taken == 1 and ctx.ended == ["sample taken"]
-    assert ctx.events == [("sample_taken", "sample s1 at 1.5 m from the point")]
+    assert ctx.events == [("sample_taken", "sample s1 at 0.30 m from the point")]
+
+
+def test_the_record_is_the_mean_of_the_estimate_over_the_pump_time_and_how_far_it_strayed():
+    ctx, b = sampling(), Sample()
+    b.enter(ctx, "pump on")
+    for y in (0.1, 0.2, 0.3, 0.4):  # drifting north along the station's meridian, 0..30 s
+        ctx.pos = (50.0, y)
+        b.step(ctx)
+        ctx.t += 10.0
+    assert len(ctx.autopilot.actions) == 1  # the pump off, at 30 s
+    ctx.autopilot.run_actions()
+    where = ctx.store.where
+    assert (where.x, where.y) == pytest.approx((50.0, 0.25))
+    assert where.lat == pytest.approx(47.0 + 0.25e-5) and where.lon == pytest.approx(8.0 + 50e-5)
+    assert np.allclose(where.cov, [[0.01, 0.0], [0.0, 0.01]])  # the estimates' own
+    assert where.stray_m == pytest.approx(0.4)
+    assert ctx.events == [("sample_taken", "sample s1 at 0.25 m from the point")]
+
+
+def test_pushed_out_of_the_sample_radius_the_boat_is_driven_back_and_the_sample_marked():
+    ctx, b = sampling(), Sample()
+    b.enter(ctx, "pump on")
+    b.step(ctx)
+    assert ctx.autopilot.gotos == []  # on the point: the autopilot holds it
+    ctx.pos, ctx.t = (50.0, 0.8), ctx.t + 5.0
+    b.step(ctx)
+    ctx.t += 5.0
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(50.0, 0.0)] * 2  # back onto the point, again a second on
+    assert ctx.kinds == ["strayed"]  # said once
+    assert ctx.pump.switched == []  # the pump runs on
+    ctx.pos, ctx.t = (50.0, 0.1), ctx.t + 20.0
+    b.step(ctx)
+    ctx.autopilot.run_actions()
+    assert ctx.store.calls == [
+        ("finish_sample", "s1", True, "relay 5 on for 30 s; strayed 0.80 m from the station")
+    ]
+    assert ctx.store.where.stray_m == pytest.approx(0.8)
 
 
 def test_the_tasks_own_pump_time_counts():

@@ -1,7 +1,10 @@
-"""STATION_KEEPING holds still at the point for the hold time, then begins the sample record
-and switches the pump on (the record first, so a crash between the two leaves evidence);
-drifting off goes back to TRANSIT; a pump that will not start is tried `mission.pump_attempts`
-times, then the task fails."""
+"""STATION_KEEPING holds the point in GUIDED (a position target at it, once the autopilot's radii
+are narrowed), approaching against the drift; the pump starts only once the boat has been
+within `mission.sample_radius_m` for the hold time, and the record is begun before the relay
+command (so a crash between the two leaves evidence); drifting off goes back to TRANSIT; a pump
+that will not start is tried `mission.pump_attempts` times, then the task fails."""
+
+import pytest
 
 from usvd.mission.behaviours import Next, StationKeep
 from usvd.mission.state import MissionState as S
@@ -11,18 +14,25 @@ from .fake import Fake, Pump, task
 
 
 def holding(**kw) -> Fake:
-    return Fake(state=S.STATION_KEEPING, task=task(), pos=(50.5, 0.5), **kw)
+    return Fake(state=S.STATION_KEEPING, task=task(), pos=(50.3, 0.2), **kw)
 
 
-def test_entering_holds_in_loiter_from_now():
-    ctx = holding()
-    StationKeep().enter(ctx, "arrived")
-    assert ctx.visit.hold_since == 100.0 and ctx.autopilot.calls == [("mode", "LOITER")]
+def test_the_autopilot_is_given_the_point_itself_once_its_radii_are_narrowed():
+    ctx, b = holding(), StationKeep()
+    ctx.hold.applied = False
+    b.enter(ctx, "arrived")
+    ctx.t += 20.0
+    assert b.step(ctx) is None and ctx.autopilot.calls == []  # no target, no hold yet
+    assert ctx.visit.hold_since is None
+    ctx.hold.applied = True
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(50.0, 0.0)] and ctx.visit.hold_since == 120.0
 
 
-def test_after_the_hold_time_the_pump_starts_and_the_sample_begins():
+def test_after_the_hold_time_within_the_sample_radius_the_pump_starts_and_the_sample_begins():
     ctx, b = holding(), StationKeep()
     b.enter(ctx, "arrived")
+    b.step(ctx)  # the hold starts: 0.36 m from the point, inside mission.sample_radius_m
     ctx.t += 9.9  # mission.hold_still_s is 10 s
     assert b.step(ctx) is None and ctx.autopilot.actions == []
     ctx.t += 0.1
@@ -35,22 +45,101 @@ def test_after_the_hold_time_the_pump_starts_and_the_sample_begins():
         ("confirm_sample", "s1", "relay"),
     ]
     assert ctx.visit.sample_id == "s1"
-    assert ctx.went == [Next(S.SAMPLING, "held still, pump on (relay)")]
+    assert ctx.went == [Next(S.SAMPLING, "held on the point, pump on (relay)")]
+
+
+def test_the_hold_counts_only_time_within_the_sample_radius_and_starts_again_outside_it():
+    ctx, b = holding(), StationKeep()
+    ctx.pos = (50.6, 0.0)  # near, but outside mission.sample_radius_m (0.5 m)
+    b.enter(ctx, "arrived")
+    for _ in range(30):
+        b.step(ctx)
+        ctx.t += 1.0
+    assert ctx.visit.hold_since is None and ctx.autopilot.actions == []
+    ctx.pos = (50.4, 0.0)
+    b.step(ctx)
+    ctx.t += 6.0
+    ctx.pos = (50.0, 0.51)  # pushed out after 6 s: the hold begins again when back
+    b.step(ctx)
+    ctx.pos = (50.1, 0.1)
+    ctx.t += 1.0
+    b.step(ctx)
+    ctx.t += 9.9
+    assert b.step(ctx) is None and ctx.autopilot.actions == []
+    ctx.t += 0.1
+    b.step(ctx)
+    assert [what for what, _ in ctx.autopilot.actions] == ["start pump"]
+    ctx.autopilot.close()
+
+
+def test_off_the_point_the_target_is_sent_again_every_second_not_every_tick():
+    ctx, b = holding(), StationKeep()
+    ctx.pos = (51.0, 0.0)
+    b.enter(ctx, "arrived")
+    for _ in range(10):  # 0.25 s ticks of the mission clock
+        b.step(ctx)
+        ctx.t += 0.25
+    assert ctx.autopilot.gotos == [(50.0, 0.0)] * 3  # at 0, 1 and 2 s
+    ctx.pos = (50.2, 0.0)  # on the point: the autopilot holds it, nothing is sent
+    for _ in range(10):
+        b.step(ctx)
+        ctx.t += 0.25
+    assert len(ctx.autopilot.gotos) == 3
+
+
+def test_with_the_bow_down_drift_the_boat_first_goes_down_drift_then_onto_the_point():
+    """A drift to the north (the estimator's set and drift) and the bow north: the approach
+    starts a capture radius north of the point, so the boat arrives heading south, into it."""
+    ctx, b = holding(current=(0.0, 0.3), heading_deg=0.0), StationKeep()
+    b.enter(ctx, "arrived")
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(50.0, 2.0)] and ctx.visit.hold_since is None
+    ctx.t += 5.0
+    ctx.pos = (50.1, 1.7)
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(50.0, 2.0), (50.0, 0.0)]
+
+
+@pytest.mark.parametrize(
+    ("current", "heading_deg"),
+    [((0.0, 0.3), 180.0), ((0.0, 0.3), 140.0), ((0.02, 0.02), 0.0), ((0.0, 0.0), 90.0)],
+)
+def test_a_bow_into_the_drift_or_no_drift_felt_goes_straight_onto_the_point(current, heading_deg):
+    ctx, b = holding(current=current, heading_deg=heading_deg), StationKeep()
+    b.enter(ctx, "arrived")
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(50.0, 0.0)]
 
 
 def test_the_tasks_own_hold_time_counts():
     ctx, b = holding(), StationKeep()
     ctx.task = task(hold_s=2.0)
     b.enter(ctx, "arrived")
+    b.step(ctx)
     ctx.t += 2.0
     b.step(ctx)
     assert len(ctx.autopilot.actions) == 1
     ctx.autopilot.close()
 
 
+def test_an_autopilot_no_longer_driving_in_guided_is_put_back_in_it():
+    ctx, b = holding(), StationKeep()
+    ctx.autopilot.driving = False
+    b.enter(ctx, "arrived")
+    assert b.step(ctx) is None
+    assert ctx.autopilot.calls == [("drive_ready", "GUIDED and armed")]
+
+
+def held(b: StationKeep, ctx: Fake) -> None:
+    """Held on the point for the hold time: the next step starts the pump."""
+    b.enter(ctx, "arrived")
+    b.step(ctx)
+    ctx.t += ctx.cfg.hold_still_s
+
+
 def test_a_task_cancelled_or_paused_while_the_pump_started_switches_it_off_again():
     ctx, b = holding(), StationKeep()
-    ctx.visit.hold_since = 0.0
+    held(b, ctx)
     b.step(ctx)
     ctx.state = S.PAUSED
     ctx.autopilot.run_actions()
@@ -65,16 +154,17 @@ def test_drifting_two_capture_radii_off_the_point_goes_back_to_transit():
     ctx = holding()
     ctx.pos = (50.0, 4.1)
     assert StationKeep().step(ctx) == Next(S.TRANSIT, "drifted off the point")
-    assert ctx.kinds == ["drifted"] and ctx.autopilot.calls == [("mode", "GUIDED")]
+    assert ctx.kinds == ["drifted"] and ctx.autopilot.calls == []  # GUIDED still: the follower
 
 
 def test_a_refused_pump_is_tried_again_then_fails_the_task_with_the_autopilots_answer():
     refused = PumpFailed(5, True, "accepted, but the relay did not report on")
     ctx, b = holding(pump=Pump(fails=refused)), StationKeep()
-    ctx.visit.hold_since = 0.0
+    held(b, ctx)
     b.step(ctx)
     ctx.autopilot.run_actions()
     assert ctx.kinds == ["pump_failed"] and ctx.ended == []
+    ctx.autopilot.calls = [c for c in ctx.autopilot.calls if c[0] != "goto"]
     assert ctx.autopilot.calls == [("relay_off", 5), ("retry_in", 2.0)]  # it may be on
     b.step(ctx)
     ctx.autopilot.run_actions()
@@ -89,19 +179,21 @@ def test_a_refused_pump_is_tried_again_then_fails_the_task_with_the_autopilots_a
 def test_a_pump_the_autopilot_refused_withdraws_its_record():
     refused = PumpFailed(5, True, "MAV_CMD_DO_SET_RELAY: MAV_RESULT_FAILED", refused=True)
     ctx, b = holding(pump=Pump(fails=refused)), StationKeep()
-    ctx.visit.hold_since = 0.0
+    held(b, ctx)
     b.step(ctx)
     ctx.autopilot.run_actions()
     assert ctx.kinds == ["pump_failed"]
-    assert ctx.autopilot.calls == [("retry_in", 2.0)]  # refused: nothing to switch off
+    # refused: nothing to switch off
+    assert ctx.autopilot.calls == [("goto", (50.0, 0.0)), ("retry_in", 2.0)]
     assert ctx.store.calls == [
         ("begin_sample", "t1", 0.5, "pending"),
         ("withdraw_sample", "s1", False),
     ]
 
 
-def test_resuming_holds_still_from_the_start_again():
+def test_resuming_goes_back_to_guided_and_approaches_and_holds_from_the_start_again():
     ctx = holding()
-    ctx.visit.hold_since = 0.0
+    ctx.visit.hold_since, ctx.visit.target = 0.0, (50.0, 0.0)
     assert StationKeep().resume(ctx) is None
-    assert ctx.visit.hold_since == 100.0 and ctx.autopilot.calls == [("mode", "LOITER")]
+    assert ctx.visit.hold_since is None and ctx.visit.target is None
+    assert ctx.autopilot.calls == [("drive_ready", "GUIDED")]

@@ -7,10 +7,13 @@ A behaviour never holds the daemon: everything it reads or asks for goes through
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
+import numpy as np
+
 from usvd.mission.state import MissionState
+from usvd.mission.store import PumpedPosition
 
 
 @dataclass(frozen=True)
@@ -22,12 +25,48 @@ class Next:
 
 
 @dataclass
+class PumpTrack:
+    """The estimates while the pump runs, summed for their mean (`usvd.mission.store.
+    PumpedPosition`), and the farthest the boat was from the station."""
+
+    n: int = 0
+    sums: np.ndarray = field(default_factory=lambda: np.zeros(4))  # lat, lon, x, y
+    cov: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    stray_m: float = 0.0
+
+    def add(self, estimate, distance_m: float) -> None:
+        """One tick's estimate, `distance_m` from the station (a NaN estimate is left out)."""
+        e = estimate
+        values = np.array([e.lat, e.lon, e.x, e.y], dtype=float)
+        cov = np.asarray(e.covariance, dtype=float)[:2, :2]
+        if not (np.isfinite(values).all() and np.isfinite(cov).all() and math.isfinite(distance_m)):
+            return
+        self.n += 1
+        self.sums += values
+        self.cov += cov
+        self.stray_m = max(self.stray_m, distance_m)
+
+    def position(self) -> PumpedPosition | None:
+        """The mean position and covariance over the pump time (None: no estimate in it)."""
+        if self.n == 0:
+            return None
+        lat, lon, x, y = (float(v) for v in self.sums / self.n)
+        return PumpedPosition(lat, lon, x, y, (self.cov / self.n).tolist(), self.stray_m)
+
+
+@dataclass
 class Visit:
-    """Where the current task's visit of its point is: held since, pumping since, the sample."""
+    """Where the current task's visit of its point is: within the sample radius since (the
+    hold), the autopilot's target and when it was sent, pumping since, the sample and where
+    its water comes from."""
 
     hold_since: float | None = None
+    target: tuple[float, float] | None = None
+    sent_at: float = -math.inf
     pump_since: float | None = None
     sample_id: str | None = None
+    pumped: PumpTrack = field(default_factory=PumpTrack)
+    strayed: bool = False
 
 
 class Context(Protocol):
@@ -47,6 +86,7 @@ class Context(Protocol):
     pump: object  # usvd.pump.Pump
     store: object  # usvd.mission.store.MissionStore
     resources: object  # usvd.services.resources.Resources: the rack, the battery
+    hold: object  # usvd.services.hold_tuning.HoldTuning: the autopilot's radii for the hold
 
     @property
     def state(self) -> MissionState: ...
