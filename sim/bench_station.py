@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from sim.clearance import TruthTrack
+from sim.clearance import TruthTrack, off_station
 from sim.demo import (
     DEMO_CAMPAIGN,
     DEMO_CHART,
@@ -94,14 +93,13 @@ def run_stations(workdir: Path, calm: bool, n: int, seed: int, speedup: float, t
     for rec, run in zip(records, runs, strict=False):
         if not len(run):
             continue
-        sx, sy = stations[rec.task_id]
-        mean = run.mean(axis=0)
-        rx, ry = stack.frame.to_enu(rec.lat, rec.lon)
+        true_m, drift_m = off_station(run, stations[rec.task_id])
+        record_err_m, _ = off_station(run, stack.frame.to_enu(rec.lat, rec.lon))
         rows.append({
             "task_id": rec.task_id,
-            "true_m": round(math.hypot(mean[0] - sx, mean[1] - sy), 3),
-            "drift_m": round(float(np.hypot(run[:, 0] - sx, run[:, 1] - sy).max()), 3),
-            "record_err_m": round(math.hypot(rx - mean[0], ry - mean[1]), 3),
+            "true_m": round(true_m, 3),
+            "drift_m": round(drift_m, 3),
+            "record_err_m": round(record_err_m, 3),
         })  # fmt: skip
     return rows
 

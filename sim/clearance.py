@@ -55,6 +55,15 @@ def clearance(grid: OccupancyGrid, points: np.ndarray, value: int = OBSTACLE) ->
     return out
 
 
+def off_station(run: np.ndarray, station: tuple[float, float]) -> tuple[float, float]:
+    """For one pump run's truth positions (N, 2): how far from `station` the water came from
+    (the run's mean) and the farthest the boat was, metres (NaN, NaN for an empty run)."""
+    if not len(run):
+        return math.nan, math.nan
+    d = run - np.asarray(station, dtype=float)
+    return float(np.hypot(*d.mean(axis=0))), float(np.hypot(d[:, 0], d[:, 1]).max())
+
+
 class TruthTrack:
     """The simulator's truth positions (SIMSTATE), recorded on a thread from a spare port."""
 

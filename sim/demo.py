@@ -42,7 +42,7 @@ from scipy import ndimage
 from shapely.geometry import Point
 from shapely.geometry.base import BaseGeometry
 
-from sim.clearance import TruthTrack, clearance
+from sim.clearance import TruthTrack, clearance, off_station
 from sim.world import World
 from usvd.bus import rpc_call
 from usvd.campaign.files import CampaignFileError, read_campaign
@@ -540,6 +540,16 @@ def run_demo(
             )
             say(f"shore: {planned:.0f} m planned over water, against {in_file:.0f} m in the "
                 f"file's order ({planned / in_file:.2f}x)")  # fmt: skip
+            true_off: list[float] = []
+
+            def truth_off(i: int, task_id: str) -> tuple[float, float]:
+                """Sample i's water by the simulator's truth: the i-th run of the pump (its
+                "SIM pump off" comes before the daemon hears the relay is off)."""
+                runs = truth.pumped()
+                run = runs[i] if i < len(runs) else np.empty((0, 2))
+                st = stations[task_id]
+                return off_station(run, stack.frame.to_enu(st["lat"], st["lon"]))
+
             t0 = time.monotonic()
             shown, last_state = 0, None
             while time.monotonic() - t0 < timeout_s:
@@ -552,9 +562,13 @@ def run_demo(
                         f"[{time.monotonic() - t0:5.1f} s] {state}" + (f" ({task})" if task else "")
                     )
                     last_state = state
-                for e in taken[shown:]:
+                for i, e in enumerate(taken[shown:], start=shown):
+                    true_m, drift_m = truth_off(i, e["task_id"])
                     say(f"[{time.monotonic() - t0:5.1f} s] sample taken for {e['task_id']}: "
-                        f"{e['data']['error_m']:.2f} m from the station")  # fmt: skip
+                        f"{e['data']['error_m']:.2f} m from the station by the estimate, "
+                        f"{true_m:.2f} m by truth (drifted up to {drift_m:.2f} m while "
+                        "pumping)")  # fmt: skip
+                    true_off.append(true_m)
                 shown = len(taken)
                 if len(taken) >= len(stations) and state == "home" and not st.get("armed"):
                     break
@@ -595,6 +609,7 @@ def run_demo(
                 "file_order_distance_m": round(in_file, 1),
                 "home": st.get("mission_state") == "home" and not st.get("armed"),
                 "max_error_m": max((e["data"]["error_m"] for e in taken), default=None),
+                "max_true_error_m": max(true_off, default=None),
                 "elapsed_s": round(elapsed, 1),
                 "speedup": speedup,
                 "track_length_m": float(np.hypot(*np.diff(track, axis=0).T).sum())

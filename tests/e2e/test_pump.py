@@ -119,7 +119,7 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     assert (rec["task_id"], rec["status"], rec["confirmed_by"]) == ("b", "ok", "ack+relay_status")
     assert not [e for e in shore.kinds("pump_failed") if e["task_id"] == "b"]
     states = [e["message"] for e in shore.events if e["kind"] == "state"]
-    assert "station_keeping -> sampling: held still, pump on (ack+relay_status)" in states
+    assert "station_keeping -> sampling: held on the point, pump on (ack+relay_status)" in states
     assert shore.wait(lambda: shore.latest_status()["queue_length"] == 0, 30)
 
     # and it stops like a service with a mission behind it

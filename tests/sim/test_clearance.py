@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.clearance import TruthTrack, clearance
+from sim.clearance import TruthTrack, clearance, off_station
 from usvd.grid import OBSTACLE, OccupancyGrid
 
 
@@ -71,3 +71,50 @@ def test_truth_track_records_the_simulated_boats_true_positions():
     s = sim.boat.state
     assert np.hypot(*(pts[-1] - (s.x, s.y))) < 0.5  # the breeze moves it, slowly
     assert np.hypot(*(pts[0] - (30.0, 30.0))) < 0.1
+
+
+def test_truth_track_keeps_each_run_of_the_pump_and_how_far_from_a_station_it_was():
+    from pymavlink import mavutil
+
+    from sim.autopilot import SimAutopilot, SimConfig
+
+    home = (47.0, 8.0)
+    lake = OccupancyGrid(np.zeros((40, 40), np.uint8), 2.0)
+    sim = SimAutopilot(lake, (30.0, 30.0), 0.0, home, SimConfig(speedup=5.0), log=lambda t: None)
+    truth_link, gcs_link = sim.add_link("tcp:127.0.0.1:0"), sim.add_link("tcp:127.0.0.1:0")
+    runner = threading.Thread(target=sim.run, daemon=True)
+    runner.start()
+    track = TruthTrack(truth_link.port, home)
+    gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{gcs_link.port}", source_system=255)
+
+    def relay(on: bool) -> None:
+        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_RELAY, 0,
+                                  0, 1 if on else 0, 0, 0, 0, 0, 0)  # fmt: skip
+        end = time.monotonic() + 10
+        while sim.pump_on != on and time.monotonic() < end:
+            time.sleep(0.02)
+
+    try:
+        end = time.monotonic() + 30
+        while len(track.points()) < 2 and time.monotonic() < end:
+            time.sleep(0.05)
+        relay(True)
+        time.sleep(1.0)
+        relay(False)
+        time.sleep(0.5)
+        runs, n = track.pumped(), len(track.points())
+        time.sleep(0.5)  # the pump off: no more positions in the run
+        after = track.pumped()
+    finally:
+        track.close()
+        gcs.close()
+        sim.stop()
+        runner.join(5)
+        sim.close()
+    assert len(runs) == 1 and len(runs[0]) >= 20 and n > len(runs[0])  # 20 Hz, 5x, 1 s
+    assert len(after[0]) == len(runs[0])
+    true_m, farthest_m = off_station(runs[0], (30.0, 30.0))
+    assert true_m <= farthest_m < 0.5  # it drifts slowly in the breeze
+    mean = runs[0].mean(axis=0)
+    assert off_station(runs[0], (mean[0] + 3.0, mean[1] + 4.0))[0] == pytest.approx(5.0)
+    assert all(math.isnan(v) for v in off_station(np.empty((0, 2)), (0.0, 0.0)))
