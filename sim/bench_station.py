@@ -13,7 +13,9 @@ of the pump. For each sample it prints, by truth:
   record says against what happened);
 
 and p50 / p95 of each. Targets: p95 of `true_m` and `drift_m` <= 0.5 m calm, <= 1.0 m in the
-breeze.
+breeze. Truth includes the receiver's slow bias, which neither the autopilot nor the daemon can
+see (the simulated receiver's default: 0.5 m per axis, 300 s): `--gps 0.02:0.02` gives the boat
+an RTK receiver, to see the holding itself.
 """
 
 from __future__ import annotations
@@ -47,14 +49,16 @@ def _pct(values, q) -> float | None:
 
 
 def run_stations(workdir: Path, calm: bool, n: int, seed: int, speedup: float, timeout_s: float,
-                 say) -> list[dict]:  # fmt: skip
+                 say, gps: str | None = None) -> list[dict]:  # fmt: skip
     """One run: `n` stations sampled on the demo lake; a row per sample (see the module)."""
+    workdir.mkdir(parents=True, exist_ok=True)
     world, truth_file = campaign_world(DEMO_CHART, DEMO_CAMPAIGN, workdir)
     datum = load_chart(DEMO_CHART, DEMO_RESOLUTION_M).datum
     cells = pick_points(world, n, clearance_m=world.safety_m + 3 * world.resolution, seed=seed)
     stack = Stack(
         workdir, world, speedup=speedup, seed=seed, vessel_id="bench", datum=datum,
-        truth_file=truth_file, chart_file=DEMO_CHART, sim_args=["--calm"] if calm else [],
+        truth_file=truth_file, chart_file=DEMO_CHART,
+        sim_args=(["--calm"] if calm else []) + ([f"--gps={gps}"] if gps else []),
     )  # fmt: skip
     stations: dict[str, tuple[float, float]] = {}
     with stack:
@@ -124,14 +128,20 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--timeout", type=float, default=600.0, help="per run, seconds")
     parser.add_argument("--only", choices=tuple(TARGETS_M), help="one of the two runs")
     parser.add_argument("--json", action="store_true", help="one JSON line, no table")
+    parser.add_argument("--keep", type=Path, help="keep each run's files (logs, store) here")
+    parser.add_argument(
+        "--gps", metavar="SIGMA_M:BIAS_SIGMA_M",
+        help="the simulated receiver (`usvd sim --gps`; default its 1.0:0.5 m, RTK ~0.02:0.02)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     say = (lambda *a: None) if args.json else (lambda *a: print(*a, flush=True))
     out = {}
     for name in [args.only] if args.only else list(TARGETS_M):
         say(f"{name}: {args.stations} stations on the demo lake (speed-up x{args.speedup:g})")
         with tempfile.TemporaryDirectory(prefix="usvd-bench-station-") as tmp:
-            rows = run_stations(Path(tmp), name == "calm", args.stations, args.seed,
-                                args.speedup, args.timeout, say)  # fmt: skip
+            workdir = args.keep / name if args.keep else Path(tmp)
+            rows = run_stations(workdir, name == "calm", args.stations, args.seed,
+                                args.speedup, args.timeout, say, args.gps)  # fmt: skip
         for r in rows:
             say(f"  {r['task_id']:<5} true {r['true_m']:5.2f} m  drift {r['drift_m']:5.2f} m  "
                 f"record off the truth {r['record_err_m']:5.2f} m")  # fmt: skip

@@ -47,6 +47,17 @@ def _outage(text: str) -> tuple[float, float]:
     return at, at + duration
 
 
+def _gps(text: str) -> tuple[float, float]:
+    """SIGMA_M:BIAS_SIGMA_M -> (white noise, slow bias) per axis, metres."""
+    try:
+        sigma, bias = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected SIGMA_M:BIAS_SIGMA_M, got {text!r}") from None
+    if not (math.isfinite(sigma) and math.isfinite(bias) and sigma > 0 and bias >= 0):
+        raise argparse.ArgumentTypeError(f"need SIGMA_M > 0 and BIAS_SIGMA_M >= 0, got {text!r}")
+    return sigma, bias
+
+
 def _param(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
     if not sep or name not in ROVER_PARAMS:
@@ -99,6 +110,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--gps-outage", type=_outage, action="append", default=[], metavar="AT_S:DURATION_S",
         help="GPS receiver off from AT_S for DURATION_S simulated seconds (repeatable); "
         "as SIM_GPS1_ENABLE=0 on SITL, which --param / PARAM_SET also do",
+    )  # fmt: skip
+    ap.add_argument(
+        "--gps", type=_gps, default=None, metavar="SIGMA_M:BIAS_SIGMA_M",
+        help="the receiver's white noise and slow bias, per axis (default 1.0:0.5; an RTK "
+        "receiver is about 0.02:0.02)",
     )  # fmt: skip
     ap.add_argument("--stream-rate", type=float, default=1.0, metavar="HZ")
     ap.add_argument("--calm", action="store_true", help="no current or wind")
@@ -163,12 +179,14 @@ def make_sim(args: argparse.Namespace) -> SimAutopilot:
         params["BATT_CAPACITY"] = args.battery_mah
     if args.fs_gcs_sysid is not None:
         params["SYSID_MYGCS"] = args.fs_gcs_sysid
+    gps = {} if args.gps is None else {"gps_sigma_m": args.gps[0], "gps_bias_sigma_m": args.gps[1]}
     config = SimConfig(
         speedup=args.speedup,
         seed=args.seed,
         gps_fix_s=args.gps_fix_after,
         ekf_s=args.ekf_after,
         gps_outages=tuple(args.gps_outage),
+        **gps,
         stream_rate_hz=args.stream_rate,
         sensor_range_m=args.sensor_range,
         scanner_stamp=args.scanner_stamp,
