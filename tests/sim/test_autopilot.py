@@ -660,3 +660,15 @@ def test_a_gis_truth_that_is_no_chart_exits_1_naming_file_and_feature(tmp_path, 
     )
     assert main(["--truth", "/nonexistent/lake.txt"]) == 1  # a picture chart's errors too
     assert capsys.readouterr().err == "usvd sim: --truth /nonexistent/lake.txt: no such file\n"
+
+
+def test_the_gps_flag_takes_the_receivers_noise_and_bias_and_refuses_nonsense():
+    import argparse
+
+    from sim.autopilot.cli import _gps
+
+    assert _gps("0.02:0.01") == (0.02, 0.01)
+    assert _gps("1:0") == (1.0, 0.0)  # no slow bias at all
+    for bad in ("0.5", "a:b", "0:0.1", "1:-1", "nan:0.1", "1:inf"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            _gps(bad)
