@@ -40,6 +40,7 @@ BENCHES: dict[str, str] = {
     "reads": "an operator's pause / resume while a viewer floods the boat with reads",
     "order": "campaign order over water: 30 and 100 stations, vs the 30 s best and arrival",
     "fleet": "the fleet allocation's makespan: 3 boats, 30 stations, vs one boat and the 30 s best",
+    "station": "samples' true distance from their stations, breeze and calm (SIMSTATE)",
     "nmea": "the loop's lateness while UDP and serial sondes send NMEA garbage; parse cost",
     "water": "the water store: bytes per hour and per day at 10 Hz x 4 quantities, insert rate",
     "chaos": "a fleet soaked with faults (kill -9, cuts, partitions, full disk): invariants",

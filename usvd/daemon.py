@@ -66,6 +66,7 @@ from usvd.obstacles import ScanMapper
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.fence import FenceService
+from usvd.services.hold_tuning import HOLD_FILE, HOLD_FRACTION, HoldTuning
 from usvd.services.inputs import InputPipeline
 from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
@@ -175,9 +176,11 @@ class Daemon:
         )
         self.resources = Resources(cfg.mission, self.link, self.store)
         self.lease = FleetLease(cfg.fleet.lease_s)
+        hold = HoldTuning(self.link, cfg.mission.sample_radius_m * HOLD_FRACTION,
+                          cfg.state_path() / HOLD_FILE, event)  # fmt: skip
         self.helm = Helm(
             cfg.mission, self.frame, self.inputs, self.planner, self.commands,
-            self.telemetry, self.store, self.pump, self.link, self.resources, self.lease,
+            self.telemetry, self.store, self.pump, self.link, self.resources, hold, self.lease,
         )  # fmt: skip
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.fence = FenceService(
@@ -328,6 +331,7 @@ class Daemon:
         if self.link.connected:  # whatever the exit: nothing left running that nobody controls
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self.pump.switch_off("shutdown", SHUTDOWN_OFF_S), 1.2)
+            await self.helm.hold.restore_now(SHUTDOWN_OFF_S)
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()
