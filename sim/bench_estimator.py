@@ -59,6 +59,7 @@ class Run:
     outage_error_m: float = math.nan
     outage_mahalanobis: float = math.nan
     reaccept_s: float = math.nan
+    reanchors: int = 0  # re-anchor events (a gate that rejected reanchor_after in a row)
     update_us: dict[str, list[float]] = field(default_factory=dict)  # wall time per kind
     cpu_us: list[float] = field(default_factory=list)  # mean CPU time per input, each run
 
@@ -71,6 +72,7 @@ class Run:
             self.update_us.setdefault(kind, []).extend(v)
         self.outliers_total += other.outliers_total
         self.outliers_rejected += other.outliers_rejected
+        self.reanchors += other.reanchors
         for name in ("outage_error_m", "outage_mahalanobis", "reaccept_s"):
             setattr(self, name, float(np.fmax(getattr(self, name), getattr(other, name))))
 
@@ -146,6 +148,7 @@ def simulate(track: Track, seed: int, outlier_rate: float = 0.0, outage: bool = 
         verdict = filt.update(m)
         w1 = time.perf_counter_ns()
         run.update_us.setdefault(verdict.kind, []).append((w1 - w0) / 1e3)
+        run.reanchors += verdict.event == "reanchor"
         if isinstance(m, GpsFix):
             if outlier:
                 run.outliers_total += 1
@@ -204,6 +207,7 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
         "outage_mahalanobis": dark.outage_mahalanobis,
         "outage_within_3sigma": bool(dark.outage_mahalanobis <= 3.0),
         "reaccept_s": dark.reaccept_s,
+        "reanchors": clean.reanchors,
         "nees_mean": float(np.mean(clean.nees)),
         "state_dim": DIM,
         "pos_nees_mean": float(np.mean(clean.pos_nees + dark.pos_nees)),
@@ -225,6 +229,7 @@ JSON_KEYS = (
     "outliers_total",
     "outage_error_m",
     "outage_within_3sigma",
+    "reanchors",
     "nees_mean",
     "state_dim",
     "pos_nees_mean",
@@ -263,6 +268,7 @@ def _table(results: dict[str, dict]) -> str:
         ("30 s outage: error m", "outage_error_m", "{:.2f}"),
         ("  Mahalanobis (<=3)", "outage_mahalanobis", "{:.2f}"),
         ("  GPS accepted after s", "reaccept_s", "{:.1f}"),
+        ("re-anchors (clean runs)", "reanchors", "{}"),
         ("NEES mean", "nees_mean", "{:.2f}"),
         ("state dim", "state_dim", "{}"),
         ("position NEES mean (2)", "pos_nees_mean", "{:.2f}"),

@@ -90,6 +90,7 @@ class Scores:
     nees: list[float] = field(default_factory=list)
     tb: list[int] = field(default_factory=list)
     inputs: list = field(default_factory=list)  # what the filter was fed, in order
+    reanchors: int = 0  # re-anchor events over the whole log
     outage: tuple[int, int] | None = None
     frame: LocalFrame | None = None
 
@@ -105,6 +106,7 @@ class Scores:
             "usvd_over_ekf3": rms / _rms(ekf3) if len(ekf3) else math.nan,
             "pos_nees_mean": float(np.mean(nees)) if len(nees) else math.nan,
             "inside_99pct": float(np.mean(nees <= CHI2_2D_99)) if len(nees) else math.nan,
+            "reanchors": self.reanchors,
         }
         if self.outage is not None:
             tb = np.asarray(self.tb)
@@ -189,7 +191,7 @@ def replay(path: str | os.PathLike, filter_factory=PoseFilter) -> Scores:
         if m is not None:
             queue.push(m.t, m)
         for _, item in queue.pop_until(link.clock.now() - REORDER_S):
-            filt.update(item)
+            scores.reanchors += filt.update(item).event == "reanchor"
             scores.inputs.append(item)
     return scores
 
@@ -236,6 +238,7 @@ def _table(results: dict[str, dict], cpu: dict[str, float]) -> str:
         ("usvd / EKF3", "usvd_over_ekf3"),
         ("position NEES mean (2)", "pos_nees_mean"),
         ("inside 99% ellipse", "inside_99pct"),
+        ("re-anchors", "reanchors"),
     ):
         lines.append(row(label, [results[n][key] for n in names]))
     if any("outage" in results[n] for n in names):

@@ -24,6 +24,30 @@ SPEEDUP = 10.0
 SIM_ARGS = ("--calm",)
 
 
+REANCHOR = "estimator: "  # the daemon's event line: "estimator: imu: reanchor"
+
+
+@pytest.fixture(autouse=True)
+def no_reanchor(request, tmp_path_factory):
+    """A run without injected faults must not make the estimator re-anchor (its model could
+    not follow the boat): every daemon log written during the test is read at teardown, from
+    where it stood when the test began. Tests that cut the GPS or the link are marked
+    `faults`."""
+    base = tmp_path_factory.getbasetemp()
+    before = {p: p.stat().st_size for p in base.rglob("daemon.log")}
+    yield
+    if request.node.get_closest_marker("faults"):
+        return
+    found = []
+    for path in base.rglob("daemon.log"):
+        with open(path, "rb") as fh:
+            fh.seek(before.get(path, 0))
+            text = fh.read().decode(errors="replace")
+        found += [f"{path.parent.name}: {ln}" for ln in text.splitlines()
+                  if REANCHOR in ln and "reanchor" in ln]  # fmt: skip
+    assert not found, "the estimator re-anchored without an injected fault:\n" + "\n".join(found)
+
+
 @pytest.fixture(scope="session")
 def small_lake():
     """A 100 m lake of 2 m cells whose chart hides some obstacles."""

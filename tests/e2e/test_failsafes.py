@@ -22,6 +22,8 @@ from sim.demo import free_port, pick_points  # noqa: E402
 from tests.e2e.conftest import running_stack  # noqa: E402
 from usvd.autopilot import mavlink  # noqa: E402
 
+pytestmark = pytest.mark.faults  # the GPS goes dark mid-transit
+
 SHORE_TIMEOUT_S = 2.0
 CAPTURE_M = 2.0
 

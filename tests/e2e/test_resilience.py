@@ -8,6 +8,8 @@ import signal
 import socket
 import time
 
+import pytest
+
 from tests.e2e.conftest import add_points
 from tests.e2e.tcp_proxy import TcpProxy
 
@@ -41,6 +43,7 @@ def test_kill_9_mid_mission_then_restart_resumes_the_queue_nothing_lost_or_doubl
     assert len({s["sample_id"] for s in samples}) == len(samples)
 
 
+@pytest.mark.faults
 def test_autopilot_link_cut_pauses_and_restored_resumes(make_stack, small_lake):
     stack = make_stack(small_lake)
     sim_port = stack.start_sim()

@@ -18,14 +18,15 @@ GPS_LAG_S = 0.1  # the receiver's latency, as the filter assumes by default
 
 
 class Drive:
-    """Feeds IMU (50 Hz; gyro and, if `accel`, accelerometer), attitude (10 Hz), GPS (5 Hz,
-    stamped GPS_LAG_S after it was measured, as ArduPilot stamps it) and, if `propulsion`, the
-    motors' state (1 Hz) of `track` into `filt`, in timestamp order."""
+    """Feeds IMU (`imu_hz`, 50 by default; gyro and, if `accel`, accelerometer), attitude
+    (10 Hz), GPS (5 Hz, stamped GPS_LAG_S after it was measured, as ArduPilot stamps it) and,
+    if `propulsion`, the motors' state (1 Hz) of `track` into `filt`, in timestamp order."""
 
     def __init__(self, filt: PoseFilter, track: Track, gps: GpsModel | None = None, seed=0,
-                 accel: bool = True, propulsion: bool = False):  # fmt: skip
+                 accel: bool = True, propulsion: bool = False, imu_hz: float = 50.0):  # fmt: skip
         self.filt, self.track = filt, track
         self.accel, self.propulsion = accel, propulsion
+        self.imu_every = round(50.0 / imu_hz)  # the track's samples per IMU sample
         self.gps = gps or GpsModel(FRAME, seed=seed)
         self.imu, self.compass = ImuModel(seed=seed + 1), HeadingModel(seed=seed + 2)
         self.k = 0
@@ -41,7 +42,8 @@ class Drive:
                 self.gps_verdicts.append((fix.t, self.filt.update(fix), outlier))
             accel = (float(tr.accel_fwd[k]), float(tr.accel_stb[k])) if self.accel else None
             roll, pitch = float(tr.roll[k]), float(tr.pitch[k])
-            self.filt.update(self.imu.measure(t, float(tr.yaw_rate[k]), accel, roll, pitch))
+            if k % self.imu_every == 0:
+                self.filt.update(self.imu.measure(t, float(tr.yaw_rate[k]), accel, roll, pitch))
             if self.propulsion and k % 50 == 0:
                 self.filt.update(Propulsion(t, bool(tr.driving[k])))
             if k % 5 == 0:

@@ -52,7 +52,11 @@ class ProcessNoise:
     heading: float = 1e-6  # rad^2/s
     speed: float = 0.01  # (m/s)^2/s without an accelerometer: throttle changes, ~0.1 m/s^2
     speed_imu: float = 0.002  # (m/s)^2/s driven by the accelerometer: its noise, sway, waves
-    yaw_rate: float = 0.01  # (rad/s)^2/s: rudder changes, ~0.1 rad/s^2
+    # (rad/s)^2/s: the rudder. Rover pivots into a new leg at 2-5 rad/s^2 for a few tenths of
+    # a second (ArduPilot SITL); 0.01 (a 0.1 rad/s^2 walk) gated the gyro out ten times in a
+    # row at each pivot and re-anchored the IMU. 1.0 takes a 5 rad/s^2 step between IMU
+    # samples down to 6 Hz within two sigma; the gyro measures the rate every sample anyway
+    yaw_rate: float = 1.0
     gyro_bias: float = 1e-8  # (rad/s)^2/s: bias random walk 1e-4 rad/s/sqrt(s)
     # (m/s^2)^2/s: the bias and the attitude's levelling error (0.3 deg, changing over ~20 s,
     # is g x 0.005 = 0.05 m/s^2), a walk of 0.016 m/s^2/sqrt(s)
