@@ -250,7 +250,7 @@ def targets(r: dict) -> dict[str, bool]:
         "GPS back<=2s": r["reaccept_s"] <= 2.0,
         "NEES in [0.5,2]xdim": 0.5 * r["state_dim"] <= r["nees_mean"] <= 2.0 * r["state_dim"],
         ">=95% in 99% ellipse": r["inside_99pct"] >= 0.95,
-        "<=200us/step": r["us_per_step"] <= 200.0,
+        "<=100us/step": r["us_per_step"] <= 100.0,
     }
 
 

@@ -85,12 +85,9 @@ _EYE = np.eye(DIM)
 _KINDS = {GpsFix: "gps", Imu: "imu", Heading: "heading", Propulsion: "propulsion"}
 _H_POS = np.zeros((2, DIM))
 _H_POS[0, X] = _H_POS[1, Y] = _H_POS[0, GE] = _H_POS[1, GN] = 1.0  # fix = position + GPS error
-_H_GYRO = np.zeros((1, DIM))
-_H_GYRO[0, R] = _H_GYRO[0, B] = 1.0
-_H_HEADING = np.zeros((1, DIM))
-_H_HEADING[0, PSI] = 1.0
-_H_SPEED = np.zeros((1, DIM))
-_H_SPEED[0, S] = 1.0
+_H_GYRO = (R, B)  # scalar measurements of a sum of states (see `PoseFilter._apply`)
+_H_HEADING = (PSI,)
+_H_SPEED = (S,)
 
 
 @dataclass(frozen=True)
@@ -108,6 +105,9 @@ class FilterConfig:
     min_vel_acc: float = 0.01
     min_heading_sigma_rad: float = 1e-3
     min_slow_gps_error_m: float = 0.3  # floor of the slow GPS error model, per axis
+    # the slow GPS error assumed, as a multiple of the receiver's reported sigma, until its
+    # fixes span long enough to show it (its size is not known in advance)
+    slow_gps_error_prior: float = 1.0
     min_vel_sigma_measured: float = 0.05  # floor of a measured (not reported) velocity noise
     gps_lag_s: float = 0.1  # receiver latency: a fix shows the boat this long before its stamp
     gyro_sigma_rad_s: float = 2e-3  # per sample
@@ -196,6 +196,18 @@ def _inverse(s: np.ndarray) -> np.ndarray | None:
     except np.linalg.LinAlgError:
         return None
     return np.linalg.inv(s)
+
+
+def _gain_terms(p: np.ndarray, h, r):
+    """(P h', S^-1) of an update: matrices for a matrix `h`; for a tuple of state indices
+    (a scalar measurement of their sum) P h' as a vector and S^-1 as a float (None: S is not
+    positive definite)."""
+    if isinstance(h, tuple):
+        pht = p[:, h[0]] if len(h) == 1 else p[:, list(h)].sum(axis=1)
+        s = sum(float(pht[i]) for i in h) + r
+        return pht, (1.0 / s if s > 0.0 else None)
+    pht = p @ h.T
+    return pht, _inverse(h @ pht + r)
 
 
 class _BoatEKF(ExtendedKalmanFilter):
@@ -394,17 +406,15 @@ class PoseFilter:
         if kind == "gps":
             verdict = self._update_gps(m, *enu)
         elif kind == "imu":
-            z = np.array([m.rate_rad_s])
-            verdict = self._apply("imu", z, _H_GYRO, np.array([[cfg.gyro_sigma_rad_s**2]]))
+            verdict = self._apply("imu", m.rate_rad_s, _H_GYRO, cfg.gyro_sigma_rad_s**2)
             if m.accel is not None:  # the speed follows it until the next sample
                 self._ekf.accel = self._level(m.accel)
                 self._accel_until = m.t + cfg.accel_hold_s
         elif kind == "heading":
             if m.roll_rad is not None and m.pitch_rad is not None:
                 self._attitude = (m.roll_rad, m.pitch_rad)
-            z = np.array([m.heading_rad])
             sigma = max(m.sigma_rad, cfg.min_heading_sigma_rad)
-            verdict = self._apply("heading", z, _H_HEADING, np.array([[sigma**2]]))
+            verdict = self._apply("heading", m.heading_rad, _H_HEADING, sigma**2)
         else:
             verdict = self._propulsion(m)
         if event is not None:
@@ -419,7 +429,7 @@ class PoseFilter:
         sigma = self._coasting.bound(m.t, m.driving, float(self._ekf.x[S]))
         if sigma is None or self._ekf.P[S, S] <= sigma**2:
             return self._verdict("propulsion", "ok")
-        return self._apply("propulsion", np.zeros(1), _H_SPEED, np.array([[sigma**2]]))
+        return self._apply("propulsion", 0.0, _H_SPEED, sigma**2)
 
     def _level(self, accel: tuple[float, float, float]) -> tuple[float, float]:
         """The boat's (forward, starboard) acceleration (m/s^2) from the body-frame specific
@@ -443,15 +453,24 @@ class PoseFilter:
         return None
 
     def _set_gps_error(self, sigma: float, tau: float) -> None:
-        """Use a slow GPS error of `sigma` m per axis and correlation time `tau` s from now on;
-        a larger error than believed so far also widens what the filter knows of it."""
+        """Use a slow GPS error of `sigma` m per axis and correlation time `tau` s from now on.
+
+        A larger error than believed so far is also an error of what the filter took
+        from the fixes before (Schmidt's consider state): the position came from fixes that
+        carried it, so the extra variance goes on both the error state and, mirrored, the
+        position (P += g d d', d = GPS error - position), which leaves the fixes' own sum
+        x + ge as certain as before and makes the position as uncertain as the GPS error."""
         old = self._process
         if sigma == old.gps_error_sigma and tau == old.gps_error_tau:
             return
         grow = sigma**2 - old.gps_error_sigma**2
         if grow > 0:
-            self._ekf.P[GE, GE] += grow
-            self._ekf.P[GN, GN] += grow
+            p = self._ekf.P
+            for pos, err in ((X, GE), (Y, GN)):  # g d d', d = e_err - e_pos
+                p[pos, pos] += grow
+                p[err, err] += grow
+                p[pos, err] -= grow
+                p[err, pos] -= grow
         self._process = replace(old, gps_error_sigma=sigma, gps_error_tau=tau)
         self._ekf.noise = self._process
         q = 2.0 * sigma**2 / tau
@@ -480,7 +499,7 @@ class PoseFilter:
         slow = max((noise.slow or 0.0) * sigma**2, cfg.min_slow_gps_error_m**2)
         tau = noise.tau_s or prior.gps_error_tau
         if noise.horizon_s < prior.gps_error_tau:
-            slow = max(slow, prior.gps_error_sigma**2)
+            slow = max(slow, prior.gps_error_sigma**2, cfg.slow_gps_error_prior**2 * sigma**2)
         self._set_gps_error(math.sqrt(slow), tau)
         r_pos = np.eye(2) * white
         here = (fix.t, x, y, sigma**2)
@@ -496,10 +515,13 @@ class PoseFilter:
             )
         elif self._agrees(here):
             # two fixes that agree: take the position as it is, with the receiver's accuracy
+            # and its slow error, which the fix carries (the position's error mirrors it)
             ekf.x[X], ekf.x[Y] = x, y
             ekf.P[[X, Y], :] = 0.0
             ekf.P[:, [X, Y]] = 0.0
-            ekf.P[X, X] = ekf.P[Y, Y] = white
+            for pos, err in ((X, GE), (Y, GN)):
+                ekf.P[pos, pos] = white + ekf.P[err, err]
+                ekf.P[pos, err] = ekf.P[err, pos] = -ekf.P[err, err]
             self._anchored = True
             self._last_accepted["gps"] = fix.t
             position = self._verdict("gps", "init", event="init")
@@ -553,30 +575,40 @@ class PoseFilter:
     def _apply(
         self,
         kind: str,
-        z: np.ndarray,
-        h: np.ndarray,
-        r: np.ndarray,
+        z: np.ndarray | float,
+        h: np.ndarray | tuple[int, ...],
+        r: np.ndarray | float,
         hx: np.ndarray | None = None,
         confirm: Callable[[], bool] | None = None,
     ) -> Verdict:
         """Gate and apply one EKF update z = h(x) + v, v ~ N(0, R), with Jacobian `h`.
 
-        `hx` is h(x) (default: the linear h @ x). `confirm`, if given, must also agree before
-        a re-anchor happens. The update is written out here rather than calling filterpy's
-        `ExtendedKalmanFilter.update`: the gate needs S = H P H' + R first and the update
-        reuses it and its closed-form inverse, where filterpy would compute S again, invert
-        it with scipy and deep-copy z (measured: ~3x the cost of the whole update).
+        `h` is a matrix, or, for a scalar measurement of the sum of some states (the gyro:
+        r + b; the heading; the speed), the tuple of their indices, with `z` and `r` floats:
+        P h' is then a sum of P's columns and S a float, without matrix products (the IMU's
+        50 Hz update is most of the filter's inputs). `hx` is h(x) (default: the linear
+        h @ x). `confirm`, if given, must also agree before a re-anchor happens. The update is
+        written out here rather than calling filterpy's `ExtendedKalmanFilter.update`: the
+        gate needs S = H P H' + R first and the update reuses it and its closed-form inverse,
+        where filterpy would compute S again, invert it with scipy and deep-copy z (measured:
+        ~3x the cost of the whole update).
         """
         ekf = self._ekf
         x, p = ekf.x, ekf.P
-        if hx is None:
-            hx = h @ x
-        y = z - hx
-        if kind == "heading":
-            y[0] = math.remainder(y[0], 2.0 * math.pi)
-        pht = p @ h.T
-        s_inv = _inverse(h @ pht + r)
-        value = float(y @ s_inv @ y) if s_inv is not None else math.inf
+        scalar = isinstance(h, tuple)
+        if scalar:
+            y = z - sum(float(x[i]) for i in h)
+            if kind == "heading":
+                y = math.remainder(y, 2.0 * math.pi)
+        else:
+            y = z - (h @ x if hx is None else hx)
+        pht, s_inv = _gain_terms(p, h, r)
+        if s_inv is None:
+            value = math.inf
+        elif scalar:
+            value = y * y * s_inv
+        else:
+            value = float(y @ s_inv @ y)
         if not (math.isfinite(value) and value >= 0.0):
             return self._verdict(kind, "numerical")
         gate = self._gates[kind]
@@ -592,16 +624,18 @@ class PoseFilter:
             p[idx, :] = 0.0
             p[:, idx] = 0.0
             p[idx, idx] = self._prior[idx] ** 2
-            pht = p @ h.T
-            s_inv = _inverse(h @ pht + r)
+            pht, s_inv = _gain_terms(p, h, r)
             if s_inv is None:
                 return self._verdict(kind, "numerical", value)
-        if len(y) == 1:
+        if scalar:
             # one dimension, optimal gain: Joseph's form reduces to P - P h' h P / S, and
-            # the outer product of a vector with itself is exactly symmetric
-            col, inv = pht[:, 0], float(s_inv[0, 0])
-            x_new = x + col * (inv * float(y[0]))
-            p_new = p - np.outer(col, col) * inv
+            # the outer product of a vector with itself is exactly symmetric; P is finite,
+            # so the new state and covariance are finite when the gain's scalars are
+            step = s_inv * y
+            if not math.isfinite(step):
+                return self._verdict(kind, "numerical", value)
+            x_new = x + pht * step
+            p_new = p - pht[:, None] * (pht * s_inv)
         else:
             k = pht @ s_inv
             x_new = x + k @ y
@@ -609,8 +643,8 @@ class PoseFilter:
             p_new = i_kh @ p @ i_kh.T + k @ r @ k.T  # Joseph form: stays PSD
             # and symmetric: rounding's asymmetric part would otherwise grow fix by fix
             p_new = 0.5 * (p_new + p_new.T)
-        if not (np.isfinite(x_new).all() and np.isfinite(p_new).all()):
-            return self._verdict(kind, "numerical", value)
+            if not (np.isfinite(x_new).all() and np.isfinite(p_new).all()):
+                return self._verdict(kind, "numerical", value)
         x_new[PSI] = math.remainder(x_new[PSI], 2.0 * math.pi)
         ekf.x, ekf.P = x_new, p_new
         self._last_accepted[kind] = self._time

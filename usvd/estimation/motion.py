@@ -118,29 +118,24 @@ def transition(
     xs[GN] *= decay_gps
     f = _EYE.copy()
     h = 0.5 * dt  # d(mid)/d(rate)
-    # derivatives of s_mid and v_mid (over S, R, V, BA); psi_mid's: 1 over PSI, h over R
+    # derivatives of s_mid over R, V, BA and of v_mid over S, R (both 1 over their own state);
+    # psi_mid's: 1 over PSI, h over R
     if accel is not None:
-        ds_mid = {S: 1.0, R: h * v, V: h * r, BA: -h}
-        dv_mid = {S: -h * r, R: -h * s, V: 1.0}
+        s_r, s_v, s_ba, v_s, v_r = h * v, h * r, -h, -h * r, -h * s
         f[S, S], f[S, R], f[S, V], f[S, BA] = 1.0, v * dt, r * dt, -dt
         f[V, S], f[V, R], f[V, V] = -r * dt, -s * dt, decay_v
     else:
-        ds_mid, dv_mid = {S: 1.0}, {V: 1.0}
+        s_r = s_v = s_ba = v_s = v_r = 0.0
         f[V, V] = decay_v
-    ex, ey = sn * dt, cs * dt  # x, y per unit s_mid; per unit v_mid: (cs, -sn) dt
-    for j, d in ds_mid.items():
-        f[X, j] += ex * d
-        f[Y, j] += ey * d
-    for j, d in dv_mid.items():
-        f[X, j] += ey * d
-        f[Y, j] -= ex * d
+    ex, ey = sn * dt, cs * dt  # x, y per unit s_mid; per unit v_mid: (ey, -ex)
     # heading at the midpoint: x' = s_mid cs - v_mid sn, y' = -s_mid sn - v_mid cs (per dt)
     dx_dpsi = (s_mid * cs - v_mid * sn) * dt
     dy_dpsi = (-s_mid * sn - v_mid * cs) * dt
-    f[X, PSI] += dx_dpsi
-    f[Y, PSI] += dy_dpsi
-    f[X, R] += dx_dpsi * h
-    f[Y, R] += dy_dpsi * h
+    f[X, S], f[Y, S] = ex + ey * v_s, ey - ex * v_s
+    f[X, R], f[Y, R] = ex * s_r + ey * v_r + dx_dpsi * h, ey * s_r - ex * v_r + dy_dpsi * h
+    f[X, V], f[Y, V] = ex * s_v + ey, ey * s_v - ex
+    f[X, BA], f[Y, BA] = ex * s_ba, ey * s_ba
+    f[X, PSI], f[Y, PSI] = dx_dpsi, dy_dpsi
     f[X, CE] = f[Y, CN] = dt
     f[PSI, R] = dt
     f[CE, CE] = f[CN, CN] = decay
