@@ -105,9 +105,6 @@ class FilterConfig:
     min_vel_acc: float = 0.01
     min_heading_sigma_rad: float = 1e-3
     min_slow_gps_error_m: float = 0.3  # floor of the slow GPS error model, per axis
-    # the slow GPS error assumed, as a multiple of the receiver's reported sigma, until its
-    # fixes span long enough to show it (its size is not known in advance)
-    slow_gps_error_prior: float = 1.0
     min_vel_sigma_measured: float = 0.05  # floor of a measured (not reported) velocity noise
     gps_lag_s: float = 0.1  # receiver latency: a fix shows the boat this long before its stamp
     gyro_sigma_rad_s: float = 2e-3  # per sample
@@ -499,7 +496,7 @@ class PoseFilter:
         slow = max((noise.slow or 0.0) * sigma**2, cfg.min_slow_gps_error_m**2)
         tau = noise.tau_s or prior.gps_error_tau
         if noise.horizon_s < prior.gps_error_tau:
-            slow = max(slow, prior.gps_error_sigma**2, cfg.slow_gps_error_prior**2 * sigma**2)
+            slow = max(slow, prior.gps_error_sigma**2)
         self._set_gps_error(math.sqrt(slow), tau)
         r_pos = np.eye(2) * white
         here = (fix.t, x, y, sigma**2)
