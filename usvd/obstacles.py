@@ -37,7 +37,11 @@ the boat's side where it was seen obliquely.
 
 No-go cells (the outside of the autopilot's geofence, `set_no_go`) are obstacles the scans
 never change, like charted land; when the fence changes, the cells it frees get back the value
-their evidence gives (else the chart's).
+their evidence gives (else the chart's). Held cells (`hold`: what the autopilot's own avoidance
+stopped the boat for, seen by its proximity) are obstacles at once and fixed the same way until
+`release`: the autopilot stops the boat there whatever our other sensors say (a forward lidar
+looks through the geofence Rover's proximity reports, and its clear passes would undo the
+hold in a second).
 
 Every scan is processed with numpy over all rays and samples at once (half-cell steps); a cell
 gets at most one vote per scan, a hit's rather than a clear pass's when its ray ends in it.
@@ -77,7 +81,8 @@ class ScanMapper:
         self.chart = chart.cells
         self.land = chart.cells == OBSTACLE
         self.no_go = np.zeros(chart.shape, dtype=bool)  # the fence's outside (set_no_go)
-        self.fixed = self.land.copy()  # cells no scan changes: land and no-go
+        self.held = np.zeros(chart.shape, dtype=bool)  # what the autopilot stopped for (hold)
+        self.fixed = self.land.copy()  # cells no scan changes: land, no-go and held
         # a hit in charted water touching charted land is the land, seen from a pose a few
         # decimetres off: it is not a new obstacle
         self.explained = ndimage.binary_dilation(self.fixed, np.ones((3, 3), bool)) & ~self.fixed
@@ -88,29 +93,62 @@ class ScanMapper:
         self, grid: OccupancyGrid, rays: RaySet, x: float, y: float, yaw: float, arc: int = ARC
     ) -> np.ndarray:
         """Update `grid` in place from one scan taken at (x, y) metres heading `yaw` (ENU rad);
-        `arc`: the vote of a wide beam's arc (HIGH: take it as an obstacle now).
+        `arc`: the vote of a wide beam's arc.
 
         Returns the (row, col) cells whose value changed, shape (K, 2).
         """
+        return self._commit(grid, self._votes(grid, rays, x, y, yaw, HIT, arc))
+
+    def hold(self, grid: OccupancyGrid, rays: RaySet, x: float, y: float, yaw: float) -> np.ndarray:
+        """One scan of what the autopilot's avoidance stopped the boat for: its water as ever,
+        and the cells it hits (a narrow ray's end, the middle of a wide beam's arc) obstacles
+        at once that no scan changes until `release` (the autopilot stops the boat there
+        whatever the other sensors see: a forward lidar looks through a geofence the
+        proximity reports). Returns the (row, col) cells whose value changed."""
+        votes = self._votes(grid, rays, x, y, yaw, HIGH, HIGH)
+        hit = np.concatenate([c for c, v in votes if v == HIGH] + [np.empty(0, np.intp)])
+        changed = self._commit(grid, votes)  # a hit's HIGH always makes an obstacle
+        self.held.reshape(-1)[hit[~self.fixed.reshape(-1)[hit]]] = True
+        self.fixed = self.land | self.no_go | self.held
+        return changed
+
+    def release(self, grid: OccupancyGrid) -> np.ndarray:
+        """Let the scans decide again on the cells `hold` fixed (they get the value their
+        evidence gives). Returns the (row, col) cells whose value changed."""
+        old, self.held = self.held, np.zeros_like(self.held)
+        self.fixed = self.land | self.no_go
+        return self._unfix(grid, old & ~self.fixed)
+
+    def _votes(
+        self,
+        grid: OccupancyGrid,
+        rays: RaySet,
+        x: float,
+        y: float,
+        yaw: float,
+        hit: int,
+        arc: int,
+    ) -> list[tuple[np.ndarray, int]]:
+        """One scan's evidence: (flat cells, vote) for the narrow ends, the arcs, the water."""
         valid = ~np.isnan(rays.ranges)
         if not valid.any():
-            return np.empty((0, 2), dtype=np.intp)
+            return []
         on_arc = np.ones(valid.sum(), bool) if rays.arc is None else rays.arc[valid]
         bearing = ray_bearings(rays, yaw)[valid]
         rng = rays.ranges[valid]
-        hit = np.isfinite(rng) & (rng <= rays.max_range)
-        reach = np.where(hit, rng, rays.max_range)
+        hits = np.isfinite(rng) & (rng <= rays.max_range)
+        reach = np.where(hits, rng, rays.max_range)
         step = grid.resolution / 2
         s = np.arange(0.0, rays.max_range + step, step)
         # water samples stop half a cell (or two range sigmas) short of the hit
         short = max(step, 2.0 * rays.range_sigma)
-        free = s[None, :] <= (reach - np.where(hit, short, 0.0))[:, None]
+        free = s[None, :] <= (reach - np.where(hits, short, 0.0))[:, None]
         narrow = reach * rays.beam_rad <= HIT_ARC_CELLS * grid.resolution
         ux, uy = np.cos(bearing)[:, None], np.sin(bearing)[:, None]
         water = _cells(grid, (x + ux * s)[free], (y + uy * s)[free])
         d = rng + min(HIT_DEPTH_M, grid.resolution / 4)
         votes = []
-        for sel, vote in ((hit & narrow, HIT), (hit & ~narrow & on_arc, arc)):
+        for sel, vote in ((hits & narrow, hit), (hits & ~narrow & on_arc, arc)):
             if sel.any():
                 ends = _cells(
                     grid, x + np.cos(bearing[sel]) * d[sel], y + np.sin(bearing[sel]) * d[sel]
@@ -118,9 +156,16 @@ class ScanMapper:
                 water = np.setdiff1d(water, ends, assume_unique=True)  # the hit's cell: a hit
                 votes.append((ends[~self.explained.ravel()[ends]], vote))
         votes.append((water, MISS))
+        return votes
+
+    def _commit(self, grid: OccupancyGrid, votes: list[tuple[np.ndarray, int]]) -> np.ndarray:
+        """Add `votes` to the evidence and flip the cells it decides, but for the fixed ones
+        (land, no-go and held). Returns the (row, col) cells whose value changed."""
         evidence = self.evidence.reshape(-1)  # views: cells as flat indices, row * width + col
         for cells, vote in votes:
             evidence[cells] = np.clip(evidence[cells].astype(np.int16) + vote, LOW, HIGH)
+        if not votes:
+            return np.empty((0, 2), dtype=np.intp)
         cells = np.unique(np.concatenate([c for c, _ in votes]))
         if not len(cells):
             return np.empty((0, 2), dtype=np.intp)
@@ -139,16 +184,21 @@ class ScanMapper:
         scans never change. Cells it no longer holds get the value their evidence says (else
         the chart's). Returns the (row, col) cells whose value changed, shape (K, 2)."""
         old, self.no_go = self.no_go, np.asarray(no_go, dtype=bool).copy()
-        self.fixed = self.land | self.no_go
-        changed = []
+        self.fixed = self.land | self.no_go | self.held
         enter = np.nonzero(self.no_go & (grid.cells != OBSTACLE))
         grid.mark(*enter, OBSTACLE)
-        changed.append(np.stack(enter, axis=1))
-        r, c = np.nonzero(old & ~self.no_go & ~self.land)
+        freed = self._unfix(grid, old & ~self.fixed)
+        return np.concatenate((np.stack(enter, axis=1), freed)).astype(np.intp)
+
+    def _unfix(self, grid: OccupancyGrid, cells: np.ndarray) -> np.ndarray:
+        """`cells` (bool, grid shape), no longer fixed, get the value their evidence says
+        (else the chart's). Returns the (row, col) cells whose value changed."""
+        r, c = np.nonzero(cells)
         e = self.evidence[r, c]
         learned = np.where(
             e >= OCCUPIED_AT, OBSTACLE, np.where(e <= FREE_AT, FREE, self.chart[r, c])
         )
+        changed = []
         for value in (FREE, OBSTACLE, UNKNOWN):
             sel = (learned == value) & (grid.cells[r, c] != value)
             grid.mark(r[sel], c[sel], value)
