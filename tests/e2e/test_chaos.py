@@ -14,6 +14,7 @@ import sys
 import pytest
 
 
+@pytest.mark.faults  # GPS outages among the faults: a re-anchor is allowed
 @pytest.mark.timeout(900)
 def test_a_short_soak_keeps_every_invariant(tmp_path):
     out = tmp_path / "chaos.json"
