@@ -53,6 +53,7 @@ from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE, UNKNOWN, ChartError, OccupancyGrid
 from usvd.messages import MapSnapshot, keys
 from usvd.shore import campaign_payload, open_session
+from usvd.water.store import WATER_DB_NAME, WaterStore
 
 HOME = (-35.363261, 149.165230)  # ArduPilot SITL's CMAC home; the chart datum
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -401,8 +402,11 @@ def draw(
     track: np.ndarray,
     points: list[tuple[float, float]],
     samples: list[tuple[float, float]],
+    water: dict[str, tuple[str, np.ndarray, np.ndarray, np.ndarray]] | None = None,
 ) -> None:
-    """Chart (grey unknown), obstacles found on the way (red), the track, the samples."""
+    """Chart (grey unknown), obstacles found on the way (red), the track, the samples; and a
+    panel beside it for each quantity in `water` ({quantity: (unit, x, y, value)}: the placed
+    readings), the track coloured by it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -420,7 +424,9 @@ def draw(
         seen = (known == FREE) & (g.cells == 2)
         rgb[seen] = (0.9, 0.95, 1.0)
         rgb[found] = (0.85, 0.1, 0.1)
-    fig, ax = plt.subplots(figsize=(8, 8))
+    water = {q: w for q, w in (water or {}).items() if len(w[1])}
+    fig, axes = plt.subplots(1, 1 + len(water), figsize=(8 + 7 * len(water), 8), squeeze=False)
+    ax = axes[0, 0]
     ax.imshow(rgb, origin="lower", extent=extent, interpolation="nearest")
     if len(track):
         ax.plot(track[:, 0], track[:, 1], "-", color="tab:blue", lw=1.2, label="path travelled")
@@ -434,9 +440,26 @@ def draw(
     ax.set_ylabel("north (m)")
     ax.set_title(f"usvd demo on {world.name}: grey = unknown on the chart, red = found")
     ax.legend(loc="lower right")
+    for wax, (quantity, (unit, x, y, value)) in zip(axes[0, 1:], water.items(), strict=True):
+        wax.imshow(rgb, origin="lower", extent=extent, interpolation="nearest")
+        dots = wax.scatter(x, y, c=value, s=4, cmap="viridis")
+        fig.colorbar(dots, ax=wax, shrink=0.6, label=f"{quantity} ({unit})")
+        wax.set_title(f"{quantity} along the track: {len(value)} readings placed")
+        wax.set_xlabel("east (m)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def placed_water(
+    state_dir: Path, quantities: tuple[str, ...]
+) -> dict[str, tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """The daemon's placed readings of `quantities` from its water store: for `draw`."""
+    if not (state_dir / WATER_DB_NAME).exists():
+        return {}
+    with WaterStore.open(state_dir) as store:
+        units = store.quantities()
+        return {q: (units[q], *store.placed(quantity=q)) for q in quantities if q in units}
 
 
 def hidden_reefs(
@@ -607,7 +630,8 @@ def run_demo(
             if known is not None:
                 found = int(((known == OBSTACLE) & (world.chart.cells == UNKNOWN)).sum())
             executed = truth.points()
-            draw(out_png, world, known, executed if len(executed) else track, points, samples)
+            draw(out_png, world, known, executed if len(executed) else track, points, samples,
+                 water=placed_water(stack.workdir / "state", ("depth", "temperature")))  # fmt: skip
             charted = float(clearance(world.chart, executed).min(initial=math.inf))
             anywhere = float(clearance(world.truth, executed).min(initial=math.inf))
             say(f"visited in order {' '.join(visited)}; home: {st.get('mission_state') == 'home'}, "
