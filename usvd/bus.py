@@ -142,6 +142,33 @@ def zenoh_config(
     return c
 
 
+OPEN_RETRY_FIRST_S = 1.0  # the first wait after a session that would not open; doubled each time
+OPEN_RETRY_MAX_S = 30.0  # ... up to this
+
+
+async def open_session(
+    make: Callable[[], zenoh.Config],
+    who: str,
+    first_s: float = OPEN_RETRY_FIRST_S,
+    max_s: float = OPEN_RETRY_MAX_S,
+) -> zenoh.Session:
+    """A Zenoh session (opened in an executor), tried again with back-off (`first_s`, doubled
+    up to `max_s`) for as long as it will not open, each attempt logged: a service started
+    before its router (boot order, the router restarting under systemd) waits for it instead
+    of exiting. `make` gives a fresh zenoh.Config for each attempt."""
+    loop = asyncio.get_running_loop()
+    wait_s, attempt = first_s, 0
+    while True:
+        attempt += 1
+        try:
+            return await loop.run_in_executor(None, zenoh.open, make())
+        except zenoh.ZError as e:
+            log.warning("%s: cannot open the Zenoh session (attempt %d): %s; again in %.0f s",
+                        who, attempt, e, wait_s)  # fmt: skip
+        await asyncio.sleep(wait_s)
+        wait_s = min(wait_s * 2, max_s)
+
+
 _QUERIES = ("rpc", "map", "read")  # hand-over kinds that carry a Query to reply to
 _READS = ("map", "read")  # ... and go to the read queue
 ANONYMOUS = "anonymous"  # the read bucket of queriers that give no source id
@@ -198,14 +225,14 @@ class ShoreBus:
 
     # --- lifecycle -----------------------------------------------------------------------------
     async def start(self) -> ShoreBus:
-        """Open the session (in an executor: it may take a moment) and declare everything."""
+        """Open the session (in an executor: it may take a moment; waiting for a router not up
+        yet, `open_session`) and declare everything."""
         self._loop = self._loop or asyncio.get_running_loop()
         self._queue = asyncio.Queue(self.QUEUE_MAX)
         self._reads = asyncio.Queue(self.READS_MAX)
-        zc = zenoh_config(
+        self._session = await open_session(lambda: zenoh_config(
             self.config.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope=self.keys.prefix
-        )
-        self._session = await self._loop.run_in_executor(None, zenoh.open, zc)
+        ), f"usvd {self.keys.prefix}")  # fmt: skip
         self._claim = VesselClaim(
             self._session, self.keys, self.config.zenoh.lease_s + 2.0,
             connects=bool(self.config.zenoh.connect),

@@ -444,6 +444,22 @@ class FleetConfig(_Section):
         300.0, description="a boat that finishes nothing for this long loses its stations"
     )
     allocate_time_s: PositiveFloat = Field(5.0, description="the allocation solver's time limit")
+    in_doubt_after_s: PositiveFloat = Field(
+        1800.0, description="a station a lost boat held fails (in doubt, not reassigned) after "
+        "this without its answer: > lease_s + lease_margin_s + rpc_timeout_s, the last moment it "
+        "could start it, plus a station's longest time (a 2 km leg at 1.5 m/s, hold, 3 pumpings)",
+    )  # fmt: skip
+
+    @model_validator(mode="after")
+    def _doubt_after_the_lease(self) -> FleetConfig:
+        start_by = self.lease_s + self.lease_margin_s + self.rpc_timeout_s
+        if self.in_doubt_after_s <= start_by:
+            raise ValueError(
+                f"in_doubt_after_s ({self.in_doubt_after_s:g}) must exceed lease_s + "
+                f"lease_margin_s + rpc_timeout_s ({start_by:g}): a boat may start a station "
+                "until then"
+            )
+        return self
 
 
 class FailsafeConfig(_Section):

@@ -238,6 +238,14 @@ class FleetLeaseCommand(_In):
     held: Annotated[dict[TaskId, Annotated[int, Field(ge=0)]], Field(max_length=10000)]
 
 
+class FleetReleaseCommand(_In):
+    """Payload of the fleet service's `rpc/release` (`usvd.fleet.service`): a station in doubt
+    (its boat lost while holding it) an operator puts back for reassignment."""
+
+    campaign: TaskId
+    station: TaskId
+
+
 class DistancePoint(_In):
     id: TaskId
     lat: Lat

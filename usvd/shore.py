@@ -258,7 +258,8 @@ def load_campaign(call, path: str, name: str | None, keep_order: bool, partial: 
 
 
 def fleet_campaign(session: zenoh.Session, args: argparse.Namespace, timeout_of) -> int:
-    """`campaign load|status|cancel --fleet`: the fleet service's rpc (`usvd.fleet.service`)."""
+    """`campaign load|status|cancel|release --fleet`: the fleet service's rpc
+    (`usvd.fleet.service`)."""
     fleet = shore_config(args).fleet.name
     verbs = {"load": "campaign_load", "status": "status", "cancel": "cancel"}
 
@@ -274,6 +275,8 @@ def fleet_campaign(session: zenoh.Session, args: argparse.Namespace, timeout_of)
         return load_campaign(with_boats, args.file, args.name, args.keep_order, args.partial)
     if args.campaign_command == "cancel":
         return _print_reply(call("cancel", {"name": args.name}))
+    if args.campaign_command == "release":
+        return _print_reply(call("release", {"campaign": args.name, "station": args.station}))
     return print_fleet(call("status"))
 
 
@@ -288,6 +291,7 @@ def print_fleet(reply: dict[str, Any]) -> int:
               f"lease answered {_fmt(b.get('last_lease_s'), '.1f')} s ago{fit}")  # fmt: skip
     for st in reply.get("stations") or []:
         mark = " (taken)" if st["started"] and st["status"] == "assigned" else ""
+        mark += " (in doubt)" if st.get("in_doubt") else ""
         print(f"{st['campaign']:<12} {st['station_id']:<14} {st['status']:<10}{mark} "
               f"boat={st['boat'] or '-'} epoch={st['epoch']} {st['note']}")  # fmt: skip
     for e in reply.get("events") or []:
@@ -365,7 +369,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fcancel = csub.add_parser("cancel", help="cancel a fleet campaign (--fleet)")
     fcancel.add_argument("name")
-    for c in (load, status, fcancel):
+    release = csub.add_parser(
+        "release", help="put a fleet station in doubt (its boat lost) back for reassignment "
+        "(--fleet): only when you know that boat will not sample it",
+    )  # fmt: skip
+    release.add_argument("name", help="the campaign")
+    release.add_argument("station", help="the station id")
+    for c in (load, status, fcancel, release):
         c.add_argument(
             "--fleet", action="store_true",
             help="to the fleet service (usv/<fleet.name>/rpc/...), not to one boat",
@@ -442,8 +452,9 @@ def _run(session: zenoh.Session, vessel_id: str, args: argparse.Namespace) -> in
         return _print_reply(call("sample_cancel", {"task_id": args.task_id}))
     if args.command == "campaign" and getattr(args, "fleet", False):
         return fleet_campaign(session, args, timeout_of)
-    if args.command == "campaign" and args.campaign_command == "cancel":
-        print("usvd shore: campaign cancel is for a fleet campaign: add --fleet", file=sys.stderr)
+    if args.command == "campaign" and args.campaign_command in ("cancel", "release"):
+        print(f"usvd shore: campaign {args.campaign_command} is for a fleet campaign: add --fleet",
+              file=sys.stderr)  # fmt: skip
         return 1
     if args.command == "campaign" and args.campaign_command == "load":
         return load_campaign(call, args.file, args.name, args.keep_order, args.partial)

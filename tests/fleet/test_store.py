@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sqlite3
+
 import pytest
 
 from usvd.fleet.store import FleetStore, FleetStoreError
@@ -55,3 +57,70 @@ def test_a_report_at_an_old_epoch_changes_nothing_and_outcomes_end_the_campaign(
                  None, [])  # fmt: skip
     assert {s.station_id: s.status for s in store.stations()} == {"a": "done", "b": "failed"}
     assert store.campaigns()[0]["status"] == "done"
+
+
+def by_id(store: FleetStore) -> dict:
+    return {s.station_id: s for s in store.stations()}
+
+
+def test_a_station_given_up_in_doubt_ends_the_campaign_and_the_boats_report_still_wins(tmp_path):
+    store = FleetStore(tmp_path / "f.sqlite3")
+    store.add_campaign("c1", "", {}, stations("a", "b"))
+    ep = store.assign({"b1": ["a"], "b2": ["b"]})
+    store.report("b2", [{"task_id": "b", "epoch": ep["b"], "status": "done"}], None, [])
+    store.report("b1", [{"task_id": "a", "epoch": ep["a"], "status": "active"}], "a", [])
+    assert store.give_up("a", "b1 lost while holding it")
+    assert not store.give_up("a", "again")  # no longer assigned: nothing happens
+    a = by_id(store)["a"]
+    assert (a.status, a.in_doubt, a.boat, a.epoch) == ("failed", True, "b1", ep["a"])
+    assert a.note == "b1 lost while holding it"
+    assert store.campaigns()[0]["status"] == "done"  # no station left open
+    # another boat's word on it, or b1's at another epoch, is not b1's report of that station
+    store.report("b2", [{"task_id": "a", "epoch": ep["a"], "status": "done"}], None, [])
+    store.report("b1", [{"task_id": "a", "epoch": ep["a"] + 7, "status": "done"}], None, [])
+    assert by_id(store)["a"].status == "failed"
+    store.report("b1", [{"task_id": "a", "epoch": ep["a"], "status": "done"}], None, [])
+    a = by_id(store)["a"]
+    assert (a.status, a.in_doubt) == ("done", False)
+    kinds = [e["kind"] for e in store.events()]
+    assert kinds.count("in_doubt") == 1 and kinds.count("in_doubt_settled") == 1
+
+
+def test_only_a_station_in_doubt_is_released_by_an_operator_and_its_old_epoch_is_dead(tmp_path):
+    path = tmp_path / "f.sqlite3"
+    store = FleetStore(path)
+    store.add_campaign("c1", "", {}, stations("a", "b"))
+    ep = store.assign({"b1": ["a"], "b2": ["b"]})
+    with pytest.raises(FleetStoreError, match="b is not in doubt \\(it is assigned\\)"):
+        store.release_in_doubt("c1", "b")
+    with pytest.raises(FleetStoreError, match="no station 'a' in campaign 'c9'"):
+        store.release_in_doubt("c9", "a")
+    store.report("b2", [{"task_id": "b", "epoch": ep["b"], "status": "done"}], None, [])
+    store.give_up("a", "b1 lost")
+    store.close()
+    store = FleetStore(path)  # in doubt survives a restart
+    assert by_id(store)["a"].in_doubt
+    st = store.release_in_doubt("c1", "a")
+    assert (st.status, st.in_doubt, st.boat) == ("unassigned", False, "b1")
+    assert store.campaigns()[0]["status"] == "active"
+    again = store.assign({"b2": ["a"]})
+    assert again["a"] > ep["a"]
+    store.report("b1", [{"task_id": "a", "epoch": ep["a"], "status": "done"}], None, [])
+    assert by_id(store)["a"].status == "assigned"  # b1's old epoch: not its station any more
+    with pytest.raises(FleetStoreError, match="not in doubt"):
+        store.release_in_doubt("c1", "a")
+
+
+def test_a_store_written_before_stations_could_be_in_doubt_opens_with_none_in_doubt(tmp_path):
+    path = tmp_path / "f.sqlite3"
+    store = FleetStore(path)
+    store.add_campaign("c1", "", {}, stations("a"))
+    store.close()
+    db = sqlite3.connect(path)
+    db.execute("ALTER TABLE stations DROP COLUMN in_doubt")
+    db.commit()
+    db.close()
+    store = FleetStore(path)
+    assert [(s.station_id, s.in_doubt) for s in store.stations()] == [("a", False)]
+    store.assign({"b1": ["a"]})
+    assert store.give_up("a", "b1 lost") and by_id(store)["a"].in_doubt

@@ -1,7 +1,9 @@
 """`usvd fleet serve --config F`: the fleet service, until SIGINT / SIGTERM.
 
-Exit status: 0 stopped, 2 a config error, 1 the Zenoh session would not open, 3 another fleet
-service holds the fleet (`usv/<fleet.name>/claim`).
+Exit status: 0 stopped, 2 a config error, 3 another fleet service holds the fleet
+(`usv/<fleet.name>/claim`). A Zenoh session that will not open (the router not up yet) is tried
+again with back-off, each attempt logged, as a service under systemd should
+(`usvd.bus.open_session`).
 """
 
 from __future__ import annotations
@@ -11,8 +13,6 @@ import asyncio
 import logging
 import signal
 import sys
-
-import zenoh
 
 from usvd.claim import VesselIdClash
 from usvd.config import ConfigError, add_override_args, load_config, overrides_from_args
@@ -29,9 +29,6 @@ async def serve(cfg) -> int:
         print(f"usvd fleet: another fleet service holds usv/{cfg.fleet.name}: not starting",
               file=sys.stderr)  # fmt: skip
         return 3
-    except zenoh.ZError as e:
-        print(f"usvd fleet: cannot open the Zenoh session: {e}", file=sys.stderr)
-        return 1
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -3,8 +3,9 @@
 A shore process with its own Zenoh session and SQLite store (`usvd.fleet.store`):
 
 - `usv/<fleet.name>/rpc/load` (a campaign, as `rpc/campaign_load` takes it, and optionally the
-  `boats` to use), `rpc/status`, `rpc/cancel` (`{"name": ...}`); only operators may query them
-  (`[zenoh.access]`, as on a router: scope `usv/*`). Replies `{"ok": true, ...}` or
+  `boats` to use), `rpc/status`, `rpc/cancel` (`{"name": ...}`), `rpc/release` (`{"campaign":
+  ..., "station": ...}`: a station in doubt put back for reassignment); only operators may
+  query them (`[zenoh.access]`, as on a router: scope `usv/*`). Replies `{"ok": true, ...}` or
   `{"ok": false, "error": ...}`, like the boats'.
 - Boats are found by their `usv/<v>/alive` token (only `fleet.vessels`, when listed). Their
   distances over water come from their own planners (`rpc/distances`); a boat whose chart hash
@@ -17,7 +18,10 @@ A shore process with its own Zenoh session and SQLite store (`usvd.fleet.store`)
   answer for `lease_s + lease_margin_s + rpc_timeout_s` since the last lease it answered),
   failed (mission fault), halted (full rack, low battery, rtl/abort), with no bottle left, or
   that finished nothing for `fleet.reassign_after_s`, loses the stations it has not taken to
-  the other boats. A station it took stays its own until it says how it went.
+  the other boats. A station it took stays its own until it says how it went, or until it has
+  been gone for `fleet.in_doubt_after_s`: then the station fails, in doubt (event `in_doubt`),
+  and is not reassigned, since a boat only cut off may still sample it; its report wins if it
+  comes back, and only an operator can say it is lost for good (`rpc/release`).
 - One fleet service per fleet: it claims `usv/<fleet.name>/claim/<zid>` as a daemon claims its
   vessel id (`usvd.claim`); a second one exits with status 3.
 - After `kill -9` it starts from its store as if it had just sent every boat a lease: nothing
@@ -39,16 +43,23 @@ from typing import Any
 
 import zenoh
 
-from usvd.bus import rpc_call, zenoh_config
+from usvd.bus import open_session, rpc_call, zenoh_config
 from usvd.claim import VesselClaim
 from usvd.config import LOOPBACK_LISTEN, Config
 from usvd.fleet.allocate import Boat, Station, allocate
 from usvd.fleet.store import FleetStation, FleetStore, FleetStoreError
-from usvd.messages import CampaignCommand, CommandRejected, RpcReply, keys, parse_command
+from usvd.messages import (
+    CampaignCommand,
+    CommandRejected,
+    FleetReleaseCommand,
+    RpcReply,
+    keys,
+    parse_command,
+)
 
 log = logging.getLogger("usvd.fleet")
 
-FLEET_VERBS = ("load", "status", "cancel")
+FLEET_VERBS = ("load", "status", "cancel", "release")
 LOAD_TIMEOUT_S = 60.0
 UNANSWERED = ("no daemon answered", "no reply from")  # rpc_call's errors of its own
 STORE_NAME = "fleet.sqlite3"
@@ -121,10 +132,12 @@ class FleetService:
 
     # --- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> FleetService:
-        """Open the session, claim the fleet (VesselIdClash if another service holds it)."""
+        """Open the session (waiting for a router that is not up yet), claim the fleet
+        (VesselIdClash if another service holds it)."""
         self._loop = asyncio.get_running_loop()
-        zc = zenoh_config(self.cfg.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope="usv/*")
-        self.session = await self._loop.run_in_executor(None, zenoh.open, zc)
+        self.session = await open_session(lambda: zenoh_config(
+            self.cfg.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope="usv/*"
+        ), "usvd fleet")  # fmt: skip
         self._claim = VesselClaim(self.session, self.keys, self.cfg.zenoh.lease_s + 2.0,
                                   connects=bool(self.cfg.zenoh.connect))  # fmt: skip
         try:
@@ -202,6 +215,8 @@ class FleetService:
                 result = await self.load(parse_command(FleetLoad, payload))
             elif verb == "cancel":
                 result = await self.cancel(json.loads(payload or b"{}").get("name", ""))
+            elif verb == "release":
+                result = await self.release(parse_command(FleetReleaseCommand, payload))
             else:
                 result = await self.status()
             reply = RpcReply(ok=True, **result)
@@ -295,16 +310,27 @@ class FleetService:
 
     async def releases(self, now: float) -> None:
         """The stations boats lose: never taken (not granted unanswered, not started) by a
-        boat that is gone or unfit."""
+        boat that is gone or unfit; and those it took, given up in doubt once it has been gone
+        for `in_doubt_after_s`."""
         for st in await self.db.stations("assigned"):
             view = self.boats.setdefault(st.boat, BoatView(st.boat, progress_at=now))
             if st.started or st.granted:
+                await self._in_doubt(st, view, now)
                 continue
             if view.unhealthy is not None and view.failures == 0:
                 await self.db.release([st.station_id], f"{st.boat} {view.unhealthy}")
             elif self._gone(view, now):
                 await self.db.release([st.station_id], f"{st.boat} gone: its lease ran out")
                 log.warning("%s: %s gone, its lease ran out: released", st.station_id, st.boat)
+
+    async def _in_doubt(self, st: FleetStation, view: BoatView, now: float) -> None:
+        last = view.last_ok if view.last_ok is not None else self._started
+        if not self._gone(view, now) or now - last <= self.fc.in_doubt_after_s:
+            return
+        why = (f"boat {st.boat} lost while holding it: outcome unknown, not reassigned so it"
+               " cannot be sampled twice")  # fmt: skip
+        if await self.db.give_up(st.station_id, why):
+            log.warning("%s: %s (no lease answered for %.0f s)", st.station_id, why, now - last)
 
     async def tick(self) -> None:
         """A round: every boat's lease, the releases, an allocation of what is unassigned."""
@@ -471,6 +497,13 @@ class FleetService:
             "makespan_s": alloc.makespan_s,
             "left_out": {**unfit, **left_out},
         }
+
+    async def release(self, cmd: FleetReleaseCommand) -> dict:
+        """A station in doubt released by an operator (who knows its boat is lost for good):
+        unassigned, allocated again at the next round."""
+        st = await self.db.release_in_doubt(cmd.campaign, cmd.station)
+        log.warning("%s released by an operator (was %s's, in doubt)", cmd.station, st.boat)
+        return {"campaign": cmd.campaign, "station": cmd.station, "was": st.boat}
 
     async def cancel(self, name: str) -> dict:
         held = await self.db.cancel_campaign(name)

@@ -6,7 +6,10 @@ A station's life: `unassigned` -> `assigned` (to one boat, at an epoch: a number
 hands out once, ever, so an old assignment is never mistaken for a new one) -> `done` or
 `failed` (the boat's outcome), or `cancelled`. `granted`: the boat may take it next (its lease
 says so, `usvd.mission.lease`); `started`: the boat said it took it. A station granted or
-started stays with its boat until the boat tells its outcome or that it did not start it.
+started stays with its boat until the boat tells its outcome or that it did not start it, or
+until the boat is lost for `fleet.in_doubt_after_s`: then it is `failed` and `in_doubt` (the
+outcome is unknown; it is not reassigned, so it cannot be sampled twice). The boat's word
+still wins when it comes back (`done` recorded); an operator may release it for reassignment.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ CREATE TABLE IF NOT EXISTS stations (
     granted    INTEGER NOT NULL DEFAULT 0,
     started    INTEGER NOT NULL DEFAULT 0,
     note       TEXT NOT NULL DEFAULT '',
+    in_doubt   INTEGER NOT NULL DEFAULT 0,
     PRIMARY KEY (campaign, station_id)
 );
 CREATE UNIQUE INDEX IF NOT EXISTS one_station_id ON stations (station_id);
@@ -84,6 +88,7 @@ class FleetStation:
     granted: bool
     started: bool
     note: str
+    in_doubt: bool = False
 
 
 class FleetStore:
@@ -97,6 +102,9 @@ class FleetStore:
         with self._tx() as db:
             for stmt in filter(str.strip, SCHEMA.split(";")):
                 db.execute(stmt)
+            columns = {r[1] for r in db.execute("PRAGMA table_info(stations)")}
+            if "in_doubt" not in columns:  # a store written before stations could be in doubt
+                db.execute("ALTER TABLE stations ADD COLUMN in_doubt INTEGER NOT NULL DEFAULT 0")
 
     def close(self) -> None:
         with self._lock:
@@ -226,6 +234,7 @@ class FleetStore:
         with self._tx() as db:
             mine = {r["station_id"]: r for r in db.execute(
                 "SELECT * FROM stations WHERE boat=? AND status='assigned'", (boat,))}  # fmt: skip
+            self._settle_doubt(db, boat, tasks)
             for t in tasks:
                 row = mine.get(t.get("task_id"))
                 if row is None or row["epoch"] != t.get("epoch"):
@@ -249,13 +258,73 @@ class FleetStore:
             loose = [s for s in granted if s != taken]
             db.executemany("UPDATE stations SET granted=0 WHERE station_id=? AND boat=? AND"
                            " started=0", [(s, boat) for s in loose])  # fmt: skip
-            for c in db.execute("SELECT name FROM campaigns WHERE status='active'").fetchall():
-                left = db.execute("SELECT COUNT(*) FROM stations WHERE campaign=? AND status IN"
-                                  " ('unassigned','assigned')", (c[0],)).fetchone()[0]  # fmt: skip
-                if left == 0:
-                    db.execute("UPDATE campaigns SET status='done' WHERE name=?", (c[0],))
-                    self._event(db, "campaign_done", "every station done or failed",
-                                campaign=c[0])  # fmt: skip
+            self._finish_campaigns(db)
+
+    def _settle_doubt(self, db: sqlite3.Connection, boat: str, tasks: list[dict]) -> None:
+        """Stations in doubt that `boat` now reports done or failed at their epoch: its word
+        wins (the truth: it did sample it, or it did not), with an event."""
+        doubt = {r["station_id"]: r for r in db.execute(
+            "SELECT * FROM stations WHERE boat=? AND in_doubt=1", (boat,))}  # fmt: skip
+        for t in tasks:
+            row, status = doubt.get(t.get("task_id")), t.get("status")
+            if row is None or row["epoch"] != t.get("epoch") or status not in ("done", "failed"):
+                continue
+            sid = row["station_id"]
+            db.execute("UPDATE stations SET status=?, in_doubt=0, note=? WHERE station_id=?",
+                       (status, t.get("note") or "", sid))  # fmt: skip
+            self._event(db, "in_doubt_settled", f"{sid} {status} by {boat}, back after it was"
+                        " given up: its report recorded", campaign=row["campaign"], station=sid,
+                        boat=boat)  # fmt: skip
+
+    def _finish_campaigns(self, db: sqlite3.Connection) -> None:
+        """Active campaigns with no open station left marked done."""
+        for c in db.execute("SELECT name FROM campaigns WHERE status='active'").fetchall():
+            left = db.execute("SELECT COUNT(*) FROM stations WHERE campaign=? AND status IN"
+                              " ('unassigned','assigned')", (c[0],)).fetchone()[0]  # fmt: skip
+            if left == 0:
+                db.execute("UPDATE campaigns SET status='done' WHERE name=?", (c[0],))
+                self._event(db, "campaign_done", "every station done or failed",
+                            campaign=c[0])  # fmt: skip
+
+    def give_up(self, station_id: str, why: str) -> bool:
+        """A station its lost boat held (granted or started) failed, in doubt (`why`): not
+        reassigned, so it cannot be sampled twice; its campaign may finish. False when it was
+        no longer assigned."""
+        with self._tx() as db:
+            row = db.execute("SELECT * FROM stations WHERE station_id=? AND status='assigned'",
+                             (station_id,)).fetchone()  # fmt: skip
+            if row is None:
+                return False
+            db.execute("UPDATE stations SET status='failed', granted=0, in_doubt=1, note=? WHERE"
+                       " station_id=?", (why, station_id))  # fmt: skip
+            self._event(db, "in_doubt", f"{station_id} failed: {why}", campaign=row["campaign"],
+                        station=station_id, boat=row["boat"])  # fmt: skip
+            self._finish_campaigns(db)
+            return True
+
+    def release_in_doubt(self, campaign: str, station_id: str) -> FleetStation:
+        """An operator's word that the boat holding a station in doubt is really gone: the
+        station back to unassigned, its campaign active again (FleetStoreError if it is not in
+        doubt). Its old epoch is dead, as for `release`."""
+        with self._tx() as db:
+            row = db.execute("SELECT * FROM stations WHERE campaign=? AND station_id=?",
+                             (campaign, station_id)).fetchone()  # fmt: skip
+            if row is None:
+                raise FleetStoreError(f"no station {station_id!r} in campaign {campaign!r}")
+            if not row["in_doubt"]:
+                raise FleetStoreError(
+                    f"station {station_id} is not in doubt (it is"
+                    f" {row['status']}): only one given up can be released"
+                )
+            why = f"released by an operator: {row['boat']} is taken to be lost"
+            db.execute("UPDATE stations SET status='unassigned', granted=0, started=0,"
+                       " in_doubt=0, note=? WHERE station_id=?", (why, station_id))  # fmt: skip
+            db.execute("UPDATE campaigns SET status='active' WHERE name=? AND status='done'",
+                       (campaign,))  # fmt: skip
+            self._event(db, "released", f"{station_id} in doubt on {row['boat']} {why}",
+                        campaign=campaign, station=station_id, boat=row["boat"])  # fmt: skip
+            return _station(db.execute("SELECT * FROM stations WHERE station_id=?",
+                                       (station_id,)).fetchone())  # fmt: skip
 
     # --- events ------------------------------------------------------------------------------
     def event(self, kind: str, message: str, **where: str | None) -> None:
@@ -278,5 +347,6 @@ class FleetStore:
 
 def _station(row: sqlite3.Row) -> FleetStation:
     d = dict(row)
-    d["granted"], d["started"] = bool(d["granted"]), bool(d["started"])
+    for k in ("granted", "started", "in_doubt"):
+        d[k] = bool(d[k])
     return FleetStation(**d)
