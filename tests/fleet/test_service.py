@@ -34,10 +34,13 @@ def latlon(x: float, y: float) -> dict:
 
 class StandInBoat:
     """A boat's fleet verbs over its own Zenoh session: straight-line distances (None to the
-    points in `unreachable`), a queue of fleet stations, the lease's drop rule."""
+    points in `unreachable`), a queue of fleet stations, the lease's drop rule; with `takes`, it
+    takes a granted station when on none (and is then on it: `active`)."""
 
-    def __init__(self, name: str, ep: str, xy=(0.0, 0.0), chart="chart-a", unreachable=()):
+    def __init__(self, name: str, ep: str, xy=(0.0, 0.0), chart="chart-a", unreachable=(),
+                 takes=False):  # fmt: skip
         self.name, self.xy, self.chart, self.unreachable = name, xy, chart, set(unreachable)
+        self.takes, self.taken = takes, None
         self.tasks: dict[str, dict] = {}
         self.leases: list[dict] = []
         self.session = zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[ep])))
@@ -68,8 +71,13 @@ class StandInBoat:
             for t, task in self.tasks.items():
                 if task["status"] == "queued" and body["held"].get(t) != task["epoch"]:
                     task["status"] = "cancelled"
+            on = [t for t, v in self.tasks.items() if v["status"] == "active"]
+            for t, epoch in body["grants"].items():
+                task = self.tasks.get(t)
+                if self.takes and not on and task and task == {"epoch": epoch, "status": "queued"}:
+                    task["status"], self.taken, on = "active", t, [t]
             tasks = [{"task_id": t, **v, "note": ""} for t, v in self.tasks.items()]
-            reply |= {"tasks": tasks, "taken": None, "state": "idle", "halted": False,
+            reply |= {"tasks": tasks, "taken": self.taken, "state": "idle", "halted": False,
                       "chart": self.chart, "position": list(FRAME.to_geodetic(*self.xy)),
                       "bottles_left": None}  # fmt: skip
         else:
@@ -267,3 +275,83 @@ def test_usvd_shore_campaign_load_and_status_with_fleet(net, tmp_path):
     assert again.returncode == 1 and "already loaded" in again.stderr
     r = shore("cancel", "pond", "--fleet")
     assert r.returncode == 0 and json.loads(r.stdout)["campaign"] == "pond"
+
+
+def cut(boat: StandInBoat) -> None:
+    """No answer, no token: killed, or cut off from shore."""
+    boat.queryable.undeclare()
+    boat.down()
+
+
+def back(boat: StandInBoat) -> None:
+    boat.queryable = boat.session.declare_queryable(f"usv/{boat.name}/rpc/*", boat._on_query)
+    boat.up()
+
+
+IN_DOUBT_S = 4.0  # > lease_s + lease_margin_s + rpc_timeout_s of `net` (3 s)
+
+
+def station(f: Running, sid: str):
+    return next(s for s in f.store.stations() if s.station_id == sid)
+
+
+def lost_on_its_station(net):
+    """a takes c1-0 (the one station, beside it) and is lost: b, alive and fit, never gets it."""
+    boat, fleet, rpc = net
+    a, b = boat("a", xy=(0.0, 0.0), takes=True), boat("b", xy=(500.0, 0.0))
+    f = fleet(**{"fleet.in_doubt_after_s": IN_DOUBT_S})
+    assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+    reply = rpc("load", campaign(n=1))
+    assert reply["ok"] and reply["routes"]["a"] == ["c1-0"], reply
+    assert wait_for(lambda: station(f, "c1-0").started, 20), f.store.stations()
+    assert a.tasks["c1-0"]["status"] == "active"
+    lost_at = time.monotonic()
+    cut(a)
+    assert wait_for(lambda: station(f, "c1-0").status == "failed", 30), f.store.events()[-5:]
+    assert time.monotonic() - lost_at > IN_DOUBT_S - 0.5  # not given up before the bound
+    st = station(f, "c1-0")
+    assert st.in_doubt and (st.boat, st.epoch) == ("a", reply["epochs"]["c1-0"])
+    assert st.note == ("boat a lost while holding it: outcome unknown, not reassigned so it"
+                       " cannot be sampled twice")  # fmt: skip
+    assert f.store.campaigns()[0]["status"] == "done"
+    events = rpc("status")["events"]
+    assert any(e["kind"] == "in_doubt" and e["station"] == "c1-0" for e in events)
+    assert b.tasks == {}
+    return a, b, f, rpc, reply["epochs"]["c1-0"]
+
+
+def test_a_boat_lost_on_its_station_leaves_it_failed_in_doubt_and_its_report_wins_when_back(net):
+    a, b, f, rpc, epoch = lost_on_its_station(net)
+    time.sleep(1.0)  # rounds go on: nothing reassigns it
+    assert b.tasks == {} and station(f, "c1-0").status == "failed"
+    a.tasks["c1-0"]["status"] = "done"  # it was only cut off, and finished it
+    back(a)
+    assert wait_for(lambda: station(f, "c1-0").status == "done", 20), f.store.events()[-5:]
+    assert not station(f, "c1-0").in_doubt and b.tasks == {}
+    settled = [e for e in f.store.events() if e["kind"] == "in_doubt_settled"]
+    assert len(settled) == 1 and "c1-0 done by a" in settled[0]["message"]
+
+
+def test_an_operator_releases_a_station_in_doubt_and_only_then_it_is_reassigned(net):
+    a, b, f, rpc, epoch = lost_on_its_station(net)
+    for bad, why in [({"campaign": "c1", "station": "zz"}, "no station 'zz' in campaign 'c1'"),
+                     ({"campaign": "c1"}, "station"), (None, "")]:  # fmt: skip
+        reply = rpc("release", bad)
+        assert not reply["ok"] and why in reply["error"], reply
+    assert station(f, "c1-0").status == "failed" and b.tasks == {}
+
+    def shore(*args):
+        cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode",
+               "client", "--timeout", "20", "campaign", *args]  # fmt: skip
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+    r = shore("release", "c1", "c1-0", "--fleet")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert (out["campaign"], out["station"], out["was"]) == ("c1", "c1-0", "a")
+    assert wait_for(lambda: "c1-0" in b.queued(), 20), (b.tasks, f.store.events()[-5:])
+    st = station(f, "c1-0")
+    assert (st.status, st.boat, st.in_doubt) == ("assigned", "b", False) and st.epoch > epoch
+    assert f.store.campaigns()[0]["status"] == "active"
+    again = shore("release", "c1", "c1-0", "--fleet")
+    assert again.returncode == 1 and "is not in doubt" in again.stderr
