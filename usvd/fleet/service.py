@@ -286,7 +286,9 @@ class FleetService:
         elif r.get("bottles_left") == 0:
             why = "no bottle left"
         charts = Counter(v.reply.get("chart") for v in self.boats.values() if v.reply)
-        if len(charts) > 1 and r.get("chart") != charts.most_common(1)[0][0]:
+        # only a chart fewer boats have than another: in a tie (two boats heard so far, one
+        # of each) neither is known to be the odd one, and marking one would be a coin toss
+        if charts and charts[r.get("chart")] < charts.most_common(1)[0][1]:
             why = f"its chart ({str(r.get('chart'))[:12]}) differs from the other boats'"
         mark = (r.get("taken"), tuple(sorted(t["task_id"] for t in r.get("tasks") or []
                                             if t.get("status") in ("done", "failed"))))  # fmt: skip
