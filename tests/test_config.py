@@ -304,3 +304,10 @@ def test_the_datum_is_set_whole_or_not_at_all():
     )  # fmt: skip
     with pytest.raises(ConfigError, match="set together or not at all"):
         load_config(None, {"chart.datum_lat": 47.0})
+
+
+def test_a_station_is_given_up_in_doubt_only_after_its_boat_could_have_started_it():
+    with pytest.raises(ConfigError, match="in_doubt_after_s \\(30\\) must exceed .* \\(30\\)"):
+        load_config(None, {"fleet.in_doubt_after_s": 30.0})  # 20 + 5 + 5
+    cfg = load_config(None, {"fleet.lease_s": 1.5, "fleet.in_doubt_after_s": 12.0})
+    assert cfg.fleet.in_doubt_after_s == 12.0
