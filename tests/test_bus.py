@@ -276,20 +276,24 @@ def test_clean_shutdown_removes_the_token(tmp_path):
         boat.stop()
 
 
+def open_router(port: int) -> zenoh.Session:
+    zc = ZenohConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
+    return zenoh.open(zenoh_config(zc))
+
+
+def open_client(port: int) -> zenoh.Session:
+    return zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"])))
+
+
 def test_boat_and_shore_as_clients_of_a_router(tmp_path):
     """No peer-to-peer link: both connect to a Zenoh router (here a router-mode session)."""
     port = free_port()
-    router = zenoh.open(
-        zenoh_config(
-            ZenohConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False)
-        )
-    )
+    router = open_router(port)
     boat = Boat(tmp_path, port, "r1", mode="client", connect=True)
     shore = None
     try:
         assert boat.wait_line(lambda x: x == "READY"), boat.lines
-        zc = ZenohConfig(mode="client", connect=[f"tcp/127.0.0.1:{port}"])
-        shore = zenoh.open(zenoh_config(zc))
+        shore = open_client(port)
         r = rpc_call(shore, "r1", "sample_add", {"task_id": "via-router", "lat": 1.0, "lon": 1.0})
         assert r == {"schema": 1, "ok": True, "task_id": "via-router", "result": "added"}
         assert stored(boat) == {"via-router": TaskStatus.QUEUED}
@@ -298,6 +302,29 @@ def test_boat_and_shore_as_clients_of_a_router(tmp_path):
             shore.close()
         boat.stop()
         router.close()
+
+
+def test_a_client_whose_router_is_not_up_waits_for_it_and_then_serves(tmp_path):
+    """A boat started before its router (a router restarted, the boat rebooted first) does
+    not exit: it retries, and once the router is up it serves the shore through it."""
+    port = free_port()
+    boat = Boat(tmp_path, port, "late", mode="client", connect=True)
+    router = shore = None
+    try:
+        time.sleep(3.0)
+        assert boat.proc.poll() is None, "the boat exited without its router"
+        assert "READY" not in boat.lines
+        router = open_router(port)
+        assert boat.wait_line(lambda x: x == "READY", 30), boat.lines
+        shore = open_client(port)
+        r = rpc_call(shore, "late", "sample_add", {"task_id": "late", "lat": 1.0, "lon": 1.0})
+        assert r["ok"], r
+    finally:
+        if shore is not None:
+            shore.close()
+        boat.stop()
+        if router is not None:
+            router.close()
 
 
 def test_zenoh_config_maps_every_setting(tmp_path):
@@ -390,3 +417,52 @@ def test_a_flood_of_reads_is_rate_limited_counted_and_never_delays_a_command(lin
     [reply] = list(shore.session.get(K.status, timeout=5.0))
     refused = json.loads(reply.ok.payload.to_bytes())["links"]["shore_reads_refused"]
     assert refused >= f.refused - 64, (refused, f)  # (the last replies may be in flight)
+
+
+def test_rpc_water_pages_the_stored_readings_on_the_read_path(tmp_path):
+    """A boat whose water store holds 25 readings: a time range and a quantity, in pages,
+    every row whole; a bad query is an error reply and no event."""
+    from usvd.water.placed import PlacedReading
+    from usvd.water.store import WaterStore
+
+    with WaterStore.open(tmp_path) as store:
+        store.append(
+            [
+                PlacedReading(10.0 + k, q, k + 0.5, unit, "sonde", k, -k, 47.0, 8.0, 1.0, 0, 1.0)
+                for k in range(25)
+                for q, unit in (("ph", "pH"), ("temperature", "degC"))
+                if q == "ph" or k < 5
+            ]
+        )
+    port = free_port()
+    boat = Boat(tmp_path, port, "w1")
+    shore = None
+    try:
+        assert boat.wait_line(lambda x: x == "READY"), boat.lines
+        shore = Shore(port)
+        pages, after = [], None
+        while True:
+            q = {"since": 12.0, "until": 30.0, "quantity": "ph", "limit": 8, "after": after}
+            reply = rpc_call(shore.session, "w1", "water", q)
+            assert reply["ok"], reply
+            pages.append(reply["readings"])
+            after = reply.get("next")  # absent on the last page
+            if after is None:
+                break
+        assert [len(p) for p in pages] == [8, 8, 3]
+        rows = [r for p in pages for r in p]
+        assert [r["time"] for r in rows] == [float(t) for t in range(12, 31)]
+        assert {r["quantity"] for r in rows} == {"ph"}
+        assert rows[0]["value"] == 2.5 and rows[0]["x"] == 2.0 and rows[0]["cov_yy"] == 1.0
+        everything = rpc_call(shore.session, "w1", "water")
+        assert everything["ok"] and len(everything["readings"]) == 30
+        for bad, why in (({"limit": 0}, "limit"), ({"since": "soon"}, "since"),
+                         ({"what": 1}, "unknown field")):  # fmt: skip
+            reply = rpc_call(shore.session, "w1", "water", bad)
+            assert not reply["ok"] and why in reply["error"], reply
+        time.sleep(0.3)
+        assert not [e for e in shore.events if "rpc/water" in (e.get("key") or "")]
+    finally:
+        if shore is not None:
+            shore.close()
+        boat.stop()

@@ -7,18 +7,18 @@ asyncio loop.
 Threading: Zenoh runs callbacks on its own threads. They never block: each sample or query is
 handed to the asyncio loop (`call_soon_threadsafe`) into one queue, drained in arrival order by
 one task, so a PUT then DELETE of the same task are handled in that order. Reads (`map`,
-`rpc/samples`, `rpc/tasks`) have a queue and a task of their own, so a viewer flooding reads
-never delays an operator's command: each sender is rate-limited on the Zenoh thread already
-(`READ_RATE_HZ`, `READ_BURST`; the sender is the querier's source id when its query carries one,
-as `rpc_call`'s do - Zenoh does not authenticate it - else one shared "anonymous" bucket; and
-all senders together to `READS_TOTAL_HZ`, so forged ids cannot load the loop either), and
-a read refused (rate, a full read queue, a bad payload) gets an error reply and is counted
-(`reads_refused`, in status `links.shore_reads_refused`), never an event. Handlers run on the
-loop (a handler may be a coroutine function; the store commit it awaits in an executor happens
-before the rpc reply is sent, so an acknowledged task is durable). A query is replied from the
-loop after the handler decided; zenoh-python allows replying from any thread while the Query
-object is alive, and `drop()` finalises it. The status queryable answers on the Zenoh thread
-from the latest published bytes.
+`rpc/samples`, `rpc/tasks`, `rpc/water`) have a queue and a task of their own, so a viewer
+flooding reads never delays an operator's command: each sender is rate-limited on the Zenoh
+thread already (`READ_RATE_HZ`, `READ_BURST`; the sender is the querier's source id when its
+query carries one, as `rpc_call`'s do - Zenoh does not authenticate it - else one shared
+"anonymous" bucket; and all senders together to `READS_TOTAL_HZ`, so forged ids cannot load the
+loop either), and a read refused (rate, a full read queue, a bad payload) gets an error reply
+and is counted (`reads_refused`, in status `links.shore_reads_refused`), never an event.
+Handlers run on the loop (a handler may be a coroutine function; the store commit it awaits in
+an executor happens before the rpc reply is sent, so an acknowledged task is durable). A query
+is replied from the loop after the handler decided; zenoh-python allows replying from any
+thread while the Query object is alive, and `drop()` finalises it. The status queryable answers
+on the Zenoh thread from the latest published bytes.
 
 A command that is malformed, not JSON, NaN, has bad fields, an unknown verb, or that a handler
 rejects (`CommandRejected`, e.g. off the chart or unknown task) changes nothing and produces an
@@ -68,6 +68,8 @@ from usvd.messages import (
     SampleCommand,
     StatusMsg,
     VerbCommand,
+    WaterMsg,
+    WaterQuery,
     keys,
     parse_command,
 )
@@ -96,6 +98,7 @@ class BusHandlers:
     on_campaign: Callable[[CampaignCommand], MaybeAsync] | None = None  # rpc/campaign_load
     fleet_lease: Callable[[FleetLeaseCommand], MaybeAsync] | None = None  # rpc/fleet_lease
     distances: Callable[[DistancesCommand], MaybeAsync] | None = None  # rpc/distances
+    water: Callable[[WaterQuery], MaybeAsync] | None = None  # rpc/water: {"readings", "next"}
 
 
 def zenoh_config(
@@ -142,31 +145,26 @@ def zenoh_config(
     return c
 
 
-OPEN_RETRY_FIRST_S = 1.0  # the first wait after a session that would not open; doubled each time
-OPEN_RETRY_MAX_S = 30.0  # ... up to this
+UNREACHABLE = "Unable to connect"  # Zenoh's words when no endpoint of `connect` answers
+RETRY_MAX_S = 30.0
 
 
-async def open_session(
-    make: Callable[[], zenoh.Config],
-    who: str,
-    first_s: float = OPEN_RETRY_FIRST_S,
-    max_s: float = OPEN_RETRY_MAX_S,
-) -> zenoh.Session:
-    """A Zenoh session (opened in an executor), tried again with back-off (`first_s`, doubled
-    up to `max_s`) for as long as it will not open, each attempt logged: a service started
-    before its router (boot order, the router restarting under systemd) waits for it instead
-    of exiting. `make` gives a fresh zenoh.Config for each attempt."""
+async def open_session(zc: zenoh.Config, what: str) -> zenoh.Session:
+    """Open a Zenoh session, retrying with back-off (1 s doubling to RETRY_MAX_S) while none
+    of its `connect` endpoints answers: a client whose router is down or not up yet (a
+    router restarted, a boat rebooted first) waits for it rather than exiting. Any other
+    error (a bad certificate, a port in use) is raised at once."""
     loop = asyncio.get_running_loop()
-    wait_s, attempt = first_s, 0
+    delay = 1.0
     while True:
-        attempt += 1
         try:
-            return await loop.run_in_executor(None, zenoh.open, make())
-        except zenoh.ZError as e:
-            log.warning("%s: cannot open the Zenoh session (attempt %d): %s; again in %.0f s",
-                        who, attempt, e, wait_s)  # fmt: skip
-        await asyncio.sleep(wait_s)
-        wait_s = min(wait_s * 2, max_s)
+            return await loop.run_in_executor(None, zenoh.open, zc)
+        except zenoh.ZError as exc:
+            if UNREACHABLE not in str(exc):
+                raise
+            log.warning("%s: %s: retrying in %.0f s", what, str(exc).split("!")[0], delay)
+        await asyncio.sleep(delay)
+        delay = min(2 * delay, RETRY_MAX_S)
 
 
 _QUERIES = ("rpc", "map", "read")  # hand-over kinds that carry a Query to reply to
@@ -225,14 +223,14 @@ class ShoreBus:
 
     # --- lifecycle -----------------------------------------------------------------------------
     async def start(self) -> ShoreBus:
-        """Open the session (in an executor: it may take a moment; waiting for a router not up
-        yet, `open_session`) and declare everything."""
+        """Open the session (in an executor: it may take a moment) and declare everything."""
         self._loop = self._loop or asyncio.get_running_loop()
         self._queue = asyncio.Queue(self.QUEUE_MAX)
         self._reads = asyncio.Queue(self.READS_MAX)
-        self._session = await open_session(lambda: zenoh_config(
+        zc = zenoh_config(
             self.config.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope=self.keys.prefix
-        ), f"usvd {self.keys.prefix}")  # fmt: skip
+        )
+        self._session = await open_session(zc, "shore bus")
         self._claim = VesselClaim(
             self._session, self.keys, self.config.zenoh.lease_s + 2.0,
             connects=bool(self.config.zenoh.connect),
@@ -245,7 +243,7 @@ class ShoreBus:
             await self._loop.run_in_executor(None, session.close)
             raise
         s, k = self._session, self.keys
-        for key in (k.status, k.pose, k.path, k.map_delta, k.events):
+        for key in (k.status, k.pose, k.path, k.map_delta, k.events, k.water):
             self._publishers[key] = s.declare_publisher(key)
         self._declared += [
             s.declare_subscriber(k.cmd_all, self._on_sample),
@@ -341,6 +339,9 @@ class ShoreBus:
 
     def publish_map_delta(self, msg: MapDelta) -> None:
         self._put(self.keys.map_delta, msg.to_json())
+
+    def publish_water(self, msg: WaterMsg) -> None:
+        self._put(self.keys.water, msg.to_json())
 
     def publish_event(
         self,
@@ -499,14 +500,20 @@ class ShoreBus:
             await asyncio.sleep(0)  # a full read queue must not hold the loop: let it run
 
     async def _handle_read(self, key: str, query: zenoh.Query) -> None:
-        """`rpc/samples` or `rpc/tasks`: the listing, or an error reply counted (no event)."""
+        """`rpc/samples`, `rpc/tasks` (the listing) or `rpc/water` (a page of readings), or
+        an error reply counted (no event)."""
         verb = key.rpartition("/")[2]
+        h = self.handlers
         try:
-            parse_command(EmptyCommand, _payload(query), allow_empty=True)
-            read = self.handlers.samples if verb == "samples" else self.handlers.tasks
+            if verb == "water":
+                args: tuple = (parse_command(WaterQuery, _payload(query), allow_empty=True),)
+                read = h.water
+            else:
+                parse_command(EmptyCommand, _payload(query), allow_empty=True)
+                args, read = (), h.samples if verb == "samples" else h.tasks
             if read is None:
                 raise CommandRejected(f"{verb} listing not available")
-            result = await self._call(read)
+            result = await self._call(read, *args)
         except CommandRejected as e:
             self.reads_refused += 1
             self._reply(query, key, RpcReply(ok=False, error=e.reason))

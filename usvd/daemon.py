@@ -13,6 +13,9 @@ runs on it:
 - planning runs in its own one-thread executor, one job at a time (`usvd.services.planner`);
   the SQLite store's writes (each an fsync) run in the default executor; autopilot commands
   are awaited off the tick (`usvd.services.commands`);
+- water instruments (`usvd.services.water`): NMEA readers off the loop, WATER_DEPTH from the
+  input path, readings placed with the pose history each tick and stored once a second in an
+  executor;
 - shore commands arrive from Zenoh callbacks through `ShoreBus`, which hands them to the loop
   (`usvd.services.shore`).
 
@@ -68,9 +71,13 @@ from usvd.services.ordering import QueueOrder
 from usvd.services.planner import PlannerService, make_router
 from usvd.services.resources import Resources
 from usvd.services.shore import ShoreVerbs
+from usvd.services.storage import StorageWatch
 from usvd.services.telemetry import Telemetry
 from usvd.services.watch import FailsafeWatch
+from usvd.services.water import WaterService
+from usvd.storage import DiskSpace
 from usvd.waits import PLANNER, Wait, WaitLog, in_daemon_thread
+from usvd.water.store import WaterStore
 
 log = logging.getLogger("usvd")
 
@@ -123,11 +130,14 @@ class Daemon:
         check_home(cfg, self.frame, self.chart)
         self.known = self.chart.copy()
         self.mapper = ScanMapper(self.chart)
+        disk = DiskSpace(cfg.state_path(), cfg.storage.min_free_bytes, cfg.storage.reserve_bytes)
+        space = disk.check()  # before the stores open: a low disk gives them its reserve
         self.store = MissionStore.open(cfg.state_path())
         chart_id = chart_identity(self.chart, self.charted.datum)
         self.memory = MapMemory.open(
-            cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file
-        )
+            cfg.state_path(), self.known, self.mapper, chart_id, cfg.chart.file,
+            chart_config=cfg.chart.portable(),
+        )  # fmt: skip
         self.restored = self.memory.restore()
         m = cfg.mavlink
         key = read_key(m.signing_key_file) if m.signing_key_file else None
@@ -153,6 +163,8 @@ class Daemon:
             cfg, self.frame, self.chart, self.known, self.link, self.pump, self.waits
         )
         event = self.telemetry.event
+        self.storage = StorageWatch(disk, space, self.store, event)
+        self.telemetry.storage = self.storage
         self.pump.event = event
         gps = Outage(cfg.failsafe.gps_lost_timeout_s)
         self.inputs = InputPipeline(cfg, self.frame, self.link, self.known, self.mapper, gps, event)
@@ -176,11 +188,13 @@ class Daemon:
         )  # fmt: skip
         self.fence.restore()
         self.telemetry.fence = self.fence
+        self.water = WaterService(cfg, self.link.clocks, WaterStore.open(cfg.state_path()))
+        self.telemetry.water = self.helm.water = self.water
         self.order = QueueOrder(cfg, self.frame, self.known, self.store, self.helm)
         self.shore = ShoreVerbs(
             self.frame, self.known, self.helm, self.watch.shore, self.order,
             zone_at=self.charted.zone_at, inside_fence=self.fence.contains,
-            lease=self.lease, chart_id=chart_id,
+            lease=self.lease, chart_id=chart_id, water=self.water, storage=self.storage,
         )  # fmt: skip
         self.bus: ShoreBus | None = None
 
@@ -218,6 +232,7 @@ class Daemon:
         cells = self.inputs.update()
         if cells is not None:
             self._map_changed(cells)
+        self.water.tick(t, self.inputs.estimate, self.inputs.now())
         self.watch.check()
         self.fence.tick()
         self.resources.observe(self.inputs.now(), self.helm.state, self.inputs.position)
@@ -226,7 +241,9 @@ class Daemon:
             self.helm.step()
         self.order.map_changed(t)  # revealed obstacles: re-order, rate-limited
         self.telemetry.publish(t, self.helm, self.inputs.estimate)
-        self.memory.flush(self._loop, t)
+        self.storage.check(self._loop, t)
+        if not self.storage.space.low:  # the room left is for the tasks held
+            self.memory.flush(self._loop, t)
         self.notifier.watchdog()
 
     async def run(self, stop: asyncio.Event) -> None:
@@ -236,9 +253,11 @@ class Daemon:
         self.link.subscribe(self._on_mavlink)
         self.link.subscribe(self.inputs.on_mavlink)
         self.link.subscribe(self.fence.on_mavlink)
+        self.link.subscribe(self.water.on_mavlink)
         self.link.on_link(self._on_link)
         self.link.on_link(self.watch.on_link)
         await self.link.start()
+        await self.water.start()
         # load the planner's compiled code before the loop ticks (a first call holds the GIL
         # for a while, seconds when numba compiles)
         if not await self._unless_stopped(in_daemon_thread(warm_up), stop, PLANNER):
@@ -251,6 +270,7 @@ class Daemon:
             return
         self.telemetry.bus = self.watch.bus = self.bus
         event = self.telemetry.event
+        self.storage.announce()
         recovered = self.store.tasks(TaskStatus.QUEUED, TaskStatus.ACTIVE)
         if recovered:
             event("resumed_queue", f"{len(recovered)} tasks in the queue after start")
@@ -300,8 +320,8 @@ class Daemon:
         self.notifier.status(f"waiting for {text}" if text else "running")
 
     async def close(self) -> None:
-        """Shut down in order: commands, the pump off, shore, autopilot link, planner, map
-        memory, store."""
+        """Shut down in order: commands, the pump off, shore, autopilot link, water (its last
+        readings written), planner, map memory, store."""
         self.commands.cancel()
         await self.fence.close()
         if self.link.connected:  # whatever the exit: nothing left running that nobody controls
@@ -310,6 +330,7 @@ class Daemon:
         if self.bus is not None:
             await self.bus.close()
         await self.link.close()
+        await self.water.close()
         self.planner.close()
         self.order.close()
         await self.memory.close()

@@ -25,7 +25,7 @@ from usvd.grid import OccupancyGrid
 
 SCHEMA = 1
 VERBS = ("pause", "resume", "hold", "rtl", "abort")
-READ_VERBS = ("samples", "tasks")  # rpc verbs that only read: no command_accepted event
+READ_VERBS = ("samples", "tasks", "water")  # rpc verbs that only read: no command_accepted event
 FLEET_VERBS = ("fleet_lease", "distances")  # the fleet service's (usvd.fleet): no accepted event
 RPC_VERBS = (
     *VERBS, "sample_add", "sample_cancel", "campaign_load", "bottles_reset", *READ_VERBS,
@@ -74,6 +74,10 @@ class Keys:
     @property
     def events(self) -> str:
         return f"{self.prefix}/events"
+
+    @property
+    def water(self) -> str:
+        return f"{self.prefix}/water"
 
     @property
     def alive(self) -> str:
@@ -257,6 +261,16 @@ class DistancesCommand(_In):
     from the boat and between each other (`usvd.campaign.queue.distance_matrix`)."""
 
     points: Annotated[list[DistancePoint], Field(min_length=1, max_length=1000)]
+class WaterQuery(_In):
+    """`rpc/water`: the stored readings with `since <= time <= until` (mission clock, s; null:
+    no bound) of one `quantity` (null: all), a page of at most `limit`, after the cursor
+    `after` (the reply's `next`, absent on the last page; null: from the start)."""
+
+    since: float | None = Field(None, allow_inf_nan=False)
+    until: float | None = Field(None, allow_inf_nan=False)
+    quantity: str | None = Field(None, min_length=1, max_length=64)
+    limit: int = Field(1000, ge=1, le=10_000)
+    after: int | None = Field(None, ge=0, le=INT64[1])
 
 
 class EmptyCommand(_In):
@@ -355,6 +369,19 @@ class BottlesStatus(BaseModel):
     full: bool
 
 
+class StorageStatus(BaseModel):
+    """The state directory's file system (`usvd.storage`): below `min_free_bytes` the boat
+    takes no new work and finishes what it holds."""
+
+    model_config = ConfigDict(extra="forbid")
+    free_bytes: int
+    min_free_bytes: int
+    low: bool
+    recovery_pending: bool = Field(
+        False, description="crash recovery waits for room to be written (no task starts)"
+    )
+
+
 class BatteryState(BaseModel):
     """The battery as the autopilot reports it, and what the boat learned it uses."""
 
@@ -397,6 +424,42 @@ class ClockHealth(BaseModel):
     by_arrival: dict[str, int] = Field(default_factory=dict)
 
 
+class WaterValue(BaseModel):
+    """The latest reading of one quantity from one instrument (mission-clock `time`)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    instrument: str
+    quantity: str
+    value: float
+    unit: str
+    time: float
+
+
+class InstrumentStatus(BaseModel):
+    """One water instrument (`usvd.instruments.latest`): readings made, drops by reason, its
+    latest values, their age; stale (nothing for its `stale_s`, or never) or unhealthy (its
+    port is not open; WATER_DEPTH's last `healthy` was 0)."""
+
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+    name: str
+    readings: int = 0
+    dropped: dict[str, int] = Field(default_factory=dict)
+    latest: list[WaterValue] = Field(default_factory=list)
+    age_s: float | None = None
+    stale: bool = True
+    unhealthy: bool = False
+    port: dict[str, Any] | None = Field(None, description="url, connected, opens, losses, error")
+    healthy: bool | None = Field(None, description="WATER_DEPTH: the last message's flag")
+    no_temperature: int | None = Field(None, description="WATER_DEPTH without a temperature")
+
+
+class WaterMsg(_Stamped):
+    """`usv/<v>/water` (1 Hz): the latest value of each quantity of each instrument."""
+
+    vessel_id: str
+    values: list[WaterValue] = Field(default_factory=list)
+
+
 class StatusMsg(_Stamped):
     """`usv/<v>/status` (~2 Hz, and answered by the status queryable)."""
 
@@ -420,6 +483,10 @@ class StatusMsg(_Stamped):
     pump: PumpStatus | None = None
     bottles: BottlesStatus | None = Field(None, description="the rack; None without one")
     battery: BatteryState | None = None
+    instruments: list[InstrumentStatus] = Field(
+        default_factory=list, description="water instruments (usvd.services.water)"
+    )
+    storage: StorageStatus | None = None
 
 
 class Waypoint(BaseModel):

@@ -31,13 +31,13 @@ def test_fleet_serve_started_before_its_router_waits_for_it_then_serves(tmp_path
     router = None
 
     def attempts() -> int:
-        return sum("cannot open the Zenoh session (attempt" in line for line in err)
+        return sum("usvd fleet: Unable to connect" in line for line in err)
 
     try:
         assert wait_for(lambda: attempts() >= 2, 60, step_s=0.2), (err, proc.poll())
         assert proc.poll() is None  # still waiting, not exited 1
-        assert "(attempt 1)" in "".join(err) and "again in 1 s" in "".join(err)
-        assert "again in 2 s" in "".join(err)  # back-off: the wait doubles
+        assert "retrying in 1 s" in "".join(err)
+        assert "retrying in 2 s" in "".join(err)  # back-off: the wait doubles
         router = zenoh.open(zenoh_config(ZenohConfig(mode="router", listen=[ep])))
         assert wait_for(lambda: any("serving usv/fleet/rpc/*" in line for line in out), 60,
                         step_s=0.2), (out, err[-3:])  # fmt: skip

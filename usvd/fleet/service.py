@@ -135,9 +135,8 @@ class FleetService:
         """Open the session (waiting for a router that is not up yet), claim the fleet
         (VesselIdClash if another service holds it)."""
         self._loop = asyncio.get_running_loop()
-        self.session = await open_session(lambda: zenoh_config(
-            self.cfg.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope="usv/*"
-        ), "usvd fleet")  # fmt: skip
+        zc = zenoh_config(self.cfg.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope="usv/*")
+        self.session = await open_session(zc, "usvd fleet")
         self._claim = VesselClaim(self.session, self.keys, self.cfg.zenoh.lease_s + 2.0,
                                   connects=bool(self.cfg.zenoh.connect))  # fmt: skip
         try:

@@ -26,13 +26,14 @@ import sqlite3
 import threading
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
 from usvd import sqlitefile
 from usvd.messages import INT64, CommandRejected
+from usvd.storage import is_disk_full
 from usvd.timebase import DEFAULT, Stamp
 
 DB_NAME = "usvd.sqlite3"
@@ -103,6 +104,8 @@ _MIGRATIONS = (
     "ALTER TABLE samples ADD COLUMN bottle INTEGER",
     # a fleet station's assignment epoch (usvd.fleet; NULL: not a fleet station)
     "ALTER TABLE tasks ADD COLUMN epoch INTEGER",
+    # the water over the pump time (usvd.services.water): {quantity: {mean, min, max, n, unit}}
+    "ALTER TABLE samples ADD COLUMN water TEXT NOT NULL DEFAULT '{}'",
 )
 
 # queue order: the active task, a task put back at the front, then by priority, then the
@@ -210,6 +213,8 @@ class SampleRecord:
 
     rack: int | None = None  # the rack on the boat (None: no rack, `mission.bottles = 0`)
     bottle: int | None = None  # its bottle this sample filled, 1..bottles
+    # per quantity over the pump time: {"temperature": {"mean", "min", "max", "n", "unit"}}
+    water: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float | None:
@@ -256,6 +261,9 @@ class MissionStore:
         self._clock = clock
         self._lock = threading.Lock()
         self._db = sqlitefile.connect(self.path)
+        self.recovery_pending = False  # crash recovery could not be written yet (a full disk)
+        if self._read("PRAGMA user_version")[0][0] >= len(_MIGRATIONS):
+            return  # up to date: nothing written (a store on a full disk still opens)
         with self._tx() as db:
             for stmt in filter(str.strip, _SCHEMA.split(";")):
                 db.execute(stmt)
@@ -268,12 +276,19 @@ class MissionStore:
     def open(
         cls, state_dir: str | Path, recover: bool = True, clock: Callable[[], Stamp] = DEFAULT.now
     ) -> MissionStore:
-        """Open (creating) `state_dir/usvd.sqlite3`; with `recover`, run crash recovery."""
+        """Open (creating) `state_dir/usvd.sqlite3`; with `recover`, run crash recovery. On a
+        full disk the recovery is left `recovery_pending` (the file as it was: nothing lost)
+        for `recover()` to do once there is room, instead of failing the start."""
         state_dir = Path(state_dir)
         state_dir.mkdir(parents=True, exist_ok=True)
         store = cls(state_dir / DB_NAME, clock)
         if recover:
-            store.recover()
+            try:
+                store.recover()
+            except sqlite3.OperationalError as exc:
+                if not is_disk_full(exc):
+                    raise
+                store.recovery_pending = True
         return store
 
     def close(self) -> None:
@@ -580,6 +595,7 @@ class MissionStore:
                 " pump_result='interrupted by daemon restart' WHERE status='pumping'",
                 (now[0], now[2]),
             )
+        self.recovery_pending = False
         return ids
 
     # --- samples -------------------------------------------------------------------------------
@@ -676,6 +692,21 @@ class MissionStore:
             rows = self._read("SELECT * FROM samples WHERE task_id=? ORDER BY rowid", (task_id,))
         return [_sample(r) for r in rows]
 
+    def set_sample_water(self, sample_id: str, water: dict[str, dict[str, Any]]) -> None:
+        """The water statistics of a sample's pump time (`WaterStore.stats`), kept with it."""
+        for q, st in water.items():
+            for k in ("mean", "min", "max"):
+                _finite(f"water.{q}.{k}", st.get(k))
+        with self._tx() as db:
+            if (
+                db.execute("SELECT 1 FROM samples WHERE sample_id=?", (sample_id,)).fetchone()
+                is None
+            ):
+                raise StoreError(f"no sample {sample_id}")
+            db.execute(
+                "UPDATE samples SET water=? WHERE sample_id=?", (json.dumps(water), sample_id)
+            )
+
     def confirm_sample(self, sample_id: str, confirmed_by: str) -> None:
         """The pump of a pumping sample is known to run now, confirmed by `confirmed_by`."""
         with self._tx() as db:
@@ -708,8 +739,11 @@ class MissionStore:
             current = db.execute("SELECT MAX(rack) FROM racks").fetchone()[0]
             if current is None:
                 self._put_on_rack(db, bottles)
-            else:
-                db.execute("UPDATE racks SET bottles=? WHERE rack=?", (bottles, current))
+            else:  # only a change is written: a start on a full disk writes nothing here
+                db.execute(
+                    "UPDATE racks SET bottles=? WHERE rack=? AND bottles<>?",
+                    (bottles, current, bottles),
+                )
             return _rack(db)
 
     def rack(self) -> Rack:
@@ -772,4 +806,5 @@ def _task(row: sqlite3.Row) -> SampleTask:
 def _sample(row: sqlite3.Row) -> SampleRecord:
     d = dict(row)
     d["cov"] = json.loads(d["cov"])
+    d["water"] = json.loads(d["water"])
     return SampleRecord(**d)

@@ -1,8 +1,8 @@
 """The shore's verbs and queries (`usvd.bus.BusHandlers`): sampling points and campaigns in and
 out of the durable queue, checked against the chart first and kept in visiting order
 (`usvd.services.ordering`); mission verbs (decided by the helm); a fresh bottle rack; the
-queue (with the bottles and battery left) and the samples. Every verb counts as shore
-contact."""
+queue (with the bottles and battery left), the samples and the water readings. Every verb
+counts as shore contact."""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from usvd.messages import (
     FleetLeaseCommand,
     SampleCommand,
     VerbCommand,
+    WaterQuery,
 )
 from usvd.mission.helm import Helm
 from usvd.mission.lease import FleetLease
@@ -39,6 +40,8 @@ from usvd.mission.store import (
     TaskStatus,
 )
 from usvd.services.ordering import QueueOrder
+from usvd.services.storage import StorageWatch
+from usvd.services.water import WaterService
 
 CHANGED = (PutResult.ADDED, PutResult.UPDATED, PutResult.REQUEUED)
 
@@ -65,16 +68,21 @@ class ShoreVerbs:
         inside_fence: Callable[[float, float], bool] = lambda lat, lon: True,
         lease: FleetLease | None = None,
         chart_id: str = "",
+        water: WaterService | None = None,
+        storage: StorageWatch | None = None,
     ) -> None:
         """`zone_at(row, col)`: the chart's no-go zone at a cell, if any (`Chart.zone_at`).
         `lease`: the fleet service's lease (`rpc/fleet_lease`); `chart_id`: the chart's hash
-        (`usvd.mapstore.chart_identity`), told to the fleet service with the distances."""
+        (`usvd.mapstore.chart_identity`), told to the fleet service with the distances;
+        `storage`: refuses new work while the state directory is full."""
         self.lease, self.chart_id = lease, chart_id
         self.frame, self.known, self.helm, self.shore = frame, known, helm, shore
         self.zone_at = zone_at
         self.inside_fence = inside_fence  # (lat, lon) -> where the autopilot's fence allows
+        self.storage = storage
         self.store = helm.store
         self.order = order
+        self.water = water
         self._labels: tuple[int, np.ndarray] | None = None
 
     def handlers(self, map_snapshot) -> BusHandlers:
@@ -90,6 +98,7 @@ class ShoreVerbs:
             on_campaign=self.campaign_load,
             fleet_lease=self.fleet_lease,
             distances=self.distances,
+            water=self.water_readings if self.water is not None else None,
         )
 
     def check_point(self, lat: float, lon: float) -> None:
@@ -144,6 +153,7 @@ class ShoreVerbs:
         """Add or update a sampling point; durable when this returns."""
         self.shore.seen(time.monotonic())
         task_id = cmd.task_id
+        self._room_for_work()
         self.check_point(cmd.lat, cmd.lon)
         try:
             result = await self.helm.stored(
@@ -165,6 +175,12 @@ class ShoreVerbs:
             self._reorder("task_added")
         return {"task_id": task_id, "result": result.value}
 
+    def _room_for_work(self) -> None:
+        """New work only while the state directory has room (CommandRejected with the bytes
+        free otherwise)."""
+        if self.storage is not None:
+            self.storage.refuse_if_low()
+
     def _reorder(self, reason: str) -> None:
         if self.order is not None:
             self.order.request(reason)
@@ -177,6 +193,7 @@ class ShoreVerbs:
         self.shore.seen(time.monotonic())
         if self.order is None:
             raise CommandRejected("campaigns are not handled by this daemon")
+        self._room_for_work()
         ids = [st.task_id for st in cmd.stations]
         twice = sorted({t for t in ids if ids.count(t) > 1})
         if twice:
@@ -334,6 +351,12 @@ class ShoreVerbs:
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)
         return {"samples": [dataclasses.asdict(r) for r in records]}
+
+    async def water_readings(self, query: WaterQuery) -> dict:
+        """rpc/water: a page of the stored readings (`usvd.messages.WaterQuery`)."""
+        assert self.water is not None
+        q = query
+        return await self.water.page(q.since, q.until, q.quantity, q.limit, q.after)
 
     async def tasks(self) -> dict:
         """rpc/tasks: every task in queue order, which is the visiting order (active first),

@@ -131,9 +131,10 @@ class Pump:
 
 
 class Store:
-    def __init__(self, queued=()) -> None:
+    def __init__(self, queued=(), recovery_pending: bool = False) -> None:
         self.queued = list(queued)
         self.calls: list[tuple] = []
+        self.recovery_pending = recovery_pending
 
     def next_task(self):
         return self.queued[0] if self.queued else None
@@ -151,6 +152,10 @@ class Store:
 
     def finish_sample(self, sample_id, **kw):
         self.calls.append(("finish_sample", sample_id, kw["ok"], kw["pump_result"]))
+        return SimpleNamespace(sample_id=sample_id, started_mission=70.0, ended_mission=100.0)
+
+    def set_sample_water(self, sample_id, water):
+        self.calls.append(("set_sample_water", sample_id, water))
 
     def confirm_sample(self, sample_id, confirmed_by):
         self.calls.append(("confirm_sample", sample_id, confirmed_by))
@@ -209,6 +214,7 @@ class Fake:
     store: Store = field(default_factory=Store)
     resources: Resources = field(default_factory=Resources)
     lease: object | None = None  # usvd.mission.lease.FleetLease
+    water: object | None = None
     events: list = field(default_factory=list)
     went: list = field(default_factory=list)  # what was applied through go()
     adopted: list = field(default_factory=list)

@@ -48,6 +48,7 @@ class Context(Protocol):
     store: object  # usvd.mission.store.MissionStore
     resources: object  # usvd.services.resources.Resources: the rack, the battery
     lease: object | None  # usvd.mission.lease.FleetLease: may a fleet station start
+    water: object | None  # usvd.services.water.WaterService (None: no water data)
 
     @property
     def state(self) -> MissionState: ...
