@@ -75,6 +75,9 @@ FLEET = {
     "fleet.renew_s": 0.5,
     "fleet.rpc_timeout_s": 2.0,
     "fleet.allocate_time_s": 0.5,
+    # a lost boat's station given up in doubt after the lease, margin and rpc (7 s) and a
+    # station's longest time at SPEEDUP (a 300 m leg, the hold, three pumpings: ~40 s wall)
+    "fleet.in_doubt_after_s": 60.0,
 }
 KB = 1024
 STORAGE = {"storage.min_free_bytes": 1024 * KB, "storage.reserve_bytes": 512 * KB}
