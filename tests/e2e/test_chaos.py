@@ -20,12 +20,7 @@ def test_a_short_soak_keeps_every_invariant(tmp_path):
     done = subprocess.run(
         [sys.executable, "-m", "usvd.cli", "bench", "chaos", "--boats", "3", "--stations", "10",
          "--faults", "15", "--seed", "3", "--fault-gap-s", "3", "--workdir", str(tmp_path / "w"),
-         "--json", str(out),
-         # A station granted to a boat that never comes back stays 'assigned' to it in the
-         # fleet's store for ever (neither reassigned nor failed with a reason): the soak's
-         # "no station lost" fails on it (seed 3: c00). Put boat_lost back once the fleet
-         # service settles such a station.
-         "--without", "boat_lost"],
+         "--json", str(out)],
         capture_output=True, text=True, timeout=880,
     )  # fmt: skip
     report = json.loads(out.read_text())["soak"]
