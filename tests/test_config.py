@@ -330,3 +330,10 @@ def test_a_udp_instrument_off_loopback_is_a_config_error_naming_its_key(tmp_path
     with pytest.raises(ConfigError) as e:
         load_config(f)
     assert "instruments" in str(e.value) and "senders" in str(e.value)
+
+
+def test_a_station_is_given_up_in_doubt_only_after_its_boat_could_have_started_it():
+    with pytest.raises(ConfigError, match="in_doubt_after_s \\(30\\) must exceed .* \\(30\\)"):
+        load_config(None, {"fleet.in_doubt_after_s": 30.0})  # 20 + 5 + 5
+    cfg = load_config(None, {"fleet.lease_s": 1.5, "fleet.in_doubt_after_s": 12.0})
+    assert cfg.fleet.in_doubt_after_s == 12.0
