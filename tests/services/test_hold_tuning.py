@@ -9,32 +9,11 @@ from __future__ import annotations
 
 import asyncio
 import json
-import threading
 
 import pytest
 
-from sim.autopilot import SimAutopilot, SimConfig
-from sim.world import get_world
 from usvd.autopilot import AutopilotLink
 from usvd.services.hold_tuning import HoldTuning
-
-HOME = (47.0, 8.0)
-
-
-@pytest.fixture
-def sim():
-    s = SimAutopilot.from_world(
-        get_world("paper30"), HOME, SimConfig(speedup=20.0, gps_fix_s=0.5, ekf_s=1.0)
-    )
-    link = s.add_link("tcp:127.0.0.1:0")
-    thread = threading.Thread(target=s.run, daemon=True)
-    thread.start()
-    try:
-        yield s, link.url
-    finally:
-        s.stop()
-        thread.join(5)
-        s.close()
 
 
 def run(url: str, scenario):

@@ -1,0 +1,28 @@
+"""Fixtures more than one test module uses."""
+
+import threading
+
+import pytest
+
+from sim.autopilot import SimAutopilot, SimConfig
+from sim.world import get_world
+
+HOME = (47.0, 8.0)
+
+
+@pytest.fixture
+def sim():
+    """Simulated Rover (relay 0 only, as Rover SITL) serving one TCP port, in a thread:
+    (the simulator, its URL)."""
+    s = SimAutopilot.from_world(
+        get_world("paper30"), HOME, SimConfig(speedup=20.0, gps_fix_s=0.5, ekf_s=1.0)
+    )
+    link = s.add_link("tcp:127.0.0.1:0")
+    thread = threading.Thread(target=s.run, daemon=True)
+    thread.start()
+    try:
+        yield s, link.url
+    finally:
+        s.stop()
+        thread.join(5)
+        s.close()
