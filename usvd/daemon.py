@@ -182,6 +182,7 @@ class Daemon:
             cfg.mission, self.frame, self.inputs, self.planner, self.commands,
             self.telemetry, self.store, self.pump, self.link, self.resources, hold, self.lease,
         )  # fmt: skip
+        self.helm.free_reserve = disk.release
         self.watch = FailsafeWatch(cfg.failsafe, self.link, self.helm, gps)
         self.fence = FenceService(
             cfg, self.frame, self.link, self.known, self.mapper, self._map_changed, event,

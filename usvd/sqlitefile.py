@@ -28,7 +28,9 @@ def write(lock: threading.Lock, db: sqlite3.Connection) -> Iterator[sqlite3.Conn
         db.execute("BEGIN IMMEDIATE")
         try:
             yield db
+            db.execute("COMMIT")
         except BaseException:
-            db.execute("ROLLBACK")
+            # a COMMIT that failed (a full disk) may have rolled back already
+            if db.in_transaction:
+                db.execute("ROLLBACK")
             raise
-        db.execute("COMMIT")

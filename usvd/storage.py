@@ -15,7 +15,6 @@ file system (`shutil.disk_usage`, a statvfs: microseconds) and
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
 import sqlite3
@@ -69,10 +68,14 @@ class DiskSpace:
             self._make_reserve()
         return Space(str(self.path), shutil.disk_usage(self.path).free, self.min_free_bytes, low)
 
-    def release(self) -> None:
-        """Give the reserve's bytes back to the file system (for the work held)."""
-        with contextlib.suppress(FileNotFoundError):
+    def release(self) -> bool:
+        """Give the reserve's bytes back to the file system (for the work held); whether
+        there was one to give."""
+        try:
             self.reserve.unlink()
+        except FileNotFoundError:
+            return False
+        return True
 
     def _reserved(self) -> int:
         try:

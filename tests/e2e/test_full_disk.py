@@ -54,10 +54,13 @@ def test_full_disk_refuses_new_work_finishes_what_it_holds_and_survives_kill_9(
         stack.start_daemon()
         assert shore.wait(lambda: len(shore.status) > n_status, 180), "restarted daemon not heard"
         assert shore.wait(lambda: storage(shore).get("low") is True, 15)
-        # (the status may come a moment before the event)
-        assert shore.wait(lambda: len(shore.kinds("disk_full")) == 2, 15), shore.kinds("disk_full")
+        # the restarted daemon says it again: in its log, and as an event (sent once the bus
+        # is up; a shore whose subscription has not matched the new session yet misses it,
+        # the status above is what it hears for sure)
         log = (stack.workdir / "daemon.log").read_text(errors="replace")
-        assert "disk_full" in log and "bytes free" in log
+        said = [ln for ln in log.splitlines() if "disk_full: " in ln and "bytes free" in ln]
+        assert len(said) == 2, said
+        assert "0 bytes free" in said[1]
 
         for f in (filler, state / "filler2"):
             f.unlink()

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
+import sqlite3
+from collections.abc import Callable
 
 from usvd import timebase
 from usvd.autopilot import AutopilotLink, CommandError
@@ -34,8 +37,11 @@ from usvd.services.inputs import InputPipeline
 from usvd.services.planner import PlannerService
 from usvd.services.resources import Resources
 from usvd.services.telemetry import Telemetry
+from usvd.storage import is_disk_full
 
 LOOKAHEAD_CAPTURES = 3.0  # carrot distance, in capture radii
+
+log = logging.getLogger("usvd")
 
 
 class Helm:
@@ -59,6 +65,8 @@ class Helm:
         self.cfg, self.frame, self.inputs, self.planner = cfg, frame, inputs, planner
         self.autopilot, self.telemetry, self.store, self.pump = autopilot, telemetry, store, pump
         self.link, self.resources, self.hold, self.lease = link, resources, hold, lease
+        # gives the storage reserve back, True if there was one (`DiskSpace.release`)
+        self.free_reserve: Callable[[], bool] = lambda: False
         self._home = None if cfg.home is None else frame.to_enu(*cfg.home)
         self._launch: tuple[float, float] | None = None  # the autopilot's home at first arming
         self.mission = Mission(on_transition=telemetry.on_transition, clock=timebase.DEFAULT.utc)
@@ -118,8 +126,17 @@ class Helm:
         return self.frame.to_enu(task.lat, task.lon)
 
     async def stored(self, fn, *args, **kwargs):
-        """`fn(*args, **kwargs)` on the store, in the default executor (each write an fsync)."""
-        return await asyncio.get_running_loop().run_in_executor(None, lambda: fn(*args, **kwargs))
+        """`fn(*args, **kwargs)` on the store, in the default executor (each write an fsync).
+        A write the disk had no room for is tried once more after `free_reserve` gave the
+        reserve's bytes back (the disk filled between two of the storage watch's checks)."""
+        loop = asyncio.get_running_loop()
+        try:
+            return await loop.run_in_executor(None, lambda: fn(*args, **kwargs))
+        except sqlite3.OperationalError as exc:
+            if not (is_disk_full(exc) and self.free_reserve()):
+                raise
+            log.warning("the disk filled under a store write: the reserve released, tried again")
+            return await loop.run_in_executor(None, lambda: fn(*args, **kwargs))
 
     # --- arbitration ------------------------------------------------------------------------
     def step(self) -> None:

@@ -251,7 +251,8 @@ class WaterStore:
                 )
                 self._db.execute("COMMIT")
             except BaseException:
-                self._db.execute("ROLLBACK")
+                if self._db.in_transaction:  # a failed COMMIT may have rolled back already
+                    self._db.execute("ROLLBACK")
                 raise
             for key, sid in new.items():
                 self._series[key] = sid
