@@ -142,7 +142,18 @@ def test_home_parks_after_a_while_even_if_it_cannot_settle_and_at_once_when_disa
     assert ("park",) not in ctx.autopilot.calls
     ctx.t += 1.0
     b.step(ctx)
-    assert ctx.autopilot.calls[-1] == ("park",)
+    assert ("park",) not in ctx.autopilot.calls  # off the point after SETTLE_S, but at speed
+    ctx.speed = 0.3
+    b.step(ctx)
+    assert ctx.autopilot.calls[-1] == ("park",)  # slow: parked where it is
+    ctx, b = Fake(state=S.HOME, pos=(5.0, 0.0), speed=1.0), Home()
+    b.enter(ctx, "home")
+    ctx.t += 59.0
+    b.step(ctx)
+    assert ("park",) not in ctx.autopilot.calls
+    ctx.t += 1.0
+    b.step(ctx)
+    assert ctx.autopilot.calls[-1] == ("park",)  # SETTLE_MAX_S: parked even at speed
     off, b = Fake(state=S.HOME, pos=(5.0, 0.0), speed=1.0), Home()
     off.autopilot.armed = False
     b.enter(off, "resume")

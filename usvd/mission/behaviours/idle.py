@@ -14,7 +14,8 @@ from usvd.mission.state import MissionState as S
 
 MEASURING = object()  # the planner is measuring the next station's legs
 STILL_M_S = 0.5  # HOME: this slow on the home point, it may be disarmed
-SETTLE_S = 15.0  # HOME: disarmed after this long (mission clock) even if not settled
+SETTLE_S = 15.0  # HOME: disarmed after this long (mission clock) off the point, once slow
+SETTLE_MAX_S = 60.0  # ... and after this long even at speed (it draws power meanwhile)
 
 
 class Idle(Behaviour):
@@ -136,9 +137,10 @@ class Idle(Behaviour):
 
 class Home(Idle):
     """HOME: first the boat settles on the home point (GUIDED there until it is within the
-    capture radius and slow, SETTLE_S at most, for it draws power meanwhile; motors cut at
-    speed would let it coast on, towards the shore it was launched from), then it is held and
-    disarmed (HOLD). A new
+    capture radius and slow; after SETTLE_S once slow wherever it is, after SETTLE_MAX_S in any
+    case, for it draws power meanwhile; motors cut at speed would let it coast on, towards the
+    shore it was launched from: seen in CI, 5 s after a disarm at SETTLE_S), then it is held
+    and disarmed (HOLD). A new
     station sets it off again (re-arming), after the same checks as IDLE; a full rack or a low
     battery keeps it home, halted."""
 
@@ -169,8 +171,10 @@ class Home(Idle):
             return
         if pos is None or home is None or e is None:
             return
-        settled = math.dist(pos, home) <= ctx.cfg.capture_radius_m and e.speed <= STILL_M_S
-        if settled or ctx.now() - (self._since or ctx.now()) >= SETTLE_S:
+        slow, waited = e.speed <= STILL_M_S, ctx.now() - (self._since or ctx.now())
+        settled = slow and math.dist(pos, home) <= ctx.cfg.capture_radius_m
+        # never cut at speed before SETTLE_MAX_S: it would coast on, towards the shore
+        if settled or (slow and waited >= SETTLE_S) or waited >= SETTLE_MAX_S:
             ctx.autopilot.park()
             self._parked = True
         elif ctx.autopilot.driving:
