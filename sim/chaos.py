@@ -520,23 +520,23 @@ class Soak:
         self.note("restart", b.name, "daemon started again")
 
     def _fleet_kill(self, b: Boat, delay: float) -> bool | None:
-        if self.fleet is None or self.fleet.poll() is not None:
-            return False
-        self.fleet.kill()
-        self.fleet.wait()
-        self._down.add("fleet")
-        self.note("fleet_kill", None, f"kill -9 of the fleet service; restarted in {delay:.1f} s")
-        self.later(delay, lambda: self._restart("fleet", self.start_fleet))
-        return None
+        return self._kill_service("fleet", "the fleet service", self.start_fleet, delay)
 
     def _router_kill(self, b: Boat, delay: float) -> bool | None:
-        if self.router is None or self.router.poll() is not None:
+        return self._kill_service("router", "the router", self.start_router, delay)
+
+    def _kill_service(
+        self, name: str, what: str, start: Callable[[], None], delay: float
+    ) -> bool | None:
+        """kill -9 of the shore process `name` (self.<name>), started again after `delay`."""
+        proc = getattr(self, name)
+        if proc is None or proc.poll() is not None:
             return False
-        self.router.kill()
-        self.router.wait()
-        self._down.add("router")
-        self.note("router_kill", None, f"kill -9 of the router; restarted in {delay:.1f} s")
-        self.later(delay, lambda: self._restart("router", self.start_router))
+        proc.kill()
+        proc.wait()
+        self._down.add(name)
+        self.note(f"{name}_kill", None, f"kill -9 of {what}; restarted in {delay:.1f} s")
+        self.later(delay, lambda: self._restart(name, start))
         return None
 
     def _undo(self, b: Boat, kind: str, fn: Callable[..., None], *args: Any) -> None:
