@@ -5,7 +5,8 @@ by the simulated Rover's controllers; the sensors are derived from that truth wi
 sim/sensors.py: IMU at 50 Hz (gyro and accelerometer, the hull's roll and pitch in the
 specific force), the autopilot's attitude at 10 Hz (heading, and roll/pitch with an AHRS's
 slow levelling error), GPS at 5 Hz stamped when it reaches the autopilot, `GPS_LAG_S` after
-the receiver measured, and the motors' state (HOLD or driving) at 1 Hz. They are fed to
+the receiver measured, the motors' state (HOLD or driving) at 1 Hz and the throttle (VFR_HUD's
+integer percent) at 2 Hz. They are fed to
 `PoseFilter` in timestamp order. Measured: position / heading / speed RMSE of raw GPS and of
 the filter (after a 20 s warm-up, at 10 Hz); the same with 5% multipath outliers and how many
 were rejected; the error at the end of a 30 s GPS outage in which the autopilot stops the boat
@@ -28,9 +29,9 @@ import numpy as np
 from sim.bench_replay import cpu_us_per_input
 from sim.sensors import GRAVITY, GpsModel, HeadingModel, ImuModel
 from sim.tracks import RATE_HZ, TRACKS, Track
-from usvd.estimation import GpsFix, Propulsion
+from usvd.estimation import GpsFix, Propulsion, Throttle
 from usvd.estimation.filter import PoseFilter
-from usvd.estimation.motion import DIM
+from usvd.estimation.motion import PHYSICAL
 from usvd.geo import LocalFrame
 
 FRAME = LocalFrame(46.2044, 6.1432)  # Lake Geneva
@@ -40,6 +41,7 @@ OUTAGE_S = 30.0
 HOLD_AFTER_S = 8.0  # into the outage, the autopilot's EKF failsafe switches to HOLD
 GPS_LAG_S = 0.1  # the receiver's latency (ArduPilot SITL's SIM_GPS1_LAG_MS)
 EVAL_EVERY = 5  # errors at 10 Hz
+THROTTLE_HZ = 2.0  # VFR_HUD, as the daemon asks for it
 CHI2_2D_99 = 9.21
 
 
@@ -87,6 +89,14 @@ def _truth_state(track: Track, k: int, errors: np.ndarray) -> np.ndarray:
                      errors[k, 1], errors[k, 2], errors[k, 3], track.sideways[k]])  # fmt: skip
 
 
+def _nees(est, truth: np.ndarray) -> float:
+    """NEES over the physical states (all but the throttle gain, a model parameter with no
+    truth)."""
+    e = est.state[:PHYSICAL] - truth
+    e[2] = math.remainder(e[2], 2 * math.pi)
+    return float(e @ np.linalg.solve(est.covariance[:PHYSICAL, :PHYSICAL], e))
+
+
 def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel):
     """Every sensor's messages over the track, in timestamp order, as (t, k, message,
     outlier) where k is the truth sample the message was measured at; and the sensors' slowly
@@ -98,6 +108,7 @@ def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel)
     gps_every = round(RATE_HZ / gps.rate_hz)
     heading_every = round(RATE_HZ / compass.rate_hz)
     every_s = round(RATE_HZ)
+    throttle_every = round(RATE_HZ / THROTTLE_HZ)
     for k in range(len(track.t)):
         t = float(track.t[k])
         accel = (float(track.accel_fwd[k]), float(track.accel_stb[k]))
@@ -107,6 +118,9 @@ def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel)
             out.append((t, k, compass.measure(t, float(track.heading[k]), roll, pitch), False))
         if k % every_s == 0:
             out.append((t, k, Propulsion(t, bool(track.driving[k])), False))
+        if k % throttle_every == 0:  # Rover reports |throttle| in percent
+            percent = round(abs(float(track.throttle[k])) * 100)
+            out.append((t, k, Throttle(t, percent / 100.0), False))
         if k % gps_every == 0:
             fix = gps.measure(t, float(track.x[k]), float(track.y[k]), float(track.vel_e[k]),
                               float(track.vel_n[k]))  # fmt: skip
@@ -168,10 +182,9 @@ def simulate(track: Track, seed: int, outlier_rate: float = 0.0, outage: bool = 
             run.pos_err.append(math.hypot(est.x - track.x[k], est.y - track.y[k]))
             run.heading_err.append(math.remainder(est.heading - track.heading[k], 2 * math.pi))
             run.speed_err.append(est.speed - math.hypot(track.vel_e[k], track.vel_n[k]))
-            e = est.state - _truth_state(track, k, errors)
-            e[2] = math.remainder(e[2], 2 * math.pi)
-            run.nees.append(float(e @ np.linalg.solve(est.covariance, e)))
-            run.pos_nees.append(float(e[:2] @ np.linalg.solve(est.covariance[:2, :2], e[:2])))
+            run.nees.append(_nees(est, _truth_state(track, k, errors)))
+            e = np.array([est.x - track.x[k], est.y - track.y[k]])
+            run.pos_nees.append(float(e @ np.linalg.solve(est.covariance[:2, :2], e)))
     if cpu:
         run.cpu_us.append(cpu_us_per_input(PoseFilter(FRAME), [m for _, _, m, _ in messages]))
     return run
@@ -209,7 +222,7 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
         "reaccept_s": dark.reaccept_s,
         "reanchors": clean.reanchors,
         "nees_mean": float(np.mean(clean.nees)),
-        "state_dim": DIM,
+        "state_dim": PHYSICAL,
         "pos_nees_mean": float(np.mean(clean.pos_nees + dark.pos_nees)),
         "inside_99pct": float(np.mean(np.array(clean.pos_nees + dark.pos_nees) <= CHI2_2D_99)),
         # mean CPU microseconds per input: predict to its time + update (all kinds)

@@ -10,13 +10,21 @@ job (`usvd.autopilot`), so these stay pure conversions. Units as MAVLink sends t
   the same scaled values).
 - ATTITUDE: roll, pitch, yaw in rad (yaw clockwise from north).
 - HEARTBEAT: base_mode's armed flag and Rover's custom_mode (HOLD stops the motors).
+- VFR_HUD: throttle in integer percent, 0..100 (Rover's motor output).
 """
 
 from __future__ import annotations
 
 import math
 
-from usvd.estimation.inputs import GpsFix, Heading, Imu, Propulsion, velocity_from_course
+from usvd.estimation.inputs import (
+    GpsFix,
+    Heading,
+    Imu,
+    Propulsion,
+    Throttle,
+    velocity_from_course,
+)
 
 GRAVITY = 9.80665  # m/s^2 per G
 GPS_UERE_M = 2.0  # 1-sigma range error per unit HDOP, used when the receiver gives no h_acc
@@ -63,3 +71,8 @@ def propulsion(msg, t: float) -> Propulsion:
     """An autopilot HEARTBEAT -> Propulsion: driving unless disarmed or in HOLD."""
     armed = bool(msg.base_mode & ARMED_FLAG)
     return Propulsion(t=t, driving=armed and msg.custom_mode != ROVER_HOLD)
+
+
+def throttle(msg, t: float) -> Throttle:
+    """VFR_HUD -> Throttle (percent -> fraction)."""
+    return Throttle(t=t, fraction=msg.throttle / 100.0)
