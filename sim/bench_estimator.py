@@ -118,9 +118,8 @@ def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel)
             out.append((t, k, compass.measure(t, float(track.heading[k]), roll, pitch), False))
         if k % every_s == 0:
             out.append((t, k, Propulsion(t, bool(track.driving[k])), False))
-        if k % throttle_every == 0:  # Rover reports |throttle| in percent
-            percent = round(abs(float(track.throttle[k])) * 100)
-            out.append((t, k, Throttle(t, percent / 100.0), False))
+        if k % throttle_every == 0:  # in integer percent, as VFR_HUD has it
+            out.append((t, k, Throttle(t, round(float(track.throttle[k]) * 100) / 100.0), False))
         if k % gps_every == 0:
             fix = gps.measure(t, float(track.x[k]), float(track.y[k]), float(track.vel_e[k]),
                               float(track.vel_n[k]))  # fmt: skip

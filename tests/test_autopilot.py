@@ -126,6 +126,8 @@ def test_the_hud_throttle_becomes_a_throttle_fraction_timed_by_arrival():
     m = estimator_input(hud, clock)
     assert isinstance(m, Throttle) and m.fraction == pytest.approx(0.37)
     assert m.t == pytest.approx(7.0)  # VFR_HUD carries no time
+    astern = wire(lambda mav: mav.vfr_hud_encode(0.0, 0.3, 90, 65536 - 7, 0.0, 0.0))
+    assert estimator_input(astern, clock).fraction == pytest.approx(-0.07)  # Rover's int16
 
 
 def test_a_gps_message_without_a_fix_is_timed_by_arrival_not_by_its_frozen_stamp():

@@ -48,7 +48,7 @@ class Drive:
             if self.propulsion and k % 50 == 0:
                 self.filt.update(Propulsion(t, bool(tr.driving[k])))
             if self.propulsion and k % 25 == 0:
-                self.filt.update(Throttle(t, round(abs(float(tr.throttle[k])) * 100) / 100.0))
+                self.filt.update(Throttle(t, round(float(tr.throttle[k]) * 100) / 100.0))
             if k % 5 == 0:
                 self.filt.update(self.compass.measure(t, float(tr.heading[k]), roll, pitch))
             if k % 10 == 0:

@@ -25,7 +25,7 @@ def test_the_throttle_says_nothing_near_rest_and_follows_the_hull_when_it_drives
     assert values[:4] == [None] * 4  # the hull has not followed yet
     followed = [v for v in values if v is not None]
     assert followed[-1] == pytest.approx(math.sqrt(0.64), rel=1e-3)  # steady: sqrt(throttle)
-    assert all(b >= a for a, b in zip(followed, followed[1:]))  # it follows, never overshoots
+    assert np.all(np.diff(followed) >= 0.0)  # it follows, never overshoots
 
 
 def test_a_throttle_reading_that_is_not_one_is_refused():

@@ -10,7 +10,7 @@ job (`usvd.autopilot`), so these stay pure conversions. Units as MAVLink sends t
   the same scaled values).
 - ATTITUDE: roll, pitch, yaw in rad (yaw clockwise from north).
 - HEARTBEAT: base_mode's armed flag and Rover's custom_mode (HOLD stops the motors).
-- VFR_HUD: throttle in integer percent, 0..100 (Rover's motor output).
+- VFR_HUD: throttle in integer percent, Rover's motor output -100..100 wrapped into a uint16.
 """
 
 from __future__ import annotations
@@ -74,5 +74,7 @@ def propulsion(msg, t: float) -> Propulsion:
 
 
 def throttle(msg, t: float) -> Throttle:
-    """VFR_HUD -> Throttle (percent -> fraction)."""
-    return Throttle(t=t, fraction=msg.throttle / 100.0)
+    """VFR_HUD -> Throttle (percent -> fraction). Rover sends its motors' throttle, -100..100,
+    in the message's uint16 field, so reversing arrives wrapped (65529 is -7%)."""
+    percent = msg.throttle - 65536 if msg.throttle >= 32768 else msg.throttle
+    return Throttle(t=t, fraction=percent / 100.0)
