@@ -138,7 +138,7 @@ class FilterConfig:
     stopped_speed_sigma: float = 0.2  # m/s through the water at rest (wind, waves)
     vel_excess_s: float = 30.0  # memory of the GPS velocity's excess over the model
     throttle_lag_s: float = 1.0  # the hull follows a change of throttle within about this
-    min_throttle: float = 0.1  # below, the throttle says nothing of the speed (throttle.py)
+    min_throttle: float = 0.2  # below, the throttle says nothing of the speed (throttle.py)
     throttle_speed_sigma: float = 0.2  # m/s: speed through the water about k sqrt(throttle)
     throttle_excess_s: float = 60.0  # memory of what else is in it (waves, wind)
     max_jump_m: float = 1000.0  # fixes farther from the estimate (beyond 6 sigma) are refused

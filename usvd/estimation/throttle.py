@@ -16,8 +16,12 @@ to zero and the wrong current is what it drifts with: metres in 20 s. With the t
 speed is pinned while driving and the current is what is left of the GPS velocity.
 
 The relation holds at a steady throttle: the hull follows a change within about a second at
-speed (several near rest, where the relation is not used), so the throttle goes through that
-lag. Waves move both sides: the speed (the accelerometer feels their orbital velocity) and the
+speed, so the throttle goes through that lag; at low throttle (the SITL motorboat's pivots
+below 20%, a boat reversing to hold a station) it takes seconds or is another relation, and
+the throttle is not used there (`FilterConfig.min_throttle`: at 10% the shipped log's outage
+ended 3.4 m off, at 20% 2.7 m).
+
+Waves move both sides: the speed (the accelerometer feels their orbital velocity) and the
 throttle (Rover's speed controller chases it), against each other. Compared sample by sample,
 that anti-correlation drags k down on a straight leg (8.8 m off at the end of the windy
 transit's stopped outage, 3.4 m without waves), so both are compared smoothed the same way
