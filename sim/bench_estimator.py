@@ -12,8 +12,9 @@ the filter (after a 20 s warm-up, at 10 Hz); the same with 5% multipath outliers
 were rejected; the error at the end of a 30 s GPS outage in which the autopilot stops the boat
 (HOLD from 8 s in, as ArduPilot's EKF failsafe does), whether it lies inside the reported
 3-sigma ellipse, and how long the filter takes to accept GPS again (worst of the runs); the
-mean NEES over the full state and the share of 2-D position NEES inside the 99% ellipse; CPU
-microseconds per input. Prints a table; `--json FILE` writes the figures.
+mean NEES over the physical states (not the throttle's gain and smoothed speed, which have no
+truth) and the share of 2-D position NEES inside the 99% ellipse; CPU microseconds per input.
+Prints a table; `--json FILE` writes the figures.
 """
 
 from __future__ import annotations
