@@ -12,6 +12,8 @@ the filter (after a 20 s warm-up, at 10 Hz); the same with 5% multipath outliers
 were rejected; the error at the end of a 30 s GPS outage in which the autopilot stops the boat
 (HOLD from 8 s in, as ArduPilot's EKF failsafe does), whether it lies inside the reported
 3-sigma ellipse, and how long the filter takes to accept GPS again (worst of the runs); the
+same error and distance when the boat drives on through the outage (its autopilot's EKF kept
+its GPS, or another receiver did); the
 mean NEES over the physical states (not the throttle's gain and smoothed speed, which have no
 truth) and the share of 2-D position NEES inside the 99% ellipse; CPU microseconds per input.
 Prints a table; `--json FILE` writes the figures.
@@ -197,7 +199,7 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
     from their own random stream), so they differ only by what is being tested; the outage
     run drives the same pattern but stops in HOLD during the outage.
     """
-    clean, dirty, dark = Run(), Run(), Run()
+    clean, dirty, dark, driven = Run(), Run(), Run(), Run()
     hold = (OUTAGE_START_S + HOLD_AFTER_S, OUTAGE_START_S + OUTAGE_S)
     length = {} if duration_s is None else {"duration_s": duration_s}
     for i in range(runs):
@@ -206,6 +208,7 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
         clean.merge(simulate(track, s + 10, cpu=True))
         dirty.merge(simulate(track, s + 10, outlier_rate=0.05))
         dark.merge(simulate(TRACKS[name](s, hold=hold, **length), s + 10, outage=True))
+        driven.merge(simulate(track, s + 10, outage=True))
     updates = [u for kind in clean.update_us.values() for u in kind]
     return {
         "gps_rmse_m": _rms(clean.gps_err),
@@ -220,6 +223,8 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
         "outage_mahalanobis": dark.outage_mahalanobis,
         "outage_within_3sigma": bool(dark.outage_mahalanobis <= 3.0),
         "reaccept_s": dark.reaccept_s,
+        "driving_outage_error_m": driven.outage_error_m,
+        "driving_outage_mahalanobis": driven.outage_mahalanobis,
         "reanchors": clean.reanchors,
         "nees_mean": float(np.mean(clean.nees)),
         "state_dim": PHYSICAL,
@@ -242,6 +247,8 @@ JSON_KEYS = (
     "outliers_total",
     "outage_error_m",
     "outage_within_3sigma",
+    "driving_outage_error_m",
+    "driving_outage_mahalanobis",
     "reanchors",
     "nees_mean",
     "state_dim",
@@ -260,6 +267,8 @@ def targets(r: dict) -> dict[str, bool]:
         "all jumps rejected": r["outliers_rejected"] == r["outliers_total"],
         "outage<=10m": r["outage_error_m"] <= 10.0,
         "outage in 3sigma": r["outage_within_3sigma"],
+        "driving outage<=5m, 3sigma": r["driving_outage_error_m"] <= 5.0
+        and r["driving_outage_mahalanobis"] <= 3.0,
         "GPS back<=2s": r["reaccept_s"] <= 2.0,
         "NEES in [0.5,2]xdim": 0.5 * r["state_dim"] <= r["nees_mean"] <= 2.0 * r["state_dim"],
         ">=95% in 99% ellipse": r["inside_99pct"] >= 0.95,
@@ -281,6 +290,8 @@ def _table(results: dict[str, dict]) -> str:
         ("30 s outage: error m", "outage_error_m", "{:.2f}"),
         ("  Mahalanobis (<=3)", "outage_mahalanobis", "{:.2f}"),
         ("  GPS accepted after s", "reaccept_s", "{:.1f}"),
+        ("30 s outage driving: m", "driving_outage_error_m", "{:.2f}"),
+        ("  Mahalanobis (<=3)", "driving_outage_mahalanobis", "{:.2f}"),
         ("re-anchors (clean runs)", "reanchors", "{}"),
         ("NEES mean", "nees_mean", "{:.2f}"),
         ("state dim", "state_dim", "{}"),
