@@ -641,6 +641,80 @@ class MapDelta(_Stamped):
         )
 
 
+# --- the fleet service (shore -> dashboards) ----------------------------------------------------
+class _FleetPart(BaseModel):
+    model_config = ConfigDict(extra="forbid", ser_json_inf_nan="null")
+
+
+class FleetStationState(_FleetPart):
+    """One station of a fleet campaign as the fleet's store has it. `order`: its place (1, 2,
+    ...) in its boat's stations still to do, in visiting order (None once done, failed or
+    unassigned)."""
+
+    station_id: str
+    campaign: str
+    lat: float
+    lon: float
+    status: Literal["unassigned", "assigned", "done", "failed", "cancelled"]
+    boat: str | None = None
+    order: int | None = None
+    epoch: int | None = None
+    started: bool = False
+    in_doubt: bool = False
+    note: str = ""
+
+
+class FleetBoatState(_FleetPart):
+    """A boat as the fleet service sees it: its link, why it is unfit (None: fit), its last
+    lease answer's state and position [lat, lon], its stations still to do and the estimate
+    of the time they take (s, from its position now)."""
+
+    alive: bool
+    unfit: str | None = None
+    state: str | None = None
+    position: list[float] | None = None
+    remaining: int = 0
+    remaining_s: float | None = None
+
+
+class FleetCampaignState(_FleetPart):
+    """A campaign's progress: its stations by outcome."""
+
+    name: str
+    status: str
+    stations: int
+    done: int
+    failed: int
+    cancelled: int = 0
+
+
+class FleetEvent(_FleetPart):
+    """One event of the fleet's store (assigned, reassigned, released, in_doubt, boat_unfit,
+    campaign_done, ...), numbered by the store."""
+
+    seq: int
+    utc: float
+    kind: str
+    message: str
+    campaign: str | None = None
+    station: str | None = None
+    boat: str | None = None
+
+
+class FleetStatusMsg(_Stamped):
+    """`usv/<fleet>/status` (each round of the fleet service, and answered by its `status`
+    queryable): what a fleet map shows. `eta_s`: the fleet's estimate of the time left, the
+    largest of the boats' `remaining_s` (None with nothing assigned); `events`: the store's
+    last ones, so a dashboard that joins late still lists them."""
+
+    fleet: str
+    campaigns: list[FleetCampaignState] = Field(default_factory=list)
+    boats: dict[str, FleetBoatState] = Field(default_factory=dict)
+    stations: list[FleetStationState] = Field(default_factory=list)
+    eta_s: float | None = None
+    events: list[FleetEvent] = Field(default_factory=list)
+
+
 # --- parsing -----------------------------------------------------------------------------------
 M = TypeVar("M", bound=BaseModel)
 

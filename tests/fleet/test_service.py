@@ -23,6 +23,7 @@ from usvd.config import ZenohConfig, load_config
 from usvd.fleet.service import FleetService
 from usvd.fleet.store import FleetStore
 from usvd.geo import LocalFrame
+from usvd.messages import FleetStatusMsg
 
 FRAME = LocalFrame(47.0, 8.0)
 
@@ -355,3 +356,50 @@ def test_an_operator_releases_a_station_in_doubt_and_only_then_it_is_reassigned(
     assert f.store.campaigns()[0]["status"] == "active"
     again = shore("release", "c1", "c1-0", "--fleet")
     assert again.returncode == 1 and "is not in doubt" in again.stderr
+
+
+def test_the_fleets_status_is_published_with_each_boats_stations_in_order_and_reassignments(net):
+    boat, fleet, rpc = net
+    a, b = boat("a", xy=(0.0, 0.0)), boat("b", xy=(60.0, 0.0))
+    f = fleet()
+    viewer = zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[rpc.ep])))
+    heard: list[FleetStatusMsg] = []
+    sub = viewer.declare_subscriber(
+        "usv/fleet/status", lambda s: heard.append(FleetStatusMsg.model_validate_json(
+            s.payload.to_bytes())))  # fmt: skip
+    try:
+        assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+        reply = rpc("load", campaign(n=6))
+        assert reply["ok"], reply
+        routes = reply["routes"]
+
+        def order(msg: FleetStatusMsg) -> dict[str, list[str]]:
+            out: dict[str, list[str]] = {}
+            for s in sorted((s for s in msg.stations if s.order), key=lambda s: s.order):
+                out.setdefault(s.boat, []).append(s.station_id)
+            return out
+
+        assert wait_for(lambda: heard and order(heard[-1]) == {k: v for k, v in routes.items()
+                                                              if v}, 10)  # fmt: skip
+        msg = heard[-1]
+        assert msg.fleet == "fleet" and msg.campaigns[0].stations == 6
+        assert msg.boats["a"].alive and msg.boats["a"].remaining == len(routes["a"])
+        assert msg.eta_s == max(b.remaining_s for b in msg.boats.values()) and msg.eta_s > 0
+        # a dashboard that joins now asks the queryable
+        got = [r.ok.payload.to_bytes() for r in viewer.get("usv/fleet/status", timeout=5)]
+        assert FleetStatusMsg.model_validate_json(got[0]).stations == msg.stations
+        cut(a)
+        limbo = {s.station_id for s in f.store.stations() if s.boat == "a" and s.granted}
+        moved = set(routes["a"]) - limbo
+
+        def reassigned(m: FleetStatusMsg) -> set[str]:
+            return {e.station for e in m.events if e.kind == "reassigned" and e.boat == "b"}
+
+        assert wait_for(lambda: reassigned(heard[-1]) >= moved, 20), heard[-1].events
+        last = heard[-1]
+        assert set(order(last)["b"]) >= moved and not last.boats["a"].alive
+        assert sorted(s.order for s in last.stations if s.boat == "b" and s.order) == list(
+            range(1, len(order(last)["b"]) + 1))  # fmt: skip
+    finally:
+        sub.undeclare()
+        viewer.close()

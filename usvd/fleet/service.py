@@ -26,6 +26,11 @@ A shore process with its own Zenoh session and SQLite store (`usvd.fleet.store`)
   vessel id (`usvd.claim`); a second one exits with status 3.
 - After `kill -9` it starts from its store as if it had just sent every boat a lease: nothing
   is reassigned before a lease could have run out.
+- What a fleet map shows is published on `usv/<fleet.name>/status` after every round and every
+  change an rpc makes, and answered by a queryable there (`FleetStatusMsg`,
+  `usvd.fleet.progress`): each boat's stations in visiting order, what is done or failed, the
+  campaigns' progress, each boat's time left and the fleet's ETA, the store's last events (a
+  reassignment among them). Viewers may read it, as they read a boat's `status`.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ from usvd.bus import open_session, rpc_call, zenoh_config
 from usvd.claim import VesselClaim
 from usvd.config import LOOPBACK_LISTEN, Config
 from usvd.fleet.allocate import Boat, Station, allocate
+from usvd.fleet.progress import Legs, fleet_status
 from usvd.fleet.store import FleetStation, FleetStore, FleetStoreError
 from usvd.messages import (
     CampaignCommand,
@@ -63,6 +69,7 @@ FLEET_VERBS = ("load", "status", "cancel", "release")
 LOAD_TIMEOUT_S = 60.0
 UNANSWERED = ("no daemon answered", "no reply from")  # rpc_call's errors of its own
 STORE_NAME = "fleet.sqlite3"
+EVENTS_SHOWN = 20  # the store's last events in each status message
 
 
 class FleetLoad(CampaignCommand):
@@ -129,6 +136,9 @@ class FleetService:
         self._lock = asyncio.Lock()  # one allocation at a time
         self._started = time.monotonic()
         self._usable_seen: set[str] = set()  # boats fit to take stations at the last round
+        self.legs: dict[str, Legs] = {}  # each boat's metres over water, from its last solve
+        self._status_pub: Any = None
+        self._status: bytes = b""  # the last status published (the queryable's answer)
 
     # --- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> FleetService:
@@ -153,7 +163,11 @@ class FleetService:
         self._declared += [
             s.declare_queryable(f"{self.keys.prefix}/rpc/*", self._on_query),
             s.liveliness().declare_subscriber("usv/*/alive", self._on_alive, history=True),
+            s.declare_queryable(self.keys.status, self._on_status_query),
         ]
+        self._status_pub = s.declare_publisher(self.keys.status)
+        self._declared.append(self._status_pub)
+        await self.publish()
         return self
 
     async def close(self) -> None:
@@ -194,6 +208,11 @@ class FleetService:
             log.info("boat %s %s", name, "up" if up else "down")
         view.alive = up
 
+    def _on_status_query(self, query: zenoh.Query) -> None:
+        with contextlib.suppress(Exception), query:
+            if self._status:
+                query.reply(self.keys.status, self._status, encoding="application/json")
+
     def _rival(self, key: str) -> None:
         log.warning("another fleet service claims %s: it must not start", self.keys.prefix)
 
@@ -230,6 +249,8 @@ class FleetService:
             await self.db.event("rpc_refused", f"{verb}: {reply.error}")
         with contextlib.suppress(Exception), query:
             query.reply(key, reply.to_json(), encoding="application/json")
+        if verb != "status":
+            await self.publish()  # what it changed (or the refusal's event) on the map now
 
     # --- boats -------------------------------------------------------------------------------
     async def _rpc(self, boat: str, verb: str, payload: dict, timeout_s: float | None = None):
@@ -347,6 +368,18 @@ class FleetService:
         if await self.db.stations("unassigned") or (idle and assigned):
             async with self._lock:
                 await self.reallocate()
+        await self.publish()
+
+    async def publish(self) -> None:
+        """The fleet's status (`usvd.fleet.progress`) on `usv/<fleet>/status`."""
+        boats = {b: {"alive": v.alive, "unfit": v.unhealthy, "state": v.reply.get("state"),
+                     "position": v.reply.get("position")} for b, v in self.boats.items()}
+        msg = fleet_status(self.fc.name, await self.db.campaigns(), await self.db.stations(),
+                           boats, self.legs, self.cfg.mission.cruise_speed_m_s, self._service_s,
+                           await self.db.recent_events(EVENTS_SHOWN))  # fmt: skip
+        self._status = msg.to_json()
+        if self._status_pub is not None:
+            self._status_pub.put(self._status, encoding="application/json")
 
     # --- allocation ------------------------------------------------------------------------------
     def _service_s(self, st: FleetStation) -> float:
@@ -388,11 +421,13 @@ class FleetService:
         got, left_out = await self._matrices(names, pts)
         if not got:
             return None, left_out
+        ids = {s.station_id: i + 1 for i, s in enumerate(todo)}
         stations = [Station(s.station_id, self._service_s(s)) for s in todo]
         taken = [s for s in await self.db.stations("assigned") if s.started]
         busy = {s.boat: self._service_s(s) for s in taken}
         boats = [self._boat(b, got[b], todo, busy.get(b, 0.0), frozenset(pinned.get(b, ())))
                  for b in got]  # fmt: skip
+        self.legs |= {b.name: Legs(ids, b.matrix) for b in boats}
         alloc = await self._loop.run_in_executor(
             None, allocate, stations, boats, self.fc.allocate_time_s
         )
@@ -531,5 +566,5 @@ class FleetService:
                 }
                 for b, v in sorted(self.boats.items())
             },  # fmt: skip
-            "events": (await self.db.events())[-50:],
+            "events": await self.db.recent_events(50),
         }

@@ -335,6 +335,11 @@ class FleetStore:
         return [dict(r) for r in self._read("SELECT * FROM events WHERE seq > ? ORDER BY seq",
                                             (after,))]  # fmt: skip
 
+    def recent_events(self, n: int) -> list[dict]:
+        """The last `n` events, oldest first."""
+        return [dict(r) for r in self._read("SELECT * FROM (SELECT * FROM events ORDER BY seq"
+                                            " DESC LIMIT ?) ORDER BY seq", (n,))]  # fmt: skip
+
     def _event(self, db, kind, message, campaign=None, station=None, boat=None) -> None:
         db.execute("INSERT INTO events (utc, kind, campaign, station, boat, message) VALUES"
                    " (?,?,?,?,?,?)",
