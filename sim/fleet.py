@@ -6,7 +6,11 @@ rpc verbs (a task list kept in memory: no autopilot, planner or store behind it)
 for a fleet of whole daemons where only the traffic matters: `usvd bench dashboard` runs three.
 Given a water store (`usvd.water.store`, a real SQLite file: `survey` fills one), a boat
 answers `rpc/water` from it; it publishes `water_values` on `usv/<v>/water` (1 Hz) and
-`instruments` in its status, as the daemon does, when a test sets them.
+`instruments` in its status, as the daemon does, when a test sets them. It answers the fleet
+service's verbs (`usvd.fleet`) as a daemon does: `rpc/distances` in straight lines from where it
+is, `rpc/fleet_lease` with the lease's rules (a station granted is taken when it is on none, a
+queued one the fleet no longer says it holds is dropped); `finish(task_id)` ends the station it
+is on, as a sample would.
 
     python -m sim.fleet --boats 3 --listen tcp/127.0.0.1:PORT [--size 1000]
         [--water N --water-dir DIR]   # the first boat with a survey of N readings
@@ -19,6 +23,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import hashlib
 import math
 import signal
 import sys
@@ -35,6 +40,8 @@ from usvd.grid import FREE, UNKNOWN
 from usvd.messages import (
     CancelCommand,
     CommandRejected,
+    DistancesCommand,
+    FleetLeaseCommand,
     LinkHealth,
     MapDelta,
     MapSnapshot,
@@ -93,9 +100,14 @@ class SyntheticBoat:
                 samples=lambda: {"samples": []},
                 tasks=lambda: {"tasks": list(self.tasks.values())},
                 water=self._water_page if water is not None else None,
+                fleet_lease=self._lease,
+                distances=self._distances,
             ),
         )
         self.published = {"pose": 0, "status": 0}
+        self.t0 = time.monotonic()  # the circle's start (run() starts it again)
+        self.chart_id = hashlib.sha256(self.chart.tobytes()).hexdigest()
+        self.taken: str | None = None  # the fleet station it is on
 
     async def start(self) -> SyntheticBoat:
         await self.bus.start()
@@ -121,6 +133,8 @@ class SyntheticBoat:
             "status": "queued",
             "attempts": 0,
             "note": "",
+            "campaign": cmd.campaign,
+            "epoch": cmd.epoch,
         }
         self.bus.publish_event("task", f"task {cmd.task_id} {result}", task_id=cmd.task_id)
         return {"result": result}
@@ -138,6 +152,37 @@ class SyntheticBoat:
             raise CommandRejected(f"nothing to resume in {self.state}")
         self.state = {"pause": "paused", "hold": "paused", "resume": "transit"}.get(verb, "idle")
         return {"state": self.state}
+
+    def _distances(self, cmd: DistancesCommand) -> dict[str, Any]:
+        here = self.pose_at(time.monotonic() - self.t0)
+        pts = np.array([(here.x, here.y), *(self.frame.to_enu(p.lat, p.lon) for p in cmd.points)])
+        matrix = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+        return {"matrix": matrix.tolist(), "refused": {}, "chart": self.chart_id}
+
+    def _lease(self, cmd: FleetLeaseCommand) -> dict[str, Any]:
+        held = {**cmd.held, **cmd.grants}
+        fleet = [t for t in self.tasks.values() if t["epoch"] is not None]
+        for t in fleet:
+            if t["status"] == "queued" and held.get(t["task_id"]) != t["epoch"]:
+                t["status"], t["note"] = "cancelled", f"reassigned by the fleet service {cmd.fleet}"
+        if self.taken is None:
+            nxt = next((t for t in fleet if t["status"] == "queued"
+                        and cmd.grants.get(t["task_id"]) == t["epoch"]), None)  # fmt: skip
+            if nxt is not None:
+                nxt["status"], self.taken = "active", nxt["task_id"]
+        pos = self.pose_at(time.monotonic() - self.t0)
+        return {
+            "tasks": [{k: t[k] for k in ("task_id", "epoch", "status", "note")} for t in fleet],
+            "taken": self.taken, "state": self.state, "halted": False,
+            "position": [pos.lat, pos.lon], "bottles_left": None, "chart": self.chart_id,
+        }  # fmt: skip
+
+    def finish(self, status: str = "done") -> str | None:
+        """The fleet station it is on ends (`done`, or `failed`); its id (None: on none)."""
+        task_id, self.taken = self.taken, None
+        if task_id is not None:
+            self.tasks[task_id]["status"] = status
+        return task_id
 
     def _water_page(self, q: WaterQuery) -> dict[str, Any]:
         try:
@@ -215,11 +260,11 @@ class SyntheticBoat:
     async def run(self, stop: asyncio.Event) -> None:
         """Publish until `stop`: pose every 1/pose_hz, status every 1/status_hz, a map delta
         each second."""
-        t0 = time.monotonic()
-        next_pose = next_status = next_reveal = t0
+        self.t0 = time.monotonic()
+        next_pose = next_status = next_reveal = self.t0
         while not stop.is_set():
             now = time.monotonic()
-            pose = self.pose_at(now - t0)
+            pose = self.pose_at(now - self.t0)
             if now >= next_pose:
                 self.bus.publish_pose(PoseMsg(vessel_id=self.vessel_id, **pose.model_dump()))
                 self.published["pose"] += 1

@@ -22,6 +22,8 @@ from tests.bus_daemon import free_port
 from usvd.bus import rpc_call, zenoh_config
 from usvd.config import ZenohConfig, load_config
 from usvd.dashboard.server import serve
+from usvd.fleet.service import FleetService
+from usvd.fleet.store import FleetStore
 
 STALE_S = 1.0
 CHART = random_lake(40, 5, resolution=2.0).chart.cells
@@ -294,3 +296,78 @@ def test_serve_says_why_it_cannot_start(capsys):
     with pytest.raises(SystemExit):
         main(["--http", "no-port"])
     assert "expected HOST:PORT, got 'no-port'" in capsys.readouterr().err
+
+
+@contextlib.asynccontextmanager
+async def fleet_service(port: int, tmp_path):
+    """`usvd fleet serve`'s service in this loop, connected to the boat's port, quick leases."""
+    cfg = load_config(None, {"zenoh.mode": "client", "zenoh.connect": [f"tcp/127.0.0.1:{port}"],
+                             "zenoh.multicast_scouting": False, "fleet.renew_s": 0.3,
+                             "fleet.lease_s": 1.5, "fleet.lease_margin_s": 0.5,
+                             "fleet.rpc_timeout_s": 1.0, "fleet.allocate_time_s": 0.3})  # fmt: skip
+    store = FleetStore(tmp_path / "fleet.sqlite3")
+    service = await FleetService(cfg, store).start()
+    stop = asyncio.Event()
+    task = asyncio.create_task(service.run(stop))
+    try:
+        yield service
+    finally:
+        stop.set()
+        await task
+        await service.close()
+        store.close()
+
+
+def test_the_fleet_services_status_reaches_the_pages_and_a_late_page_gets_its_events(tmp_path):
+    async def main():
+        port = free_port()  # a router, as on shore: the boat, the fleet service, the dashboard
+        ep = f"tcp/127.0.0.1:{port}"
+        router = zenoh.open(zenoh_config(ZenohConfig(mode="router", listen=[ep],
+                                                     multicast_scouting=False)))  # fmt: skip
+        b = await SyntheticBoat("b1", CHART, 2.0, {"connect": [ep], "multicast_scouting": False,
+                                                   "listen": ["tcp/127.0.0.1:0"]}).start()
+        stop = asyncio.Event()
+        pub = asyncio.create_task(b.run(stop))
+        try:
+            await fleet_map(port, tmp_path, b)
+        finally:
+            stop.set()
+            await pub
+            await b.close()
+            router.close()
+
+    async def fleet_map(port, tmp_path, b):
+        async with dashboard(port) as http, fleet_service(port, tmp_path) as service:
+            await eventually(http, lambda vs: "b1" in vs and vs["b1"]["chart"])
+            ws = await http.ws_connect("/ws")
+            first = await ws.receive_json(timeout=10)
+            assert first["type"] == "snapshot" and "fleet" in first
+            pts = [b.frame.to_geodetic(20.0 + 10 * i, 30.0) for i in range(3)]
+            load = {"name": "c1", "stations": [{"task_id": f"s{i}", "lat": la, "lon": lo}
+                                               for i, (la, lo) in enumerate(pts)]}  # fmt: skip
+            reply = await asyncio.get_running_loop().run_in_executor(
+                None, rpc_call, service.session, "fleet", "load", load, 30.0)
+            assert reply["ok"], reply
+            seen = await feed_until(ws, lambda m: m["type"] == "fleet" and any(
+                s["status"] == "assigned" for s in m["data"]["stations"]))  # fmt: skip
+            status = seen[-1]["data"]
+            assert {s["boat"] for s in status["stations"]} == {"b1"}
+            route = sorted((s["order"], s["station_id"]) for s in status["stations"])
+            assert [o for o, _ in route] == [1, 2, 3] and status["boats"]["b1"]["remaining"] == 3
+            assert status["eta_s"] > 0 and status["campaigns"][0]["stations"] == 3
+            events = [m for m in seen if m["type"] == "fleet_events"]
+            assert any(e["kind"] == "assigned" for m in events for e in m["data"])
+            await until(lambda: b.taken is not None, 10)
+            done = b.finish()
+            seen = await feed_until(ws, lambda m: m["type"] == "fleet" and
+                                    m["data"]["campaigns"][0]["done"] == 1)  # fmt: skip
+            [row] = [s for s in seen[-1]["data"]["stations"] if s["station_id"] == done]
+            assert row["status"] == "done" and row["order"] is None
+            await ws.close()
+            async with http.get("/api/fleet") as r:  # a page that joins now
+                snap = (await r.json())["fleet"]
+            kinds = [e["kind"] for e in snap["events"]]
+            assert kinds[:2] == ["campaign_loaded", "assigned"] and "done" in kinds
+            assert snap["status"]["campaigns"][0]["done"] == 1
+
+    run(main())

@@ -9,7 +9,17 @@ import pytest
 
 from usvd.dashboard.state import GONE, LIVE, STALE, TRACK_STEP_M, Fleet
 from usvd.geo import LocalFrame
-from usvd.messages import EventMsg, MapDelta, MapSnapshot, PathMsg, PoseMsg, StatusMsg
+from usvd.messages import (
+    EventMsg,
+    FleetEvent,
+    FleetStationState,
+    FleetStatusMsg,
+    MapDelta,
+    MapSnapshot,
+    PathMsg,
+    PoseMsg,
+    StatusMsg,
+)
 
 V = "b1"
 DATUM = (47.0, 8.0)
@@ -182,3 +192,52 @@ def test_the_autopilots_fence_is_drawn_in_chart_metres_and_a_new_one_fetches_the
     )
     [out] = fleet.set_chart(V, bad)
     assert out["type"] == "bad" and "fence" in out["reason"]
+
+
+def fleet_status(events: list[dict], fleet_name: str = "fleet", **kw) -> bytes:
+    station = FleetStationState(station_id="s1", campaign="c1", lat=47.0, lon=8.0,
+                                status="assigned", boat="b1", order=1, epoch=2)  # fmt: skip
+    return FleetStatusMsg(fleet=fleet_name, stations=[station], eta_s=120.0,
+                          events=[FleetEvent(**e) for e in events], **kw).to_json()  # fmt: skip
+
+
+def ev(seq: int, kind: str = "assigned") -> dict:
+    return {"seq": seq, "utc": 1.0, "kind": kind, "message": f"s1 -> b1 (epoch {seq})",
+            "station": "s1", "boat": "b1"}  # fmt: skip
+
+
+def test_the_fleet_services_status_is_kept_and_each_of_its_events_listed_once(fleet):
+    out = fleet.apply_fleet(fleet_status([ev(1), ev(2)]))
+    assert [m["type"] for m in out] == ["fleet_events", "fleet"]
+    assert out[1]["data"]["eta_s"] == 120.0 and "events" not in out[1]["data"]
+    assert [e["seq"] for e in out[0]["data"]] == [1, 2]
+    # the next status repeats the last events: only the new one is listed
+    out = fleet.apply_fleet(fleet_status([ev(2), ev(3, "reassigned")]))
+    assert [e["kind"] for e in out[0]["data"]] == ["reassigned"]
+    assert [m["type"] for m in fleet.apply_fleet(fleet_status([ev(2), ev(3)]))] == ["fleet"]
+    snap = fleet.snapshot()["fleet"]
+    assert [e["seq"] for e in snap["events"]] == [1, 2, 3]
+    assert snap["status"]["stations"][0]["order"] == 1 and snap["age_s"] == 0.0
+    assert fleet.vessels == {}  # the fleet service is no boat
+    # a new store numbers from 1 again: its events start the list anew
+    fleet.apply_fleet(fleet_status([ev(1, "campaign_loaded")]))
+    assert [e["kind"] for e in fleet.snapshot()["fleet"]["events"]] == ["campaign_loaded"]
+
+
+@pytest.mark.parametrize(
+    "payload, why",
+    [
+        (b"{not json", "payload is not JSON"),
+        (b'{"schema": 1, "fleet": "fleet", "eta_s": NaN}', "NaN"),
+        (b'{"schema": 1, "fleet": "fleet", "stations": [{"station_id": "s"}]}', "campaign"),
+        (None, "fleet 'other' on usv/fleet/status"),
+    ],
+)
+def test_a_bad_fleet_status_changes_nothing_and_is_counted(fleet, payload, why):
+    fleet.apply_fleet(fleet_status([ev(1)]))
+    before = fleet.snapshot()["fleet"]
+    out = fleet.apply_fleet(payload if payload is not None else fleet_status([], "other"))
+    assert out[0]["type"] == "fleet_bad" and why in out[0]["reason"], out
+    after = fleet.snapshot()["fleet"]
+    assert after["status"] == before["status"] and after["events"] == before["events"]
+    assert after["bad"]["count"] == 1

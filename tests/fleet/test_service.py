@@ -360,7 +360,7 @@ def test_an_operator_releases_a_station_in_doubt_and_only_then_it_is_reassigned(
 
 def test_the_fleets_status_is_published_with_each_boats_stations_in_order_and_reassignments(net):
     boat, fleet, rpc = net
-    a, b = boat("a", xy=(0.0, 0.0)), boat("b", xy=(60.0, 0.0))
+    a, _ = boat("a", xy=(0.0, 0.0)), boat("b", xy=(60.0, 0.0))
     f = fleet()
     viewer = zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[rpc.ep])))
     heard: list[FleetStatusMsg] = []

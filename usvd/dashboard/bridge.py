@@ -10,6 +10,10 @@ queryable once, then follows `map/delta` (fetching again on a gap), and asks `rp
 readings (`water_history`) are asked of `rpc/water` when a page wants them, the pages after
 the last reading held (`usvd.dashboard.water`).
 
+The fleet service's status (`usv/<fleet.name>/status`) is followed too, and asked of its
+queryable at start and every `FLEET_RETRY_S` until one is held (a dashboard started before the
+fleet service, or with none).
+
 Threading: Zenoh calls back on its own threads; each sample is handed to the asyncio loop
 (`call_soon_threadsafe`) and applied there in arrival order. Queries block, so they run in a
 small thread pool, one at a time per boat and kind (a request that comes while one is out runs
@@ -45,6 +49,7 @@ SUBSCRIBED = ("status", "pose", "path", "events", "map/delta", "water")
 TICK_S = 0.25  # how often presence (live / stale) is re-evaluated
 RETRY_S = 2.0  # a failed fetch is tried again after this
 FETCH_TIMEOUT_S = 15.0  # a background fetch (nobody waits on it) may take a busy boat longer
+FLEET_RETRY_S = 5.0  # the fleet service's status is asked this often until one is held
 
 
 class Bridge:
@@ -79,6 +84,8 @@ class Bridge:
         self._closing = False
         self._water: dict[tuple[str, str], asyncio.Lock] = {}
         self.received = 0  # messages handed over from Zenoh (for the benchmark)
+        self._fleet_asked: asyncio.Future | None = None
+        self._fleet_asked_at = -FLEET_RETRY_S
 
     async def start(self) -> Bridge:
         self._loop = asyncio.get_running_loop()
@@ -87,6 +94,9 @@ class Bridge:
                 "usv/*/alive", self._on_alive, history=True
             )
         )
+        fleet_key = keys(self.fleet.plan.name).status
+        self._declared.append(self.session.declare_subscriber(fleet_key, self._on_fleet))
+        self._ask_fleet()
         self._ticker = self._loop.create_task(self._tick(), name="dashboard-tick")
         return self
 
@@ -130,6 +140,10 @@ class Bridge:
             return
         self._hand(self._apply, kind, parts[1], sample.payload.to_bytes())
 
+    def _on_fleet(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._hand(self._apply_fleet, sample.payload.to_bytes())
+
     def _on_alive(self, sample: zenoh.Sample) -> None:
         parts = str(sample.key_expr).split("/")
         if len(parts) == 3:
@@ -140,6 +154,28 @@ class Bridge:
         self.received += 1
         self._send(self.fleet.apply(kind, vessel_id, payload))
         self._follow(vessel_id)
+
+    def _apply_fleet(self, payload: bytes) -> None:
+        self.received += 1
+        self._send(self.fleet.apply_fleet(payload))
+
+    def _ask_fleet(self) -> None:
+        """The fleet service's status from its queryable (one question at a time)."""
+        if self._fleet_asked is not None and not self._fleet_asked.done():
+            return
+        self._fleet_asked_at = time.monotonic()
+        self._fleet_asked = self._loop.run_in_executor(self._pool, self._query_fleet)
+
+    def _query_fleet(self) -> None:
+        """Blocking (pool thread): each reply handed to the loop as a publication is."""
+        key = keys(self.fleet.plan.name).status
+        try:
+            for reply in self.session.get(key, timeout=FETCH_TIMEOUT_S,
+                                          source_info=source_info(self.session)):  # fmt: skip
+                if reply.ok is not None:
+                    self._hand(self._apply_fleet, reply.ok.payload.to_bytes())
+        except zenoh.ZError as e:  # closing, or no route: asked again later
+            log.info("asking %s: %s", key, e)
 
     def _alive(self, vessel_id: str, alive: bool) -> None:
         if alive:  # a boat restarted: what failed before may work now
@@ -234,6 +270,10 @@ class Bridge:
         while True:
             await asyncio.sleep(TICK_S)
             self._send(self.fleet.tick())
+            if self.fleet.plan.status is None and (
+                time.monotonic() - self._fleet_asked_at > FLEET_RETRY_S
+            ):
+                self._ask_fleet()
             for vessel_id, v in list(self.fleet.vessels.items()):
                 if v.wants:
                     self._follow(vessel_id)

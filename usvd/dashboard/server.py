@@ -282,7 +282,8 @@ async def serve(
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
     session = await loop.run_in_executor(None, open_session, config.zenoh)
-    bridge = Bridge(session, Fleet(stale_after_s), rpc_timeout_s=rpc_timeout_s)
+    fleet = Fleet(stale_after_s, fleet_name=config.fleet.name)
+    bridge = Bridge(session, fleet, rpc_timeout_s=rpc_timeout_s)
     runner = web.AppRunner(make_app(bridge, Guard(host, port, allow_hosts, users)),
                            access_log=None)  # fmt: skip
     try:

@@ -7,6 +7,11 @@ with the same state. A malformed message (not JSON, NaN, fields the shared model
 vessel id that is not the key's) changes nothing; it is counted with its reason on the vessel,
 and the page shows that.
 
+The fleet service's status (`usv/<fleet>/status`, `usvd.fleet.progress`: each boat's stations
+in order, the campaigns' progress, the ETA, its last events) is kept beside the boats
+(`Fleet.apply_fleet`), for the page's fleet map; its events are kept by their store number, so
+each is listed once however many statuses repeat it.
+
 What the bridge must fetch from a boat (its map, task queue, sample list) is left in
 `Vessel.wants`: on first sight and after a restart of the boat, when a map delta does not follow
 the map we hold (a gap), when a task event or a change in the status's queue says the queue
@@ -33,6 +38,7 @@ from usvd.geo import LocalFrame
 from usvd.messages import (
     CommandRejected,
     EventMsg,
+    FleetStatusMsg,
     MapDelta,
     MapSnapshot,
     PathMsg,
@@ -46,6 +52,7 @@ from usvd.messages import (
 TRACK_MAX = 20_000  # points kept per boat (at TRACK_STEP_M: 10 km of track)
 TRACK_STEP_M = 0.5  # a pose this far from the last track point extends the track
 EVENTS_MAX = 200
+FLEET_EVENTS_MAX = 500
 MODELS: dict[str, type[BaseModel]] = {
     "status": StatusMsg,
     "pose": PoseMsg,
@@ -181,6 +188,39 @@ class Vessel:
         }
 
 
+@dataclass
+class FleetPlan:
+    """The fleet service as last heard: its status (without its events) and its events."""
+
+    name: str
+    status: dict[str, Any] | None = None
+    last_seen: float | None = None
+    events: deque = field(default_factory=lambda: deque(maxlen=FLEET_EVENTS_MAX))
+    bad: dict[str, Any] = field(default_factory=lambda: {"count": 0, "last": ""})
+
+    def take(self, data: dict[str, Any]) -> list[dict[str, Any]]:
+        """A status: kept; its events not listed yet returned (all of them when the store's
+        numbers went back: a new store)."""
+        events = data.pop("events", [])
+        last = self.events[-1]["seq"] if self.events else 0
+        if events and events[-1]["seq"] < last:
+            self.events.clear()
+            last = 0
+        new = [e for e in events if e["seq"] > last]
+        self.events.extend(new)
+        self.status = data
+        return new
+
+    def to_page(self, now: float) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "age_s": None if self.last_seen is None else round(now - self.last_seen, 2),
+            "status": self.status,
+            "events": list(self.events),
+            "bad": self.bad,
+        }
+
+
 def _msg(type_: str, vessel_id: str, **fields: Any) -> dict[str, Any]:
     """A feed message: what happened (`type`) to which boat."""
     return {"type": type_, "vessel": vessel_id, **fields}
@@ -190,11 +230,15 @@ class Fleet:
     """Every boat seen; each change returns the feed messages for the browsers."""
 
     def __init__(
-        self, stale_after_s: float = 3.0, clock: Callable[[], float] = time.monotonic
+        self,
+        stale_after_s: float = 3.0,
+        clock: Callable[[], float] = time.monotonic,
+        fleet_name: str = "fleet",
     ) -> None:
         self.stale_after_s = stale_after_s
         self.clock = clock
         self.vessels: dict[str, Vessel] = {}
+        self.plan = FleetPlan(fleet_name)
 
     def vessel(self, vessel_id: str) -> Vessel:
         v = self.vessels.get(vessel_id)
@@ -294,6 +338,27 @@ class Fleet:
         b["last"] = reason
         return [_msg("bad", v.vessel_id, kind=kind, count=b["count"], reason=reason)]
 
+    def apply_fleet(self, payload: bytes) -> list[dict[str, Any]]:
+        """The fleet service's status (`usv/<fleet>/status`): a `fleet_events` feed message
+        with the events not listed yet (if any), then a `fleet` one with the rest. A malformed
+        one changes nothing (`fleet_bad`, counted)."""
+        p = self.plan
+        try:
+            data = parse_json(payload)
+            FleetStatusMsg.model_validate(data)
+            if data.get("fleet") != p.name:
+                raise BadMessage(f"fleet {data.get('fleet')!r} on usv/{p.name}/status")
+        except (CommandRejected, ValidationError, BadMessage) as e:
+            reason = e.reason if isinstance(e, CommandRejected) else (
+                validation_reason(e) if isinstance(e, ValidationError) else str(e))  # fmt: skip
+            p.bad["count"] += 1
+            p.bad["last"] = reason
+            return [{"type": "fleet_bad", "count": p.bad["count"], "reason": reason}]
+        p.last_seen = self.clock()
+        new = p.take(data)
+        events = [{"type": "fleet_events", "data": new}] if new else []
+        return [*events, {"type": "fleet", "data": p.status}]
+
     def set_alive(self, vessel_id: str, alive: bool) -> list[dict[str, Any]]:
         """The boat's liveliness token came (a start or a restart: fetch everything) or went."""
         v = self.vessel(vessel_id)
@@ -373,4 +438,5 @@ class Fleet:
             "type": "snapshot",
             "stale_after_s": self.stale_after_s,
             "vessels": [v.to_page(now) for v in self.vessels.values()],
+            "fleet": self.plan.to_page(now),
         }
