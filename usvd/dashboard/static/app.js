@@ -1,4 +1,5 @@
-// usvd shore dashboard: one section per boat, fed by the bridge's WebSocket (/ws).
+// usvd shore dashboard: the fleet's map, then one section per boat, fed by the bridge's
+// WebSocket (/ws).
 // Plain DOM and canvas, no library. The chart is the boat's own map (cells | revealed << 2,
 // zlib, from /api/vessels/<v>/chart), then map deltas; x east, y north in metres, row 0 south.
 // Every action is a POST to /api/vessels/<v>/rpc/<verb>, answered with the boat's reply.
@@ -47,14 +48,21 @@ const fmt = (v, digits = 1, unit = "") =>
   v === null || v === undefined || Number.isNaN(v) ? "-" : `${Number(v).toFixed(digits)}${unit}`;
 const clock = (t) => (t ? new Date(t * 1000).toLocaleTimeString() : "-");
 
-// chart metres (east, north of the boat's datum) -> degrees: the local tangent plane with
+// chart metres (east, north of the boat's datum) <-> degrees: the local tangent plane with
 // WGS84's radii of curvature at the datum (sub-metre over a lake; the boat converts exactly)
-function toLatLon(m, x, y) {
+function radii(m) {
   const phi = (m.datum_lat * Math.PI) / 180, s = Math.sin(phi);
   const w = 1 - WGS84_E2 * s * s;
   const meridian = (WGS84_A * (1 - WGS84_E2)) / Math.pow(w, 1.5), normal = WGS84_A / Math.sqrt(w);
-  return [m.datum_lat + (y / meridian) * (180 / Math.PI),
-    m.datum_lon + (x / (normal * Math.cos(phi))) * (180 / Math.PI)];
+  return [meridian / (180 / Math.PI), (normal * Math.cos(phi)) / (180 / Math.PI)]; // metres a degree
+}
+function toLatLon(m, x, y) {
+  const [north, east] = radii(m);
+  return [m.datum_lat + y / north, m.datum_lon + x / east];
+}
+function fromLatLon(m, lat, lon) {
+  const [north, east] = radii(m);
+  return [(lon - m.datum_lon) * east, (lat - m.datum_lat) * north];
 }
 const hemi = (v, pos, neg) => `${Math.abs(v).toFixed(6)}° ${v >= 0 ? pos : neg}`;
 
@@ -273,13 +281,14 @@ class Chart {
     }, { passive: false });
   }
 
-  draw() {
-    const ctx = this.ctx, v = this.v;
+  // the map and its geofence; false (and a word why) while there is none
+  background(none) {
+    const ctx = this.ctx;
     ctx.clearRect(0, 0, this.w, this.h);
     if (!this.map || !this.view) {
       ctx.fillStyle = "#4a5863";
-      ctx.fillText(this.loading ? "loading the boat's map..." : "no map from the boat yet", 12, 20);
-      return;
+      ctx.fillText(none, 12, 20);
+      return false;
     }
     const e = this.extent();
     const [ax, ay] = this.toScreen(e.x0, e.y1);
@@ -287,6 +296,38 @@ class Chart {
     ctx.imageSmoothingEnabled = false;
     ctx.drawImage(this.map.image, ax, ay, bx - ax, by - ay);
     this.fence(this.map.fence || []);
+    return true;
+  }
+
+  // a station: a ring of colour `ring` around `fill` (null: none), `text` inside in `ink`,
+  // `label` beside it
+  marker(px, py, ring, fill, text, label, ink = "#10202c") {
+    const ctx = this.ctx;
+    ctx.beginPath();
+    ctx.arc(px, py, text ? 8 : 6, 0, 2 * Math.PI);
+    if (fill) {
+      ctx.fillStyle = fill;
+      ctx.fill();
+    }
+    ctx.lineWidth = 2.5;
+    ctx.strokeStyle = ring;
+    ctx.stroke();
+    if (text) {
+      ctx.save();
+      ctx.fillStyle = ink;
+      ctx.font = "bold 10px system-ui, sans-serif";
+      ctx.textAlign = "center";
+      ctx.textBaseline = "middle";
+      ctx.fillText(text, px, py + 0.5);
+      ctx.restore();
+    }
+    ctx.fillStyle = "#10202c";
+    ctx.fillText(label, px + 10, py - 7);
+  }
+
+  draw() {
+    const ctx = this.ctx, v = this.v;
+    if (!this.background(this.loading ? "loading the boat's map..." : "no map from the boat yet")) return;
     const layer = this.layer;
     if (layer) layer.draw(ctx);
     if (!layer || layer.kind !== "track") this.line(v.track, "#1f6fd1", 1.5, []);
@@ -302,25 +343,7 @@ class Chart {
       if (t.x === undefined) continue;
       const [px, py] = this.toScreen(t.x, t.y);
       const n = v.orderOf.get(t.task_id);
-      ctx.beginPath();
-      ctx.arc(px, py, n ? 8 : 6, 0, 2 * Math.PI);
-      if (n) {
-        ctx.fillStyle = "#fff";
-        ctx.fill();
-      }
-      ctx.lineWidth = 2.5;
-      ctx.strokeStyle = TASK_COLOUR[t.status] || "#333";
-      ctx.stroke();
-      ctx.fillStyle = "#10202c";
-      if (n) {
-        ctx.save();
-        ctx.font = "bold 10px system-ui, sans-serif";
-        ctx.textAlign = "center";
-        ctx.textBaseline = "middle";
-        ctx.fillText(String(n), px, py + 0.5);
-        ctx.restore();
-      }
-      ctx.fillText(t.task_id, px + 10, py - 7);
+      this.marker(px, py, TASK_COLOUR[t.status] || "#333", n ? "#fff" : null, n ? String(n) : "", t.task_id);
     }
     for (const s of v.samples) {
       const [px, py] = this.toScreen(s.x, s.y);
@@ -405,7 +428,7 @@ class Chart {
     ctx.setLineDash([]);
   }
 
-  boat(p) {
+  boat(p, fill = this.v.link === "live" ? "#ff6f00" : "#8a949c") {
     // heading: degrees clockwise from north
     const ctx = this.ctx, [px, py] = this.toScreen(p.x, p.y);
     const a = (p.heading_deg * Math.PI) / 180;
@@ -415,7 +438,7 @@ class Chart {
     ctx.beginPath();
     ctx.moveTo(0, -11); ctx.lineTo(6, 7); ctx.lineTo(0, 3); ctx.lineTo(-6, 7);
     ctx.closePath();
-    ctx.fillStyle = this.v.link === "live" ? "#ff6f00" : "#8a949c";
+    ctx.fillStyle = fill;
     ctx.strokeStyle = "#000";
     ctx.lineWidth = 1;
     ctx.fill();
@@ -616,6 +639,191 @@ class WaterLayer {
       if (d < best) { best = d; at = i; }
     }
     return at < 0 ? null : { value: this.v[at], time: this.t[at] };
+  }
+}
+
+// --- the fleet ----------------------------------------------------------------------------
+// One map for every boat (the first boat's map, by name, underneath): each boat in its colour
+// with its track, its planned path and its stations still to do numbered in its visiting
+// order; done stations filled, failed ones red, unassigned ones grey. The stations, the
+// campaigns' progress and the ETA come from the fleet service (usv/<fleet>/status, in the
+// feed as `fleet` and `fleet_events`), the boats' own lines from their sections.
+const BOAT_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#e67e22", "#17becf", "#8c564b", "#e377c2"];
+const FLEET_EVENTS_SHOWN = 100;
+const FLEET_WARN = new Set(["reassigned", "released", "in_doubt", "boat_unfit", "chart_differs", "unallocated", "rpc_refused"]);
+
+function duration(s) {
+  if (s === null || s === undefined) return "-";
+  const m = Math.floor(s / 60), h = Math.floor(m / 60);
+  return h ? `${h} h ${m % 60} min` : m ? `${m} min ${Math.round(s % 60)} s` : `${Math.round(s)} s`;
+}
+
+class FleetChart extends Chart {
+  // the base boat's map is the background: nothing of its own to fetch
+  get map() { const b = this.v.base(); return b ? b.chart.map : null; }
+  set map(m) { /* the boats' sections hold the maps */ }
+
+  // metres to add to a boat's own x, y to place it on the base map (the boats' datums differ
+  // by a translation over a lake)
+  shift(v) {
+    const base = this.map, own = v.chart.map;
+    if (own) {
+      if (own.datum_lat === base.datum_lat && own.datum_lon === base.datum_lon) return [0, 0];
+      return fromLatLon(base, ...toLatLon(own, 0, 0));
+    }
+    if (!v.pose) return null;
+    const [x, y] = fromLatLon(base, v.pose.lat, v.pose.lon);
+    return [x - v.pose.x, y - v.pose.y];
+  }
+
+  draw() {
+    const f = this.v;
+    if (!this.map) this.view = null;
+    else if (!this.view) this.fit();
+    if (!this.background("no boat's map yet")) return;
+    const ctx = this.ctx, drawn = { boats: {}, stations: {} };
+    const shifted = (pts, [dx, dy]) => pts.map(([x, y]) => [x + dx, y + dy]);
+    const here = new Map(); // boat -> its position on this map
+    for (const name of f.names()) {
+      const v = vessels.get(name);
+      const d = v && this.shift(v);
+      if (!d) continue;
+      const colour = f.colour(name);
+      this.line(shifted(v.track, d), colour, 1.5, []);
+      const idle = !v.status || v.status.mission_state === "idle";
+      if (v.path && !idle) this.line(shifted(v.path.waypoints.map((w) => [w.x, w.y]), d), colour, 2, [6, 4]);
+      if (v.pose) here.set(name, [v.pose.x + d[0], v.pose.y + d[1]]);
+    }
+    const st = f.status, base = this.map;
+    const stations = st ? st.stations.map((s) => ({ ...s, xy: fromLatLon(base, s.lat, s.lon) })) : [];
+    for (const name of f.names()) { // each boat's order: from where it is through what is left
+      const route = stations.filter((s) => s.boat === name && s.order).sort((a, b) => a.order - b.order);
+      const pts = route.map((s) => s.xy);
+      if (here.has(name) && pts.length) pts.unshift(here.get(name));
+      this.line(pts, f.colour(name), 1, [2, 3]);
+    }
+    ctx.font = "11px system-ui, sans-serif";
+    for (const s of stations) {
+      const [px, py] = this.toScreen(...s.xy);
+      const colour = s.boat && s.status !== "unassigned" ? f.colour(s.boat) : "#8a949c";
+      if (s.order) this.marker(px, py, colour, "#fff", String(s.order), s.station_id);
+      else if (s.status === "done") this.marker(px, py, colour, colour, "\u2713", s.station_id, "#fff");
+      else if (s.status === "failed") this.marker(px, py, TASK_COLOUR.failed, "#fff", "\u2717", s.station_id, TASK_COLOUR.failed);
+      else this.marker(px, py, "#8a949c", null, "", s.station_id);
+      drawn.stations[s.station_id] = { x: s.xy[0], y: s.xy[1], order: s.order, status: s.status, colour, boat: s.boat };
+    }
+    for (const [name, [x, y]] of here) {
+      const v = vessels.get(name);
+      this.boat({ ...v.pose, x, y }, v.link === "live" ? f.colour(name) : "#8a949c");
+      const [px, py] = this.toScreen(x, y);
+      ctx.fillStyle = "#10202c";
+      ctx.fillText(name, px + 12, py + 12);
+      drawn.boats[name] = { x, y, colour: f.colour(name), track: v.track.length };
+    }
+    this.scaleBar();
+    dashboard.fleetDrawn = drawn;
+  }
+}
+
+class FleetView {
+  constructor() {
+    this.root = document.getElementById("fleet-view");
+    this.status = null; // the fleet service's last status (without its events)
+    this.events = []; // its events, oldest first
+    this.colours = new Map(); // boat -> its colour, given in the order boats are first seen
+    this.bad = null;
+    this.chart = new FleetChart(this, this.q("canvas.chart"));
+    this.q(".fit").addEventListener("click", () => this.chart.fit());
+  }
+
+  q(sel) { return this.root.querySelector(sel); }
+
+  pickPoint() { /* points are placed on a boat's own map */ }
+
+  names() {
+    const names = new Set([...vessels.keys(), ...Object.keys((this.status && this.status.boats) || {})]);
+    return [...names].sort();
+  }
+
+  colour(name) {
+    if (!this.colours.has(name)) {
+      for (const n of this.names()) if (!this.colours.has(n)) this.colours.set(n, BOAT_COLOURS[this.colours.size % BOAT_COLOURS.length]);
+      if (!this.colours.has(name)) this.colours.set(name, BOAT_COLOURS[this.colours.size % BOAT_COLOURS.length]);
+    }
+    return this.colours.get(name);
+  }
+
+  base() {
+    // the boat whose map is drawn underneath: the first by name that has one
+    return this.names().map((n) => vessels.get(n)).find((v) => v && v.chart.map) || null;
+  }
+
+  load(f) {
+    this.events = [];
+    this.bad = f.bad && f.bad.count ? f.bad : null;
+    this.onEvents(f.events || []);
+    this.onStatus(f.status);
+  }
+
+  onStatus(st) {
+    this.status = st;
+    this.show();
+  }
+
+  onEvents(list) {
+    this.events.push(...list);
+    if (this.events.length > EVENTS_KEPT) this.events.splice(0, this.events.length - EVENTS_KEPT);
+    const rows = this.events.slice(-FLEET_EVENTS_SHOWN).reverse().map((e) =>
+      el("li", `${clock(e.utc)} #${e.seq} ${e.kind} ${e.message}`, `${FLEET_WARN.has(e.kind) ? "warning" : "info"} ${e.kind}`));
+    this.q("ol.fleet-events").replaceChildren(...rows);
+  }
+
+  onBad(count, reason) {
+    this.bad = { count, last: reason };
+    this.show();
+  }
+
+  show() {
+    const st = this.status;
+    const word = this.q(".fleet-word");
+    word.textContent = st ? `fleet service ${st.fleet}` : "no fleet service heard";
+    word.className = `badge fleet-word ${st ? "open" : "stale"}`;
+    const lines = st ? st.campaigns.filter((c) => c.status !== "cancelled").map((c) => {
+      const li = el("li", `${c.name}: ${c.done} of ${c.stations} done, ${c.failed} failed${c.status === "done" ? " (finished)" : ""}`);
+      li.dataset.campaign = c.name;
+      return li;
+    }) : [];
+    this.q("ul.progress").replaceChildren(...lines);
+    const eta = st && st.eta_s !== null && st.eta_s !== undefined;
+    this.q(".eta").textContent = !st ? "" : eta
+      ? `fleet ETA ${duration(st.eta_s)} (about ${clock(st.time + st.eta_s)})` : "fleet ETA: nothing left to do";
+    const boats = (st && st.boats) || {};
+    this.q("table.fleet-boats tbody").replaceChildren(...this.names().map((name) => {
+      const b = boats[name], v = vessels.get(name), tr = el("tr");
+      tr.dataset.boat = name;
+      const sw = el("i", null, "sw");
+      sw.style.background = this.colour(name);
+      const who = el("td");
+      who.append(sw, name);
+      const link = v ? v.link : b && b.alive ? "live" : "gone";
+      tr.append(who, el("td", link, `st ${link}`), el("td", (v && v.status && v.status.mission_state) || (b && b.state) || "-"),
+        el("td", b ? b.remaining : "-"), el("td", b ? duration(b.remaining_s) : "-"), el("td", (b && b.unfit) || ""));
+      return tr;
+    }));
+    const bad = this.q(".fleet-bad");
+    bad.hidden = !this.bad;
+    bad.textContent = this.bad ? `bad fleet status x${this.bad.count}: ${this.bad.last}` : "";
+    this.requestDraw();
+  }
+
+  requestDraw() {
+    this.root.hidden = !this.status && vessels.size === 0; // shown once there is a boat
+    if (this.drawQueued) return;
+    this.drawQueued = true;
+    requestAnimationFrame(() => {
+      this.drawQueued = false;
+      this.chart.draw();
+    });
   }
 }
 
@@ -899,6 +1107,7 @@ class Vessel {
   }
 
   requestDraw() {
+    fleetView.requestDraw(); // the fleet's map shows this boat too
     if (this.drawQueued) return;
     this.drawQueued = true;
     requestAnimationFrame(() => {
@@ -991,7 +1200,11 @@ const HANDLERS = {
     for (const [id, v] of vessels) if (!seen.has(id)) { v.remove(); vessels.delete(id); }
     m.vessels.forEach((s) => vessel(s.vessel_id).load(s));
     document.getElementById("empty").hidden = vessels.size > 0;
+    fleetView.load(m.fleet);
   },
+  fleet(m) { fleetView.onStatus(m.data); },
+  fleet_events(m) { fleetView.onEvents(m.data); },
+  fleet_bad(m) { fleetView.onBad(m.count, m.reason); },
   status(m) {
     const v = vessel(m.vessel);
     v.onStatus(m.data);
@@ -1050,5 +1263,6 @@ function connect() {
   };
 }
 
+const fleetView = (dashboard.fleet = new FleetView());
 setInterval(() => vessels.forEach((v) => v.heard()), 1000);
 connect();
