@@ -6,7 +6,9 @@ stations on its charted water; each boat's distances over water as its own plann
 hold and pump times of the default `[mission]`. Printed: the makespan (the fleet's finish, from
 each boat where it is) of the allocation with `fleet.allocate_time_s`, of the same solver given
 `--best-s` seconds, and of one boat doing every station (the same solver, that boat alone);
-the ratios, and the solve times.
+the ratios, and the solve times; then the dashboard's fleet map for the allocation
+(`usvd.fleet.progress`): its status message's size and build time, and its ETA (straight from
+each boat to its first station, then the boats' metres over water) against the makespan.
 """
 
 from __future__ import annotations
@@ -23,11 +25,18 @@ from scipy import ndimage
 from sim.world import random_lake
 from usvd.campaign.queue import distance_matrix
 from usvd.config import FleetConfig, MissionConfig
-from usvd.fleet.allocate import Boat, Station, allocate
+from usvd.fleet.allocate import Allocation, Boat, Station, allocate
+from usvd.fleet.progress import Legs, fleet_status
+from usvd.fleet.store import FleetStation
+from usvd.geo import LocalFrame
 from usvd.grid import FREE, OBSTACLE
 
+FRAME = LocalFrame(47.0, 8.0)  # the lake's datum, for the fleet map's lat/lon
 
-def case(size: int, boats: int, n: int, seed: int) -> tuple[list[Station], list[Boat]]:
+
+def case(size: int, boats: int, n: int, seed: int) -> tuple[list[Station], list[Boat], list]:
+    """The stations, the boats, and where they are (local metres: the boats', then the
+    stations')."""
     lake = random_lake(size, seed)
     grid, m = lake.chart, MissionConfig()
     blocked = grid.inflated(lake.safety_m).cells == OBSTACLE
@@ -42,7 +51,30 @@ def case(size: int, boats: int, n: int, seed: int) -> tuple[list[Station], list[
         matrix, refused = distance_matrix(grid, lake.safety_m, grid.cell_to_xy(*cell), pts)
         assert not refused, refused
         out.append(Boat(f"boat{v + 1}", matrix, m.cruise_speed_m_s))
-    return stations, out
+    return stations, out, [grid.cell_to_xy(*c) for c in pick[:boats]] + pts
+
+
+def fleet_map(stations: list[Station], boats: list[Boat], xy: list, alloc: Allocation) -> dict:
+    """The fleet map's status for `alloc`, as the fleet service publishes it: bytes, build
+    time, ETA."""
+    ll = [tuple(float(v) for v in FRAME.to_geodetic(x, y)) for x, y in xy]
+    at = {s.id: ll[len(boats) + i] for i, s in enumerate(stations)}
+    service = {s.id: s.service_s for s in stations}
+    rows = [FleetStation("bench", sid, i, *at[sid], None, None, None, "assigned", b, i, rank,
+                         False, False, "")
+            for b, route in alloc.routes.items() for rank, sid in enumerate(route)
+            for i in [int(sid[1:])]]  # fmt: skip
+    ids = {s.id: i + 1 for i, s in enumerate(stations)}
+    legs = {b.name: Legs(ids, b.matrix) for b in boats}
+    views = {b.name: {"alive": True, "unfit": None, "state": "idle", "position": list(ll[v])}
+             for v, b in enumerate(boats)}  # fmt: skip
+    campaign = [{"name": "bench", "status": "active"}]
+    t = time.perf_counter()
+    msg = fleet_status("fleet", campaign, rows, views, legs, boats[0].speed_m_s,
+                       lambda s: service[s.station_id], [])  # fmt: skip
+    payload = msg.to_json()
+    return {"build_ms": (time.perf_counter() - t) * 1000, "bytes": len(payload),
+            "eta_s": msg.eta_s, "makespan_s": alloc.makespan_s}  # fmt: skip
 
 
 def main(argv: list[str]) -> int:
@@ -56,13 +88,13 @@ def main(argv: list[str]) -> int:
     a = p.parse_args(argv)
     limit = FleetConfig().allocate_time_s
     t = time.perf_counter()
-    stations, boats = case(a.size, a.boats, a.stations, a.seed)
+    stations, boats, xy = case(a.size, a.boats, a.stations, a.seed)
     matrices_s = time.perf_counter() - t
-    runs = {}
+    runs, allocs = {}, {}
     for what, fleet, secs in (("fleet", boats, limit), ("best", boats, a.best_s),
                               ("one boat", boats[:1], limit)):  # fmt: skip
         t = time.perf_counter()
-        alloc = allocate(stations, fleet, secs)
+        alloc = allocs[what] = allocate(stations, fleet, secs)
         runs[what] = {"makespan_s": alloc.makespan_s, "solve_s": time.perf_counter() - t,
                       "limit_s": secs, "per_boat": {b: len(r) for b, r in alloc.routes.items()},
                       "finish_s": alloc.finish_s, "refused": len(alloc.refused)}  # fmt: skip
@@ -75,8 +107,13 @@ def main(argv: list[str]) -> int:
         print(f"{what:<12} {r['limit_s']:>8.1f} {r['makespan_s']:>11.0f} {per:>22}")
     print(f"fleet / best {f['makespan_s'] / best['makespan_s']:.3f}   "
           f"fleet / one boat {f['makespan_s'] / one['makespan_s']:.3f}")  # fmt: skip
+    shown = fleet_map(stations, boats, xy, allocs["fleet"])
+    print(f"fleet map: status of {a.stations} stations {shown['bytes'] / 1000:.1f} kB, built in "
+          f"{shown['build_ms']:.1f} ms; ETA {shown['eta_s']:.0f} s vs makespan "
+          f"{shown['makespan_s']:.0f} s")  # fmt: skip
     if a.json:
-        a.json.write_text(json.dumps({"args": vars(a) | {"json": str(a.json)}, **runs}, indent=2))
+        a.json.write_text(json.dumps({"args": vars(a) | {"json": str(a.json)}, **runs,
+                                      "fleet_map": shown}, indent=2))  # fmt: skip
     return 0
 
 
