@@ -8,9 +8,12 @@ a fresh profile directory, removed when it quits.
 
 from __future__ import annotations
 
+import contextlib
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMEDRIVER = Path("/usr/bin/chromedriver")
@@ -67,3 +70,17 @@ class Browser:
 
     def __exit__(self, *exc: object) -> None:
         self.quit()
+
+
+def wait(driver: Any, predicate: Callable[[], Any], what: str, timeout_s: float = 60.0) -> Any:
+    """`predicate()`'s first truthy value, polled every 0.2 s (an exception counts as not yet:
+    the page is still being built); selenium's TimeoutException naming `what` after
+    `timeout_s`."""
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    def check(_):
+        with contextlib.suppress(Exception):
+            return predicate()
+        return False
+
+    return WebDriverWait(driver, timeout_s, 0.2).until(check, what)

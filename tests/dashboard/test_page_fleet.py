@@ -15,9 +15,9 @@ import threading
 import pytest
 import zenoh
 from selenium.webdriver.common.by import By
-from selenium.webdriver.support.ui import WebDriverWait
 
 from sim import browser
+from sim.browser import wait
 from sim.demo import PYTHON, free_port, start_dashboard
 from sim.fleet import SyntheticBoat
 from sim.world import random_lake
@@ -81,7 +81,8 @@ def page(tmp_path_factory):
         assert wait_for(lambda: all((rpc("status").get("boats") or {}).get(n, {}).get("position")
                                     for n in boats), 60, step_s=0.3)  # fmt: skip
         frame = boats["b1"].frame
-        stations = [{"task_id": f"s{i}", **dict(zip(("lat", "lon"), frame.to_geodetic(x, y)))}
+        stations = [{"task_id": f"s{i}", **dict(zip(("lat", "lon"), frame.to_geodetic(x, y),
+                                                    strict=True))}
                     for i, (x, y) in enumerate(STATIONS)]  # fmt: skip
         reply = rpc("load", {"name": "c1", "stations": stations})
         assert reply["ok"] and all(reply["routes"].values()), reply
@@ -103,15 +104,6 @@ def page(tmp_path_factory):
         loop.call_soon_threadsafe(loop.stop)
         thread.join(10)
         router.close()
-
-
-def wait(driver, predicate, what: str, timeout_s: float = 60.0):
-    def check(_):
-        with contextlib.suppress(Exception):
-            return predicate()
-        return False
-
-    return WebDriverWait(driver, timeout_s, 0.2).until(check, what)
 
 
 def drawn(driver) -> dict:
@@ -141,7 +133,7 @@ def rgb(hex_colour: str) -> list[int]:
 def test_every_boat_and_its_stations_are_drawn_in_its_colour_and_order(page):
     driver, boats, rpc, _ = page
     got = wait(driver, lambda: (d := drawn(driver)) and len(d["stations"]) == 6
-               and set(d["boats"]) == {"b1", "b2"} and d, "both boats and six stations")  # fmt: skip
+               and set(d["boats"]) == {"b1", "b2"} and d, "both boats, six stations")  # fmt: skip
     assert all(b["track"] > 0 for b in got["boats"].values())
     assert got["boats"]["b1"]["colour"] != got["boats"]["b2"]["colour"]
     fleet = {s["station_id"]: s for s in rpc("status")["stations"]}
@@ -155,10 +147,17 @@ def test_every_boat_and_its_stations_are_drawn_in_its_colour_and_order(page):
     todo = [s for s in got["stations"].values() if s["order"]]
     pixel = ring(driver, todo[0]["x"], todo[0]["y"])
     assert max(abs(a - b) for a, b in zip(pixel, rgb(todo[0]["colour"]), strict=True)) < 60, pixel
-    assert text(driver, "ul.progress") == "c1: 0 of 6 done, 0 failed"
-    assert text(driver, ".eta").startswith("fleet ETA ")
-    rows = driver.find_elements(By.CSS_SELECTOR, "#fleet-view table.fleet-boats tbody tr")
-    assert [r.get_attribute("data-boat") for r in rows] == ["b1", "b2"]
+    # the panel is built again with each status: read it in one go
+    panel = wait(driver, lambda: driver.execute_script(
+        """const f = document.getElementById("fleet-view");
+        return {progress: f.querySelector("ul.progress").innerText,
+                eta: f.querySelector(".eta").innerText,
+                boats: [...f.querySelectorAll("table.fleet-boats tbody tr")].map((r) =>
+                  [r.dataset.boat, r.cells[1].innerText, r.cells[3].innerText])};"""), "the panel")
+    assert panel["progress"] == "c1: 0 of 6 done, 0 failed"
+    assert panel["eta"].startswith("fleet ETA ")
+    to_do = {n: str(sum(s["boat"] == n for s in todo)) for n in boats}
+    assert panel["boats"] == [["b1", "live", to_do["b1"]], ["b2", "live", to_do["b2"]]]
 
 
 def test_a_station_done_is_marked_and_counted(page):

@@ -7,7 +7,6 @@ unhealthy or stale instrument."""
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
 import re
 import threading
@@ -17,9 +16,10 @@ import numpy as np
 import pytest
 from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
-from selenium.webdriver.support.ui import Select, WebDriverWait
+from selenium.webdriver.support.ui import Select
 
 from sim import browser
+from sim.browser import wait
 from sim.demo import free_port, start_dashboard
 from sim.fleet import SyntheticBoat, survey
 from sim.world import random_lake
@@ -88,15 +88,6 @@ def page(tmp_path_factory):
         loop.call_soon_threadsafe(loop.stop)
         thread.join(10)
         store.close()
-
-
-def wait(driver, predicate, what: str, timeout_s: float = 60.0):
-    def check(_):
-        with contextlib.suppress(Exception):
-            return predicate()
-        return False
-
-    return WebDriverWait(driver, timeout_s, 0.2).until(check, what)
 
 
 def section(driver):
