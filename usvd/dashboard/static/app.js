@@ -650,7 +650,7 @@ class WaterLayer {
 // feed as `fleet` and `fleet_events`), the boats' own lines from their sections.
 const BOAT_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#e67e22", "#17becf", "#8c564b", "#e377c2"];
 const FLEET_EVENTS_SHOWN = 100;
-const FLEET_DRAW_MS = 200; // the fleet's map is drawn at most 5 times a second
+const FLEET_DRAW_MS = 500; // the fleet's map is drawn at most twice a second
 const FLEET_WARN = new Set(["reassigned", "released", "in_doubt", "boat_unfit", "chart_differs", "unallocated", "rpc_refused"]);
 
 function duration(s) {
