@@ -7,7 +7,8 @@
 
 Routes: `/` the page (and `/static/`), `/ws` the feed (first a snapshot of the whole fleet,
 then every change; a browser too far behind is dropped and reconnects to a fresh snapshot),
-`/api/fleet` the same snapshot once, `/api/token` the page's token (after a restart),
+`/api/fleet` the same snapshot once (the boats, and the fleet service's status and events for the
+fleet's map: `fleet.name` of the config), `/api/token` the page's token (after a restart),
 `/api/vessels/<v>/chart` a boat's map for the page, `/api/vessels/<v>/water?quantity=Q&from=N`
 a water layer's readings (from the Nth the page holds; `usvd.dashboard.water`) and
 `/api/vessels/<v>/water/surface?quantity=Q` its interpolated surface over the map, and `POST
