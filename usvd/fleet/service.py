@@ -51,7 +51,7 @@ import zenoh
 from usvd.bus import open_session, rpc_call, zenoh_config
 from usvd.claim import VesselClaim
 from usvd.config import LOOPBACK_LISTEN, Config
-from usvd.fleet.allocate import Boat, Station, allocate
+from usvd.fleet.allocate import Allocation, Boat, Station, allocate
 from usvd.fleet.progress import Legs, fleet_status
 from usvd.fleet.store import FleetStation, FleetStore, FleetStoreError
 from usvd.messages import (
@@ -420,18 +420,23 @@ class FleetService:
         pts = [{"id": s.station_id, "lat": s.lat, "lon": s.lon} for s in todo]
         got, left_out = await self._matrices(names, pts)
         if not got:
-            return None, left_out
+            return None, left_out, {}
         ids = {s.station_id: i + 1 for i, s in enumerate(todo)}
         stations = [Station(s.station_id, self._service_s(s)) for s in todo]
         taken = [s for s in await self.db.stations("assigned") if s.started]
         busy = {s.boat: self._service_s(s) for s in taken}
         boats = [self._boat(b, got[b], todo, busy.get(b, 0.0), frozenset(pinned.get(b, ())))
                  for b in got]  # fmt: skip
-        self.legs |= {b.name: Legs(ids, b.matrix) for b in boats}
         alloc = await self._loop.run_in_executor(
             None, allocate, stations, boats, self.fc.allocate_time_s
         )
-        return alloc, left_out
+        return alloc, left_out, {b.name: Legs(ids, b.matrix) for b in boats}
+
+    def _adopt(self, alloc: Allocation, legs: dict[str, Legs]) -> None:
+        """An allocation now assigned: its boats' finish times, and the metres it was solved
+        on (each boat's time left in the fleet's status)."""
+        self.plan_finish = dict(alloc.finish_s)
+        self.legs |= legs
 
     async def reallocate(self) -> None:
         """The unassigned stations, and the unstarted ungranted ones of usable boats, over the
@@ -446,14 +451,14 @@ class FleetService:
             if s.granted:
                 pinned.setdefault(s.boat, set()).add(s.station_id)
         todo = await self.db.stations("unassigned") + movable
-        alloc, left_out = await self._solve(todo, names, pinned)
+        alloc, left_out, legs = await self._solve(todo, names, pinned)
         if alloc is None:
             return
         for sid, why in alloc.refused.items():
             await self.db.event("unallocated", f"{sid}: {why}", station=sid)
         routes = {b: r for b, r in alloc.routes.items()}
         await self.db.assign(routes)
-        self.plan_finish = dict(alloc.finish_s)
+        self._adopt(alloc, legs)
         await self._put_routes(routes)
 
     async def _put_routes(self, routes: dict[str, list[str]]) -> None:
@@ -506,7 +511,7 @@ class FleetService:
                              s.get("pump_s"), s.get("depth_m"), "unassigned", None, None, 0,
                              False, False, "") for i, s in enumerate(stations)]  # fmt: skip
         async with self._lock:
-            alloc, left_out = await self._solve(todo, names, {})
+            alloc, left_out, legs = await self._solve(todo, names, {})
             if alloc is None:
                 raise CommandRejected(
                     "no boat gave its distances: "
@@ -523,7 +528,7 @@ class FleetService:
                 )
             await self.db.add_campaign(cmd.name, cmd.file, spec, stations)
             epochs = await self.db.assign(alloc.routes)
-            self.plan_finish = dict(alloc.finish_s)
+            self._adopt(alloc, legs)
             await self._put_routes(alloc.routes)
         return {
             "campaign": cmd.name,
