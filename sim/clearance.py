@@ -72,6 +72,7 @@ class TruthTrack:
         self._conn = mavutil.mavlink_connection(
             f"tcp:{host}:{port}", source_system=OBSERVER_SYSID, source_component=190
         )
+        self._conn.handle_eof = self._on_eof  # pymavlink prints and retries an EOF for ever
         self._lock = threading.Lock()
         self._points: list[tuple[float, float]] = []
         self._pumped: list[list[tuple[float, float]]] = []  # one run per pump on .. off
@@ -108,6 +109,11 @@ class TruthTrack:
                 self._points.append((float(x), float(y)))
                 if self._pump_on:
                     self._pumped[-1].append((float(x), float(y)))
+
+    @staticmethod
+    def _on_eof() -> None:
+        """The simulator is gone: end the thread (its track so far is kept)."""
+        raise OSError("the simulator closed the truth track's connection")
 
     def _on_text(self, text: str) -> None:
         with self._lock:

@@ -118,3 +118,28 @@ def test_truth_track_keeps_each_run_of_the_pump_and_how_far_from_a_station_it_wa
     mean = runs[0].mean(axis=0)
     assert off_station(runs[0], (mean[0] + 3.0, mean[1] + 4.0))[0] == pytest.approx(5.0)
     assert all(math.isnan(v) for v in off_station(np.empty((0, 2)), (0.0, 0.0)))
+
+
+def test_a_simulator_that_goes_away_ends_the_truth_track_quietly_and_keeps_its_points(capfd):
+    from sim.autopilot import SimAutopilot, SimConfig
+
+    home = (47.0, 8.0)
+    lake = OccupancyGrid(np.zeros((40, 40), np.uint8), 2.0)
+    sim = SimAutopilot(lake, (30.0, 30.0), 0.0, home, SimConfig(speedup=5.0), log=lambda t: None)
+    link = sim.add_link("tcp:127.0.0.1:0")
+    runner = threading.Thread(target=sim.run, daemon=True)
+    runner.start()
+    track = TruthTrack(link.port, home)
+    try:
+        end = time.monotonic() + 30
+        while len(track.points()) < 5 and time.monotonic() < end:
+            time.sleep(0.05)
+        sim.stop()
+        runner.join(5)
+        sim.close()  # its sockets closed: the track's connection reads EOF
+        track._thread.join(5)
+        assert not track._thread.is_alive()  # pymavlink alone would retry the EOF for ever
+        assert len(track.points()) >= 5
+    finally:
+        track.close()
+    assert "EOF on TCP socket" not in capfd.readouterr().out
