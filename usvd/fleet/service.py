@@ -139,6 +139,7 @@ class FleetService:
         self.legs: dict[str, Legs] = {}  # each boat's metres over water, from its last solve
         self._status_pub: Any = None
         self._status: bytes = b""  # the last status published (the queryable's answer)
+        self._publishing = asyncio.Lock()
 
     # --- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> FleetService:
@@ -371,15 +372,19 @@ class FleetService:
         await self.publish()
 
     async def publish(self) -> None:
-        """The fleet's status (`usvd.fleet.progress`) on `usv/<fleet>/status`."""
-        boats = {b: {"alive": v.alive, "unfit": v.unhealthy, "state": v.reply.get("state"),
-                     "position": v.reply.get("position")} for b, v in self.boats.items()}
-        msg = fleet_status(self.fc.name, await self.db.campaigns(), await self.db.stations(),
-                           boats, self.legs, self.cfg.mission.cruise_speed_m_s, self._service_s,
-                           await self.db.recent_events(EVENTS_SHOWN))  # fmt: skip
-        self._status = msg.to_json()
-        if self._status_pub is not None:
-            self._status_pub.put(self._status, encoding="application/json")
+        """The fleet's status (`usvd.fleet.progress`, built off the loop: a thousand stations'
+        rows) on `usv/<fleet>/status`."""
+        async with self._publishing:  # one at a time: an older status never goes out last
+            boats = {b: {"alive": v.alive, "unfit": v.unhealthy, "state": v.reply.get("state"),
+                         "position": v.reply.get("position")} for b, v in self.boats.items()}
+            args = (self.fc.name, await self.db.campaigns(), await self.db.stations(), boats,
+                    dict(self.legs), self.cfg.mission.cruise_speed_m_s, self._service_s,
+                    await self.db.recent_events(EVENTS_SHOWN))  # fmt: skip
+            self._status = await self._loop.run_in_executor(
+                None, lambda: fleet_status(*args).to_json()
+            )
+            if self._status_pub is not None:
+                self._status_pub.put(self._status, encoding="application/json")
 
     # --- allocation ------------------------------------------------------------------------------
     def _service_s(self, st: FleetStation) -> float:
