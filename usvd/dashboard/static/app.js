@@ -817,9 +817,21 @@ class FleetView {
     this.requestDraw();
   }
 
+  place() {
+    // shown once there is a boat; first with a fleet service (its campaign is the news), else
+    // after the boats' sections (so that they keep their places on the page)
+    this.root.hidden = !this.status && vessels.size === 0;
+    const main = document.getElementById("fleet");
+    const at = this.status ? main.firstElementChild : main.lastElementChild;
+    if (at !== this.root) {
+      if (this.status) main.prepend(this.root);
+      else main.append(this.root);
+    }
+  }
+
   requestDraw() {
     // at most every FLEET_DRAW_MS: every boat's pose asks, and the boats' own maps come first
-    this.root.hidden = !this.status && vessels.size === 0; // shown once there is a boat
+    this.place();
     if (this.drawQueued) return;
     this.drawQueued = true;
     const wait = Math.max(0, FLEET_DRAW_MS - (performance.now() - (this.drawnAt || 0)));
