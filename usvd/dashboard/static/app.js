@@ -818,9 +818,9 @@ class FleetView {
   }
 
   place() {
-    // shown once there is a boat; first with a fleet service (its campaign is the news), else
-    // after the boats' sections (so that they keep their places on the page)
-    this.root.hidden = !this.status && vessels.size === 0;
+    // shown with a fleet service or two boats (one boat's own map says it all): first with a
+    // fleet service (its campaign is the news), else after the boats' sections
+    this.root.hidden = !this.status && vessels.size < 2;
     const main = document.getElementById("fleet");
     const at = this.status ? main.firstElementChild : main.lastElementChild;
     if (at !== this.root) {
