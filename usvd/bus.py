@@ -149,7 +149,7 @@ UNREACHABLE = "Unable to connect"  # Zenoh's words when no endpoint of `connect`
 RETRY_MAX_S = 30.0
 
 
-async def open_session(zc: zenoh.Config, what: str) -> zenoh.Session:
+async def open_session_retrying(zc: zenoh.Config, what: str) -> zenoh.Session:
     """Open a Zenoh session, retrying with back-off (1 s doubling to RETRY_MAX_S) while none
     of its `connect` endpoints answers: a client whose router is down or not up yet (a
     router restarted, a boat rebooted first) waits for it rather than exiting. Any other
@@ -230,7 +230,7 @@ class ShoreBus:
         zc = zenoh_config(
             self.config.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope=self.keys.prefix
         )
-        self._session = await open_session(zc, "shore bus")
+        self._session = await open_session_retrying(zc, "shore bus")
         self._claim = VesselClaim(
             self._session, self.keys, self.config.zenoh.lease_s + 2.0,
             connects=bool(self.config.zenoh.connect),

@@ -3,7 +3,7 @@
 Exit status: 0 stopped, 2 a config error, 1 the Zenoh session would not open (a bad
 certificate, a port in use), 3 another fleet service holds the fleet (`usv/<fleet.name>/claim`).
 A router that does not answer (not up yet, restarting) is waited for with back-off, each
-attempt logged (`usvd.bus.open_session`), as a service under systemd should.
+attempt logged (`usvd.bus.open_session_retrying`), as a service under systemd should.
 """
 
 from __future__ import annotations

@@ -43,7 +43,7 @@ from typing import Any
 
 import zenoh
 
-from usvd.bus import open_session, rpc_call, zenoh_config
+from usvd.bus import open_session_retrying, rpc_call, zenoh_config
 from usvd.claim import VesselClaim
 from usvd.config import LOOPBACK_LISTEN, Config
 from usvd.fleet.allocate import Boat, Station, allocate
@@ -136,7 +136,7 @@ class FleetService:
         (VesselIdClash if another service holds it)."""
         self._loop = asyncio.get_running_loop()
         zc = zenoh_config(self.cfg.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope="usv/*")
-        self.session = await open_session(zc, "usvd fleet")
+        self.session = await open_session_retrying(zc, "usvd fleet")
         self._claim = VesselClaim(self.session, self.keys, self.cfg.zenoh.lease_s + 2.0,
                                   connects=bool(self.cfg.zenoh.connect))  # fmt: skip
         try:
