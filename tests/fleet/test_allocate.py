@@ -7,7 +7,8 @@ import math
 
 import numpy as np
 
-from usvd.fleet.allocate import Boat, Station, allocate, route_time
+from usvd.fleet.allocate import Boat, Station, allocate, route_need_mah, route_time
+from usvd.mission.battery import Budget
 
 
 def line_matrix(start: float, xs: list[float]) -> np.ndarray:
@@ -91,3 +92,84 @@ def test_pinned_stations_stay_with_their_boat_and_a_busy_boat_starts_late():
     assert alloc.finish_s["busy"] == 100.0
     free = allocate(stations, [Boat("busy", busy.matrix, 1.0, busy_s=100.0), idle], 0.5)
     assert free.routes == {"busy": [], "idle": ["s1", "s0"]} and free.makespan_s == 100.0
+
+
+def battery(usable_mah: float, per_m_mah: float = 1.0, per_s_mah: float = 0.0) -> Budget:
+    """A battery with `usable_mah` above its reserve, 1 mAh a metre, holding free."""
+    return Budget(usable_mah, per_m_mah, per_s_mah, capacity_mah=10 * usable_mah)
+
+
+def home_at(x: float, start: float, xs: list[float]) -> np.ndarray:
+    """Metres home (at `x`) from the boat (at `start`) and from each station."""
+    return np.abs(np.array([start, *xs]) - x)
+
+
+def brute_with_battery(stations, boats) -> float:
+    """The best makespan over every split and order that keeps each boat's battery."""
+    n, best = len(stations), math.inf
+    for owners in itertools.product(range(len(boats)), repeat=n):
+        worst = 0.0
+        for v, b in enumerate(boats):
+            mine = [i for i in range(n) if owners[i] == v]
+            times = [route_time(b, stations, p) for p in itertools.permutations(mine)
+                     if b.energy is None or route_need_mah(b, stations, p) <= b.energy.usable_mah]
+            worst = max(worst, min(times, default=math.inf))  # fmt: skip
+        best = min(best, worst)
+    return best
+
+
+def test_a_boat_with_a_small_battery_gets_the_near_stations_and_the_makespan_is_still_the_best():
+    xs = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0]
+    stations = [Station(f"s{i}", 5.0) for i in range(len(xs))]
+    free = [Boat(n, line_matrix(0.0, xs), 1.0, home_m=home_at(0.0, 0.0, xs)) for n in "ab"]
+    unlimited = allocate(stations, free, time_limit_s=1.0)
+    small = Boat("small", free[0].matrix, 1.0, energy=battery(45.0), home_m=free[0].home_m)
+    boats = [small, free[1]]
+    alloc = allocate(stations, boats, time_limit_s=1.0)
+    # there and back home: 45 mAh reaches 20 m out at most
+    assert alloc.routes["small"] and all(xs[int(s[1:])] <= 20.0 for s in alloc.routes["small"])
+    assert sorted(itertools.chain(*alloc.routes.values())) == [s.id for s in stations]
+    assert alloc.refused == {}
+    assert alloc.need_mah["small"] <= 45.0 and alloc.need_mah["b"] == 0.0
+    assert alloc.makespan_s == brute_with_battery(stations, boats)
+    assert alloc.makespan_s > unlimited.makespan_s == brute_makespan(stations, free)
+
+
+def test_the_way_home_counts_against_the_battery():
+    xs = [30.0]
+    stations = [Station("s0", 0.0)]
+    back = Boat("a", line_matrix(0.0, xs), 1.0, energy=battery(45.0), home_m=home_at(0.0, 0, xs))
+    assert allocate(stations, [back], 0.5).routes == {"a": []}  # 30 m there + 30 m home
+    there = Boat("a", back.matrix, 1.0, energy=battery(45.0), home_m=home_at(30.0, 0, xs))
+    assert allocate(stations, [there], 0.5).routes == {"a": ["s0"]}  # home is the station
+
+
+def test_time_on_station_costs_battery_too():
+    xs = [10.0]
+    stations = [Station("s0", 100.0)]
+    boat = Boat("a", line_matrix(0.0, xs), 1.0, energy=battery(45.0, per_s_mah=0.3),
+                home_m=home_at(0.0, 0.0, xs))  # fmt: skip
+    alloc = allocate(stations, [boat], 0.5)  # 20 m + 100 s x 0.3 = 50 mAh
+    assert alloc.routes == {"a": []} and "50 mAh" in alloc.refused["s0"]
+
+
+def test_a_station_no_battery_holds_is_refused_naming_the_battery_and_the_rest_allocated():
+    xs = [10.0, 20.0, 200.0]
+    stations = [Station(f"s{i}", 0.0) for i in range(3)]
+    boats = [Boat(n, line_matrix(0.0, xs), 1.0, energy=battery(u), home_m=home_at(0.0, 0.0, xs))
+             for n, u in (("a", 100.0), ("b", 300.0))]  # fmt: skip
+    alloc = allocate(stations, boats, time_limit_s=0.5)
+    assert set(alloc.refused) == {"s2"}
+    assert alloc.refused["s2"] == (
+        "no boat's battery has room for it: b needs 400 mAh to get there, sample it and get"
+        " home, with 300 mAh usable above its reserve"
+    )
+    assert sorted(itertools.chain(*alloc.routes.values())) == ["s0", "s1"]
+    # either side of the boat: each fits alone (20 mAh), not both (40): the generic reason
+    sides = [10.0, -10.0]
+    tight = Boat("a", line_matrix(0.0, sides), 1.0, energy=battery(30.0),
+                 home_m=home_at(0.0, 0.0, sides))  # fmt: skip
+    two = allocate(stations[:2], [tight], time_limit_s=0.5)
+    assert len(two.routes["a"]) == 1 and len(two.refused) == 1
+    (why,) = two.refused.values()
+    assert why.startswith("no boat has the bottles or the battery left for it")

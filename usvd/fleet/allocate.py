@@ -5,9 +5,14 @@ anywhere (a free arc to a shared end node), its own distance matrix (its planner
 on its own map: `rpc/distances`), its own speed, and a "time" dimension (driving at the cruise
 speed plus each station's hold and pump time) whose global span cost makes the solver minimise
 the latest finish - the makespan - while the arc cost (the total time) breaks ties. Bottles are
-a capacity per boat (one a station), battery a distance capacity (metres it can still drive,
-when known). A station a boat cannot reach is not allowed to that boat; one no boat can reach
-is refused before the solve; one the capacities leave out is dropped (named).
+a capacity per boat (one a station). The battery is an "energy" dimension whose capacity is
+what the boat says it has left for stations (`usvd.mission.battery.Budget`: charge left minus
+its reserve), each arc costing what the boat's own check counts (mAh per metre planned, per
+second on station, margins in), and the free arc to the end costing the way home from the last
+station: the route must end with the reserve at home, as the boat checks before each station.
+A station a boat cannot reach is not allowed to that boat; one no boat can reach is refused
+before the solve; one the capacities leave out is dropped, with the reason (no boat's battery
+holds it even alone, no bottle, or what is left is taken by the others).
 
 Why a central solver rather than an auction (`rpc/bid`): the makespan couples every boat's
 route, which a sequential auction of marginal costs (CBBA-style) only approximates; the boats'
@@ -25,8 +30,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from usvd.mission.battery import Budget
+
 SCALE = 10  # OR-tools wants integers: tenths of seconds
 DROP_PENALTY = 10**9  # per station left out: worse than any makespan
+MAH_SCALE = 100  # the energy dimension in hundredths of a mAh
+NO_WAY = 10**12  # an arc's energy where there is no way: more than any battery
+LEFT_OVER = "no boat has the bottles or the battery left for it"
 
 
 @dataclass(frozen=True)
@@ -41,26 +51,31 @@ class Station:
 class Boat:
     """A boat as the solver sees it. `matrix`: metres over water, index 0 = the boat, 1..K
     the stations in the order given to `allocate` (inf: no way). `busy_s`: time until it is
-    free (the station it is on). `bottles`, `range_m`: what it has left (None: no limit)."""
+    free (the station it is on). `bottles`, `energy`: what it has left (None: no limit).
+    `home_m`: metres home from the boat (0) and each station (1..K); None: no home, the
+    battery counts no way home (as the boat's own check)."""
 
     name: str
     matrix: np.ndarray
     speed_m_s: float
     busy_s: float = 0.0
     bottles: int | None = None
-    range_m: float | None = None
+    energy: Budget | None = None
+    home_m: np.ndarray | None = None
     only: frozenset[str] = frozenset()  # stations that must stay with this boat
 
 
 @dataclass
 class Allocation:
     """Each boat's stations in visiting order, the makespan and each boat's finish (seconds),
-    and the stations left out with the reason."""
+    the mAh each boat's route needs (home included; 0 without a battery figure), and the
+    stations left out with the reason."""
 
     routes: dict[str, list[str]]
     makespan_s: float
     finish_s: dict[str, float]
     refused: dict[str, str] = field(default_factory=dict)
+    need_mah: dict[str, float] = field(default_factory=dict)
 
 
 def route_time(boat: Boat, stations: Sequence[Station], order: Sequence[int]) -> float:
@@ -70,6 +85,20 @@ def route_time(boat: Boat, stations: Sequence[Station], order: Sequence[int]) ->
         t += boat.matrix[here, i + 1] / boat.speed_m_s + stations[i].service_s
         here = i + 1
     return float(t)
+
+
+def route_need_mah(boat: Boat, stations: Sequence[Station], order: Sequence[int]) -> float:
+    """mAh `boat` needs for the station indices `order` and the way home after the last (0
+    without an `energy`): what the energy dimension counts."""
+    e = boat.energy
+    if e is None or not order:
+        return 0.0
+    metres, seconds, here = 0.0, boat.busy_s, 0
+    for i in order:
+        metres += boat.matrix[here, i + 1]
+        seconds += stations[i].service_s
+        here = i + 1
+    return e.need(metres + _home(boat, here), seconds)
 
 
 def allocate(
@@ -127,13 +156,31 @@ def allocate(
                     round((d / b.speed_m_s + serve) * SCALE))  # fmt: skip
         return out
 
-    time_cbs = []
-    for v in range(m):
-        rows = time_row(v)
-        cb = routing.RegisterTransitCallback(
-            lambda i, j, rows=rows: rows[manager.IndexToNode(i)][manager.IndexToNode(j)]
+    def energy_row(v: int) -> list[list[int]]:
+        """Hundredths of a mAh per arc: to a station, driving there and its time on station
+        (and the station the boat is on, out of its start); to the end, the way home."""
+        b = boats[v]
+        e = b.energy
+        out = [[0] * (k + m + 1) for _ in range(k + m + 1)]
+        if e is None:
+            return out
+        for a in range(k):
+            out[a][k + m] = _mah(e.need(_home(b, todo[a] + 1), 0.0))
+        for a in (*range(k), k + v):
+            ia = matrix_index(a, v)
+            for c in range(k):
+                busy = b.busy_s if a == k + v else 0.0
+                out[a][c] = _mah(e.need(b.matrix[ia, todo[c] + 1], stations[todo[c]].service_s
+                                        + busy))  # fmt: skip
+        return out
+
+    def transit(rows: list[list[int]]) -> int:
+        return routing.RegisterTransitCallback(
+            lambda i, j: rows[manager.IndexToNode(i)][manager.IndexToNode(j)]
         )
-        time_cbs.append(cb)
+
+    time_cbs = [transit(time_row(v)) for v in range(m)]
+    for v, cb in enumerate(time_cbs):
         routing.SetArcCostEvaluatorOfVehicle(cb, v)
     busiest = max(b.busy_s for b in boats)
     routing.AddDimensionWithVehicleTransits(
@@ -146,21 +193,11 @@ def allocate(
         )
         caps = [k if b.bottles is None else max(0, b.bottles) for b in boats]
         routing.AddDimensionWithVehicleCapacity(demand, 0, caps, True, "bottles")
-    if any(b.range_m is not None for b in boats):
-        dist_cbs = []
-        for v, b in enumerate(boats):
-
-            def metres(i, j, v=v, b=b):
-                ia = matrix_index(manager.IndexToNode(i), v)
-                ic = matrix_index(manager.IndexToNode(j), v)
-                if ia is None or ic is None:
-                    return 0
-                d = b.matrix[ia, ic]
-                return int(round(d)) if math.isfinite(d) else 10**9
-
-            dist_cbs.append(routing.RegisterTransitCallback(metres))
-        caps = [10**9 if b.range_m is None else max(0, int(b.range_m)) for b in boats]
-        routing.AddDimensionWithVehicleTransitAndCapacity(dist_cbs, 0, caps, True, "metres")
+    if any(b.energy is not None for b in boats):
+        energy_cbs = [transit(energy_row(v)) for v in range(m)]
+        caps = [NO_WAY if b.energy is None else max(0, int(b.energy.usable_mah * MAH_SCALE))
+                for b in boats]  # fmt: skip
+        routing.AddDimensionWithVehicleTransitAndCapacity(energy_cbs, 0, caps, True, "energy")
     for node in range(k):
         index = manager.NodeToIndex(node)
         routing.VehicleVar(index).SetValues([-1, *allowed[todo[node]]])  # -1: dropped
@@ -176,6 +213,7 @@ def allocate(
     solution = routing.SolveWithParameters(params)
     routes: dict[str, list[str]] = {b.name: [] for b in boats}
     finish: dict[str, float] = {}
+    need: dict[str, float] = {}
     done: set[int] = set()
     for v, b in enumerate(boats):
         order: list[int] = []
@@ -186,8 +224,31 @@ def allocate(
                 index = solution.Value(routing.NextVar(index))
         routes[b.name] = [stations[i].id for i in order]
         finish[b.name] = route_time(b, stations, order)
+        need[b.name] = route_need_mah(b, stations, order)
         done.update(order)
     for i in todo:
         if i not in done:
-            refused[stations[i].id] = "no boat has the bottles or the battery left for it"
-    return Allocation(routes, max(finish.values(), default=0.0), finish, refused)
+            refused[stations[i].id] = _left_out(stations, i, [boats[v] for v in allowed[i]])
+    return Allocation(routes, max(finish.values(), default=0.0), finish, refused, need)
+
+
+def _mah(need: float) -> int:
+    return int(math.ceil(need * MAH_SCALE)) if math.isfinite(need) else NO_WAY
+
+
+def _home(boat: Boat, index: int) -> float:
+    """Metres home from matrix index `index` (0: the boat); 0 with no home known."""
+    return 0.0 if boat.home_m is None else float(boat.home_m[index])
+
+
+def _left_out(stations: Sequence[Station], i: int, boats: Sequence[Boat]) -> str:
+    """Why station `i`, which the solve left out, fits no boat that can reach it."""
+    needs = [(route_need_mah(b, stations, [i]), b) for b in boats]
+    if all(b.energy is not None and need > b.energy.usable_mah for need, b in needs):
+        need, b = min(needs, key=lambda nb: nb[0] - nb[1].energy.usable_mah)
+        return (f"no boat's battery has room for it: {b.name} needs {need:.0f} mAh to get there,"
+                f" sample it and get home, with {b.energy.usable_mah:.0f} mAh usable above its"
+                " reserve")  # fmt: skip
+    if all(b.bottles is not None and b.bottles <= 0 for b in boats):
+        return "no boat has a bottle left for it"
+    return f"{LEFT_OVER}: the other stations take them"

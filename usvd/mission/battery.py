@@ -177,6 +177,38 @@ class Meter:
 
 
 @dataclass(frozen=True)
+class Budget:
+    """What the battery has left for stations and what they cost, margins in: `usable_mah`
+    (charge left minus the reserve), mAh per metre planned (the charge per metre x the metres
+    driven per metre planned x NEED_MARGIN) and per second on station (x NEED_MARGIN). The one
+    rule the boat (`check_station`, before each station) and the fleet's allocation
+    (`usvd.fleet.allocate`, over a whole route) both keep: what is still to drive, home
+    included, and to hold fits when its `need` <= `usable_mah`."""
+
+    usable_mah: float
+    per_m_mah: float
+    per_s_mah: float
+    capacity_mah: float
+
+    def need(self, metres: float, seconds: float) -> float:
+        return self.per_m_mah * metres + self.per_s_mah * seconds
+
+    def figures(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def budget(level: BatteryLevel, consumption: Consumption, reserve_pct: float) -> Budget | None:
+    """The `Budget` of a battery at `level` used at `consumption`, keeping `reserve_pct` of its
+    capacity; None when the charge is not known."""
+    left, reserve = level.left_mah, level.reserve_mah(reserve_pct)
+    if left is None or reserve is None:
+        return None
+    c = consumption
+    return Budget(left - reserve, NEED_MARGIN * c.per_m_mah * c.route_factor,
+                  NEED_MARGIN * c.per_s_mah, float(level.capacity_mah))  # fmt: skip
+
+
+@dataclass(frozen=True)
 class FitCheck:
     """Whether a station and the way home fit in the battery, with the figures."""
 
@@ -216,21 +248,19 @@ def check_station(
     hold_s: float,
     distances: str,
 ) -> FitCheck | None:
-    """Do the way to a station, `hold_s` there and the way home (x NEED_MARGIN) fit in what is
-    left minus the reserve (`reserve_pct` of the capacity)? None when the charge is not known."""
-    left = level.left_mah
-    if left is None:
+    """Do the way to a station, `hold_s` there and the way home fit in the `budget` (what is
+    left minus `reserve_pct` of the capacity, x NEED_MARGIN)? None when the charge is not
+    known."""
+    b = budget(level, consumption, reserve_pct)
+    if b is None:
         return None
-    reserve = level.reserve_mah(reserve_pct)
     c = consumption
-    need = NEED_MARGIN * (
-        c.per_m_mah * c.route_factor * (to_station_m + home_m) + c.per_s_mah * hold_s
-    )
+    need = b.need(to_station_m + home_m, hold_s)
     return FitCheck(
-        fits=need <= left - reserve,
+        fits=need <= b.usable_mah,
         need_mah=need,
-        left_mah=left,
-        reserve_mah=reserve,
+        left_mah=level.left_mah,
+        reserve_mah=level.reserve_mah(reserve_pct),
         to_station_m=to_station_m,
         home_m=home_m,
         hold_s=hold_s,

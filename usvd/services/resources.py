@@ -15,10 +15,12 @@ from usvd.mission.battery import (
     DRIVE,
     HOLD,
     BatteryLevel,
+    Budget,
     Consumption,
     ConsumptionEstimator,
     FitCheck,
     Meter,
+    budget,
     check_station,
 )
 from usvd.mission.state import MissionState as S
@@ -74,6 +76,11 @@ class Resources:
 
     def consumption(self) -> Consumption:
         return self.estimator.estimate()
+
+    def budget(self) -> Budget | None:
+        """What the battery has left for stations (`usvd.mission.battery.Budget`), told to the
+        fleet service with each lease; None: charge not known."""
+        return budget(self.battery(), self.consumption(), self.cfg.battery_reserve_pct)
 
     def check(
         self, to_station_m: float, home_m: float, hold_s: float, distances: str

@@ -292,7 +292,8 @@ class ShoreVerbs:
     async def fleet_lease(self, cmd: FleetLeaseCommand) -> dict:
         """The fleet service's renewal (`usvd.mission.lease`): kept, queued fleet stations it no
         longer holds here dropped (cancelled, `fleet_dropped`); the reply is what the fleet
-        needs to know of this boat: its fleet stations, state, position, bottles, battery."""
+        needs to know of this boat: its fleet stations, state, position, bottles, battery
+        (`energy`: what it has left for stations, `usvd.mission.battery.Budget`)."""
         self.shore.seen(time.monotonic())
         if self.lease is None:
             raise CommandRejected("fleet leases are not handled by this daemon")
@@ -324,29 +325,42 @@ class ShoreVerbs:
             "position": None if pos is None else [float(v) for v in self.frame.to_geodetic(*pos)],
             "bottles_left": None if bottles is None else bottles.left,
             "battery_pct": battery.remaining_pct,
+            "energy": None if (b := self.helm.resources.budget()) is None else b.figures(),
             "chart": self.chart_id,
         }
 
     async def distances(self, cmd: DistancesCommand) -> dict:
         """rpc/distances: metres over water on this boat's map from where it is (index 0) to
-        each point and between them (null: no way), the points it cannot reach and why, and
-        its chart's hash (the fleet service compares the boats' charts)."""
+        each point and between them (null: no way), the points it cannot reach and why, its
+        chart's hash (the fleet service compares the boats' charts) and `home_m`, the metres
+        home from where it is and from each point (null: no home known), which the fleet's
+        battery constraint counts as the boat's own check does."""
         if self.order is None:
             raise CommandRejected("distances are not measured by this daemon")
         start = self.helm.position or self.helm.home
         if start is None:
             raise CommandRejected("the boat does not know where it is yet")
         pts = [self.frame.to_enu(p.lat, p.lon) for p in cmd.points]
+        home = self.helm.home
         dist, refused = await self.order.run(
             distance_matrix, self.known.copy(), self.order.cfg.chart.safety_distance_m, start,
-            pts, self.order.cfg.campaign.matrix_cells,
+            pts + ([home] if home is not None else []), self.order.cfg.campaign.matrix_cells,
         )  # fmt: skip
+        n = len(pts)
         return {
             "chart": self.chart_id,
             "from": [float(v) for v in self.frame.to_geodetic(*start)],
-            "matrix": dist.tolist(),
-            "refused": {cmd.points[i].id: why for i, why in refused.items()},
+            "matrix": dist[: n + 1, : n + 1].tolist(),
+            "refused": {cmd.points[i].id: why for i, why in refused.items() if i < n},
+            "home_m": None if home is None else self._home_m(dist[: n + 1, n + 1], [start, *pts]),
         }
+
+    def _home_m(self, over_water: np.ndarray, froms: list) -> list[float]:
+        """Metres home from the boat and from each point, as the boat's battery check counts
+        them: over the water, else the straight line x `mission.battery_distance_factor`."""
+        factor, home = self.helm.cfg.battery_distance_factor, self.helm.home
+        return [float(d) if np.isfinite(d) else factor * float(np.hypot(x - home[0], y - home[1]))
+                for d, (x, y) in zip(over_water, froms, strict=True)]  # fmt: skip
 
     async def samples(self) -> dict:
         records = await self.helm.stored(self.store.samples)
