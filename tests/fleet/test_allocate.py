@@ -78,8 +78,8 @@ def test_bottles_cap_a_boat_and_what_no_boat_has_room_for_is_named():
     far = Boat("far", line_matrix(500.0, xs), 1.0, bottles=2)
     alloc = allocate(stations, [near, far], time_limit_s=0.5)
     assert len(alloc.routes["near"]) == 1 and len(alloc.routes["far"]) == 2
-    assert len(alloc.refused) == 1
-    assert next(iter(alloc.refused.values())).startswith("no boat has the bottles")
+    assert len(alloc.unallocated) == 1 and alloc.refused == {}
+    assert next(iter(alloc.unallocated.values())).startswith("no boat has the bottles")
 
 
 def test_pinned_stations_stay_with_their_boat_and_a_busy_boat_starts_late():
@@ -129,7 +129,7 @@ def test_a_boat_with_a_small_battery_gets_the_near_stations_and_the_makespan_is_
     # there and back home: 45 mAh reaches 20 m out at most
     assert alloc.routes["small"] and all(xs[int(s[1:])] <= 20.0 for s in alloc.routes["small"])
     assert sorted(itertools.chain(*alloc.routes.values())) == [s.id for s in stations]
-    assert alloc.refused == {}
+    assert alloc.refused == {} and alloc.unallocated == {}
     assert alloc.need_mah["small"] <= 45.0 and alloc.need_mah["b"] == 0.0
     assert alloc.makespan_s == brute_with_battery(stations, boats)
     assert alloc.makespan_s > unlimited.makespan_s == brute_makespan(stations, free)
@@ -150,17 +150,17 @@ def test_time_on_station_costs_battery_too():
     boat = Boat("a", line_matrix(0.0, xs), 1.0, energy=battery(45.0, per_s_mah=0.3),
                 home_m=home_at(0.0, 0.0, xs))  # fmt: skip
     alloc = allocate(stations, [boat], 0.5)  # 20 m + 100 s x 0.3 = 50 mAh
-    assert alloc.routes == {"a": []} and "50 mAh" in alloc.refused["s0"]
+    assert alloc.routes == {"a": []} and "50 mAh" in alloc.unallocated["s0"]
 
 
-def test_a_station_no_battery_holds_is_refused_naming_the_battery_and_the_rest_allocated():
+def test_a_station_no_battery_holds_stays_unallocated_naming_the_battery_the_rest_allocated():
     xs = [10.0, 20.0, 200.0]
     stations = [Station(f"s{i}", 0.0) for i in range(3)]
     boats = [Boat(n, line_matrix(0.0, xs), 1.0, energy=battery(u), home_m=home_at(0.0, 0.0, xs))
              for n, u in (("a", 100.0), ("b", 300.0))]  # fmt: skip
     alloc = allocate(stations, boats, time_limit_s=0.5)
-    assert set(alloc.refused) == {"s2"}
-    assert alloc.refused["s2"] == (
+    assert set(alloc.unallocated) == {"s2"} and alloc.refused == {}
+    assert alloc.unallocated["s2"] == (
         "no boat's battery has room for it: b needs 400 mAh to get there, sample it and get"
         " home, with 300 mAh usable above its reserve"
     )
@@ -170,6 +170,6 @@ def test_a_station_no_battery_holds_is_refused_naming_the_battery_and_the_rest_a
     tight = Boat("a", line_matrix(0.0, sides), 1.0, energy=battery(30.0),
                  home_m=home_at(0.0, 0.0, sides))  # fmt: skip
     two = allocate(stations[:2], [tight], time_limit_s=0.5)
-    assert len(two.routes["a"]) == 1 and len(two.refused) == 1
-    (why,) = two.refused.values()
+    assert len(two.routes["a"]) == 1 and len(two.unallocated) == 1
+    (why,) = two.unallocated.values()
     assert why.startswith("no boat has the bottles or the battery left for it")

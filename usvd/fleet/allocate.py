@@ -11,8 +11,9 @@ its reserve), each arc costing what the boat's own check counts (mAh per metre p
 second on station, margins in), and the free arc to the end costing the way home from the last
 station: the route must end with the reserve at home, as the boat checks before each station.
 A station a boat cannot reach is not allowed to that boat; one no boat can reach is refused
-before the solve; one the capacities leave out is dropped, with the reason (no boat's battery
-holds it even alone, no bottle, or what is left is taken by the others).
+before the solve (`refused`); one the capacities leave out is `unallocated`, with the reason (no
+boat's battery holds it even alone, no bottle, or what is left is taken by the others): unlike
+a way over water, a battery or a rack can be fresh at the next try.
 
 Why a central solver rather than an auction (`rpc/bid`): the makespan couples every boat's
 route, which a sequential auction of marginal costs (CBBA-style) only approximates; the boats'
@@ -68,14 +69,16 @@ class Boat:
 @dataclass
 class Allocation:
     """Each boat's stations in visiting order, the makespan and each boat's finish (seconds),
-    the mAh each boat's route needs (home included; 0 without a battery figure), and the
-    stations left out with the reason."""
+    the mAh each boat's route needs (home included; 0 without a battery figure); the stations
+    no boat can reach (`refused`) and those the bottles and batteries leave out
+    (`unallocated`), each with the reason."""
 
     routes: dict[str, list[str]]
     makespan_s: float
     finish_s: dict[str, float]
     refused: dict[str, str] = field(default_factory=dict)
     need_mah: dict[str, float] = field(default_factory=dict)
+    unallocated: dict[str, str] = field(default_factory=dict)
 
 
 def route_time(boat: Boat, stations: Sequence[Station], order: Sequence[int]) -> float:
@@ -215,6 +218,7 @@ def allocate(
     finish: dict[str, float] = {}
     need: dict[str, float] = {}
     done: set[int] = set()
+    left: dict[str, str] = {}
     for v, b in enumerate(boats):
         order: list[int] = []
         if solution is not None:
@@ -228,8 +232,8 @@ def allocate(
         done.update(order)
     for i in todo:
         if i not in done:
-            refused[stations[i].id] = _left_out(stations, i, [boats[v] for v in allowed[i]])
-    return Allocation(routes, max(finish.values(), default=0.0), finish, refused, need)
+            left[stations[i].id] = _left_out(stations, i, [boats[v] for v in allowed[i]])
+    return Allocation(routes, max(finish.values(), default=0.0), finish, refused, need, left)
 
 
 def _mah(need: float) -> int:

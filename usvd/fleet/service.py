@@ -10,9 +10,14 @@ A shore process with its own Zenoh session and SQLite store (`usvd.fleet.store`)
 - Boats are found by their `usv/<v>/alive` token (only `fleet.vessels`, when listed). Their
   distances over water come from their own planners (`rpc/distances`); a boat whose chart hash
   differs from the others' is left out (`chart_differs`). The allocation
-  (`usvd.fleet.allocate`) runs in an executor; each boat's stations go to its queue with
-  `rpc/sample_add`, marked with the campaign and the station's assignment epoch, and a priority
-  that keeps the fleet's order (-(rank + 1): below a boat's own points).
+  (`usvd.fleet.allocate`) runs in an executor, each boat's bottles and battery (what its last
+  lease's answer said it has left: `bottles_left`, `energy`) and its way home (`home_m` of its
+  distances) as constraints; each boat's stations go to its queue with `rpc/sample_add`, marked
+  with the campaign and the station's assignment epoch, and a priority that keeps the fleet's
+  order (-(rank + 1): below a boat's own points). Stations no boat has the bottles or battery
+  for stay unassigned with the reason (their note, an `unallocated` event when it changes) and
+  are tried again when a boat has more room (a rack reset, a fresh battery) or the boats or
+  the stations to share change.
 - Every `fleet.renew_s` each boat's lease is renewed (`rpc/fleet_lease`, `usvd.mission.lease`)
   and its answer kept: outcomes, the station it took, its health. A boat gone (no token, no
   answer for `lease_s + lease_margin_s + rpc_timeout_s` since the last lease it answered),
@@ -56,12 +61,14 @@ from usvd.messages import (
     keys,
     parse_command,
 )
+from usvd.mission.battery import Budget
 
 log = logging.getLogger("usvd.fleet")
 
 FLEET_VERBS = ("load", "status", "cancel", "release")
 LOAD_TIMEOUT_S = 60.0
 UNANSWERED = ("no daemon answered", "no reply from")  # rpc_call's errors of its own
+FRESH_MAH_PCT = 5.0  # more usable charge than this % of the capacity: a fresh battery
 STORE_NAME = "fleet.sqlite3"
 
 
@@ -91,6 +98,23 @@ def _busy(reply: dict) -> bool:
     status = {t["task_id"]: t.get("status") for t in reply.get("tasks") or []}
     taken = reply.get("taken")
     return "active" in status.values() or status.get(taken) in ("queued", "active")
+
+
+def _budget(boat: str, energy: object) -> Budget | None:
+    """A boat's `energy` (its lease answer: `usvd.mission.battery.Budget`'s figures) as a
+    Budget; None when it says none (charge not known) or says it wrong (logged: its battery
+    then limits nothing here, and the boat's own check before each station still holds)."""
+    if energy is None:
+        return None
+    try:
+        b = Budget(**{k: float(energy[k]) for k in Budget.__dataclass_fields__})  # type: ignore[index]
+    except (TypeError, KeyError, ValueError) as exc:
+        log.warning("boat %s: its battery figures %r are not understood (%s)", boat, energy, exc)
+        return None
+    if not all(math.isfinite(v) for v in (b.usable_mah, b.per_m_mah, b.per_s_mah)):
+        log.warning("boat %s: its battery figures are not finite: %r", boat, energy)
+        return None
+    return b
 
 
 class _OffLoop:
@@ -129,6 +153,9 @@ class FleetService:
         self._lock = asyncio.Lock()  # one allocation at a time
         self._started = time.monotonic()
         self._usable_seen: set[str] = set()  # boats fit to take stations at the last round
+        self.plan_need: dict[str, float] = {}  # mAh each boat's route needs, home included
+        # the stations left unassigned by the last allocation, and each boat's room then
+        self._tried: tuple[frozenset[str], dict[str, tuple]] | None = None
 
     # --- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> FleetService:
@@ -343,10 +370,36 @@ class FleetService:
         usable = {b for b, v in self.boats.items() if self._usable(v) and v.reply}
         joined, self._usable_seen = usable - self._usable_seen, usable
         idle = joined - {s.boat for s in assigned}
-        # what is unassigned, and a boat fit again with nothing to do (back, or new): re-shared
-        if await self.db.stations("unassigned") or (idle and assigned):
+        unassigned = await self.db.stations("unassigned")
+        # what is unassigned (unless the last allocation left it so on the same boats and none
+        # has more room since), and a boat fit again with nothing to do (back, or new): re-shared
+        if (unassigned and self._worth_trying(unassigned, usable)) or (idle and assigned):
             async with self._lock:
                 await self.reallocate()
+
+    def _room(self, boat: str) -> tuple[float, float]:
+        """What `boat` said it has left: bottles and usable mAh (inf: no limit known)."""
+        r = self.boats[boat].reply if boat in self.boats else {}
+        bottles, budget = r.get("bottles_left"), _budget(boat, r.get("energy"))
+        return (math.inf if bottles is None else float(bottles),
+                math.inf if budget is None else budget.usable_mah)  # fmt: skip
+
+    def _worth_trying(self, unassigned: list[FleetStation], usable: set[str]) -> bool:
+        """Unassigned stations are allocated again unless the last allocation left these very
+        ones out over these very boats and no boat has more room since: a bottle more (a rack
+        reset) or `FRESH_MAH_PCT` of its capacity more usable charge (a fresh battery)."""
+        if self._tried is None:
+            return True
+        ids, room = self._tried
+        if {s.station_id for s in unassigned} != ids or set(room) != usable:
+            return True
+        for b in usable:
+            (bottles, mah), (bottles0, mah0) = self._room(b), room[b]
+            budget = _budget(b, self.boats[b].reply.get("energy"))
+            fresh = FRESH_MAH_PCT / 100.0 * (budget.capacity_mah if budget else 0.0)
+            if bottles > bottles0 or mah > mah0 + fresh:
+                return True
+        return False
 
     # --- allocation ------------------------------------------------------------------------------
     def _service_s(self, st: FleetStation) -> float:
@@ -374,14 +427,19 @@ class FleetService:
                     del got[b]
         return got, out
 
-    def _boat(self, name: str, reply: dict, stations: list[FleetStation], busy_s: float,
-              only: frozenset[str]) -> Boat:  # fmt: skip
+    def _boat(self, name: str, reply: dict, busy_s: float, only: frozenset[str]) -> Boat:
+        """The solver's view of a boat: its distances and way home (`reply`, rpc/distances),
+        its bottles and battery (its last lease's answer, as it said them)."""
         import numpy as np
 
         matrix = np.array([[math.inf if d is None else d for d in row] for row in reply["matrix"]])
+        home, home_m = reply.get("home_m"), None
+        if isinstance(home, list) and len(home) == len(matrix):  # else: no way home known
+            home_m = np.array([math.inf if d is None else d for d in home], dtype=float)
         r = self.boats[name].reply if name in self.boats else {}
         return Boat(name, matrix, self.cfg.mission.cruise_speed_m_s, busy_s,
-                    r.get("bottles_left"), None, only)  # fmt: skip
+                    r.get("bottles_left"), _budget(name, r.get("energy")), home_m,
+                    only)  # fmt: skip
 
     async def _solve(self, todo: list[FleetStation], names: list[str], pinned: dict[str, set]):
         pts = [{"id": s.station_id, "lat": s.lat, "lon": s.lon} for s in todo]
@@ -391,7 +449,7 @@ class FleetService:
         stations = [Station(s.station_id, self._service_s(s)) for s in todo]
         taken = [s for s in await self.db.stations("assigned") if s.started]
         busy = {s.boat: self._service_s(s) for s in taken}
-        boats = [self._boat(b, got[b], todo, busy.get(b, 0.0), frozenset(pinned.get(b, ())))
+        boats = [self._boat(b, got[b], busy.get(b, 0.0), frozenset(pinned.get(b, ())))
                  for b in got]  # fmt: skip
         alloc = await self._loop.run_in_executor(
             None, allocate, stations, boats, self.fc.allocate_time_s
@@ -414,11 +472,13 @@ class FleetService:
         alloc, left_out = await self._solve(todo, names, pinned)
         if alloc is None:
             return
-        for sid, why in alloc.refused.items():
-            await self.db.event("unallocated", f"{sid}: {why}", station=sid)
         routes = {b: r for b, r in alloc.routes.items()}
         await self.db.assign(routes)
-        self.plan_finish = dict(alloc.finish_s)
+        await self.db.unallocated({**alloc.refused, **alloc.unallocated})
+        self.plan_finish, self.plan_need = dict(alloc.finish_s), dict(alloc.need_mah)
+        if not left_out:  # every boat gave its distances: a try that holds until one has room
+            left = frozenset(s.station_id for s in await self.db.stations("unassigned"))
+            self._tried = (left, {b: self._room(b) for b in names})
         await self._put_routes(routes)
 
     async def _put_routes(self, routes: dict[str, list[str]]) -> None:
@@ -445,7 +505,8 @@ class FleetService:
     async def load(self, cmd: FleetLoad) -> dict:
         """A campaign put to the fleet: allocated over the boats, or refused with nothing
         stored (a duplicate name, a named boat that is not in the fleet, a station no boat can
-        reach)."""
+        reach). Stations the boats' bottles and batteries leave out are loaded unassigned,
+        each with its reason (`unallocated`), and allocated when a boat has room again."""
         if any(c["name"] == cmd.name for c in await self.db.campaigns()):
             raise CommandRejected(f"campaign {cmd.name!r} is already loaded on the fleet")
         ids = [s.task_id for s in cmd.stations]
@@ -488,7 +549,8 @@ class FleetService:
                 )
             await self.db.add_campaign(cmd.name, cmd.file, spec, stations)
             epochs = await self.db.assign(alloc.routes)
-            self.plan_finish = dict(alloc.finish_s)
+            await self.db.unallocated(alloc.unallocated)
+            self.plan_finish, self.plan_need = dict(alloc.finish_s), dict(alloc.need_mah)
             await self._put_routes(alloc.routes)
         return {
             "campaign": cmd.name,
@@ -497,6 +559,7 @@ class FleetService:
             "epochs": epochs,
             "makespan_s": alloc.makespan_s,
             "left_out": {**unfit, **left_out},
+            "unallocated": alloc.unallocated,
         }
 
     async def release(self, cmd: FleetReleaseCommand) -> dict:
@@ -528,6 +591,8 @@ class FleetService:
                     "state": v.reply.get("state"),
                     "position": v.reply.get("position"),
                     "planned_finish_s": self.plan_finish.get(b),
+                    "energy": v.reply.get("energy"),
+                    "planned_need_mah": self.plan_need.get(b),
                 }
                 for b, v in sorted(self.boats.items())
             },  # fmt: skip

@@ -222,6 +222,28 @@ class FleetStore:
                 self._event(db, "released", f"{sid} taken from {row['boat']}: {why}",
                             campaign=row["campaign"], station=sid, boat=row["boat"])  # fmt: skip
 
+    def unallocated(self, reasons: dict[str, str]) -> list[str]:
+        """Stations an allocation left out (station -> why: no battery or bottle for them):
+        unassigned with the reason as their note, an `unallocated` event when the reason is
+        new. One assigned to a boat that has not been granted it is taken back (its epoch is
+        dead, as for `release`); one granted or started stays with its boat. Returns the
+        stations whose reason is new."""
+        said: list[str] = []
+        with self._tx() as db:
+            for sid, why in reasons.items():
+                row = db.execute("SELECT * FROM stations WHERE station_id=?", (sid,)).fetchone()
+                if row is None or row["status"] not in OPEN or row["granted"] or row["started"]:
+                    continue
+                if row["status"] == "unassigned" and row["note"] == why:
+                    continue
+                db.execute("UPDATE stations SET status='unassigned', note=? WHERE station_id=?",
+                           (why, sid))  # fmt: skip
+                was = f" (taken from {row['boat']})" if row["status"] == "assigned" else ""
+                self._event(db, "unallocated", f"{sid}: {why}{was}", campaign=row["campaign"],
+                            station=sid, boat=row["boat"] if was else None)  # fmt: skip
+                said.append(sid)
+        return said
+
     def grant(self, boat: str, station_ids: list[str]) -> None:
         """Mark stations granted to `boat` (before the lease that grants them is sent)."""
         with self._tx() as db:
