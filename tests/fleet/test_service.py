@@ -35,11 +35,14 @@ def latlon(x: float, y: float) -> dict:
 class StandInBoat:
     """A boat's fleet verbs over its own Zenoh session: straight-line distances (None to the
     points in `unreachable`), a queue of fleet stations, the lease's drop rule; with `takes`, it
-    takes a granted station when on none (and is then on it: `active`)."""
+    takes a granted station when on none (and is then on it: `active`). With `energy` (a
+    `usvd.mission.battery.Budget`'s figures) its lease answer tells its battery, and its
+    distances the straight way home to where it started."""
 
     def __init__(self, name: str, ep: str, xy=(0.0, 0.0), chart="chart-a", unreachable=(),
-                 takes=False):  # fmt: skip
+                 takes=False, energy=None):  # fmt: skip
         self.name, self.xy, self.chart, self.unreachable = name, xy, chart, set(unreachable)
+        self.energy = energy
         self.takes, self.taken = takes, None
         self.tasks: dict[str, dict] = {}
         self.leases: list[dict] = []
@@ -64,6 +67,8 @@ class StandInBoat:
             reply |= {"chart": self.chart, "refused": {}, "matrix": [
                 [None if self.unreachable & {a, b} else math.dist(p, r) for b, r in allp]
                 for a, p in allp]}  # fmt: skip
+            if self.energy is not None:
+                reply["home_m"] = [math.dist(p, self.xy) for _, p in allp]
         elif verb == "sample_add":
             self.tasks[body["task_id"]] = {"epoch": body["epoch"], "status": "queued"}
         elif verb == "fleet_lease":
@@ -79,7 +84,7 @@ class StandInBoat:
             tasks = [{"task_id": t, **v, "note": ""} for t, v in self.tasks.items()]
             reply |= {"tasks": tasks, "taken": self.taken, "state": "idle", "halted": False,
                       "chart": self.chart, "position": list(FRAME.to_geodetic(*self.xy)),
-                      "bottles_left": None}  # fmt: skip
+                      "bottles_left": None, "energy": self.energy}  # fmt: skip
         else:
             reply = {"schema": 1, "ok": False, "error": f"unknown rpc {verb!r}"}
         q.reply(str(q.key_expr), json.dumps(reply))
@@ -355,3 +360,39 @@ def test_an_operator_releases_a_station_in_doubt_and_only_then_it_is_reassigned(
     assert f.store.campaigns()[0]["status"] == "active"
     again = shore("release", "c1", "c1-0", "--fleet")
     assert again.returncode == 1 and "is not in doubt" in again.stderr
+
+
+def battery(usable_mah: float) -> dict:
+    """A battery's figures as the boat tells them: 1 mAh a metre, holding free."""
+    return {"usable_mah": usable_mah, "per_m_mah": 1.0, "per_s_mah": 0.0, "capacity_mah": 1000.0}
+
+
+def test_a_station_no_battery_holds_stays_unassigned_with_its_reason_until_a_fresh_battery(net):
+    boat, fleet, rpc = net
+    a = boat("a", xy=(0.0, 0.0), energy=battery(200.0))
+    b = boat("b", xy=(10.0, 0.0), energy=battery(60.0))
+    f = fleet()
+    assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+    stations = campaign(n=4)["stations"] + [{"task_id": "far", **latlon(300.0, 0.0)}]
+    reply = rpc("load", {"name": "c1", "stations": stations})
+    assert reply["ok"], reply
+    why = reply["unallocated"]["far"]
+    assert why.startswith("no boat's battery has room for it: a needs 600 mAh"), why
+    assert sorted(t for r in reply["routes"].values() for t in r) == [f"c1-{i}" for i in range(4)]
+    # b (60 mAh: 30 m out and home) takes only what is within 30 m of its start, home included
+    assert all(i in ("c1-0", "c1-1", "c1-2") for i in reply["routes"]["b"]), reply["routes"]
+    assert reply["routes"]["a"]  # a has the rest within its 200 mAh
+    status = rpc("status")
+    st = {s["station_id"]: s for s in status["stations"]}
+    assert (st["far"]["status"], st["far"]["note"]) == ("unassigned", why)
+    assert status["boats"]["a"]["planned_need_mah"] <= 200.0
+    assert status["boats"]["b"]["energy"]["usable_mah"] == 60.0
+    time.sleep(1.5)  # rounds go on (renew_s 0.3): the same boats, no more room: no new try
+    said = [e for e in f.store.events() if e["kind"] == "unallocated"]
+    assert len(said) == 1 and said[0]["station"] == "far" and why in said[0]["message"]
+    assert "far" not in a.tasks and "far" not in b.tasks
+    b.energy = battery(900.0)  # b's battery swapped: 900 mAh usable
+    assert wait_for(lambda: "far" in b.queued(), 20), (b.tasks, f.store.events()[-5:])
+    far = station(f, "far")
+    assert (far.status, far.boat) == ("assigned", "b")
+    assert [e for e in f.store.events() if e["kind"] == "unallocated"] == said

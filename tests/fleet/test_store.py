@@ -124,3 +124,20 @@ def test_a_store_written_before_stations_could_be_in_doubt_opens_with_none_in_do
     assert [(s.station_id, s.in_doubt) for s in store.stations()] == [("a", False)]
     store.assign({"b1": ["a"]})
     assert store.give_up("a", "b1 lost") and by_id(store)["a"].in_doubt
+
+
+def test_stations_left_unallocated_keep_their_reason_said_once_and_a_granted_one_stays(tmp_path):
+    store = FleetStore(tmp_path / "f.sqlite3")
+    store.add_campaign("c1", "", {}, stations("a", "b", "c"))
+    store.assign({"b1": ["b", "c"]})
+    store.grant("b1", ["c"])
+    why = "no boat's battery has room for it"
+    assert store.unallocated({"a": why, "b": why, "c": why}) == ["a", "b"]
+    st = {s.station_id: s for s in store.stations()}
+    assert [(st[i].status, st[i].note) for i in "ab"] == [("unassigned", why)] * 2
+    assert (st["c"].status, st["c"].boat, st["c"].granted) == ("assigned", "b1", True)
+    assert store.unallocated({"a": why, "b": why}) == []  # the same reason: not said again
+    assert store.unallocated({"a": "no boat has a bottle left for it"}) == ["a"]
+    said = [e for e in store.events() if e["kind"] == "unallocated"]
+    assert [(e["station"], e["boat"]) for e in said] == [("a", None), ("b", "b1"), ("a", None)]
+    assert "(taken from b1)" in said[1]["message"]
