@@ -6,12 +6,16 @@ stations on its charted water; each boat's distances over water as its own plann
 hold and pump times of the default `[mission]`. Printed: the makespan (the fleet's finish, from
 each boat where it is) of the allocation with `fleet.allocate_time_s`, of the same solver given
 `--best-s` seconds, and of one boat doing every station (the same solver, that boat alone);
-the ratios, and the solve times.
+the ratios, and the solve times. With `--battery-mah C` (one capacity for every boat, or one per
+boat) the fleet and best runs again with each boat's battery full at C mAh as the boat would
+tell it (`usvd.mission.battery.budget`: the default reserve and priors, not learned yet; home
+where it starts): their makespans, the stations the batteries leave out, and each boat's need.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -25,6 +29,7 @@ from usvd.campaign.queue import distance_matrix
 from usvd.config import FleetConfig, MissionConfig
 from usvd.fleet.allocate import Boat, Station, allocate
 from usvd.grid import FREE, OBSTACLE
+from usvd.mission.battery import BatteryLevel, ConsumptionEstimator, budget
 
 
 def case(size: int, boats: int, n: int, seed: int) -> tuple[list[Station], list[Boat]]:
@@ -45,6 +50,19 @@ def case(size: int, boats: int, n: int, seed: int) -> tuple[list[Station], list[
     return stations, out
 
 
+def with_batteries(boats: list[Boat], capacities: list[float]) -> list[Boat]:
+    """The boats with full batteries of these capacities, as each would tell the fleet, and
+    home where it starts (its distances are symmetric: home_m is its matrix's first column)."""
+    m = MissionConfig()
+    use = ConsumptionEstimator(m.battery_prior_mah_per_m, m.battery_prior_mah_per_s).estimate()
+    return [
+        dataclasses.replace(b, energy=budget(BatteryLevel(consumed_mah=0.0, capacity_mah=c), use,
+                                             m.battery_reserve_pct),
+                            home_m=b.matrix[:, 0].copy())
+        for b, c in zip(boats, capacities, strict=True)
+    ]  # fmt: skip
+
+
 def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="usvd bench fleet", description=__doc__.splitlines()[0])
     p.add_argument("--size", type=int, default=200, help="lake size, cells a side")
@@ -52,29 +70,48 @@ def main(argv: list[str]) -> int:
     p.add_argument("--stations", type=int, default=30)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--best-s", type=float, default=30.0, help="the solver's long run, seconds")
+    p.add_argument("--battery-mah", type=float, nargs="+", metavar="C",
+                   help="also with full batteries of C mAh (one for all boats, or one per boat)")
     p.add_argument("--json", type=Path, help="write the figures here")
     a = p.parse_args(argv)
+    if a.battery_mah and len(a.battery_mah) not in (1, a.boats):
+        p.error(f"--battery-mah: one capacity, or {a.boats} (one per boat)")
     limit = FleetConfig().allocate_time_s
     t = time.perf_counter()
     stations, boats = case(a.size, a.boats, a.stations, a.seed)
     matrices_s = time.perf_counter() - t
+    tries = [("fleet", boats, limit), ("best", boats, a.best_s), ("one boat", boats[:1], limit)]
+    if a.battery_mah:
+        held = with_batteries(boats, a.battery_mah * (a.boats // len(a.battery_mah)))
+        tries += [("fleet+batt", held, limit), ("best+batt", held, a.best_s)]
     runs = {}
-    for what, fleet, secs in (("fleet", boats, limit), ("best", boats, a.best_s),
-                              ("one boat", boats[:1], limit)):  # fmt: skip
+    for what, fleet, secs in tries:
         t = time.perf_counter()
         alloc = allocate(stations, fleet, secs)
         runs[what] = {"makespan_s": alloc.makespan_s, "solve_s": time.perf_counter() - t,
                       "limit_s": secs, "per_boat": {b: len(r) for b, r in alloc.routes.items()},
-                      "finish_s": alloc.finish_s, "refused": len(alloc.refused)}  # fmt: skip
+                      "finish_s": alloc.finish_s, "refused": len(alloc.refused),
+                      "unallocated": len(alloc.unallocated),
+                      "need_mah": alloc.need_mah}  # fmt: skip
     f, best, one = runs["fleet"], runs["best"], runs["one boat"]
     print(f"lake:{a.size}:{a.seed}, {a.boats} boats, {a.stations} stations "
           f"(distance matrices {matrices_s:.1f} s)")  # fmt: skip
-    print(f"{'allocation':<12} {'limit s':>8} {'makespan s':>11} {'stations per boat':>22}")
+    if a.battery_mah:
+        print("batteries (usable mAh above the reserve): " + ", ".join(
+            f"{b.name} {b.energy.usable_mah:.0f}" for b in held))  # fmt: skip
+    print(f"{'allocation':<12} {'limit s':>8} {'makespan s':>11} {'stations per boat':>18}"
+          f" {'left out':>9} {'need mAh per boat':>22}")  # fmt: skip
     for what, r in runs.items():
         per = "/".join(str(k) for k in r["per_boat"].values())
-        print(f"{what:<12} {r['limit_s']:>8.1f} {r['makespan_s']:>11.0f} {per:>22}")
+        need = "/".join(f"{v:.0f}" for v in r["need_mah"].values()) if "batt" in what else "-"
+        print(f"{what:<12} {r['limit_s']:>8.1f} {r['makespan_s']:>11.0f} {per:>18}"
+              f" {r['unallocated']:>9} {need:>22}")  # fmt: skip
     print(f"fleet / best {f['makespan_s'] / best['makespan_s']:.3f}   "
           f"fleet / one boat {f['makespan_s'] / one['makespan_s']:.3f}")  # fmt: skip
+    if a.battery_mah:
+        fb, bb = runs["fleet+batt"], runs["best+batt"]
+        print(f"with batteries: fleet / best {fb['makespan_s'] / bb['makespan_s']:.3f}   "
+              f"fleet / fleet without {fb['makespan_s'] / f['makespan_s']:.3f}")  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps({"args": vars(a) | {"json": str(a.json)}, **runs}, indent=2))
     return 0
