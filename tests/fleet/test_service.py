@@ -396,3 +396,21 @@ def test_a_station_no_battery_holds_stays_unassigned_with_its_reason_until_a_fre
     far = station(f, "far")
     assert (far.status, far.boat) == ("assigned", "b")
     assert [e for e in f.store.events() if e["kind"] == "unallocated"] == said
+
+
+def test_a_boat_that_learned_it_uses_less_gets_the_station_left_out_once_its_own_are_done(net):
+    boat, fleet, rpc = net
+    a = boat("a", xy=(0.0, 0.0), energy=battery(200.0))
+    f = fleet()
+    assert wait_for(lambda: alive(rpc, "a"), 30, step_s=0.2)
+    stations = campaign(n=2)["stations"] + [{"task_id": "far", **latlon(300.0, 0.0)}]
+    reply = rpc("load", {"name": "c1", "stations": stations})
+    assert reply["ok"] and list(reply["unallocated"]) == ["far"], reply
+    assert wait_for(lambda: a.queued() == {"c1-0", "c1-1"}, 10), a.tasks
+    a.energy = {**battery(200.0), "per_m_mah": 0.3}  # learned: 600 m is 180 mAh
+    time.sleep(1.0)  # no more charge than before, and it is still busy: not tried again
+    assert station(f, "far").status == "unassigned" and "far" not in a.tasks
+    for t in ("c1-0", "c1-1"):
+        a.tasks[t]["status"] = "done"
+    assert wait_for(lambda: "far" in a.queued(), 20), (a.tasks, f.store.events()[-5:])
+    assert f.store.campaigns()[0]["status"] == "active"

@@ -154,8 +154,9 @@ class FleetService:
         self._started = time.monotonic()
         self._usable_seen: set[str] = set()  # boats fit to take stations at the last round
         self.plan_need: dict[str, float] = {}  # mAh each boat's route needs, home included
-        # the stations left unassigned by the last allocation, and each boat's room then
-        self._tried: tuple[frozenset[str], dict[str, tuple]] | None = None
+        # the stations left unassigned by the last allocation, each boat's room then, and the
+        # boats that had stations then
+        self._tried: tuple[frozenset[str], dict[str, tuple], set[str]] | None = None
 
     # --- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> FleetService:
@@ -369,35 +370,42 @@ class FleetService:
         assigned = await self.db.stations("assigned")
         usable = {b for b, v in self.boats.items() if self._usable(v) and v.reply}
         joined, self._usable_seen = usable - self._usable_seen, usable
-        idle = joined - {s.boat for s in assigned}
+        holding = {s.boat for s in assigned}
+        idle = joined - holding
         unassigned = await self.db.stations("unassigned")
         # what is unassigned (unless the last allocation left it so on the same boats and none
         # has more room since), and a boat fit again with nothing to do (back, or new): re-shared
-        if (unassigned and self._worth_trying(unassigned, usable)) or (idle and assigned):
+        if (unassigned and self._worth_trying(unassigned, usable, holding)) or (idle and assigned):
             async with self._lock:
                 await self.reallocate()
 
-    def _room(self, boat: str) -> tuple[float, float]:
-        """What `boat` said it has left: bottles and usable mAh (inf: no limit known)."""
+    def _room(self, boat: str) -> tuple[float, float, float]:
+        """What `boat` said it has left: bottles and usable mAh (inf: no limit known), and
+        its battery's capacity (0: not known)."""
         r = self.boats[boat].reply if boat in self.boats else {}
         bottles, budget = r.get("bottles_left"), _budget(boat, r.get("energy"))
-        return (math.inf if bottles is None else float(bottles),
-                math.inf if budget is None else budget.usable_mah)  # fmt: skip
+        if budget is None:
+            return (math.inf if bottles is None else float(bottles), math.inf, 0.0)
+        return (math.inf if bottles is None else float(bottles), budget.usable_mah,
+                budget.capacity_mah)  # fmt: skip
 
-    def _worth_trying(self, unassigned: list[FleetStation], usable: set[str]) -> bool:
+    def _worth_trying(
+        self, unassigned: list[FleetStation], usable: set[str], holding: set[str]
+    ) -> bool:
         """Unassigned stations are allocated again unless the last allocation left these very
         ones out over these very boats and no boat has more room since: a bottle more (a rack
-        reset) or `FRESH_MAH_PCT` of its capacity more usable charge (a fresh battery)."""
+        reset), `FRESH_MAH_PCT` of its capacity more usable charge (a fresh battery), or its
+        stations all done (its battery as it is now, with what it learned it uses)."""
         if self._tried is None:
             return True
-        ids, room = self._tried
+        ids, room, held = self._tried
         if {s.station_id for s in unassigned} != ids or set(room) != usable:
             return True
+        if (held & usable) - holding:
+            return True
         for b in usable:
-            (bottles, mah), (bottles0, mah0) = self._room(b), room[b]
-            budget = _budget(b, self.boats[b].reply.get("energy"))
-            fresh = FRESH_MAH_PCT / 100.0 * (budget.capacity_mah if budget else 0.0)
-            if bottles > bottles0 or mah > mah0 + fresh:
+            (bottles, mah, capacity), (bottles0, mah0, _) = self._room(b), room[b]
+            if bottles > bottles0 or mah > mah0 + FRESH_MAH_PCT / 100.0 * capacity:
                 return True
         return False
 
@@ -476,10 +484,18 @@ class FleetService:
         await self.db.assign(routes)
         await self.db.unallocated({**alloc.refused, **alloc.unallocated})
         self.plan_finish, self.plan_need = dict(alloc.finish_s), dict(alloc.need_mah)
-        if not left_out:  # every boat gave its distances: a try that holds until one has room
-            left = frozenset(s.station_id for s in await self.db.stations("unassigned"))
-            self._tried = (left, {b: self._room(b) for b in names})
+        await self._tried_on(names, left_out)
         await self._put_routes(routes)
+
+    async def _tried_on(self, names: list[str], left_out: dict[str, str]) -> None:
+        """An allocation over the boats `names` is stored: what it left unassigned holds
+        until `_worth_trying` (unless a boat gave no distances: then tried at the next round)."""
+        if left_out:
+            self._tried = None
+            return
+        left = frozenset(s.station_id for s in await self.db.stations("unassigned"))
+        holding = {s.boat for s in await self.db.stations("assigned")}
+        self._tried = (left, {b: self._room(b) for b in names}, holding)
 
     async def _put_routes(self, routes: dict[str, list[str]]) -> None:
         by_id = {s.station_id: s for s in await self.db.stations("assigned")}
@@ -551,6 +567,7 @@ class FleetService:
             epochs = await self.db.assign(alloc.routes)
             await self.db.unallocated(alloc.unallocated)
             self.plan_finish, self.plan_need = dict(alloc.finish_s), dict(alloc.need_mah)
+            await self._tried_on(names, left_out)
             await self._put_routes(alloc.routes)
         return {
             "campaign": cmd.name,
