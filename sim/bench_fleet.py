@@ -111,7 +111,9 @@ def main(argv: list[str]) -> int:
     if a.battery_mah:
         fb, bb = runs["fleet+batt"], runs["best+batt"]
         print(f"with batteries: fleet / best {fb['makespan_s'] / bb['makespan_s']:.3f}   "
-              f"fleet / fleet without {fb['makespan_s'] / f['makespan_s']:.3f}")  # fmt: skip
+              f"fleet / fleet without {fb['makespan_s'] / f['makespan_s']:.3f}   (stations left"
+              f" out {fb['unallocated']} and {bb['unallocated']}: fewer first, then the"
+              " makespan)")  # fmt: skip
     if a.json:
         a.json.write_text(json.dumps({"args": vars(a) | {"json": str(a.json)}, **runs}, indent=2))
     return 0
