@@ -18,14 +18,16 @@ def line_matrix(start: float, xs: list[float]) -> np.ndarray:
 
 
 def brute_makespan(stations, boats) -> float:
-    """The best makespan by trying every split and every order (tiny cases only)."""
+    """The best makespan by trying every split and every order that keeps each boat's battery
+    (tiny cases only)."""
     n, best = len(stations), math.inf
     for owners in itertools.product(range(len(boats)), repeat=n):
         worst = 0.0
         for v, b in enumerate(boats):
             mine = [i for i in range(n) if owners[i] == v]
-            worst = max(worst, min(route_time(b, stations, p) for p in itertools.permutations(mine))
-                        if mine else b.busy_s)  # fmt: skip
+            times = [route_time(b, stations, p) for p in itertools.permutations(mine)
+                     if b.energy is None or route_need_mah(b, stations, p) <= b.energy.usable_mah]
+            worst = max(worst, min(times, default=math.inf))  # fmt: skip
         best = min(best, worst)
     return best
 
@@ -104,20 +106,6 @@ def home_at(x: float, start: float, xs: list[float]) -> np.ndarray:
     return np.abs(np.array([start, *xs]) - x)
 
 
-def brute_with_battery(stations, boats) -> float:
-    """The best makespan over every split and order that keeps each boat's battery."""
-    n, best = len(stations), math.inf
-    for owners in itertools.product(range(len(boats)), repeat=n):
-        worst = 0.0
-        for v, b in enumerate(boats):
-            mine = [i for i in range(n) if owners[i] == v]
-            times = [route_time(b, stations, p) for p in itertools.permutations(mine)
-                     if b.energy is None or route_need_mah(b, stations, p) <= b.energy.usable_mah]
-            worst = max(worst, min(times, default=math.inf))  # fmt: skip
-        best = min(best, worst)
-    return best
-
-
 def test_a_boat_with_a_small_battery_gets_the_near_stations_and_the_makespan_is_still_the_best():
     xs = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0]
     stations = [Station(f"s{i}", 5.0) for i in range(len(xs))]
@@ -131,7 +119,7 @@ def test_a_boat_with_a_small_battery_gets_the_near_stations_and_the_makespan_is_
     assert sorted(itertools.chain(*alloc.routes.values())) == [s.id for s in stations]
     assert alloc.refused == {} and alloc.unallocated == {}
     assert alloc.need_mah["small"] <= 45.0 and alloc.need_mah["b"] == 0.0
-    assert alloc.makespan_s == brute_with_battery(stations, boats)
+    assert alloc.makespan_s == brute_makespan(stations, boats)
     assert alloc.makespan_s > unlimited.makespan_s == brute_makespan(stations, free)
 
 
