@@ -281,14 +281,18 @@ def fleet_campaign(session: zenoh.Session, args: argparse.Namespace, timeout_of)
 
 
 def print_fleet(reply: dict[str, Any]) -> int:
-    """`campaign status --fleet`: each boat, then each station (status, boat, epoch), then the
-    last events."""
+    """`campaign status --fleet`: each boat (with the charge it has for stations and what its
+    route needs), then each station (status, boat, epoch, note: why one is unassigned), then
+    the last events."""
     if not reply.get("ok"):
         return _print_reply(reply)
     for name, b in (reply.get("boats") or {}).items():
         fit = "" if not b.get("unfit") else f"  unfit: {b['unfit']}"
+        energy = b.get("energy") or {}
         print(f"boat {name:<10} alive={b.get('alive')} state={b.get('state')} "
-              f"lease answered {_fmt(b.get('last_lease_s'), '.1f')} s ago{fit}")  # fmt: skip
+              f"lease answered {_fmt(b.get('last_lease_s'), '.1f')} s ago "
+              f"battery {_fmt(energy.get('usable_mah'), '.0f')} mAh usable, its route needs "
+              f"{_fmt(b.get('planned_need_mah'), '.0f')}{fit}")  # fmt: skip
     for st in reply.get("stations") or []:
         mark = " (taken)" if st["started"] and st["status"] == "assigned" else ""
         mark += " (in doubt)" if st.get("in_doubt") else ""

@@ -174,6 +174,13 @@ def campaign(name="c1", n=4, **kw) -> dict:
                                        enumerate(pts)], **kw}  # fmt: skip
 
 
+def shore_campaign(rpc, *args: str, timeout_s: float = 20) -> subprocess.CompletedProcess:
+    """`usvd shore campaign ARGS` against the net's router, as a user runs it."""
+    cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode", "client",
+           "--timeout", str(timeout_s), "campaign", *args]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+
 def alive(rpc, *names) -> bool:
     boats = rpc("status").get("boats") or {}
     return all((boats.get(n) or {}).get("position") for n in names)
@@ -264,9 +271,7 @@ def test_usvd_shore_campaign_load_and_status_with_fleet(net, tmp_path):
     csv.write_text("id,lat,lon\n" + "\n".join(rows) + "\n")
 
     def shore(*args):
-        cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode",
-               "client", "--timeout", "60", "campaign", *args]  # fmt: skip
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        return shore_campaign(rpc, *args, timeout_s=60)
 
     r = shore("load", str(csv), "--fleet")
     assert r.returncode == 0, r.stderr
@@ -346,9 +351,7 @@ def test_an_operator_releases_a_station_in_doubt_and_only_then_it_is_reassigned(
     assert station(f, "c1-0").status == "failed" and b.tasks == {}
 
     def shore(*args):
-        cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode",
-               "client", "--timeout", "20", "campaign", *args]  # fmt: skip
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        return shore_campaign(rpc, *args)
 
     r = shore("release", "c1", "c1-0", "--fleet")
     assert r.returncode == 0, r.stderr
@@ -387,6 +390,10 @@ def test_a_station_no_battery_holds_stays_unassigned_with_its_reason_until_a_fre
     assert (st["far"]["status"], st["far"]["note"]) == ("unassigned", why)
     assert status["boats"]["a"]["planned_need_mah"] <= 200.0
     assert status["boats"]["b"]["energy"]["usable_mah"] == 60.0
+    shown = shore_campaign(rpc, "status", "--fleet")
+    assert shown.returncode == 0, shown.stderr
+    assert f"far            unassigned boat=- epoch=None {why}" in shown.stdout, shown.stdout
+    assert "battery 60 mAh usable, its route needs" in shown.stdout
     time.sleep(1.5)  # rounds go on (renew_s 0.3): the same boats, no more room: no new try
     said = [e for e in f.store.events() if e["kind"] == "unallocated"]
     assert len(said) == 1 and said[0]["station"] == "far" and why in said[0]["message"]

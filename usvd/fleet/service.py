@@ -107,7 +107,7 @@ def _budget(boat: str, energy: object) -> Budget | None:
     if energy is None:
         return None
     try:
-        b = Budget(**{k: float(energy[k]) for k in Budget.__dataclass_fields__})  # type: ignore[index]
+        b = Budget(**{k: float(energy[k]) for k in Budget.__dataclass_fields__})
     except (TypeError, KeyError, ValueError) as exc:
         log.warning("boat %s: its battery figures %r are not understood (%s)", boat, energy, exc)
         return None
