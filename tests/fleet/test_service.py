@@ -421,3 +421,14 @@ def test_a_boat_that_learned_it_uses_less_gets_the_station_left_out_once_its_own
         a.tasks[t]["status"] = "done"
     assert wait_for(lambda: "far" in a.queued(), 20), (a.tasks, f.store.events()[-5:])
     assert f.store.campaigns()[0]["status"] == "active"
+
+
+def test_battery_figures_a_boat_says_wrong_limit_nothing_and_are_logged(caplog):
+    from usvd.fleet.service import _budget
+
+    good = battery(200.0)
+    assert _budget("a", good).usable_mah == 200.0 and _budget("a", None) is None
+    for bad in ({**good, "usable_mah": float("nan")}, {**good, "per_m_mah": "lots"},
+                {"usable_mah": 1.0}, "full", [1, 2]):  # fmt: skip
+        assert _budget("a", bad) is None
+    assert sum("boat a: its battery figures" in r.getMessage() for r in caplog.records) == 5
