@@ -334,7 +334,10 @@ class Telemetry:
         pwm[0], pwm[2] = self._motor_pwm()
         for channel, value in ap.servo_pwm.items():
             pwm[channel - 1] = value
-        return mavlink.MAVLink_servo_output_raw_message(ap.time_boot_ms * 1000, 0, *pwm)
+        # time_usec is uint32 here: Rover sends AP_HAL::micros(), which wraps after 71.6 min
+        return mavlink.MAVLink_servo_output_raw_message(
+            (ap.time_boot_ms * 1000) & 0xFFFFFFFF, 0, *pwm
+        )
 
     def relay_status(self):
         ap = self.ap

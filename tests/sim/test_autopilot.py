@@ -672,3 +672,19 @@ def test_the_gps_flag_takes_the_receivers_noise_and_bias_and_refuses_nonsense():
     for bad in ("0.5", "a:b", "0:0.1", "1:-1", "nan:0.1", "1:inf"):
         with pytest.raises(argparse.ArgumentTypeError):
             _gps(bad)
+
+
+def test_servo_output_raw_wraps_its_32_bit_microseconds_after_71_minutes_as_rover_does():
+    """SERVO_OUTPUT_RAW's time_usec is a uint32 (AP_HAL::micros()): a soak past 4295 s of
+    simulated time crashed the simulator packing it."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from sim.autopilot import SimAutopilot, SimConfig
+    from sim.world import get_world
+
+    sim = SimAutopilot.from_world(get_world("paper30"), HOME, SimConfig(seed=1), log=print)
+    sim.t = 4295.0 + 12.5  # past 2**32 us
+    msg = sim.telemetry.servo_output_raw()
+    mav = mavlink.MAVLink(None)
+    (back,) = [mav.decode(bytearray(msg.pack(mav)))]
+    assert back.time_usec == int(sim.t * 1e6) - 2**32
