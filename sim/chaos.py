@@ -238,6 +238,7 @@ class Boat:
         self.mavlink = TcpProxy(self.stack.sim_port)
         self.truth = Controls(self.stack.truth_port, self.stack.datum)
         self.lost = False
+        self.sim_exited = False  # the simulator ended though the soak did not kill it
         self.down = False  # killed by the soak, its restart pending
         self.filler: Path | None = None
 
@@ -332,6 +333,17 @@ class Soak:
             )
             self.note("exit", None, f"the {name} exited with {proc.returncode} ({last}): restarted")
             start()
+        for v, b in self.boats.items():
+            sim = b.stack.sim
+            if b.lost or sim is None or sim.poll() is None or b.sim_exited:
+                continue
+            log = b.workdir / "sim.log"
+            tail = log.read_bytes()[-4000:].decode(errors="replace") if log.exists() else ""
+            last = (tail.strip().splitlines() or [""])[-1][:200]
+            b.sim_exited = True  # a boat's autopilot: nothing restarts it, the run ends
+            self.exits.append({"what": f"{v}'s simulator exited with {sim.returncode}: {last}",
+                               "crash": True})  # fmt: skip
+            self.note("exit", v, f"the simulator exited with {sim.returncode} ({last})")
 
     def start_router(self) -> None:
         self.router = subprocess.Popen(
@@ -662,6 +674,9 @@ class Soak:
             )
             if settled and not self.timers:
                 ended = "settled"
+                break
+            if any(b.sim_exited for b in self.boats.values()):
+                ended = "a simulator exited"
                 break
             time.sleep(0.3)
         campaign_s = time.monotonic() - t_load
