@@ -20,10 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pyogrio
 import pyproj
 import shapely
-from pyogrio.errors import DataLayerError, DataSourceError
 from shapely.errors import GEOSException
 from shapely.geometry import MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
@@ -88,9 +86,10 @@ def read_shapes(path: str | Path) -> ChartShapes:
         raise ChartError(path, "no such file")
     if path.suffix.lower() == ".plan":
         return _read_plan(path)
+    ogr, unreadable = _ogr()
     try:
-        layers = pyogrio.list_layers(path)
-    except (DataSourceError, DataLayerError, RuntimeError) as exc:
+        layers = ogr.list_layers(path)
+    except unreadable as exc:
         raise ChartError(path, f"not a GIS file GDAL can read ({_first_line(exc)})") from None
     shapes = ChartShapes(str(path))
     spatial = [str(name) for name, gtype in layers if gtype is not None]
@@ -101,6 +100,15 @@ def read_shapes(path: str | Path) -> ChartShapes:
     return shapes
 
 
+def _ogr():
+    """pyogrio and the errors it raises, imported on first use: pyogrio imports pandas, some 15%
+    of the start-up imports of every daemon and simulator, most of which read no GIS file."""
+    import pyogrio
+    from pyogrio.errors import DataLayerError, DataSourceError
+
+    return pyogrio, (DataSourceError, DataLayerError, RuntimeError)
+
+
 def _first_line(exc: BaseException) -> str:
     return str(exc).split(";")[0].strip()
 
@@ -109,9 +117,10 @@ def _read_layer(shapes: ChartShapes, path: Path, layer: str, several: bool) -> N
     """Append one layer's features (and problems) to `shapes`."""
     with warnings.catch_warnings():  # GDAL's 'non closed ring' warning: said per feature below
         warnings.simplefilter("ignore", RuntimeWarning)
+        ogr, unreadable = _ogr()
         try:
-            meta, _, wkbs, values = pyogrio.raw.read(path, layer=layer)
-        except (DataSourceError, DataLayerError, RuntimeError) as exc:
+            meta, _, wkbs, values = ogr.raw.read(path, layer=layer)
+        except unreadable as exc:
             shapes.problems.append(f"layer {layer!r}: unreadable ({_first_line(exc)})")
             return
     where = f"layer {layer!r} " if several else ""
