@@ -83,10 +83,12 @@ def _acc0(m: dict) -> None:
 
 def write_variant(source: Path, out: Path, change: Callable[[dict], None] | None,
                   outage: tuple[int, int] | None = None) -> None:  # fmt: skip
-    """Copy `source` to `out` (xz), passing each GPS_RAW_INT's fields through `change`."""
+    """Copy `source` to `out` (xz), passing each GPS_RAW_INT's fields through `change`.
+    xz's fastest preset: a third larger than the default's file, written some 30 times faster
+    (3 s rather than 100 s for the shipped log on a loaded machine)."""
     frozen = None
     marks = [] if outage is None else [(outage[0], "outage_start"), (outage[1], "outage_end")]
-    with lzma.open(out, "wt") as fh:
+    with lzma.open(out, "wt", preset=0) as fh:
         for row in _rows(source):
             while marks and row["tb"] >= marks[0][0]:
                 note = {"w": row["w"], "tb": row["tb"], "n": row["n"], "t": "CLIENT",
