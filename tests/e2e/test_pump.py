@@ -55,7 +55,7 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     gcs_port = free_port()
     stack = make_stack(
         small_lake,
-        speedup=2.0,  # less work per wall second than the other e2e tests: no hurry here
+        speedup=5.0,  # half the other e2e tests': the operator's window (b's hold) is wall time
         mission={"pump_relay": 5, "pump_attempts": ATTEMPTS},
         sim_args=["--listen", f"tcp:127.0.0.1:{gcs_port}"],
     )
@@ -66,9 +66,11 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     def pump():
         return (shore.latest_status() or {}).get("pump") or {}
 
-    # start-up: the relay is checked against RELAY_STATUS and found missing
-    assert shore.wait(lambda: pump().get("present") is False, 120), shore.latest_status()
-    assert pump() == {"relay": 5, "present": False, "on": False, "relay_status": True}
+    # start-up: the relay is checked against RELAY_STATUS and found missing (`relay_status`:
+    # one came in the last 5 s of wall time; a daemon starved of CPU for longer, as on a loaded
+    # machine while the planner loads, has a status with present False before that holds)
+    missing = {"relay": 5, "present": False, "on": False, "relay_status": True}
+    assert shore.wait(lambda: pump() == missing, 120), shore.latest_status()
     said = (
         "WARNING pump_relay: pump relay 5 is not present on the autopilot (RELAY_STATUS shows "
         "relays: 0): pumping will fail until the autopilot has it (ArduPilot: RELAY6_FUNCTION = 1)"
