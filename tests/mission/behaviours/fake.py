@@ -288,4 +288,7 @@ class Fake:
 def route(*points, pending: bool = False):
     """A route through `points` (local metres), as the planner returns it."""
     pts = np.asarray(points, dtype=float)
-    return SimpleNamespace(waypoints=pts, pending=pending, is_clear=None, grid=None)
+    length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+    return SimpleNamespace(
+        waypoints=pts, length_m=length, pending=pending, is_clear=None, grid=None
+    )

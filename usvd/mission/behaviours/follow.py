@@ -35,12 +35,19 @@ def held(ctx: Context) -> bool:
 
 def take_update(ctx: Context, done: Done) -> None:
     """An update of the followed route: adopt a re-planned one, or keep following it against
-    the refreshed map. Ignored if the route was replaced or the boat stopped following it."""
+    the refreshed map. Ignored if the route was replaced or the boat stopped following it.
+
+    A re-plan for a map change is no progress: the time of the last progress stands, measured
+    on the new route from here. Else a boat that the map keeps changing around while it stands
+    still (held at a wall, its sensor mapping a cell now and then) never counts as held or stuck:
+    CI saw one re-plan round a wall for 400 s, never an avoidance hold."""
     route, replanned = done.result
     if done.of is not ctx.route or ctx.state not in (S.TRANSIT, S.RETURNING):
         return
     if replanned:
+        since = ctx.progress[1]
         ctx.adopt(route, "map_changed", "replan")
+        ctx.progress = (route.length_m, since)
     else:  # still good: keep following it, against the refreshed map
         ctx.route = route
         ctx.follower.is_clear = route.is_clear

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.behaviours.follow import drive, held, start_update, take_job, take_update
 from usvd.mission.behaviours.planning import can_plan, no_way
@@ -12,7 +14,8 @@ STUCK_TRIES = 3
 HELD_S = 5.0  # this long without getting closer, stopped, with an obstacle off the bow...
 HELD_RANGE_M = 5.0  # ... this near in the autopilot's proximity: its avoidance holds the boat
 HELD_SPEED_M_S = 0.3
-HELD_TRIES = 5  # re-plans for the autopilot's avoidance per task, then no_progress as ever
+HELD_TRIES = 5  # re-plans for the autopilot's avoidance per task and place, then no_progress
+HELD_NEAR_M = 2 * HELD_RANGE_M  # holds this near each other are at one place: their maps overlap
 
 
 class Transit(Behaviour):
@@ -23,7 +26,8 @@ class Transit(Behaviour):
     state = S.TRANSIT
 
     def __init__(self) -> None:
-        self._holds: tuple[str | None, int] = (None, 0)  # (task id, avoidance re-plans)
+        # (task id, where the boat was held): the task's avoidance re-plans
+        self._holds: tuple[str | None, list[tuple[float, float]]] = (None, [])
 
     def step(self, ctx: Context) -> Next | None:
         done = take_job(ctx)
@@ -41,9 +45,10 @@ class Transit(Behaviour):
             ctx.autopilot.drive_ready("GUIDED and armed")
             return None
         g = ctx.follower.update(*pos)
-        if self._held_by_avoidance(ctx, g.distance_to_goal):
+        stalled = self._stalled_s(ctx, g.distance_to_goal)
+        if self._held_by_avoidance(ctx, g.distance_to_goal, stalled):
             return Next(S.PLANNING, "held by the autopilot's avoidance") if can_plan(ctx) else None
-        if self._no_progress(ctx, g.distance_to_goal):
+        if stalled >= STUCK_S:
             return self._stuck(ctx, g.distance_to_goal)
         if held(ctx):
             return None  # stopped until the planner's answer is in
@@ -52,32 +57,37 @@ class Transit(Behaviour):
         drive(ctx, g.target, pos)
         return None
 
-    def _no_progress(self, ctx: Context, to_goal: float) -> bool:
-        """The boat has not come 1 m closer for STUCK_S (against something the sensor does
-        not see, or a current it cannot beat)."""
+    def _stalled_s(self, ctx: Context, to_goal: float) -> float:
+        """Seconds since the boat last came 1 m closer along its route (0 when it just did).
+        STUCK_S of it is no progress: against something the sensor does not see, or a
+        current it cannot beat."""
         now = ctx.now()
         best, since = ctx.progress
         if to_goal < best - 1.0 or since is None:
             ctx.progress = (to_goal, now)
-            return False
-        return now - since >= STUCK_S
+            return 0.0
+        return now - since
 
-    def _held_by_avoidance(self, ctx: Context, to_goal: float) -> bool:
+    def _held_by_avoidance(self, ctx: Context, to_goal: float, stalled_s: float) -> bool:
         """Rover's own avoidance (AVOID_ENABLE) stops the boat short of what its proximity
         sees, however it is driven: stopped, no closer for HELD_S, an obstacle within
-        HELD_RANGE_M off the bow. Map it and re-plan round it (before any no_progress)."""
-        best, since = ctx.progress
+        HELD_RANGE_M off the bow. Map it and re-plan round it (before any no_progress).
+
+        At most HELD_TRIES times per task within HELD_NEAR_M of here: each hold maps only
+        the few cells the proximity sees, so a long unknown wall (a fence not uploaded) takes
+        a hold at each end and corner; the same place held again and again is no progress."""
         e = ctx.estimate
-        if since is None or e is None or ctx.now() - since < HELD_S or e.speed > HELD_SPEED_M_S:
+        if e is None or stalled_s < HELD_S or e.speed > HELD_SPEED_M_S:
             return False
-        task_id = ctx.task.task_id
-        holds = self._holds[1] if self._holds[0] == task_id else 0
-        if holds >= HELD_TRIES:
+        task_id, here = ctx.task.task_id, (e.x, e.y)
+        holds = self._holds[1] if self._holds[0] == task_id else []
+        near = [h for h in holds if math.dist(h, here) <= HELD_NEAR_M]
+        if len(near) >= HELD_TRIES:
             return False
         ahead = ctx.map_ahead(HELD_RANGE_M)
         if ahead is None:
             return False
-        self._holds = (task_id, holds + 1)
+        self._holds = (task_id, [*holds, here])
         ctx.progress = (to_goal, ctx.now())
         ctx.event("avoidance_hold",
                   f"held by the autopilot's avoidance: obstacle {ahead:.1f} m off the bow, "
