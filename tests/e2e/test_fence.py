@@ -11,10 +11,10 @@ notch, the way round goes down one arm, along the bottom and up the other.
 - The daemon is not told the fence (`fence.read = false`): only the proximity sectors show it,
   mapped arc by arc as the boat moves; the true track never leaves the fence by more than 0.5 m,
   and the sample is taken.
-- The proximity is mapped only within 1.5 m (`sensor.distance_sensor_range_m`), less than
+- The proximity is mapped only within 1 m (`sensor.distance_sensor_range_m`), less than
   Rover's 2 m avoidance margin, so the boat runs at the fence's edge and Rover's avoidance
-  holds it there: the daemon says so (`avoidance_hold`), maps what the proximity shows,
-  re-plans a different route round it, and samples.
+  holds it there: the daemon says so (`avoidance_hold`), maps what the proximity shows (from
+  then on as far as the hold looked), re-plans a different route round it, and samples.
 """
 
 from __future__ import annotations
@@ -131,11 +131,15 @@ def test_not_told_the_fence_the_proximity_sectors_map_it_and_the_boat_stays_insi
 @pytest.mark.timeout(600)
 def test_with_rovers_avoidance_on_the_boat_is_held_re_plans_round_the_wall_and_samples(tmp_path):
     """Rover's simple avoidance (AVOID_ENABLE, margin 2 m) stops the boat short of the notch's
-    west wall; the proximity's sectors are mapped only within 1.5 m (as a user may set it),
+    west wall; the proximity's sectors are mapped only within 1 m (as a user may set it),
     so the daemon cannot see what Rover stops for until it is held. It says so, maps what the
     proximity shows (held: the forward lidar, which looks through a fence, does not clear
-    it), re-plans a route round it, and samples inside the fence."""
-    extra = {"fence.read": False, "sensor.distance_sensor_range_m": 1.5}
+    it), re-plans a route round it, and samples inside the fence.
+
+    Not 1.5 m: the simulated boat, stopped head-on, comes to rest 1.45-1.55 m from the wall
+    (its speed lags the avoidance's limit), and within the mapped range the daemon maps the
+    wall itself and re-plans before any hold (in CI: no hold at all, 400 s of re-plans)."""
+    extra = {"fence.read": False, "sensor.distance_sensor_range_m": 1.0}
     fence, events, track, _, paths = run(tmp_path, extra, paths=True)
     holds = kinds(events, "avoidance_hold")
     print(f"avoidance holds: {len(holds)}")

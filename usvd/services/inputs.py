@@ -112,6 +112,7 @@ class InputPipeline:
         self._sectors: dict[int, tuple[float, RaySet]] = {}  # latest DISTANCE_SENSOR per sector
         self._insisted: list[np.ndarray] = []  # cells map_ahead changed, for the next update
         self._held_at: float | None = None  # when map_ahead last held cells
+        self._held_range_m = 0.0  # ... and how far it looked
 
     def now(self) -> float:
         """Mission clock: the autopilot's time (stops while the link is down)."""
@@ -156,9 +157,16 @@ class InputPipeline:
 
     def _cut(self, rays: RaySet) -> RaySet:
         """The scan cut to the configured sensor: the forward scanner's range and field of
-        view, or the range DISTANCE_SENSOR scans are mapped to."""
+        view, or the range DISTANCE_SENSOR scans are mapped to; since the autopilot's
+        avoidance held the boat (for HOLD_KEEP_S), at least as far as `map_ahead` looked:
+        the avoidance acts on the proximity there, so the route must keep clear of what it
+        sees (else each hold maps a few cells of a long wall and the next route runs into
+        the wall beside them: 5 holds, then no progress, on the notch of an e2e fence)."""
         s = self.cfg.sensor
-        return limit_rays(rays, s.range_m if rays.forward else s.distance_sensor_range_m, s.fov_deg)
+        if rays.forward:
+            return limit_rays(rays, s.range_m, s.fov_deg)
+        held = self._held_range_m if self._held_at is not None else 0.0
+        return limit_rays(rays, max(s.distance_sensor_range_m, held), s.fov_deg)
 
     def map_ahead(self, within_m: float) -> float | None:
         """Map what the DISTANCE_SENSOR sectors (the autopilot's proximity) see within
@@ -182,7 +190,7 @@ class InputPipeline:
             if pose is not None:
                 cut = limit_rays(rays, within_m, 360.0)
                 self._insisted.append(self.mapper.hold(self.known, cut, *pose))
-        self._held_at = now
+        self._held_at, self._held_range_m = now, within_m
         return nearest
 
     def map_scan(self, rays: RaySet, t: float) -> np.ndarray:

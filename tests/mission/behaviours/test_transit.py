@@ -4,7 +4,6 @@ arrives in STATION_KEEPING, and re-plans (then fails) when it makes no progress.
 from usvd.control.route import NoRoute
 from usvd.mission.behaviours import Next, Transit
 from usvd.mission.behaviours.transit import (
-    HELD_NEAR_M,
     HELD_RANGE_M,
     HELD_S,
     HELD_TRIES,
@@ -105,29 +104,31 @@ def test_held_by_the_autopilots_avoidance_it_maps_what_the_proximity_sees_and_re
     assert ctx.kinds == ["avoidance_hold"] and ctx.stuck == 0  # not counted as no progress
 
 
-def test_re_plans_for_map_changes_while_held_do_not_restart_its_clock():
-    """Held at a wall whose cells the sensor maps now and then: each map change re-plans,
-    none is progress, so the hold is still found HELD_S after the boat last came closer."""
-    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=2.0), Transit()
+def test_re_plans_for_map_changes_are_no_progress():
+    """The map keeps changing round a boat that stands still (its sensor maps a cell now and
+    then): each change re-plans, none restarts the no-progress clock."""
+    ctx, b = transit(pos=(10.0, 0.0)), Transit()
     assert b.step(ctx) is None  # the clock starts
-    for k in range(3):
-        ctx.t += HELD_S / 4
+    for k in range(5):
+        ctx.t += STUCK_S / 6
         detour = route((10.0, 0.0), (12.0, 6.0 + k), (50.0, 0.0))
         ctx.planner.finish(Done(ctx.route, (detour, True)))
         assert b.step(ctx) is None and ctx.route is detour
-    ctx.t += HELD_S / 4
-    assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
-    assert ctx.adopted == [("map_changed", "replan")] * 3
+    ctx.t += STUCK_S / 6
+    assert b.step(ctx) == Next(S.PLANNING, "no_progress")
+    assert ctx.adopted == [("map_changed", "replan")] * 5
 
 
-def test_after_a_re_plan_for_a_map_change_progress_on_the_new_route_restarts_the_clock():
+def test_a_hold_is_found_on_the_route_the_boat_follows():
+    """Slowed for HELD_S, then a re-plan for a map change: the hold waits until the boat has
+    had HELD_S on the new route (it turns onto it first), then counts from the last progress."""
     ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=2.0), Transit()
     b.step(ctx)
-    ctx.t += HELD_S / 2
+    ctx.t += HELD_S
     ctx.planner.finish(Done(ctx.route, (route((10.0, 0.0), (10.0, 20.0), (50.0, 0.0)), True)))
-    b.step(ctx)
-    ctx.pos = (10.0, 3.0)  # 3 m along the detour
+    assert b.step(ctx) is None and "avoidance_hold" not in ctx.kinds
     ctx.t += HELD_S / 2
+    ctx.pos = (10.0, 3.0)  # 3 m along the detour
     assert b.step(ctx) is None
     ctx.t += HELD_S - 0.1
     assert b.step(ctx) is None and "avoidance_hold" not in ctx.kinds
@@ -159,16 +160,3 @@ def test_avoidance_holds_are_re_planned_a_few_times_then_no_progress_takes_over(
         assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
     ctx.t += STUCK_S
     assert b.step(ctx) == Next(S.PLANNING, "no_progress")
-
-
-def test_holds_at_places_apart_are_each_re_planned_however_many():
-    """A long wall the proximity alone shows takes a hold at each end and corner: the
-    HELD_TRIES limit counts the holds near each other, not all the task's."""
-    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=2.0), Transit()
-    for k in range(2 * HELD_TRIES):
-        ctx.pos = (10.0, 0.0 + k * (HELD_NEAR_M + 0.5))
-        ctx.progress = (40.0, None)
-        b.step(ctx)
-        ctx.t += HELD_S
-        assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
-    assert ctx.kinds.count("avoidance_hold") == 2 * HELD_TRIES

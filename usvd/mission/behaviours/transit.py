@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.behaviours.follow import drive, held, start_update, take_job, take_update
 from usvd.mission.behaviours.planning import can_plan, no_way
@@ -14,8 +12,7 @@ STUCK_TRIES = 3
 HELD_S = 5.0  # this long without getting closer, stopped, with an obstacle off the bow...
 HELD_RANGE_M = 5.0  # ... this near in the autopilot's proximity: its avoidance holds the boat
 HELD_SPEED_M_S = 0.3
-HELD_TRIES = 5  # re-plans for the autopilot's avoidance per task and place, then no_progress
-HELD_NEAR_M = 2 * HELD_RANGE_M  # holds this near each other are at one place: their maps overlap
+HELD_TRIES = 5  # re-plans for the autopilot's avoidance per task, then no_progress as ever
 
 
 class Transit(Behaviour):
@@ -26,8 +23,8 @@ class Transit(Behaviour):
     state = S.TRANSIT
 
     def __init__(self) -> None:
-        # (task id, where the boat was held): the task's avoidance re-plans
-        self._holds: tuple[str | None, list[tuple[float, float]]] = (None, [])
+        self._holds: tuple[str | None, int] = (None, 0)  # (task id, avoidance re-plans)
+        self._route: tuple[object, float] = (None, 0.0)  # (the route's follower, since when)
 
     def step(self, ctx: Context) -> Next | None:
         done = take_job(ctx)
@@ -72,22 +69,22 @@ class Transit(Behaviour):
         """Rover's own avoidance (AVOID_ENABLE) stops the boat short of what its proximity
         sees, however it is driven: stopped, no closer for HELD_S, an obstacle within
         HELD_RANGE_M off the bow. Map it and re-plan round it (before any no_progress).
-
-        At most HELD_TRIES times per task within HELD_NEAR_M of here: each hold maps only
-        the few cells the proximity sees, so a long unknown wall (a fence not uploaded) takes
-        a hold at each end and corner; the same place held again and again is no progress."""
-        e = ctx.estimate
-        if e is None or stalled_s < HELD_S or e.speed > HELD_SPEED_M_S:
+        HELD_S on the route it follows, too: a boat that slowed on the route before does not
+        drive the new one into what the proximity sees until it has turned onto it."""
+        now, e = ctx.now(), ctx.estimate
+        if self._route[0] is not ctx.follower:  # a new route adopted
+            self._route = (ctx.follower, now)
+        on_route_s = now - self._route[1]
+        if e is None or min(stalled_s, on_route_s) < HELD_S or e.speed > HELD_SPEED_M_S:
             return False
-        task_id, here = ctx.task.task_id, (e.x, e.y)
-        holds = self._holds[1] if self._holds[0] == task_id else []
-        near = [h for h in holds if math.dist(h, here) <= HELD_NEAR_M]
-        if len(near) >= HELD_TRIES:
+        task_id = ctx.task.task_id
+        holds = self._holds[1] if self._holds[0] == task_id else 0
+        if holds >= HELD_TRIES:
             return False
         ahead = ctx.map_ahead(HELD_RANGE_M)
         if ahead is None:
             return False
-        self._holds = (task_id, [*holds, here])
+        self._holds = (task_id, holds + 1)
         ctx.progress = (to_goal, ctx.now())
         ctx.event("avoidance_hold",
                   f"held by the autopilot's avoidance: obstacle {ahead:.1f} m off the bow, "
