@@ -67,6 +67,7 @@ def test_held_the_boat_maps_what_stopped_it_and_a_lidar_looking_through_it_does_
     assert d.inputs.map_ahead(5.0) == pytest.approx(2.0)
     changed = d.inputs.update()
     assert d.known.cells[wall] == OBSTACLE and tuple(wall) in {tuple(c) for c in changed}
+    assert d.inputs.map_ahead(5.0) is None  # held again: nothing new to re-plan round
     # a forward lidar sees no wall there (a geofence the proximity reports is no surface):
     # 50 clear passes through the cell, which would clear any other obstacle in 10
     lidar = RaySet(t, np.zeros(1), np.array([math.inf]), 0.3, 10.0)

@@ -22,7 +22,7 @@ from usvd.estimation import FIX_3D, GpsFix
 from usvd.estimation.feed import REORDER_S, Reorder
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
-from usvd.grid import OccupancyGrid
+from usvd.grid import OBSTACLE, OccupancyGrid
 from usvd.obstacles import ScanMapper
 from usvd.scans import scan_rays
 
@@ -174,7 +174,9 @@ class InputPipeline:
         (`ScanMapper.hold`), and however short the range scans are otherwise mapped to
         (`sensor.distance_sensor_range_m`): the autopilot's avoidance stopped the boat for
         it, which no stray reading does. Returns the nearest such distance off the bow
-        (AHEAD_SECTORS), None when those see nothing there (nothing is mapped then)."""
+        (AHEAD_SECTORS); None when those see nothing there (nothing is mapped then), or when
+        it was all on the map as obstacles already: a re-plan would give the route the boat
+        has (its cells stay held all the same)."""
         now, nearest, seen = self.now(), None, []
         for sector, (t, rays) in self._sectors.items():
             d = rays.ranges[np.isfinite(rays.ranges)]
@@ -185,13 +187,16 @@ class InputPipeline:
                 nearest = float(d.min()) if nearest is None else min(nearest, float(d.min()))
         if nearest is None:
             return None
+        new = 0
         for t, rays in seen:
             pose = self._mapping_pose(t)
             if pose is not None:
                 cut = limit_rays(rays, within_m, 360.0)
-                self._insisted.append(self.mapper.hold(self.known, cut, *pose))
+                changed = self.mapper.hold(self.known, cut, *pose)
+                self._insisted.append(changed)
+                new += int(np.count_nonzero(self.known.cells[tuple(changed.T)] == OBSTACLE))
         self._held_at, self._held_range_m = now, within_m
-        return nearest
+        return nearest if new else None
 
     def map_scan(self, rays: RaySet, t: float) -> np.ndarray:
         """Apply one scan with the pose the filter gives for its time (not the pose now: at

@@ -145,6 +145,21 @@ def test_stopped_with_nothing_off_the_bow_is_no_avoidance_hold():
     assert b.step(ctx) == Next(S.PLANNING, "no_progress")
 
 
+def test_with_nothing_new_off_the_bow_it_looks_again_hold_s_later_not_every_tick():
+    """The proximity shows nothing the map lacks (map_ahead: None): no hold; the boat keeps
+    turning, and the proximity is looked at again HELD_S later."""
+    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=None), Transit()
+    b.step(ctx)
+    ctx.t += HELD_S
+    b.step(ctx)
+    ctx.t += HELD_S / 2
+    b.step(ctx)
+    assert len(ctx.mapped_ahead) == 1 and "avoidance_hold" not in ctx.kinds
+    ctx.proximity_ahead = 2.0  # something new now
+    ctx.t += HELD_S / 2
+    assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
+
+
 def test_moving_boat_is_not_held_however_near_the_obstacle():
     ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=1.0, speed=1.0), Transit()
     assert b.step(ctx) is None

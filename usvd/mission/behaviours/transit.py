@@ -70,7 +70,9 @@ class Transit(Behaviour):
         sees, however it is driven: stopped, no closer for HELD_S, an obstacle within
         HELD_RANGE_M off the bow. Map it and re-plan round it (before any no_progress).
         HELD_S on the route it follows, too: a boat that slowed on the route before does not
-        drive the new one into what the proximity sees until it has turned onto it."""
+        drive the new one into what the proximity sees until it has turned onto it. What the
+        map has as obstacles already is no hold: the re-plan would keep the route (the boat
+        turning round at a wall it knows, its bow to it)."""
         now, e = ctx.now(), ctx.estimate
         if self._route[0] is not ctx.follower:  # a new route adopted
             self._route = (ctx.follower, now)
@@ -82,7 +84,8 @@ class Transit(Behaviour):
         if holds >= HELD_TRIES:
             return False
         ahead = ctx.map_ahead(HELD_RANGE_M)
-        if ahead is None:
+        if ahead is None:  # nothing there, or nothing new: look again HELD_S from now
+            self._route = (ctx.follower, now)
             return False
         self._holds = (task_id, holds + 1)
         ctx.progress = (to_goal, ctx.now())
