@@ -23,6 +23,7 @@ from usvd.config import ZenohConfig, load_config
 from usvd.fleet.service import FleetService
 from usvd.fleet.store import FleetStore
 from usvd.geo import LocalFrame
+from usvd.messages import FleetStatusMsg
 
 FRAME = LocalFrame(47.0, 8.0)
 
@@ -35,11 +36,14 @@ def latlon(x: float, y: float) -> dict:
 class StandInBoat:
     """A boat's fleet verbs over its own Zenoh session: straight-line distances (None to the
     points in `unreachable`), a queue of fleet stations, the lease's drop rule; with `takes`, it
-    takes a granted station when on none (and is then on it: `active`)."""
+    takes a granted station when on none (and is then on it: `active`). With `energy` (a
+    `usvd.mission.battery.Budget`'s figures) its lease answer tells its battery, and its
+    distances the straight way home to where it started."""
 
     def __init__(self, name: str, ep: str, xy=(0.0, 0.0), chart="chart-a", unreachable=(),
-                 takes=False):  # fmt: skip
+                 takes=False, energy=None):  # fmt: skip
         self.name, self.xy, self.chart, self.unreachable = name, xy, chart, set(unreachable)
+        self.energy = energy
         self.takes, self.taken = takes, None
         self.tasks: dict[str, dict] = {}
         self.leases: list[dict] = []
@@ -64,6 +68,8 @@ class StandInBoat:
             reply |= {"chart": self.chart, "refused": {}, "matrix": [
                 [None if self.unreachable & {a, b} else math.dist(p, r) for b, r in allp]
                 for a, p in allp]}  # fmt: skip
+            if self.energy is not None:
+                reply["home_m"] = [math.dist(p, self.xy) for _, p in allp]
         elif verb == "sample_add":
             self.tasks[body["task_id"]] = {"epoch": body["epoch"], "status": "queued"}
         elif verb == "fleet_lease":
@@ -79,7 +85,7 @@ class StandInBoat:
             tasks = [{"task_id": t, **v, "note": ""} for t, v in self.tasks.items()]
             reply |= {"tasks": tasks, "taken": self.taken, "state": "idle", "halted": False,
                       "chart": self.chart, "position": list(FRAME.to_geodetic(*self.xy)),
-                      "bottles_left": None}  # fmt: skip
+                      "bottles_left": None, "energy": self.energy}  # fmt: skip
         else:
             reply = {"schema": 1, "ok": False, "error": f"unknown rpc {verb!r}"}
         q.reply(str(q.key_expr), json.dumps(reply))
@@ -167,6 +173,13 @@ def campaign(name="c1", n=4, **kw) -> dict:
     pts = [latlon(20.0 * i, 0.0) for i in range(n)]
     return {"name": name, "stations": [{"task_id": f"{name}-{i}", **p} for i, p in
                                        enumerate(pts)], **kw}  # fmt: skip
+
+
+def shore_campaign(rpc, *args: str, timeout_s: float = 20) -> subprocess.CompletedProcess:
+    """`usvd shore campaign ARGS` against the net's router, as a user runs it."""
+    cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode", "client",
+           "--timeout", str(timeout_s), "campaign", *args]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
 
 
 def alive(rpc, *names) -> bool:
@@ -259,9 +272,7 @@ def test_usvd_shore_campaign_load_and_status_with_fleet(net, tmp_path):
     csv.write_text("id,lat,lon\n" + "\n".join(rows) + "\n")
 
     def shore(*args):
-        cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode",
-               "client", "--timeout", "60", "campaign", *args]  # fmt: skip
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        return shore_campaign(rpc, *args, timeout_s=60)
 
     r = shore("load", str(csv), "--fleet")
     assert r.returncode == 0, r.stderr
@@ -341,9 +352,7 @@ def test_an_operator_releases_a_station_in_doubt_and_only_then_it_is_reassigned(
     assert station(f, "c1-0").status == "failed" and b.tasks == {}
 
     def shore(*args):
-        cmd = [sys.executable, "-m", "usvd.cli", "shore", "--connect", rpc.ep, "--mode",
-               "client", "--timeout", "20", "campaign", *args]  # fmt: skip
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        return shore_campaign(rpc, *args)
 
     r = shore("release", "c1", "c1-0", "--fleet")
     assert r.returncode == 0, r.stderr
@@ -355,3 +364,119 @@ def test_an_operator_releases_a_station_in_doubt_and_only_then_it_is_reassigned(
     assert f.store.campaigns()[0]["status"] == "active"
     again = shore("release", "c1", "c1-0", "--fleet")
     assert again.returncode == 1 and "is not in doubt" in again.stderr
+
+
+def test_the_fleets_status_is_published_with_each_boats_stations_in_order_and_reassignments(net):
+    boat, fleet, rpc = net
+    a, _ = boat("a", xy=(0.0, 0.0)), boat("b", xy=(60.0, 0.0))
+    f = fleet()
+    viewer = zenoh.open(zenoh_config(ZenohConfig(mode="client", connect=[rpc.ep])))
+    heard: list[FleetStatusMsg] = []
+    sub = viewer.declare_subscriber(
+        "usv/fleet/status", lambda s: heard.append(FleetStatusMsg.model_validate_json(
+            s.payload.to_bytes())))  # fmt: skip
+    try:
+        assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+        reply = rpc("load", campaign(n=6))
+        assert reply["ok"], reply
+        routes = reply["routes"]
+
+        def order(msg: FleetStatusMsg) -> dict[str, list[str]]:
+            out: dict[str, list[str]] = {}
+            for s in sorted((s for s in msg.stations if s.order), key=lambda s: s.order):
+                out.setdefault(s.boat, []).append(s.station_id)
+            return out
+
+        assert wait_for(lambda: heard and order(heard[-1]) == {k: v for k, v in routes.items()
+                                                              if v}, 10)  # fmt: skip
+        msg = heard[-1]
+        assert msg.fleet == "fleet" and msg.campaigns[0].stations == 6
+        assert msg.boats["a"].alive and msg.boats["a"].remaining == len(routes["a"])
+        assert msg.eta_s == max(b.remaining_s for b in msg.boats.values()) and msg.eta_s > 0
+        # a dashboard that joins now asks the queryable
+        got = [r.ok.payload.to_bytes() for r in viewer.get("usv/fleet/status", timeout=5)]
+        assert FleetStatusMsg.model_validate_json(got[0]).stations == msg.stations
+        cut(a)
+        limbo = {s.station_id for s in f.store.stations() if s.boat == "a" and s.granted}
+        moved = set(routes["a"]) - limbo
+
+        def reassigned(m: FleetStatusMsg) -> set[str]:
+            return {e.station for e in m.events if e.kind == "reassigned" and e.boat == "b"}
+
+        assert wait_for(lambda: reassigned(heard[-1]) >= moved, 20), heard[-1].events
+        last = heard[-1]
+        assert set(order(last)["b"]) >= moved and not last.boats["a"].alive
+        assert sorted(s.order for s in last.stations if s.boat == "b" and s.order) == list(
+            range(1, len(order(last)["b"]) + 1))  # fmt: skip
+    finally:
+        sub.undeclare()
+        viewer.close()
+
+
+def battery(usable_mah: float) -> dict:
+    """A battery's figures as the boat tells them: 1 mAh a metre, holding free."""
+    return {"usable_mah": usable_mah, "per_m_mah": 1.0, "per_s_mah": 0.0, "capacity_mah": 1000.0}
+
+
+def test_a_station_no_battery_holds_stays_unassigned_with_its_reason_until_a_fresh_battery(net):
+    boat, fleet, rpc = net
+    a = boat("a", xy=(0.0, 0.0), energy=battery(200.0))
+    b = boat("b", xy=(10.0, 0.0), energy=battery(60.0))
+    f = fleet()
+    assert wait_for(lambda: alive(rpc, "a", "b"), 30, step_s=0.2)
+    stations = campaign(n=4)["stations"] + [{"task_id": "far", **latlon(300.0, 0.0)}]
+    reply = rpc("load", {"name": "c1", "stations": stations})
+    assert reply["ok"], reply
+    why = reply["unallocated"]["far"]
+    assert why.startswith("no boat's battery has room for it: a needs 600 mAh"), why
+    assert sorted(t for r in reply["routes"].values() for t in r) == [f"c1-{i}" for i in range(4)]
+    # b (60 mAh: 30 m out and home) takes only what is within 30 m of its start, home included
+    assert all(i in ("c1-0", "c1-1", "c1-2") for i in reply["routes"]["b"]), reply["routes"]
+    assert reply["routes"]["a"]  # a has the rest within its 200 mAh
+    status = rpc("status")
+    st = {s["station_id"]: s for s in status["stations"]}
+    assert (st["far"]["status"], st["far"]["note"]) == ("unassigned", why)
+    assert status["boats"]["a"]["planned_need_mah"] <= 200.0
+    assert status["boats"]["b"]["energy"]["usable_mah"] == 60.0
+    shown = shore_campaign(rpc, "status", "--fleet")
+    assert shown.returncode == 0, shown.stderr
+    assert f"far            unassigned boat=- epoch=None {why}" in shown.stdout, shown.stdout
+    assert "battery 60 mAh usable, its route needs" in shown.stdout
+    time.sleep(1.5)  # rounds go on (renew_s 0.3): the same boats, no more room: no new try
+    said = [e for e in f.store.events() if e["kind"] == "unallocated"]
+    assert len(said) == 1 and said[0]["station"] == "far" and why in said[0]["message"]
+    assert "far" not in a.tasks and "far" not in b.tasks
+    b.energy = battery(900.0)  # b's battery swapped: 900 mAh usable
+    assert wait_for(lambda: "far" in b.queued(), 20), (b.tasks, f.store.events()[-5:])
+    far = station(f, "far")
+    assert (far.status, far.boat) == ("assigned", "b")
+    assert [e for e in f.store.events() if e["kind"] == "unallocated"] == said
+
+
+def test_a_boat_that_learned_it_uses_less_gets_the_station_left_out_once_its_own_are_done(net):
+    boat, fleet, rpc = net
+    a = boat("a", xy=(0.0, 0.0), energy=battery(200.0))
+    f = fleet()
+    assert wait_for(lambda: alive(rpc, "a"), 30, step_s=0.2)
+    stations = campaign(n=2)["stations"] + [{"task_id": "far", **latlon(300.0, 0.0)}]
+    reply = rpc("load", {"name": "c1", "stations": stations})
+    assert reply["ok"] and list(reply["unallocated"]) == ["far"], reply
+    assert wait_for(lambda: a.queued() == {"c1-0", "c1-1"}, 10), a.tasks
+    a.energy = {**battery(200.0), "per_m_mah": 0.3}  # learned: 600 m is 180 mAh
+    time.sleep(1.0)  # no more charge than before, and it is still busy: not tried again
+    assert station(f, "far").status == "unassigned" and "far" not in a.tasks
+    for t in ("c1-0", "c1-1"):
+        a.tasks[t]["status"] = "done"
+    assert wait_for(lambda: "far" in a.queued(), 20), (a.tasks, f.store.events()[-5:])
+    assert f.store.campaigns()[0]["status"] == "active"
+
+
+def test_battery_figures_a_boat_says_wrong_limit_nothing_and_are_logged(caplog):
+    from usvd.fleet.service import _budget
+
+    good = battery(200.0)
+    assert _budget("a", good).usable_mah == 200.0 and _budget("a", None) is None
+    for bad in ({**good, "usable_mah": float("nan")}, {**good, "per_m_mah": "lots"},
+                {"usable_mah": 1.0}, "full", [1, 2]):  # fmt: skip
+        assert _budget("a", bad) is None
+    assert sum("boat a: its battery figures" in r.getMessage() for r in caplog.records) == 5

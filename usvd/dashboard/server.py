@@ -7,7 +7,8 @@
 
 Routes: `/` the page (and `/static/`), `/ws` the feed (first a snapshot of the whole fleet,
 then every change; a browser too far behind is dropped and reconnects to a fresh snapshot),
-`/api/fleet` the same snapshot once, `/api/token` the page's token (after a restart),
+`/api/fleet` the same snapshot once (the boats, and the fleet service's status and events for the
+fleet's map: `fleet.name` of the config), `/api/token` the page's token (after a restart),
 `/api/vessels/<v>/chart` a boat's map for the page, `/api/vessels/<v>/water?quantity=Q&from=N`
 a water layer's readings (from the Nth the page holds; `usvd.dashboard.water`) and
 `/api/vessels/<v>/water/surface?quantity=Q` its interpolated surface over the map, and `POST
@@ -282,7 +283,8 @@ async def serve(
     loop = asyncio.get_running_loop()
     stop = stop or asyncio.Event()
     session = await loop.run_in_executor(None, open_session, config.zenoh)
-    bridge = Bridge(session, Fleet(stale_after_s), rpc_timeout_s=rpc_timeout_s)
+    fleet = Fleet(stale_after_s, fleet_name=config.fleet.name)
+    bridge = Bridge(session, fleet, rpc_timeout_s=rpc_timeout_s)
     runner = web.AppRunner(make_app(bridge, Guard(host, port, allow_hosts, users)),
                            access_log=None)  # fmt: skip
     try:

@@ -10,9 +10,14 @@ A shore process with its own Zenoh session and SQLite store (`usvd.fleet.store`)
 - Boats are found by their `usv/<v>/alive` token (only `fleet.vessels`, when listed). Their
   distances over water come from their own planners (`rpc/distances`); a boat whose chart hash
   differs from the others' is left out (`chart_differs`). The allocation
-  (`usvd.fleet.allocate`) runs in an executor; each boat's stations go to its queue with
-  `rpc/sample_add`, marked with the campaign and the station's assignment epoch, and a priority
-  that keeps the fleet's order (-(rank + 1): below a boat's own points).
+  (`usvd.fleet.allocate`) runs in an executor, each boat's bottles and battery (what its last
+  lease's answer said it has left: `bottles_left`, `energy`) and its way home (`home_m` of its
+  distances) as constraints; each boat's stations go to its queue with `rpc/sample_add`, marked
+  with the campaign and the station's assignment epoch, and a priority that keeps the fleet's
+  order (-(rank + 1): below a boat's own points). Stations no boat has the bottles or battery
+  for stay unassigned with the reason (their note, an `unallocated` event when it changes) and
+  are tried again when a boat has more room (a rack reset, a fresh battery) or the boats or
+  the stations to share change.
 - Every `fleet.renew_s` each boat's lease is renewed (`rpc/fleet_lease`, `usvd.mission.lease`)
   and its answer kept: outcomes, the station it took, its health. A boat gone (no token, no
   answer for `lease_s + lease_margin_s + rpc_timeout_s` since the last lease it answered),
@@ -26,6 +31,11 @@ A shore process with its own Zenoh session and SQLite store (`usvd.fleet.store`)
   vessel id (`usvd.claim`); a second one exits with status 3.
 - After `kill -9` it starts from its store as if it had just sent every boat a lease: nothing
   is reassigned before a lease could have run out.
+- What a fleet map shows is published on `usv/<fleet.name>/status` after every round and every
+  change an rpc makes, and answered by a queryable there (`FleetStatusMsg`,
+  `usvd.fleet.progress`): each boat's stations in visiting order, what is done or failed, the
+  campaigns' progress, each boat's time left and the fleet's ETA, the store's last events (a
+  reassignment among them). Viewers may read it, as they read a boat's `status`.
 """
 
 from __future__ import annotations
@@ -43,10 +53,11 @@ from typing import Any
 
 import zenoh
 
-from usvd.bus import open_session, rpc_call, zenoh_config
+from usvd.bus import open_session_retrying, rpc_call, zenoh_config
 from usvd.claim import VesselClaim
 from usvd.config import LOOPBACK_LISTEN, Config
-from usvd.fleet.allocate import Boat, Station, allocate
+from usvd.fleet.allocate import Allocation, Boat, Station, allocate
+from usvd.fleet.progress import Legs, fleet_status
 from usvd.fleet.store import FleetStation, FleetStore, FleetStoreError
 from usvd.messages import (
     CampaignCommand,
@@ -56,13 +67,16 @@ from usvd.messages import (
     keys,
     parse_command,
 )
+from usvd.mission.battery import Budget
 
 log = logging.getLogger("usvd.fleet")
 
 FLEET_VERBS = ("load", "status", "cancel", "release")
 LOAD_TIMEOUT_S = 60.0
 UNANSWERED = ("no daemon answered", "no reply from")  # rpc_call's errors of its own
+FRESH_MAH_PCT = 5.0  # more usable charge than this % of the capacity: a fresh battery
 STORE_NAME = "fleet.sqlite3"
+EVENTS_SHOWN = 20  # the store's last events in each status message
 
 
 class FleetLoad(CampaignCommand):
@@ -91,6 +105,23 @@ def _busy(reply: dict) -> bool:
     status = {t["task_id"]: t.get("status") for t in reply.get("tasks") or []}
     taken = reply.get("taken")
     return "active" in status.values() or status.get(taken) in ("queued", "active")
+
+
+def _budget(boat: str, energy: object) -> Budget | None:
+    """A boat's `energy` (its lease answer: `usvd.mission.battery.Budget`'s figures) as a
+    Budget; None when it says none (charge not known) or says it wrong (logged: its battery
+    then limits nothing here, and the boat's own check before each station still holds)."""
+    if energy is None:
+        return None
+    try:
+        b = Budget(**{k: float(energy[k]) for k in Budget.__dataclass_fields__})
+    except (TypeError, KeyError, ValueError) as exc:
+        log.warning("boat %s: its battery figures %r are not understood (%s)", boat, energy, exc)
+        return None
+    if not all(math.isfinite(v) for v in (b.usable_mah, b.per_m_mah, b.per_s_mah)):
+        log.warning("boat %s: its battery figures are not finite: %r", boat, energy)
+        return None
+    return b
 
 
 class _OffLoop:
@@ -129,6 +160,14 @@ class FleetService:
         self._lock = asyncio.Lock()  # one allocation at a time
         self._started = time.monotonic()
         self._usable_seen: set[str] = set()  # boats fit to take stations at the last round
+        self.plan_need: dict[str, float] = {}  # mAh each boat's route needs, home included
+        # the stations left unassigned by the last allocation, each boat's room then, and the
+        # boats that had stations then
+        self._tried: tuple[frozenset[str], dict[str, tuple], set[str]] | None = None
+        self.legs: dict[str, Legs] = {}  # each boat's metres over water, from its last solve
+        self._status_pub: Any = None
+        self._status: bytes = b""  # the last status published (the queryable's answer)
+        self._publishing = asyncio.Lock()
 
     # --- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> FleetService:
@@ -136,7 +175,7 @@ class FleetService:
         (VesselIdClash if another service holds it)."""
         self._loop = asyncio.get_running_loop()
         zc = zenoh_config(self.cfg.zenoh, default_listen=[LOOPBACK_LISTEN], access_scope="usv/*")
-        self.session = await open_session(zc, "usvd fleet")
+        self.session = await open_session_retrying(zc, "usvd fleet")
         self._claim = VesselClaim(self.session, self.keys, self.cfg.zenoh.lease_s + 2.0,
                                   connects=bool(self.cfg.zenoh.connect))  # fmt: skip
         try:
@@ -153,7 +192,11 @@ class FleetService:
         self._declared += [
             s.declare_queryable(f"{self.keys.prefix}/rpc/*", self._on_query),
             s.liveliness().declare_subscriber("usv/*/alive", self._on_alive, history=True),
+            s.declare_queryable(self.keys.status, self._on_status_query),
         ]
+        self._status_pub = s.declare_publisher(self.keys.status)
+        self._declared.append(self._status_pub)
+        await self.publish()
         return self
 
     async def close(self) -> None:
@@ -194,6 +237,11 @@ class FleetService:
             log.info("boat %s %s", name, "up" if up else "down")
         view.alive = up
 
+    def _on_status_query(self, query: zenoh.Query) -> None:
+        with contextlib.suppress(Exception), query:
+            if self._status:
+                query.reply(self.keys.status, self._status, encoding="application/json")
+
     def _rival(self, key: str) -> None:
         log.warning("another fleet service claims %s: it must not start", self.keys.prefix)
 
@@ -230,6 +278,8 @@ class FleetService:
             await self.db.event("rpc_refused", f"{verb}: {reply.error}")
         with contextlib.suppress(Exception), query:
             query.reply(key, reply.to_json(), encoding="application/json")
+        if verb != "status":
+            await self.publish()  # what it changed (or the refusal's event) on the map now
 
     # --- boats -------------------------------------------------------------------------------
     async def _rpc(self, boat: str, verb: str, payload: dict, timeout_s: float | None = None):
@@ -342,11 +392,60 @@ class FleetService:
         assigned = await self.db.stations("assigned")
         usable = {b for b, v in self.boats.items() if self._usable(v) and v.reply}
         joined, self._usable_seen = usable - self._usable_seen, usable
-        idle = joined - {s.boat for s in assigned}
-        # what is unassigned, and a boat fit again with nothing to do (back, or new): re-shared
-        if await self.db.stations("unassigned") or (idle and assigned):
+        holding = {s.boat for s in assigned}
+        idle = joined - holding
+        unassigned = await self.db.stations("unassigned")
+        # what is unassigned (unless the last allocation left it so on the same boats and none
+        # has more room since), and a boat fit again with nothing to do (back, or new): re-shared
+        if (unassigned and self._worth_trying(unassigned, usable, holding)) or (idle and assigned):
             async with self._lock:
                 await self.reallocate()
+        await self.publish()
+
+    async def publish(self) -> None:
+        """The fleet's status (`usvd.fleet.progress`, built off the loop: a thousand stations'
+        rows) on `usv/<fleet>/status`."""
+        async with self._publishing:  # one at a time: an older status never goes out last
+            boats = {b: {"alive": v.alive, "unfit": v.unhealthy, "state": v.reply.get("state"),
+                         "position": v.reply.get("position")} for b, v in self.boats.items()}
+            args = (self.fc.name, await self.db.campaigns(), await self.db.stations(), boats,
+                    dict(self.legs), self.cfg.mission.cruise_speed_m_s, self._service_s,
+                    await self.db.recent_events(EVENTS_SHOWN))  # fmt: skip
+            self._status = await self._loop.run_in_executor(
+                None, lambda: fleet_status(*args).to_json()
+            )
+            if self._status_pub is not None:
+                self._status_pub.put(self._status, encoding="application/json")
+
+    def _room(self, boat: str) -> tuple[float, float, float]:
+        """What `boat` said it has left: bottles and usable mAh (inf: no limit known), and
+        its battery's capacity (0: not known)."""
+        r = self.boats[boat].reply if boat in self.boats else {}
+        bottles, budget = r.get("bottles_left"), _budget(boat, r.get("energy"))
+        if budget is None:
+            return (math.inf if bottles is None else float(bottles), math.inf, 0.0)
+        return (math.inf if bottles is None else float(bottles), budget.usable_mah,
+                budget.capacity_mah)  # fmt: skip
+
+    def _worth_trying(
+        self, unassigned: list[FleetStation], usable: set[str], holding: set[str]
+    ) -> bool:
+        """Unassigned stations are allocated again unless the last allocation left these very
+        ones out over these very boats and no boat has more room since: a bottle more (a rack
+        reset), `FRESH_MAH_PCT` of its capacity more usable charge (a fresh battery), or its
+        stations all done (its battery as it is now, with what it learned it uses)."""
+        if self._tried is None:
+            return True
+        ids, room, held = self._tried
+        if {s.station_id for s in unassigned} != ids or set(room) != usable:
+            return True
+        if (held & usable) - holding:
+            return True
+        for b in usable:
+            (bottles, mah, capacity), (bottles0, mah0, _) = self._room(b), room[b]
+            if bottles > bottles0 or mah > mah0 + FRESH_MAH_PCT / 100.0 * capacity:
+                return True
+        return False
 
     # --- allocation ------------------------------------------------------------------------------
     def _service_s(self, st: FleetStation) -> float:
@@ -374,29 +473,41 @@ class FleetService:
                     del got[b]
         return got, out
 
-    def _boat(self, name: str, reply: dict, stations: list[FleetStation], busy_s: float,
-              only: frozenset[str]) -> Boat:  # fmt: skip
+    def _boat(self, name: str, reply: dict, busy_s: float, only: frozenset[str]) -> Boat:
+        """The solver's view of a boat: its distances and way home (`reply`, rpc/distances),
+        its bottles and battery (its last lease's answer, as it said them)."""
         import numpy as np
 
         matrix = np.array([[math.inf if d is None else d for d in row] for row in reply["matrix"]])
+        home, home_m = reply.get("home_m"), None
+        if isinstance(home, list) and len(home) == len(matrix):  # else: no way home known
+            home_m = np.array([math.inf if d is None else d for d in home], dtype=float)
         r = self.boats[name].reply if name in self.boats else {}
         return Boat(name, matrix, self.cfg.mission.cruise_speed_m_s, busy_s,
-                    r.get("bottles_left"), None, only)  # fmt: skip
+                    r.get("bottles_left"), _budget(name, r.get("energy")), home_m,
+                    only)  # fmt: skip
 
     async def _solve(self, todo: list[FleetStation], names: list[str], pinned: dict[str, set]):
         pts = [{"id": s.station_id, "lat": s.lat, "lon": s.lon} for s in todo]
         got, left_out = await self._matrices(names, pts)
         if not got:
-            return None, left_out
+            return None, left_out, {}
+        ids = {s.station_id: i + 1 for i, s in enumerate(todo)}
         stations = [Station(s.station_id, self._service_s(s)) for s in todo]
         taken = [s for s in await self.db.stations("assigned") if s.started]
         busy = {s.boat: self._service_s(s) for s in taken}
-        boats = [self._boat(b, got[b], todo, busy.get(b, 0.0), frozenset(pinned.get(b, ())))
+        boats = [self._boat(b, got[b], busy.get(b, 0.0), frozenset(pinned.get(b, ())))
                  for b in got]  # fmt: skip
         alloc = await self._loop.run_in_executor(
             None, allocate, stations, boats, self.fc.allocate_time_s
         )
-        return alloc, left_out
+        return alloc, left_out, {b.name: Legs(ids, b.matrix) for b in boats}
+
+    def _adopt(self, alloc: Allocation, legs: dict[str, Legs]) -> None:
+        """An allocation now assigned: its boats' finish times and mAh, and the metres it was
+        solved on (each boat's time left in the fleet's status)."""
+        self.plan_finish, self.plan_need = dict(alloc.finish_s), dict(alloc.need_mah)
+        self.legs |= legs
 
     async def reallocate(self) -> None:
         """The unassigned stations, and the unstarted ungranted ones of usable boats, over the
@@ -411,15 +522,25 @@ class FleetService:
             if s.granted:
                 pinned.setdefault(s.boat, set()).add(s.station_id)
         todo = await self.db.stations("unassigned") + movable
-        alloc, left_out = await self._solve(todo, names, pinned)
+        alloc, left_out, legs = await self._solve(todo, names, pinned)
         if alloc is None:
             return
-        for sid, why in alloc.refused.items():
-            await self.db.event("unallocated", f"{sid}: {why}", station=sid)
         routes = {b: r for b, r in alloc.routes.items()}
         await self.db.assign(routes)
-        self.plan_finish = dict(alloc.finish_s)
+        await self.db.unallocated({**alloc.refused, **alloc.unallocated})
+        self._adopt(alloc, legs)
+        await self._tried_on(names, left_out)
         await self._put_routes(routes)
+
+    async def _tried_on(self, names: list[str], left_out: dict[str, str]) -> None:
+        """An allocation over the boats `names` is stored: what it left unassigned holds
+        until `_worth_trying` (unless a boat gave no distances: then tried at the next round)."""
+        if left_out:
+            self._tried = None
+            return
+        left = frozenset(s.station_id for s in await self.db.stations("unassigned"))
+        holding = {s.boat for s in await self.db.stations("assigned")}
+        self._tried = (left, {b: self._room(b) for b in names}, holding)
 
     async def _put_routes(self, routes: dict[str, list[str]]) -> None:
         by_id = {s.station_id: s for s in await self.db.stations("assigned")}
@@ -445,7 +566,8 @@ class FleetService:
     async def load(self, cmd: FleetLoad) -> dict:
         """A campaign put to the fleet: allocated over the boats, or refused with nothing
         stored (a duplicate name, a named boat that is not in the fleet, a station no boat can
-        reach)."""
+        reach). Stations the boats' bottles and batteries leave out are loaded unassigned,
+        each with its reason (`unallocated`), and allocated when a boat has room again."""
         if any(c["name"] == cmd.name for c in await self.db.campaigns()):
             raise CommandRejected(f"campaign {cmd.name!r} is already loaded on the fleet")
         ids = [s.task_id for s in cmd.stations]
@@ -471,7 +593,7 @@ class FleetService:
                              s.get("pump_s"), s.get("depth_m"), "unassigned", None, None, 0,
                              False, False, "") for i, s in enumerate(stations)]  # fmt: skip
         async with self._lock:
-            alloc, left_out = await self._solve(todo, names, {})
+            alloc, left_out, legs = await self._solve(todo, names, {})
             if alloc is None:
                 raise CommandRejected(
                     "no boat gave its distances: "
@@ -488,7 +610,9 @@ class FleetService:
                 )
             await self.db.add_campaign(cmd.name, cmd.file, spec, stations)
             epochs = await self.db.assign(alloc.routes)
-            self.plan_finish = dict(alloc.finish_s)
+            await self.db.unallocated(alloc.unallocated)
+            self._adopt(alloc, legs)
+            await self._tried_on(names, left_out)
             await self._put_routes(alloc.routes)
         return {
             "campaign": cmd.name,
@@ -497,6 +621,7 @@ class FleetService:
             "epochs": epochs,
             "makespan_s": alloc.makespan_s,
             "left_out": {**unfit, **left_out},
+            "unallocated": alloc.unallocated,
         }
 
     async def release(self, cmd: FleetReleaseCommand) -> dict:
@@ -528,8 +653,10 @@ class FleetService:
                     "state": v.reply.get("state"),
                     "position": v.reply.get("position"),
                     "planned_finish_s": self.plan_finish.get(b),
+                    "energy": v.reply.get("energy"),
+                    "planned_need_mah": self.plan_need.get(b),
                 }
                 for b, v in sorted(self.boats.items())
             },  # fmt: skip
-            "events": (await self.db.events())[-50:],
+            "events": await self.db.recent_events(50),
         }

@@ -22,7 +22,7 @@ from usvd.estimation import FIX_3D, GpsFix
 from usvd.estimation.feed import REORDER_S, Reorder
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
-from usvd.grid import OccupancyGrid
+from usvd.grid import OBSTACLE, OccupancyGrid
 from usvd.obstacles import ScanMapper
 from usvd.scans import scan_rays
 
@@ -112,6 +112,7 @@ class InputPipeline:
         self._sectors: dict[int, tuple[float, RaySet]] = {}  # latest DISTANCE_SENSOR per sector
         self._insisted: list[np.ndarray] = []  # cells map_ahead changed, for the next update
         self._held_at: float | None = None  # when map_ahead last held cells
+        self._held_range_m = 0.0  # ... and how far it looked
 
     def now(self) -> float:
         """Mission clock: the autopilot's time (stops while the link is down)."""
@@ -156,9 +157,16 @@ class InputPipeline:
 
     def _cut(self, rays: RaySet) -> RaySet:
         """The scan cut to the configured sensor: the forward scanner's range and field of
-        view, or the range DISTANCE_SENSOR scans are mapped to."""
+        view, or the range DISTANCE_SENSOR scans are mapped to; since the autopilot's
+        avoidance held the boat (for HOLD_KEEP_S), at least as far as `map_ahead` looked:
+        the avoidance acts on the proximity there, so the route must keep clear of what it
+        sees (else each hold maps a few cells of a long wall and the next route runs into
+        the wall beside them: 5 holds, then no progress, on the notch of an e2e fence)."""
         s = self.cfg.sensor
-        return limit_rays(rays, s.range_m if rays.forward else s.distance_sensor_range_m, s.fov_deg)
+        if rays.forward:
+            return limit_rays(rays, s.range_m, s.fov_deg)
+        held = self._held_range_m if self._held_at is not None else 0.0
+        return limit_rays(rays, max(s.distance_sensor_range_m, held), s.fov_deg)
 
     def map_ahead(self, within_m: float) -> float | None:
         """Map what the DISTANCE_SENSOR sectors (the autopilot's proximity) see within
@@ -166,7 +174,9 @@ class InputPipeline:
         (`ScanMapper.hold`), and however short the range scans are otherwise mapped to
         (`sensor.distance_sensor_range_m`): the autopilot's avoidance stopped the boat for
         it, which no stray reading does. Returns the nearest such distance off the bow
-        (AHEAD_SECTORS), None when those see nothing there (nothing is mapped then)."""
+        (AHEAD_SECTORS); None when those see nothing there (nothing is mapped then), or when
+        it was all on the map as obstacles already: a re-plan would give the route the boat
+        has (its cells stay held all the same)."""
         now, nearest, seen = self.now(), None, []
         for sector, (t, rays) in self._sectors.items():
             d = rays.ranges[np.isfinite(rays.ranges)]
@@ -177,13 +187,16 @@ class InputPipeline:
                 nearest = float(d.min()) if nearest is None else min(nearest, float(d.min()))
         if nearest is None:
             return None
+        new = 0
         for t, rays in seen:
             pose = self._mapping_pose(t)
             if pose is not None:
                 cut = limit_rays(rays, within_m, 360.0)
-                self._insisted.append(self.mapper.hold(self.known, cut, *pose))
-        self._held_at = now
-        return nearest
+                changed = self.mapper.hold(self.known, cut, *pose)
+                self._insisted.append(changed)
+                new += int(np.count_nonzero(self.known.cells[tuple(changed.T)] == OBSTACLE))
+        self._held_at, self._held_range_m = now, within_m
+        return nearest if new else None
 
     def map_scan(self, rays: RaySet, t: float) -> np.ndarray:
         """Apply one scan with the pose the filter gives for its time (not the pose now: at

@@ -104,6 +104,38 @@ def test_held_by_the_autopilots_avoidance_it_maps_what_the_proximity_sees_and_re
     assert ctx.kinds == ["avoidance_hold"] and ctx.stuck == 0  # not counted as no progress
 
 
+def test_re_plans_for_map_changes_are_no_progress():
+    """The map keeps changing round a boat that stands still (its sensor maps a cell now and
+    then): each change re-plans, none restarts the no-progress clock."""
+    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    assert b.step(ctx) is None  # the clock starts
+    for k in range(5):
+        ctx.t += STUCK_S / 6
+        detour = route((10.0, 0.0), (12.0, 6.0 + k), (50.0, 0.0))
+        ctx.planner.finish(Done(ctx.route, (detour, True)))
+        assert b.step(ctx) is None and ctx.route is detour
+    ctx.t += STUCK_S / 6
+    assert b.step(ctx) == Next(S.PLANNING, "no_progress")
+    assert ctx.adopted == [("map_changed", "replan")] * 5
+
+
+def test_a_hold_is_found_on_the_route_the_boat_follows():
+    """Slowed for HELD_S, then a re-plan for a map change: the hold waits until the boat has
+    had HELD_S on the new route (it turns onto it first), then counts from the last progress."""
+    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=2.0), Transit()
+    b.step(ctx)
+    ctx.t += HELD_S
+    ctx.planner.finish(Done(ctx.route, (route((10.0, 0.0), (10.0, 20.0), (50.0, 0.0)), True)))
+    assert b.step(ctx) is None and "avoidance_hold" not in ctx.kinds
+    ctx.t += HELD_S / 2
+    ctx.pos = (10.0, 3.0)  # 3 m along the detour
+    assert b.step(ctx) is None
+    ctx.t += HELD_S - 0.1
+    assert b.step(ctx) is None and "avoidance_hold" not in ctx.kinds
+    ctx.t += 0.1
+    assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
+
+
 def test_stopped_with_nothing_off_the_bow_is_no_avoidance_hold():
     ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=HELD_RANGE_M + 1.0), Transit()
     assert b.step(ctx) is None
@@ -111,6 +143,21 @@ def test_stopped_with_nothing_off_the_bow_is_no_avoidance_hold():
     assert b.step(ctx) is None and "avoidance_hold" not in ctx.kinds
     ctx.t += STUCK_S
     assert b.step(ctx) == Next(S.PLANNING, "no_progress")
+
+
+def test_with_nothing_new_off_the_bow_it_looks_again_hold_s_later_not_every_tick():
+    """The proximity shows nothing the map lacks (map_ahead: None): no hold; the boat keeps
+    turning, and the proximity is looked at again HELD_S later."""
+    ctx, b = transit(pos=(10.0, 0.0), proximity_ahead=None), Transit()
+    b.step(ctx)
+    ctx.t += HELD_S
+    b.step(ctx)
+    ctx.t += HELD_S / 2
+    b.step(ctx)
+    assert len(ctx.mapped_ahead) == 1 and "avoidance_hold" not in ctx.kinds
+    ctx.proximity_ahead = 2.0  # something new now
+    ctx.t += HELD_S / 2
+    assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
 
 
 def test_moving_boat_is_not_held_however_near_the_obstacle():

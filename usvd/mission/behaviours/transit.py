@@ -24,6 +24,7 @@ class Transit(Behaviour):
 
     def __init__(self) -> None:
         self._holds: tuple[str | None, int] = (None, 0)  # (task id, avoidance re-plans)
+        self._route: tuple[object, float] = (None, 0.0)  # (the route's follower, since when)
 
     def step(self, ctx: Context) -> Next | None:
         done = take_job(ctx)
@@ -41,9 +42,10 @@ class Transit(Behaviour):
             ctx.autopilot.drive_ready("GUIDED and armed")
             return None
         g = ctx.follower.update(*pos)
-        if self._held_by_avoidance(ctx, g.distance_to_goal):
+        stalled = self._stalled_s(ctx, g.distance_to_goal)
+        if self._held_by_avoidance(ctx, g.distance_to_goal, stalled):
             return Next(S.PLANNING, "held by the autopilot's avoidance") if can_plan(ctx) else None
-        if self._no_progress(ctx, g.distance_to_goal):
+        if stalled >= STUCK_S:
             return self._stuck(ctx, g.distance_to_goal)
         if held(ctx):
             return None  # stopped until the planner's answer is in
@@ -52,30 +54,38 @@ class Transit(Behaviour):
         drive(ctx, g.target, pos)
         return None
 
-    def _no_progress(self, ctx: Context, to_goal: float) -> bool:
-        """The boat has not come 1 m closer for STUCK_S (against something the sensor does
-        not see, or a current it cannot beat)."""
+    def _stalled_s(self, ctx: Context, to_goal: float) -> float:
+        """Seconds since the boat last came 1 m closer along its route (0 when it just did).
+        STUCK_S of it is no progress: against something the sensor does not see, or a
+        current it cannot beat."""
         now = ctx.now()
         best, since = ctx.progress
         if to_goal < best - 1.0 or since is None:
             ctx.progress = (to_goal, now)
-            return False
-        return now - since >= STUCK_S
+            return 0.0
+        return now - since
 
-    def _held_by_avoidance(self, ctx: Context, to_goal: float) -> bool:
+    def _held_by_avoidance(self, ctx: Context, to_goal: float, stalled_s: float) -> bool:
         """Rover's own avoidance (AVOID_ENABLE) stops the boat short of what its proximity
         sees, however it is driven: stopped, no closer for HELD_S, an obstacle within
-        HELD_RANGE_M off the bow. Map it and re-plan round it (before any no_progress)."""
-        best, since = ctx.progress
-        e = ctx.estimate
-        if since is None or e is None or ctx.now() - since < HELD_S or e.speed > HELD_SPEED_M_S:
+        HELD_RANGE_M off the bow. Map it and re-plan round it (before any no_progress).
+        HELD_S on the route it follows, too: a boat that slowed on the route before does not
+        drive the new one into what the proximity sees until it has turned onto it. What the
+        map has as obstacles already is no hold: the re-plan would keep the route (the boat
+        turning round at a wall it knows, its bow to it)."""
+        now, e = ctx.now(), ctx.estimate
+        if self._route[0] is not ctx.follower:  # a new route adopted
+            self._route = (ctx.follower, now)
+        on_route_s = now - self._route[1]
+        if e is None or min(stalled_s, on_route_s) < HELD_S or e.speed > HELD_SPEED_M_S:
             return False
         task_id = ctx.task.task_id
         holds = self._holds[1] if self._holds[0] == task_id else 0
         if holds >= HELD_TRIES:
             return False
         ahead = ctx.map_ahead(HELD_RANGE_M)
-        if ahead is None:
+        if ahead is None:  # nothing there, or nothing new: look again HELD_S from now
+            self._route = (ctx.follower, now)
             return False
         self._holds = (task_id, holds + 1)
         ctx.progress = (to_goal, ctx.now())
