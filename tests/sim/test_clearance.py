@@ -3,6 +3,7 @@ recorded from a spare port."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -14,6 +15,33 @@ from hypothesis import strategies as st
 
 from sim.clearance import TruthTrack, clearance, off_station
 from usvd.grid import OBSTACLE, OccupancyGrid
+
+HOME = (47.0, 8.0)
+
+
+@contextlib.contextmanager
+def running_sim(links: int = 1):
+    """A simulated boat at (30, 30) on an open 80 m lake, stepping at x5 on a thread, with
+    `links` TCP ports: yields (sim, [port, ...]) and stops it after."""
+    from sim.autopilot import SimAutopilot, SimConfig
+
+    lake = OccupancyGrid(np.zeros((40, 40), np.uint8), 2.0)
+    sim = SimAutopilot(lake, (30.0, 30.0), 0.0, HOME, SimConfig(speedup=5.0), log=lambda t: None)
+    ports = [sim.add_link("tcp:127.0.0.1:0").port for _ in range(links)]
+    runner = threading.Thread(target=sim.run, daemon=True)
+    runner.start()
+    try:
+        yield sim, ports
+    finally:
+        sim.stop()
+        runner.join(5)
+        sim.close()
+
+
+def wait_points(track: TruthTrack, n: int, timeout_s: float = 30.0) -> None:
+    end = time.monotonic() + timeout_s
+    while len(track.points()) < n and time.monotonic() < end:
+        time.sleep(0.05)
 
 
 def test_distance_is_to_the_obstacle_cells_square_not_its_centre():
@@ -45,30 +73,17 @@ def test_clearance_equals_the_brute_force_minimum_over_all_squares(seed):
 
 
 def test_truth_track_records_the_simulated_boats_true_positions():
-    from sim.autopilot import SimAutopilot, SimConfig
-
-    home = (47.0, 8.0)
-    lake = OccupancyGrid(np.zeros((40, 40), np.uint8), 2.0)
-    sim = SimAutopilot(lake, (30.0, 30.0), 0.0, home, SimConfig(speedup=5.0), log=lambda t: None)
-    link = sim.add_link("tcp:127.0.0.1:0")
-    runner = threading.Thread(target=sim.run, daemon=True)
-    runner.start()
-    track = TruthTrack(link.port, home)
-    try:
-        end = time.monotonic() + 30
-        while len(track.points()) < 2 and time.monotonic() < end:
-            time.sleep(0.05)
-        n0, t0 = len(track.points()), sim.t
-        while len(track.points()) < n0 + 40 and time.monotonic() < end:
-            time.sleep(0.05)
-        pts, t1 = track.points(), sim.t
-    finally:
-        track.close()
-        sim.stop()
-        runner.join(5)
-        sim.close()
+    with running_sim() as (sim, (port,)):
+        track = TruthTrack(port, HOME)
+        try:
+            wait_points(track, 2)
+            n0, t0 = len(track.points()), sim.t
+            wait_points(track, n0 + 40)
+            pts, t1 = track.points(), sim.t
+        finally:
+            track.close()
+        s = sim.boat.state
     assert (len(pts) - n0) / (t1 - t0) > 15  # per simulated second: asked for at 20 Hz
-    s = sim.boat.state
     assert np.hypot(*(pts[-1] - (s.x, s.y))) < 0.5  # the breeze moves it, slowly
     assert np.hypot(*(pts[0] - (30.0, 30.0))) < 0.1
 
@@ -76,41 +91,29 @@ def test_truth_track_records_the_simulated_boats_true_positions():
 def test_truth_track_keeps_each_run_of_the_pump_and_how_far_from_a_station_it_was():
     from pymavlink import mavutil
 
-    from sim.autopilot import SimAutopilot, SimConfig
+    with running_sim(links=2) as (sim, (truth_port, gcs_port)):
+        track = TruthTrack(truth_port, HOME)
+        gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{gcs_port}", source_system=255)
 
-    home = (47.0, 8.0)
-    lake = OccupancyGrid(np.zeros((40, 40), np.uint8), 2.0)
-    sim = SimAutopilot(lake, (30.0, 30.0), 0.0, home, SimConfig(speedup=5.0), log=lambda t: None)
-    truth_link, gcs_link = sim.add_link("tcp:127.0.0.1:0"), sim.add_link("tcp:127.0.0.1:0")
-    runner = threading.Thread(target=sim.run, daemon=True)
-    runner.start()
-    track = TruthTrack(truth_link.port, home)
-    gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{gcs_link.port}", source_system=255)
+        def relay(on: bool) -> None:
+            gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_RELAY, 0,
+                                      0, 1 if on else 0, 0, 0, 0, 0, 0)  # fmt: skip
+            end = time.monotonic() + 10
+            while sim.pump_on != on and time.monotonic() < end:
+                time.sleep(0.02)
 
-    def relay(on: bool) -> None:
-        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_SET_RELAY, 0,
-                                  0, 1 if on else 0, 0, 0, 0, 0, 0)  # fmt: skip
-        end = time.monotonic() + 10
-        while sim.pump_on != on and time.monotonic() < end:
-            time.sleep(0.02)
-
-    try:
-        end = time.monotonic() + 30
-        while len(track.points()) < 2 and time.monotonic() < end:
-            time.sleep(0.05)
-        relay(True)
-        time.sleep(1.0)
-        relay(False)
-        time.sleep(0.5)
-        runs, n = track.pumped(), len(track.points())
-        time.sleep(0.5)  # the pump off: no more positions in the run
-        after = track.pumped()
-    finally:
-        track.close()
-        gcs.close()
-        sim.stop()
-        runner.join(5)
-        sim.close()
+        try:
+            wait_points(track, 2)
+            relay(True)
+            time.sleep(1.0)
+            relay(False)
+            time.sleep(0.5)
+            runs, n = track.pumped(), len(track.points())
+            time.sleep(0.5)  # the pump off: no more positions in the run
+            after = track.pumped()
+        finally:
+            track.close()
+            gcs.close()
     assert len(runs) == 1 and len(runs[0]) >= 20 and n > len(runs[0])  # 20 Hz, 5x, 1 s
     assert len(after[0]) == len(runs[0])
     true_m, farthest_m = off_station(runs[0], (30.0, 30.0))
@@ -121,22 +124,10 @@ def test_truth_track_keeps_each_run_of_the_pump_and_how_far_from_a_station_it_wa
 
 
 def test_a_simulator_that_goes_away_ends_the_truth_track_quietly_and_keeps_its_points(capfd):
-    from sim.autopilot import SimAutopilot, SimConfig
-
-    home = (47.0, 8.0)
-    lake = OccupancyGrid(np.zeros((40, 40), np.uint8), 2.0)
-    sim = SimAutopilot(lake, (30.0, 30.0), 0.0, home, SimConfig(speedup=5.0), log=lambda t: None)
-    link = sim.add_link("tcp:127.0.0.1:0")
-    runner = threading.Thread(target=sim.run, daemon=True)
-    runner.start()
-    track = TruthTrack(link.port, home)
-    try:
-        end = time.monotonic() + 30
-        while len(track.points()) < 5 and time.monotonic() < end:
-            time.sleep(0.05)
-        sim.stop()
-        runner.join(5)
-        sim.close()  # its sockets closed: the track's connection reads EOF
+    with running_sim() as (sim, (port,)):
+        track = TruthTrack(port, HOME)
+        wait_points(track, 5)
+    try:  # the simulator closed its sockets: the track's connection reads EOF
         track._thread.join(5)
         assert not track._thread.is_alive()  # pymavlink alone would retry the EOF for ever
         assert len(track.points()) >= 5
