@@ -243,5 +243,8 @@ def test_a_boat_cut_off_longer_than_the_lease_finishes_its_station_and_starts_no
     # no sample begun while it was cut off, after the station it was on
     assert not [t for t, s in started if cut_at + LEASE_S < s < restored_at and t != current]
     final = fleet.stations()
-    moved = [i for i in theirs if final[i]["boat"] != cut]  # (one may come back to it later)
-    assert moved and sorted(dropped) == sorted(moved)  # what the others took it dropped
+    # what the others took and kept it dropped. Any of them may come back to it once it is
+    # back and nearest (in one CI run all three did, at newer epochs, sampled once each):
+    # the take-over itself is `taken_over` above
+    moved = [i for i in theirs if final[i]["boat"] != cut]
+    assert sorted(dropped) == sorted(moved)

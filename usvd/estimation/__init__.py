@@ -10,7 +10,6 @@ from usvd.estimation.inputs import (
     Imu,
     Measurement,
     Propulsion,
-    Throttle,
     velocity_from_course,
 )
 from usvd.estimation.motion import ProcessNoise
@@ -29,7 +28,6 @@ __all__ = [
     "PoseFilter",
     "Propulsion",
     "ProcessNoise",
-    "Throttle",
     "Verdict",
     "velocity_from_course",
 ]
