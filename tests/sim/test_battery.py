@@ -72,8 +72,11 @@ def test_rover_reports_the_pack_as_its_analog_monitor_and_it_runs_out(start_sim,
     assert c.wait("BATTERY_STATUS").charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_LOW
     # 40 mAh last a few seconds at cruise: the pack empties and the motors stop
     c.wait_text("SIM battery empty: motors stopped", timeout=30)
-    flat = c.wait("BATTERY_STATUS")
-    assert flat.battery_remaining == 0 and flat.current_battery < 100
+    # (a BATTERY_STATUS already on its way when the text came may still show the motors' draw:
+    # one full run saw 21.68 A there; the next ones must show the pack flat and the motors off)
+    c.wait(
+        "BATTERY_STATUS", lambda m: m.battery_remaining == 0 and m.current_battery < 100, timeout=5
+    )  # fmt: skip  (raises if the motors still draw current)
     # Rover disarms on the GCS's request, whatever the mode
     assert c.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == 0
     hb = c.wait("HEARTBEAT")
