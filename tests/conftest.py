@@ -1,9 +1,11 @@
 """Fixtures more than one test module uses."""
 
+import os
 import threading
 
 import pytest
 
+from sim import browser
 from sim.autopilot import SimAutopilot, SimConfig
 from sim.world import get_world
 
@@ -26,3 +28,14 @@ def sim():
         s.stop()
         thread.join(5)
         s.close()
+
+
+@pytest.fixture(scope="session")
+def chromium() -> None:
+    """The page tests need Chromium and its driver: skipped without them, except in CI, where
+    scripts/test installs them and these tests must not pass by being skipped."""
+    why = browser.missing()
+    if why:
+        if os.environ.get("CI"):
+            pytest.fail(why)
+        pytest.skip(why)

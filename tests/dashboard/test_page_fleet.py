@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import os
 import subprocess
 import threading
 
@@ -43,14 +42,9 @@ allocate_time_s = 0.3
 
 
 @pytest.fixture(scope="module")
-def page(tmp_path_factory):
+def page(chromium, tmp_path_factory):
     """(driver, boats, rpc): a page on a dashboard in front of a router with two boats and the
     fleet service; `rpc(verb, payload)` queries the fleet service."""
-    why = browser.missing()
-    if why:
-        if os.environ.get("CI"):
-            pytest.fail(why)
-        pytest.skip(why)
     tmp = tmp_path_factory.mktemp("fleet-page")
     ep = f"tcp/127.0.0.1:{free_port()}"
     router = zenoh.open(zenoh_config(ZenohConfig(mode="router", listen=[ep],

@@ -7,7 +7,6 @@ unhealthy or stale instrument."""
 from __future__ import annotations
 
 import asyncio
-import os
 import re
 import threading
 import time
@@ -37,13 +36,8 @@ SONDE = {
 
 
 @pytest.fixture(scope="module")
-def page(tmp_path_factory):
+def page(chromium, tmp_path_factory):
     """(driver, boat, store): a page on a dashboard in front of a surveyed boat."""
-    why = browser.missing()
-    if why:
-        if os.environ.get("CI"):
-            pytest.fail(why)
-        pytest.skip(why)
     tmp = tmp_path_factory.mktemp("water-page")
     store = WaterStore.open(tmp)
     survey(store, CHART, 2.0, 6000)

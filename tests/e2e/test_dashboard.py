@@ -30,13 +30,8 @@ SCREENSHOT = os.environ.get("USVD_DASHBOARD_PNG")
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory, small_lake):
+def site(chromium, tmp_path_factory, small_lake):
     """(stack, shore, page, url): the stack with its dashboard, and a browser on the page."""
-    why = browser.missing()
-    if why:
-        if os.environ.get("CI"):
-            pytest.fail(why)  # scripts/test installs it: CI must not pass without these tests
-        pytest.skip(why)
     workdir = tmp_path_factory.mktemp("dashboard")
     with running_stack(workdir, small_lake) as (stack, shore):
         http = f"127.0.0.1:{free_port()}"
