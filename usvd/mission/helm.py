@@ -142,12 +142,13 @@ class Helm:
     def step(self) -> None:
         """One tick of the current state's behaviour (none while paused or while an
         autopilot action runs or backs off); first, the pump off unless it should run; home
-        latched at the first arming; the autopilot's radii narrowed while holding a station."""
+        latched at the first arming; the autopilot's radii narrowed while the behaviour holds a
+        point (a station, the home point)."""
         self.pump.enforce_off(self.pumping, self.mission.state.value)
-        self.hold.want(self.mission.state in (S.STATION_KEEPING, S.SAMPLING))
+        behaviour = self.behaviours.get(self.mission.state)
+        self.hold.want(behaviour is not None and behaviour.holds_point())
         if self._launch is None and self.link.armed:  # armed: the autopilot's home is fixed
             self._launch = self.inputs.home
-        behaviour = self.behaviours.get(self.mission.state)
         if behaviour is None or self.autopilot.waiting:  # PAUSED, FAULT
             return
         nxt = behaviour.step(self)

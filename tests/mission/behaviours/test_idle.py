@@ -123,13 +123,23 @@ def test_a_new_head_of_the_queue_while_measuring_is_measured_afresh():
 def test_home_settles_on_the_home_point_then_holds_and_disarms_before_taking_a_station():
     ctx, b = Fake(state=S.HOME, store=Store([station()]), pos=(3.5, 0.0), speed=1.2), Home()
     b.enter(ctx, "home")
+    assert b.holds_point()  # the helm narrows the radii: Rover drives onto the point
     b.step(ctx)
     b.step(ctx)
     assert ctx.autopilot.gotos == [(0.0, 0.0), (0.0, 0.0)]  # to the point, still moving
     assert ctx.planner.measures == []  # nothing taken before it is parked
-    ctx.pos, ctx.speed = (1.0, 0.5), 0.1
+    # CI: 1.8 m past home towards the launch shore, at 0.5 m/s; parked there, it coasted ashore
+    for pos, speed in (((0.0, -1.8), 0.5), ((0.0, -1.8), 0.1), ((0.1, -0.3), 0.5)):
+        ctx.pos, ctx.speed = pos, speed
+        b.step(ctx)
+        assert ("park",) not in ctx.autopilot.calls and ctx.autopilot.gotos[-1] == (0.0, 0.0)
+    ctx.hold.applied = False  # on the point, still, but not held by Rover there yet
+    ctx.speed = 0.1
     b.step(ctx)
-    assert ctx.autopilot.calls[-1] == ("park",)
+    assert ("park",) not in ctx.autopilot.calls
+    ctx.hold.applied = True
+    b.step(ctx)
+    assert ctx.autopilot.calls[-1] == ("park",) and not b.holds_point()
     b.step(ctx)  # parked: a station sets it off again, after the checks
     assert len(ctx.planner.measures) == 1
 
@@ -145,7 +155,10 @@ def test_home_parks_after_a_while_even_if_it_cannot_settle_and_at_once_when_disa
     assert ("park",) not in ctx.autopilot.calls  # off the point after SETTLE_S, but at speed
     ctx.speed = 0.3
     b.step(ctx)
-    assert ctx.autopilot.calls[-1] == ("park",)  # slow: parked where it is
+    assert ("park",) not in ctx.autopilot.calls  # still too fast: it would coast on
+    ctx.speed = 0.15
+    b.step(ctx)
+    assert ctx.autopilot.calls[-1] == ("park",)  # still: parked where it is
     ctx, b = Fake(state=S.HOME, pos=(5.0, 0.0), speed=1.0), Home()
     b.enter(ctx, "home")
     ctx.t += 59.0

@@ -6,7 +6,7 @@ that will not start is tried `mission.pump_attempts` times, then the task fails.
 
 import pytest
 
-from usvd.mission.behaviours import Next, StationKeep
+from usvd.mission.behaviours import Next, StationKeep, all_behaviours
 from usvd.mission.state import MissionState as S
 from usvd.pump import PumpFailed
 
@@ -197,3 +197,8 @@ def test_resuming_goes_back_to_guided_and_approaches_and_holds_from_the_start_ag
     assert StationKeep().resume(ctx) is None
     assert ctx.visit.hold_since is None and ctx.visit.target is None
     assert ctx.autopilot.calls == [("drive_ready", "GUIDED")]
+
+
+def test_the_radii_are_narrowed_while_a_station_or_home_is_held_and_in_no_other_phase():
+    holding = {b.state for b in all_behaviours() if b.holds_point()}
+    assert holding == {S.STATION_KEEPING, S.SAMPLING, S.HOME}  # HOME: until it is parked

@@ -140,3 +140,8 @@ class Behaviour:
     def resume(self, ctx: Context) -> Next | None:
         """A pause ended in this state (default: carry on)."""
         return None
+
+    def holds_point(self) -> bool:
+        """This phase holds the boat on a point: the helm narrows the autopilot's radii
+        meanwhile (`usvd.services.hold_tuning`). Default: no."""
+        return False

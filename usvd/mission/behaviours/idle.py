@@ -13,7 +13,7 @@ from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.state import MissionState as S
 
 MEASURING = object()  # the planner is measuring the next station's legs
-STILL_M_S = 0.5  # HOME: this slow on the home point, it may be disarmed
+STILL_M_S = 0.2  # HOME: this slow it may be disarmed (the sim's boat coasts 2.4 m from 0.5 m/s)
 SETTLE_S = 15.0  # HOME: disarmed after this long (mission clock) off the point, once slow
 SETTLE_MAX_S = 60.0  # ... and after this long even at speed (it draws power meanwhile)
 
@@ -136,13 +136,16 @@ class Idle(Behaviour):
 
 
 class Home(Idle):
-    """HOME: first the boat settles on the home point (GUIDED there until it is within the
-    capture radius and slow; after SETTLE_S once slow wherever it is, after SETTLE_MAX_S in any
-    case, for it draws power meanwhile; motors cut at speed would let it coast on, towards the
-    shore it was launched from: seen in CI, 5 s after a disarm at SETTLE_S), then it is held
-    and disarmed (HOLD). A new
-    station sets it off again (re-arming), after the same checks as IDLE; a full rack or a low
-    battery keeps it home, halted."""
+    """HOME: first the boat settles on the home point, then it is held and disarmed (HOLD). It
+    settles as on a station: GUIDED to the point with the autopilot's radii narrowed
+    (`holds_point`), until it is within `mission.sample_radius_m` of it and still; after
+    SETTLE_S once still wherever it is, after SETTLE_MAX_S in any case, for it draws power
+    meanwhile. Home is where the boat was launched, a safety distance off the shore: with
+    Rover's own 2 m WP_RADIUS it stopped short or overshot anywhere within 2 m of the point,
+    and a boat disarmed there at 0.5 m/s coasted on into that shore (CI and runs beside load),
+    where it stayed pressed and could not set off again (`no_progress` at every station after).
+    A new station sets it off again (re-arming), after the same checks as IDLE; a full rack or a
+    low battery keeps it home, halted."""
 
     state = S.HOME
 
@@ -158,6 +161,9 @@ class Home(Idle):
         self.enter(ctx, "resume")
         return None
 
+    def holds_point(self) -> bool:
+        return not self._parked
+
     def step(self, ctx: Context) -> Next | None:
         if not self._parked:
             self._settle(ctx)
@@ -172,9 +178,9 @@ class Home(Idle):
         if pos is None or home is None or e is None:
             return
         slow, waited = e.speed <= STILL_M_S, ctx.now() - (self._since or ctx.now())
-        settled = slow and math.dist(pos, home) <= ctx.cfg.capture_radius_m
+        on_point = ctx.hold.applied and math.dist(pos, home) <= ctx.cfg.sample_radius_m
         # never cut at speed before SETTLE_MAX_S: it would coast on, towards the shore
-        if settled or (slow and waited >= SETTLE_S) or waited >= SETTLE_MAX_S:
+        if (slow and (on_point or waited >= SETTLE_S)) or waited >= SETTLE_MAX_S:
             ctx.autopilot.park()
             self._parked = True
         elif ctx.autopilot.driving:

@@ -46,6 +46,9 @@ class Sample(Behaviour):
         ctx.visit.pump_since = ctx.now()
         ctx.visit.pumped, ctx.visit.strayed = PumpTrack(), False
 
+    def holds_point(self) -> bool:
+        return True
+
     def resume(self, ctx: Context) -> Next | None:
         """A pause stopped the pump (the helm): to the point again and a new sample there (its
         record supersedes the interrupted one)."""

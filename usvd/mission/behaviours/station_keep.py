@@ -80,6 +80,9 @@ class StationKeep(Behaviour):
     def enter(self, ctx: Context, why: str) -> None:
         ctx.visit.hold_since, ctx.visit.target = None, None
 
+    def holds_point(self) -> bool:
+        return True
+
     def resume(self, ctx: Context) -> Next | None:
         ctx.visit.hold_since, ctx.visit.target = None, None  # the approach and the hold again
         ctx.autopilot.drive_ready("GUIDED")
