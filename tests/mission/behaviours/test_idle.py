@@ -124,22 +124,28 @@ def test_home_settles_on_the_home_point_then_holds_and_disarms_before_taking_a_s
     ctx, b = Fake(state=S.HOME, store=Store([station()]), pos=(3.5, 0.0), speed=1.2), Home()
     b.enter(ctx, "home")
     assert b.holds_point()  # the helm narrows the radii: Rover drives onto the point
+    ctx.hold.applied = False  # the radii are narrowed a moment after HOME begins
     b.step(ctx)
     b.step(ctx)
-    assert ctx.autopilot.gotos == [(0.0, 0.0), (0.0, 0.0)]  # to the point, still moving
+    assert ctx.autopilot.gotos == [(0.0, 0.0)]  # the point, once: Rover drives onto it
+    ctx.pos, ctx.speed = (0.1, -0.3), 0.1
+    b.step(ctx)
+    assert ("park",) not in ctx.autopilot.calls  # on the point, still, not held there yet
+    ctx.hold.applied = True
+    ctx.pos, ctx.speed = (0.0, -1.8), 0.5
+    b.step(ctx)
+    b.step(ctx)
+    assert ctx.autopilot.gotos == [(0.0, 0.0)] * 2  # once more, narrowed; Rover holds it
     assert ctx.planner.measures == []  # nothing taken before it is parked
     # CI: 1.8 m past home towards the launch shore, at 0.5 m/s; parked there, it coasted ashore
     for pos, speed in (((0.0, -1.8), 0.5), ((0.0, -1.8), 0.1), ((0.1, -0.3), 0.5)):
         ctx.pos, ctx.speed = pos, speed
         b.step(ctx)
-        assert ("park",) not in ctx.autopilot.calls and ctx.autopilot.gotos[-1] == (0.0, 0.0)
-    ctx.hold.applied = False  # on the point, still, but not held by Rover there yet
+        assert ("park",) not in ctx.autopilot.calls
     ctx.speed = 0.1
     b.step(ctx)
-    assert ("park",) not in ctx.autopilot.calls
-    ctx.hold.applied = True
-    b.step(ctx)
     assert ctx.autopilot.calls[-1] == ("park",) and not b.holds_point()
+    assert ctx.autopilot.gotos == [(0.0, 0.0)] * 2
     b.step(ctx)  # parked: a station sets it off again, after the checks
     assert len(ctx.planner.measures) == 1
 

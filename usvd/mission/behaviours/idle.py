@@ -137,7 +137,7 @@ class Idle(Behaviour):
 
 class Home(Idle):
     """HOME: first the boat settles on the home point, then it is held and disarmed (HOLD). It
-    settles as on a station: GUIDED to the point with the autopilot's radii narrowed
+    settles as on a station: a GUIDED target at the point with the autopilot's radii narrowed
     (`holds_point`), until it is within `mission.sample_radius_m` of it and still; after
     SETTLE_S once still wherever it is, after SETTLE_MAX_S in any case, for it draws power
     meanwhile. Home is where the boat was launched, a safety distance off the shore: with
@@ -153,9 +153,10 @@ class Home(Idle):
         super().__init__()
         self._parked = False
         self._since: float | None = None
+        self._sent: bool | None = None  # the home target was sent with the radii narrowed?
 
     def enter(self, ctx: Context, why: str) -> None:
-        self._parked, self._since = False, ctx.now()
+        self._parked, self._since, self._sent = False, ctx.now(), None
 
     def resume(self, ctx: Context) -> Next | None:
         self.enter(ctx, "resume")
@@ -183,8 +184,13 @@ class Home(Idle):
         if (slow and (on_point or waited >= SETTLE_S)) or waited >= SETTLE_MAX_S:
             ctx.autopilot.park()
             self._parked = True
-        elif ctx.autopilot.driving:
+        elif ctx.autopilot.driving and self._sent is not ctx.hold.applied:
+            # once, and once more with the radii narrowed (Rover took a target within its
+            # own 2 m as reached); then Rover's loiter holds the point, backing onto it when
+            # past it. Sent again every tick, a target behind the boat had it pivot on the spot
+            # while it coasted on: it wandered 2 m round home, once into the shore.
             ctx.autopilot.goto(home)
+            self._sent = ctx.hold.applied
 
     def queue_empty(self, ctx: Context) -> Next | None:
         return None
