@@ -84,3 +84,30 @@ def wait(driver: Any, predicate: Callable[[], Any], what: str, timeout_s: float 
         return False
 
     return WebDriverWait(driver, timeout_s, 0.2).until(check, what)
+
+
+def point_at(driver: Any, vessel_id: str, x: float, y: float, click: bool = False) -> None:
+    """Move the pointer over chart metres (x, y) of `vessel_id`'s chart (and click there).
+
+    The page is scrolled to its top first: a page scrolled down moves its chart whenever the
+    event list below it grows or shrinks (the window's scroll is clamped to the page), and a
+    move that began before such a shift ends a line off the point. The move is done again if
+    the canvas moved during it.
+    """
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+
+    canvas = driver.find_element(By.CSS_SELECTOR, f"#vessel-{vessel_id} canvas.chart")
+    where = "const r = arguments[0].getBoundingClientRect(); return [r.left, r.top];"
+    for _ in range(5):
+        driver.execute_script("window.scrollTo(0, 0)")
+        before = driver.execute_script(where, canvas)
+        off = driver.execute_script(
+            "return window.usvdDashboard.toCanvasOffset(arguments[0], arguments[1], arguments[2])",
+            vessel_id, x, y,
+        )  # fmt: skip
+        ActionChains(driver).move_to_element_with_offset(canvas, off["dx"], off["dy"]).perform()
+        if driver.execute_script(where, canvas) == before:
+            break
+    if click:
+        ActionChains(driver).click().perform()

@@ -13,7 +13,6 @@ import time
 
 import numpy as np
 import pytest
-from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
 from selenium.webdriver.support.ui import Select
 
@@ -149,11 +148,7 @@ def test_the_track_is_coloured_by_temperature_with_its_colour_bar_and_cursor(pag
     assert float(text(driver, ".cb-max")) == pytest.approx(max(values), abs=0.1)
     # the cursor over a reading: its value, with the unit
     r = placed[len(placed) // 2]
-    off = driver.execute_script(
-        "return window.usvdDashboard.toCanvasOffset('w1', arguments[0], arguments[1])", r.x, r.y
-    )
-    canvas = section(driver).find_element(By.CSS_SELECTOR, "canvas.chart")
-    ActionChains(driver).move_to_element_with_offset(canvas, off["dx"], off["dy"]).perform()
+    browser.point_at(driver, "w1", r.x, r.y)
     value = re.compile(r"temperature (-?[\d.]+) degC")
     cursor = wait(driver, lambda: value.search(text(driver, ".cursor")), "a value under the cursor")
     near = [p.value for p in placed if np.hypot(p.x - r.x, p.y - r.y) < 5.0]

@@ -16,7 +16,6 @@ import time
 
 import pytest
 from selenium.common.exceptions import NoSuchElementException, StaleElementReferenceException
-from selenium.webdriver.common.action_chains import ActionChains
 from selenium.webdriver.common.by import By
 from selenium.webdriver.support import expected_conditions as EC
 from selenium.webdriver.support.ui import Select, WebDriverWait
@@ -114,16 +113,7 @@ def test_a_point_clicked_on_the_chart_is_queued_and_later_shown_sampled(site, sm
     stack, shore, page, _ = site
     [cell] = pick_points(small_lake, 1, clearance_m=small_lake.safety_m + 4.0, seed=5)
     x, y = small_lake.truth.cell_to_xy(*cell)
-    off = page.driver.execute_script(
-        "return window.usvdDashboard.toCanvasOffset(arguments[0], arguments[1], arguments[2])",
-        stack.vessel_id,
-        x,
-        y,
-    )
-    canvas = page.section().find_element(By.CSS_SELECTOR, "canvas.chart")
-    ActionChains(page.driver).move_to_element_with_offset(
-        canvas, off["dx"], off["dy"]
-    ).click().perform()
+    browser.point_at(page.driver, stack.vessel_id, x, y, click=True)
     form = page.section().find_element(By.CSS_SELECTOR, "form.add")
     east = float(form.find_element(By.NAME, "x").get_attribute("value"))
     north = float(form.find_element(By.NAME, "y").get_attribute("value"))
@@ -252,12 +242,7 @@ def test_events_fold_repeats_and_filter_and_the_cursor_shows_latitude_longitude(
     Select(sev).select_by_value("")
     # the cursor: latitude / longitude of the point under it (the boat's own datum)
     x, y = 20.0, 30.0
-    off = page.driver.execute_script(
-        "return window.usvdDashboard.toCanvasOffset(arguments[0], arguments[1], arguments[2])",
-        vid, x, y,
-    )  # fmt: skip
-    canvas = page.section().find_element(By.CSS_SELECTOR, "canvas.chart")
-    ActionChains(page.driver).move_to_element_with_offset(canvas, off["dx"], off["dy"]).perform()
+    browser.point_at(page.driver, vid, x, y)
     text = page.text(".cursor")
     m = re.match(r"([\d.]+)° ([NS]) ([\d.]+)° ([EW]) \(east ([-\d.]+) m, north ([-\d.]+) m\)", text)
     assert m, text
