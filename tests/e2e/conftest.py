@@ -119,3 +119,25 @@ def make_stack(tmp_path):
         for s in shores:
             s.close()
         stack.close()
+
+
+TAIL_LINES = 40
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed e2e test's report carries what its processes wrote meanwhile: every sim and
+    daemon log written to during the test, its collisions and its last lines (CI keeps no
+    files, and these say why a boat stopped)."""
+    report = yield
+    if call.when != "call" or not report.failed:
+        return report
+    base = item.config._tmp_path_factory.getbasetemp()
+    for path in sorted(base.rglob("*.log")):
+        if path.stem not in ("sim", "daemon") or path.stat().st_mtime < call.start:
+            continue
+        lines = path.read_text(errors="replace").splitlines()
+        hits = [ln for ln in lines if "collision" in ln][-10:]
+        text = "\n".join([*hits, "...", *lines[-TAIL_LINES:]])
+        report.sections.append((f"{path.parent.name}/{path.name}", text))
+    return report
