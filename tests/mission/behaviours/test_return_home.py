@@ -38,6 +38,20 @@ def test_home_within_two_capture_radii_is_home():
     assert ctx.autopilot.calls == []  # HOME parks the boat
 
 
+def test_within_five_capture_radii_of_home_the_radii_are_narrowed_for_the_settle():
+    ctx, b = returning(), ReturnHome()
+    ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
+    b.step(ctx)
+    assert not b.holds_point()  # 40 m out: Rover's own radii
+    ctx.pos = (9.9, 0.0)
+    b.step(ctx)
+    assert b.holds_point()  # so Rover slows for home itself, not from 2 m out
+    ctx.pos = (1.0, 0.0)
+    assert b.step(ctx) == Next(S.HOME, "home")
+    b.exit(ctx, S.HOME)
+    assert not b.holds_point()  # HOME holds it from here
+
+
 def test_without_return_home_it_keeps_station_at_home_instead():
     ctx, b = returning(cfg=CFG.model_copy(update={"return_home": False})), ReturnHome()
     ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")

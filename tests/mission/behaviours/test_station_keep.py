@@ -202,3 +202,4 @@ def test_resuming_goes_back_to_guided_and_approaches_and_holds_from_the_start_ag
 def test_the_radii_are_narrowed_while_a_station_or_home_is_held_and_in_no_other_phase():
     holding = {b.state for b in all_behaviours() if b.holds_point()}
     assert holding == {S.STATION_KEEPING, S.SAMPLING, S.HOME}  # HOME: until it is parked
+    # (RETURNING: near home, `test_return_home`)

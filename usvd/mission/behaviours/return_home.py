@@ -16,6 +16,7 @@ from usvd.mission.behaviours.follow import drive, held, start_update, take_job, 
 from usvd.mission.state import MissionState as S
 
 HOME_CAPTURES = 2.0  # home is reached within this many capture radii
+NARROW_CAPTURES = 5.0  # ... and the autopilot's radii are narrowed within this many
 
 
 class ReturnHome(Behaviour):
@@ -29,16 +30,24 @@ class ReturnHome(Behaviour):
     def __init__(self) -> None:
         self.reason = "rtl"  # why home: rtl, queue empty, bottles_full, battery_low
         self.arrived = False
+        self.near = False  # within NARROW_CAPTURES of home
 
     def enter(self, ctx: Context, why: str) -> None:
         self.reason = why
+
+    def holds_point(self) -> bool:
+        """Near home, the radii HOME settles with are narrowed before it begins: with Rover's
+        own 2 m WP_RADIUS it takes home as reached 2 m out and only then slows, at WP_ACCEL:
+        from 1.8 m/s it overshot home by 1.1 m, towards the shore home lies 2-3 m off."""
+        return self.near
 
     def step(self, ctx: Context) -> Next | None:
         pos, home = ctx.position, ctx.home
         if pos is None or home is None:
             return None
-        reach = ctx.cfg.capture_radius_m * HOME_CAPTURES
-        if math.hypot(pos[0] - home[0], pos[1] - home[1]) <= reach:
+        r = ctx.cfg.capture_radius_m
+        self.near = math.dist(pos, home) <= r * NARROW_CAPTURES
+        if math.dist(pos, home) <= r * HOME_CAPTURES:
             self.arrived = True
             return Next(S.HOME if ctx.cfg.return_home else S.IDLE, "home")
         if not ctx.halted and ctx.store.next_task() is not None:
@@ -71,7 +80,7 @@ class ReturnHome(Behaviour):
     def exit(self, ctx: Context, to: S) -> None:
         """Home (HOME parks there; IDLE: keep station there), or a station to go to (IDLE):
         the route is done with."""
-        arrived, self.arrived, self.reason = self.arrived, False, "rtl"
+        arrived, self.arrived, self.reason, self.near = self.arrived, False, "rtl", False
         if to not in (S.IDLE, S.HOME):
             return
         ctx.route = ctx.follower = None
