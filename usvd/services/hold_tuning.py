@@ -4,7 +4,8 @@ ArduPilot Rover in GUIDED drives to a position target until it is within WP_RADI
 then loiters there (mode_guided.cpp: `start_loiter` once the destination is reached), letting
 itself drift anywhere inside LOIT_RADIUS before it drives back (mode_loiter.cpp). Both default
 to 2 m: a boat held that way lands its sample up to 2 m off. While the mission holds a station
-(STATION_KEEPING, SAMPLING) both are set by PARAM_SET to `radius_m`, a fraction of
+(STATION_KEEPING, SAMPLING) or the home point (near it in RETURNING, HOME until parked:
+`Behaviour.holds_point`) both are set by PARAM_SET to `radius_m`, a fraction of
 `mission.sample_radius_m`, and set back to what the autopilot had before once it leaves them,
 whichever way it leaves (done, cancel, pause, failsafe): `want` is called every tick with what
 the mission is doing, like `usvd.pump.Pump.enforce_off`.
