@@ -177,3 +177,57 @@ def test_round_the_end_of_a_wall_the_boat_keeps_the_safety_distance_in_wind(seed
     truth, route = wall_route()
     track = drive(truth, route, seed, lag_m)
     assert clearance(truth, track).min() >= 3.0 - 0.5
+
+
+def lake_route():
+    """The e2e tests' small lake (tests/e2e/conftest.py) and the route from its launch cell
+    across it: north-east along a leg aimed at a charted rock (cells 11-12, 25-26), then north
+    at the corner (44, 20), 5 m short of the rock."""
+    from sim.world import random_lake
+    from usvd.control.route import RoutePlanner
+
+    world = random_lake(50, 4, resolution=2.0)
+    route = RoutePlanner("hybrid", world.safety_m).plan(
+        world.chart, world.truth.cell_to_xy(*world.start), (88.0, 90.0)
+    )
+    return world, route
+
+
+@pytest.mark.parametrize("corner", [(32.0, 12.0), (40.0, 16.0), (44.0, 20.0)])
+def test_a_target_left_standing_at_a_corner_leaves_the_boat_room_to_stop_clear_of_land(corner):
+    """The daemon stops sending targets when the task is cancelled (and between two ticks
+    late under load): the boat drives on to the last one and stops beyond it. Left standing
+    as the boat comes up to a corner (the leg's last, the farthest past it), the boat
+    comes to rest with the safety distance all but kept: 4.4 m from the rock, where the full
+    overrun past that corner left 1.3 m (the hull's bow reaches 0.75 m ahead; CI: aground)."""
+    from sim.autopilot import SimAutopilot, SimConfig
+    from sim.autopilot.modes import GUIDED
+    from sim.clearance import clearance
+
+    world, route = lake_route()
+    [k] = [i for i, p in enumerate(route.waypoints) if tuple(p) == corner]
+    (x0, y0), (x1, y1) = route.waypoints[0], route.waypoints[1]
+    sim = SimAutopilot(
+        world.truth, (x0, y0), math.atan2(x1 - x0, y1 - y0), (47.0, 8.0),
+        SimConfig(gps_fix_s=0.5, ekf_s=1.0, disturbances=False), log=lambda text: None,
+    )  # fmt: skip
+    while not sim.ekf_ready:
+        sim.step()
+    assert sim.set_mode(GUIDED)
+    sim.armed = True
+    f = PathFollower(route.waypoints, 2.0, 6.0, route.is_clear)
+    for i in range(5000):  # a target each simulated second: the daemon's 10 Hz at x10
+        if i % 50 == 0:
+            g = f.update(*sim.position())
+            if g.waypoint > k:
+                break  # the next leg's: not sent, the last target of the leg stays standing
+            sim.guidance.set_destination(*g.target)
+        sim.step()
+    else:
+        raise AssertionError(f"never came up to the corner {corner}")
+    track = []
+    for _ in range(1000):  # 20 s with that target standing
+        sim.step()
+        track.append((sim.boat.state.x, sim.boat.state.y))
+    assert not sim.boat.collisions
+    assert clearance(world.truth, np.array(track)).min() >= world.safety_m - 1.0

@@ -12,9 +12,11 @@ that what Rover does with it keeps the boat on the route's legs:
 - Gentle bends (below `corner_deg`): the target flows on round them, cutting them by a few
   centimetres.
 - Corners: the target stops there. It goes on along the leg past the corner, by up to
-  `overrun` metres where that line is clear (`is_clear`, the inflated map): Rover then drives
-  through the corner instead of arriving short of it, and turns (on the spot, for a sharp one)
-  only once past it, on the corner's outside. The next leg begins when the boat is past the
+  `overrun` metres where that line is clear (`is_clear`, the inflated map) for a capture
+  radius more, the room Rover takes to stop beyond a target it reaches (when the
+  daemon stops sending new ones: a task cancelled, a late tick): Rover then drives through the
+  corner instead of arriving short of it, and turns (on the spot, for a sharp one) only once
+  past it, on the corner's outside. The next leg begins when the boat is past the
   corner (its projection beyond the leg's end). The overrun is two capture radii (the capture
   radius stands for Rover's WP_RADIUS): should Rover stop for that target, it stops at least
   WP_RADIUS past the corner, so an estimate lagging the autopilot's by less still sees the boat
@@ -107,9 +109,15 @@ class PathFollower:
         return raw, t, float(np.hypot(*(p - (a + t * d))))
 
     def _overrun(self, k: int) -> float:
-        """How far the target may go past corner waypoint k along the leg into it (0: none)."""
+        """How far the target may go past corner waypoint k along the leg into it (0: none):
+        the overrun where the line on from the corner is clear for it and a capture radius
+        more. Rover stops beyond a target it reaches (it takes it within WP_RADIUS, at speed,
+        then brakes), and a target is left standing whenever the daemon stops sending new
+        ones (the task cancelled, a late tick); CI saw the boat aground past an overrun aimed
+        at the land the corner turns round. (Not a shorter overrun: Rover could take that as
+        reached short of the corner, which is then never passed.)"""
         corner = self.waypoints[k]
-        past = corner + self.overrun * self._unit[k - 1]
+        past = corner + (self.overrun + self.capture_radius) * self._unit[k - 1]
         if self.is_clear is None or self.is_clear(tuple(corner), tuple(past)):
             return self.overrun
         return 0.0
