@@ -63,6 +63,9 @@ MODE_NAMES = {v: k for k, v in ROVER_MODES.items()}
 # SET_POSITION_TARGET_*: ignore velocity, acceleration (Rover drops targets without the
 # ACC_IGNORE bits 0x1C0), yaw and yaw rate -> position only.
 POSITION_ONLY_MASK = 0x0DF8
+# ... ignore position, acceleration and yaw rate -> velocity and heading (Rover: a negative vx
+# with a heading drives astern, GCS_MAVLINK_Rover::handle_set_position_target_global_int)
+SPEED_HEADING_MASK = 0x09C7
 
 # message -> rate in Hz asked with MAV_CMD_SET_MESSAGE_INTERVAL. Not OBSTACLE_DISTANCE: ArduPilot
 # has no stream of it (DENIED); scanners on the vehicle send it and ArduPilot forwards it.
@@ -751,6 +754,27 @@ class AutopilotLink:
     async def set_speed(self, speed_mps: float) -> None:
         """MAV_CMD_DO_CHANGE_SPEED (ground speed) for GUIDED/AUTO."""
         await self.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0, speed_mps, -1.0)
+
+    def astern(self, speed_mps: float, heading_rad: float) -> bool:
+        """Drive astern at `speed_mps` keeping the compass heading `heading_rad`, in GUIDED
+        (SET_POSITION_TARGET_GLOBAL_INT, velocity and yaw: vx < 0 is astern). Rover holds it
+        for GUID_TIMEOUT (3 s), so it is repeated while wanted."""
+        if not (math.isfinite(speed_mps) and speed_mps > 0 and math.isfinite(heading_rad)):
+            raise ValueError(f"astern needs a positive speed and a heading, got {speed_mps}, "
+                             f"{heading_rad}")  # fmt: skip
+        boot_ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
+        return self.send(
+            "set_position_target_global_int",
+            boot_ms,
+            self.target_system,
+            self.target_component,
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            SPEED_HEADING_MASK,
+            0, 0, 0.0,
+            -speed_mps, 0.0, 0.0,
+            0.0, 0.0, 0.0,
+            heading_rad, 0.0,
+        )  # fmt: skip
 
     def goto(self, lat: float, lon: float) -> bool:
         """Position target in GUIDED (SET_POSITION_TARGET_GLOBAL_INT, position-only mask)."""

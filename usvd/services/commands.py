@@ -106,6 +106,10 @@ class AutopilotCommands:
         """Drive to `xy` (local metres); the boat's own position stops it there."""
         self.link.goto(*self.frame.to_geodetic(*xy))
 
+    def astern(self, speed_m_s: float, heading_rad: float) -> None:
+        """Drive astern keeping the heading (backing off what the bow is against)."""
+        self.link.astern(speed_m_s, heading_rad)
+
     def failsafe_mode(self, mode: str) -> None:
         """Switch the autopilot to `mode` now, or as soon as the link is back."""
         if self.link.connected:

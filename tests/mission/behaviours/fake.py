@@ -19,12 +19,13 @@ from usvd.mission.store import Rack
 
 
 def estimate(x: float, y: float, speed: float = 0.0, heading_deg: float = 0.0,
-             current: tuple[float, float] = (0.0, 0.0)):  # fmt: skip
-    """A pose estimate at (x, y) with a settled heading (compass degrees) and set and drift
-    (`current`, east and north m/s)."""
+             current: tuple[float, float] = (0.0, 0.0), yaw_rate_deg_s: float = 0.0):  # fmt: skip
+    """A pose estimate at (x, y) with a heading (compass degrees), turning at `yaw_rate_deg_s`,
+    and set and drift (`current`, east and north m/s)."""
     return SimpleNamespace(
         x=x, y=y, lat=47.0 + y * 1e-5, lon=8.0 + x * 1e-5, speed=speed,
         heading=math.radians(heading_deg), covariance=np.eye(3) * 0.01, current=current,
+        yaw_rate=math.radians(yaw_rate_deg_s),
     )  # fmt: skip
 
 
@@ -75,6 +76,9 @@ class Autopilot:
 
     def goto(self, xy) -> None:
         self.calls.append(("goto", (round(xy[0], 3), round(xy[1], 3))))
+
+    def astern(self, speed_m_s: float, heading_rad: float) -> None:
+        self.calls.append(("astern", speed_m_s, round(math.degrees(heading_rad), 3)))
 
     def retry_in(self, seconds: float) -> None:
         self.calls.append(("retry_in", seconds))
@@ -199,6 +203,7 @@ class Fake:
     pos: tuple[float, float] | None = (0.0, 0.0)
     speed: float = 0.0
     heading_deg: float = 0.0
+    yaw_rate_deg_s: float = 0.0
     current: tuple[float, float] = (0.0, 0.0)  # the estimate's set and drift
     home: tuple[float, float] | None = (0.0, 0.0)
     point: tuple[float, float] = (50.0, 0.0)
@@ -231,7 +236,8 @@ class Fake:
     def estimate(self):
         if self.pos is None:
             return None
-        return estimate(*self.pos, self.speed, self.heading_deg, self.current)
+        return estimate(*self.pos, self.speed, self.heading_deg, self.current,
+                        self.yaw_rate_deg_s)  # fmt: skip
 
     @property
     def position(self):

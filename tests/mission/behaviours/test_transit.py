@@ -4,6 +4,10 @@ arrives in STATION_KEEPING, and re-plans (then fails) when it makes no progress.
 from usvd.control.route import NoRoute
 from usvd.mission.behaviours import Next, Transit
 from usvd.mission.behaviours.transit import (
+    AGROUND_S,
+    AGROUND_TRIES,
+    BACK_OFF_M_S,
+    BACK_OFF_S,
     HELD_RANGE_M,
     HELD_S,
     HELD_TRIES,
@@ -77,7 +81,7 @@ def test_no_way_to_the_point_any_more_fails_the_task():
 
 
 def test_no_progress_re_plans_and_after_the_last_try_fails_the_task():
-    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    ctx, b = transit(pos=(10.0, 0.0), speed=1.0), Transit()  # under way, no closer
     for tries in range(1, STUCK_TRIES + 1):
         ctx.progress = (40.0, None)
         assert b.step(ctx) is None  # the clock starts
@@ -107,7 +111,7 @@ def test_held_by_the_autopilots_avoidance_it_maps_what_the_proximity_sees_and_re
 def test_re_plans_for_map_changes_are_no_progress():
     """The map keeps changing round a boat that stands still (its sensor maps a cell now and
     then): each change re-plans, none restarts the no-progress clock."""
-    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    ctx, b = transit(pos=(10.0, 0.0), yaw_rate_deg_s=20.0), Transit()  # turning on the spot
     assert b.step(ctx) is None  # the clock starts
     for k in range(5):
         ctx.t += STUCK_S / 6
@@ -141,8 +145,8 @@ def test_stopped_with_nothing_off_the_bow_is_no_avoidance_hold():
     assert b.step(ctx) is None
     ctx.t += HELD_S
     assert b.step(ctx) is None and "avoidance_hold" not in ctx.kinds
-    ctx.t += STUCK_S
-    assert b.step(ctx) == Next(S.PLANNING, "no_progress")
+    ctx.t += AGROUND_S - HELD_S
+    assert b.step(ctx) is None and ctx.kinds == ["aground"]  # held by something: backs off
 
 
 def test_with_nothing_new_off_the_bow_it_looks_again_hold_s_later_not_every_tick():
@@ -173,5 +177,55 @@ def test_avoidance_holds_are_re_planned_a_few_times_then_no_progress_takes_over(
         b.step(ctx)
         ctx.t += HELD_S
         assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
+    ctx.yaw_rate_deg_s = 20.0  # turning on the spot: not aground
     ctx.t += STUCK_S
     assert b.step(ctx) == Next(S.PLANNING, "no_progress")
+
+
+def test_aground_it_backs_off_astern_on_its_heading_then_plans_again_from_there():
+    """Stopped, not turning, no closer for AGROUND_S while driven: the bow is on something
+    (Rover would push on against it for ever). Astern at BACK_OFF_M_S on the heading it has for
+    BACK_OFF_S, then a stop where it is and a fresh plan from there."""
+    ctx, b = transit(pos=(10.0, 0.0), heading_deg=80.0), Transit()
+    assert b.step(ctx) is None  # the clock starts
+    ctx.t += AGROUND_S
+    ctx.autopilot.calls.clear()
+    assert b.step(ctx) is None
+    assert ctx.kinds == ["aground"] and ctx.stuck == 0  # not counted as no progress
+    assert ctx.autopilot.calls == [("astern", BACK_OFF_M_S, 80.0)]
+    ctx.pos, ctx.heading_deg = (9.0, -0.2), 75.0  # astern; the heading it backs on is kept
+    ctx.t += BACK_OFF_S / 2
+    assert b.step(ctx) is None and ctx.autopilot.calls[-1] == ("astern", BACK_OFF_M_S, 80.0)
+    ctx.t += BACK_OFF_S / 2
+    assert b.step(ctx) == Next(S.PLANNING, "backed off after running aground")
+    assert ctx.autopilot.calls[-1] == ("goto", (9.0, -0.2))
+
+
+def test_not_aground_while_under_way_turning_or_stopped_for_the_planner():
+    for kw in ({"speed": 1.0}, {"yaw_rate_deg_s": 20.0}):
+        ctx, b = transit(pos=(10.0, 0.0), **kw), Transit()
+        b.step(ctx)
+        ctx.t += AGROUND_S
+        assert b.step(ctx) is None and "aground" not in ctx.kinds
+    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    b.step(ctx)
+    ctx.planner.plan((10.0, 0.0), (50.0, 0.0))
+    ctx.planner.held = True  # stopped on purpose until a slow plan is in
+    ctx.t += AGROUND_S
+    assert b.step(ctx) is None and "aground" not in ctx.kinds
+
+
+def test_backing_off_is_tried_a_few_times_per_task_then_no_progress_takes_over():
+    ctx, b = transit(pos=(10.0, 0.0)), Transit()
+    for _ in range(AGROUND_TRIES):
+        b.step(ctx)
+        ctx.t += AGROUND_S
+        b.step(ctx)
+        ctx.t += BACK_OFF_S
+        assert b.step(ctx) == Next(S.PLANNING, "backed off after running aground")
+        b.enter(ctx, "backed off after running aground")  # back in TRANSIT on the new plan
+    ctx.t += STUCK_S
+    b.step(ctx)
+    ctx.t += STUCK_S
+    assert b.step(ctx) == Next(S.PLANNING, "no_progress")
+    assert ctx.kinds.count("aground") == AGROUND_TRIES

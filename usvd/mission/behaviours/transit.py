@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.behaviours.follow import drive, held, start_update, take_job, take_update
 from usvd.mission.behaviours.planning import can_plan, no_way
@@ -13,18 +15,26 @@ HELD_S = 5.0  # this long without getting closer, stopped, with an obstacle off 
 HELD_RANGE_M = 5.0  # ... this near in the autopilot's proximity: its avoidance holds the boat
 HELD_SPEED_M_S = 0.3
 HELD_TRIES = 5  # re-plans for the autopilot's avoidance per task, then no_progress as ever
+AGROUND_S = 10.0  # this long without getting closer, stopped and not turning while driven...
+AGROUND_TURN_DEG_S = 5.0  # ... (turning slower than this: not a pivot): held by something
+BACK_OFF_S = 5.0  # then astern this long (mission clock), heading kept...
+BACK_OFF_M_S = 0.5  # ... at this speed, before planning again from there
+AGROUND_TRIES = 3  # back-offs per task, then no_progress as ever
 
 
 class Transit(Behaviour):
     """Drives the follower's carrot (GUIDED, armed); hands the planner the map's changes;
-    arrives in STATION_KEEPING. No progress for STUCK_S re-plans (PLANNING), STUCK_TRIES times
-    fails the task; no way to the point any more fails it too."""
+    arrives in STATION_KEEPING. Aground (stopped, not turning, no closer for AGROUND_S) it backs
+    off astern and plans again from there; no progress for STUCK_S re-plans (PLANNING),
+    STUCK_TRIES times fails the task; no way to the point any more fails it too."""
 
     state = S.TRANSIT
 
     def __init__(self) -> None:
         self._holds: tuple[str | None, int] = (None, 0)  # (task id, avoidance re-plans)
         self._route: tuple[object, float] = (None, 0.0)  # (the route's follower, since when)
+        self._aground: tuple[str | None, int] = (None, 0)  # (task id, back-offs)
+        self._backing: tuple[float, float] | None = None  # astern until, on this heading
 
     def step(self, ctx: Context) -> Next | None:
         done = take_job(ctx)
@@ -41,10 +51,14 @@ class Transit(Behaviour):
             # e.g. the autopilot rebooted during a link loss, or a pilot took over
             ctx.autopilot.drive_ready("GUIDED and armed")
             return None
+        if self._backing is not None:
+            return self._back_off(ctx, pos)
         g = ctx.follower.update(*pos)
         stalled = self._stalled_s(ctx, g.distance_to_goal)
         if self._held_by_avoidance(ctx, g.distance_to_goal, stalled):
             return Next(S.PLANNING, "held by the autopilot's avoidance") if can_plan(ctx) else None
+        if self._ran_aground(ctx, stalled):
+            return self._back_off(ctx, pos)
         if stalled >= STUCK_S:
             return self._stuck(ctx, g.distance_to_goal)
         if held(ctx):
@@ -94,6 +108,44 @@ class Transit(Behaviour):
                   "mapped; re-planning round it", severity="warning", task_id=task_id,
                   distance_m=round(ahead, 2))  # fmt: skip
         return True
+
+    def _ran_aground(self, ctx: Context, stalled_s: float) -> bool:
+        """Stopped and not turning, no closer for AGROUND_S while driven (not held for the
+        planner): the bow is on something (a shoal, a rock, land the estimate put it next to).
+        Rover pushes on against it for ever, however the route is re-planned from there, and a
+        skid-steering boat pivoting against it pushes forward too (its motors' reverse thrust
+        is the weaker); backing off astern frees it. AGROUND_TRIES per task."""
+        e = ctx.estimate
+        if e is None or stalled_s < AGROUND_S or e.speed > HELD_SPEED_M_S or held(ctx):
+            return False
+        if abs(math.degrees(e.yaw_rate)) > AGROUND_TURN_DEG_S:
+            return False  # pivoting
+        task_id = ctx.task.task_id
+        tries = self._aground[1] if self._aground[0] == task_id else 0
+        if tries >= AGROUND_TRIES:
+            return False
+        self._aground = (task_id, tries + 1)
+        self._backing = (ctx.now() + BACK_OFF_S, e.heading)
+        ctx.event("aground",
+                  f"no headway for {stalled_s:.0f} s, stopped while driven: backing off "
+                  f"{BACK_OFF_S * BACK_OFF_M_S:.1f} m astern, then planning again",
+                  severity="warning", task_id=task_id, tries=tries + 1)  # fmt: skip
+        return True
+
+    def _back_off(self, ctx: Context, pos: tuple[float, float]) -> Next | None:
+        """Astern on the heading it had until BACK_OFF_S is over; then stop there (a target
+        where it is) and plan again from there."""
+        until, heading = self._backing
+        if ctx.now() < until:
+            ctx.autopilot.astern(BACK_OFF_M_S, heading)
+            return None
+        self._backing = None
+        ctx.autopilot.goto(pos)
+        ctx.progress = (float("inf"), None)
+        return Next(S.PLANNING, "backed off after running aground") if can_plan(ctx) else None
+
+    def enter(self, ctx: Context, why: str) -> None:
+        self._backing = None  # (a task ended in TRANSIT leaves it without an exit)
 
     def _stuck(self, ctx: Context, to_goal: float) -> Next | None:
         ctx.stuck += 1
