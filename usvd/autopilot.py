@@ -63,8 +63,8 @@ MODE_NAMES = {v: k for k, v in ROVER_MODES.items()}
 # SET_POSITION_TARGET_*: ignore velocity, acceleration (Rover drops targets without the
 # ACC_IGNORE bits 0x1C0), yaw and yaw rate -> position only.
 POSITION_ONLY_MASK = 0x0DF8
-# ... ignore position, acceleration and yaw rate -> velocity and heading (Rover: a negative vx
-# with a heading drives astern, GCS_MAVLINK_Rover::handle_set_position_target_global_int)
+# ... ignore position, acceleration and yaw rate -> speed and heading (Rover: a negative vx with
+# a heading drives astern, GCS_MAVLINK_Rover::handle_set_position_target_global_int)
 SPEED_HEADING_MASK = 0x09C7
 
 # message -> rate in Hz asked with MAV_CMD_SET_MESSAGE_INTERVAL. Not OBSTACLE_DISTANCE: ArduPilot
@@ -755,13 +755,12 @@ class AutopilotLink:
         """MAV_CMD_DO_CHANGE_SPEED (ground speed) for GUIDED/AUTO."""
         await self.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0, speed_mps, -1.0)
 
-    def astern(self, speed_mps: float, heading_rad: float) -> bool:
-        """Drive astern at `speed_mps` keeping the compass heading `heading_rad`, in GUIDED
-        (SET_POSITION_TARGET_GLOBAL_INT, velocity and yaw: vx < 0 is astern). Rover holds it
-        for GUID_TIMEOUT (3 s), so it is repeated while wanted."""
-        if not (math.isfinite(speed_mps) and speed_mps > 0 and math.isfinite(heading_rad)):
-            raise ValueError(f"astern needs a positive speed and a heading, got {speed_mps}, "
-                             f"{heading_rad}")  # fmt: skip
+    def drive_on_heading(self, speed_mps: float, heading_rad: float) -> bool:
+        """Drive at `speed_mps` (negative: astern) keeping the compass heading `heading_rad`,
+        in GUIDED (SET_POSITION_TARGET_GLOBAL_INT, velocity and yaw: Rover takes the sign of
+        vx as the direction). Rover holds it for GUID_TIMEOUT (3 s): repeat it while wanted."""
+        if not (math.isfinite(speed_mps) and math.isfinite(heading_rad)):
+            raise ValueError(f"speed and heading must be finite, got {speed_mps}, {heading_rad}")
         boot_ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
         return self.send(
             "set_position_target_global_int",
@@ -771,7 +770,7 @@ class AutopilotLink:
             mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
             SPEED_HEADING_MASK,
             0, 0, 0.0,
-            -speed_mps, 0.0, 0.0,
+            speed_mps, 0.0, 0.0,
             0.0, 0.0, 0.0,
             heading_rad, 0.0,
         )  # fmt: skip

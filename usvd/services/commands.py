@@ -106,9 +106,9 @@ class AutopilotCommands:
         """Drive to `xy` (local metres); the boat's own position stops it there."""
         self.link.goto(*self.frame.to_geodetic(*xy))
 
-    def astern(self, speed_m_s: float, heading_rad: float) -> None:
-        """Drive astern keeping the heading (backing off what the bow is against)."""
-        self.link.astern(speed_m_s, heading_rad)
+    def drive_on_heading(self, speed_m_s: float, heading_rad: float) -> None:
+        """Drive at `speed_m_s` (negative: astern) keeping the heading, for a few seconds."""
+        self.link.drive_on_heading(speed_m_s, heading_rad)
 
     def failsafe_mode(self, mode: str) -> None:
         """Switch the autopilot to `mode` now, or as soon as the link is back."""

@@ -77,8 +77,8 @@ class Autopilot:
     def goto(self, xy) -> None:
         self.calls.append(("goto", (round(xy[0], 3), round(xy[1], 3))))
 
-    def astern(self, speed_m_s: float, heading_rad: float) -> None:
-        self.calls.append(("astern", speed_m_s, round(math.degrees(heading_rad), 3)))
+    def drive_on_heading(self, speed_m_s: float, heading_rad: float) -> None:
+        self.calls.append(("drive_on_heading", speed_m_s, round(math.degrees(heading_rad), 3)))
 
     def retry_in(self, seconds: float) -> None:
         self.calls.append(("retry_in", seconds))

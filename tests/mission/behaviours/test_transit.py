@@ -1,7 +1,13 @@
 """TRANSIT drives the carrot along the route, keeps the route up to date with the map,
 arrives in STATION_KEEPING, and re-plans (then fails) when it makes no progress."""
 
+import math
+
+import numpy as np
+import pytest
+
 from usvd.control.route import NoRoute
+from usvd.grid import FREE, OBSTACLE, OccupancyGrid
 from usvd.mission.behaviours import Next, Transit
 from usvd.mission.behaviours.transit import (
     AGROUND_S,
@@ -13,6 +19,7 @@ from usvd.mission.behaviours.transit import (
     HELD_TRIES,
     STUCK_S,
     STUCK_TRIES,
+    contact_ahead,
 )
 from usvd.mission.state import MissionState as S
 from usvd.services.planner import Done
@@ -192,10 +199,11 @@ def test_aground_it_backs_off_astern_on_its_heading_then_plans_again_from_there(
     ctx.autopilot.calls.clear()
     assert b.step(ctx) is None
     assert ctx.kinds == ["aground"] and ctx.stuck == 0  # not counted as no progress
-    assert ctx.autopilot.calls == [("astern", BACK_OFF_M_S, 80.0)]
+    assert ctx.autopilot.calls == [("drive_on_heading", -BACK_OFF_M_S, 80.0)]
     ctx.pos, ctx.heading_deg = (9.0, -0.2), 75.0  # astern; the heading it backs on is kept
     ctx.t += BACK_OFF_S / 2
-    assert b.step(ctx) is None and ctx.autopilot.calls[-1] == ("astern", BACK_OFF_M_S, 80.0)
+    assert b.step(ctx) is None
+    assert ctx.autopilot.calls[-1] == ("drive_on_heading", -BACK_OFF_M_S, 80.0)
     ctx.t += BACK_OFF_S / 2
     assert b.step(ctx) == Next(S.PLANNING, "backed off after running aground")
     assert ctx.autopilot.calls[-1] == ("goto", (9.0, -0.2))
@@ -229,3 +237,32 @@ def test_backing_off_is_tried_a_few_times_per_task_then_no_progress_takes_over()
     ctx.t += STUCK_S
     assert b.step(ctx) == Next(S.PLANNING, "no_progress")
     assert ctx.kinds.count("aground") == AGROUND_TRIES
+
+
+def shore_to_the_west() -> OccupancyGrid:
+    cells = np.full((20, 20), FREE, np.uint8)
+    cells[:, :5] = OBSTACLE  # 2 m cells: land west of x = 9
+    return OccupancyGrid(cells, 2.0)
+
+
+@pytest.mark.parametrize(
+    ("heading_deg", "ahead"), [(270.0, True), (300.0, True), (90.0, False), (32.0, False)]
+)
+def test_what_the_boat_is_on_is_the_maps_nearest_obstacle_ahead_or_astern(heading_deg, ahead):
+    # 0.65 m off the shore: bow on it heading west; the stern swung onto it heading 32
+    assert contact_ahead(shore_to_the_west(), (9.65, 20.0), math.radians(heading_deg)) is ahead
+
+
+def test_nothing_on_the_map_near_it_is_the_bow_on_something_the_map_lacks():
+    assert contact_ahead(shore_to_the_west(), (30.0, 20.0), math.radians(90.0))
+    assert contact_ahead(None, (30.0, 20.0), math.radians(270.0))
+
+
+def test_aground_with_the_shore_astern_it_backs_off_ahead():
+    ctx, b = transit(pos=(9.65, 20.0), heading_deg=32.0), Transit()
+    ctx.route.grid = shore_to_the_west()
+    b.step(ctx)
+    ctx.t += AGROUND_S
+    ctx.autopilot.calls.clear()
+    assert b.step(ctx) is None and ctx.kinds == ["aground"]
+    assert ctx.autopilot.calls == [("drive_on_heading", BACK_OFF_M_S, 32.0)]

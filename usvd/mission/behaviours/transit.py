@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from usvd.grid import OBSTACLE
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.behaviours.follow import drive, held, start_update, take_job, take_update
 from usvd.mission.behaviours.planning import can_plan, no_way
@@ -17,15 +20,16 @@ HELD_SPEED_M_S = 0.3
 HELD_TRIES = 5  # re-plans for the autopilot's avoidance per task, then no_progress as ever
 AGROUND_S = 10.0  # this long without getting closer, stopped and not turning while driven...
 AGROUND_TURN_DEG_S = 5.0  # ... (turning slower than this: not a pivot): held by something
-BACK_OFF_S = 5.0  # then astern this long (mission clock), heading kept...
-BACK_OFF_M_S = 0.5  # ... at this speed, before planning again from there
+BACK_OFF_S = 5.0  # then off it this long (mission clock), heading kept...
+BACK_OFF_M_S = 0.5  # ... at this speed (astern, or ahead when what it is on is astern)...
+CONTACT_M = 3.0  # ... what it is on: the map's nearest obstacle within this, else the bow's
 AGROUND_TRIES = 3  # back-offs per task, then no_progress as ever
 
 
 class Transit(Behaviour):
     """Drives the follower's carrot (GUIDED, armed); hands the planner the map's changes;
     arrives in STATION_KEEPING. Aground (stopped, not turning, no closer for AGROUND_S) it backs
-    off astern and plans again from there; no progress for STUCK_S re-plans (PLANNING),
+    off what it is on and plans again from there; no progress for STUCK_S re-plans (PLANNING),
     STUCK_TRIES times fails the task; no way to the point any more fails it too."""
 
     state = S.TRANSIT
@@ -34,7 +38,7 @@ class Transit(Behaviour):
         self._holds: tuple[str | None, int] = (None, 0)  # (task id, avoidance re-plans)
         self._route: tuple[object, float] = (None, 0.0)  # (the route's follower, since when)
         self._aground: tuple[str | None, int] = (None, 0)  # (task id, back-offs)
-        self._backing: tuple[float, float] | None = None  # astern until, on this heading
+        self._backing: tuple[float, float, float] | None = None  # until, speed, heading
 
     def step(self, ctx: Context) -> Next | None:
         done = take_job(ctx)
@@ -111,10 +115,10 @@ class Transit(Behaviour):
 
     def _ran_aground(self, ctx: Context, stalled_s: float) -> bool:
         """Stopped and not turning, no closer for AGROUND_S while driven (not held for the
-        planner): the bow is on something (a shoal, a rock, land the estimate put it next to).
-        Rover pushes on against it for ever, however the route is re-planned from there, and a
-        skid-steering boat pivoting against it pushes forward too (its motors' reverse thrust
-        is the weaker); backing off astern frees it. AGROUND_TRIES per task."""
+        planner): the boat is on something (a shoal, a rock, the shore its stern swung onto in
+        a pivot). Rover pushes on against it for ever, however the route is re-planned from
+        there, and a skid-steering boat pivoting there pushes forward too (its motors' reverse
+        thrust is the weaker); driving straight off it frees it. AGROUND_TRIES per task."""
         e = ctx.estimate
         if e is None or stalled_s < AGROUND_S or e.speed > HELD_SPEED_M_S or held(ctx):
             return False
@@ -125,23 +129,26 @@ class Transit(Behaviour):
         if tries >= AGROUND_TRIES:
             return False
         self._aground = (task_id, tries + 1)
-        self._backing = (ctx.now() + BACK_OFF_S, e.heading)
+        ahead = contact_ahead(getattr(ctx.route, "grid", None), (e.x, e.y), e.heading)
+        speed = -BACK_OFF_M_S if ahead else BACK_OFF_M_S
+        self._backing = (ctx.now() + BACK_OFF_S, speed, e.heading)
+        way = "astern" if ahead else "ahead (the map has land astern)"
         ctx.event("aground",
                   f"no headway for {stalled_s:.0f} s, stopped while driven: backing off "
-                  f"{BACK_OFF_S * BACK_OFF_M_S:.1f} m astern, then planning again",
+                  f"{BACK_OFF_S * BACK_OFF_M_S:.1f} m {way}, then planning again",
                   severity="warning", task_id=task_id, tries=tries + 1)  # fmt: skip
         return True
 
     def _back_off(self, ctx: Context, pos: tuple[float, float]) -> Next | None:
-        """Astern on the heading it had until BACK_OFF_S is over; then stop there (a target
+        """Off it on the heading it had until BACK_OFF_S is over; then stop there (a target
         where it is) and plan again from there."""
-        until, heading = self._backing
+        until, speed, heading = self._backing
         if ctx.now() < until:
-            ctx.autopilot.astern(BACK_OFF_M_S, heading)
+            ctx.autopilot.drive_on_heading(speed, heading)
             return None
         self._backing = None
         ctx.autopilot.goto(pos)
-        ctx.progress = (float("inf"), None)
+        ctx.progress = (math.inf, None)
         return Next(S.PLANNING, "backed off after running aground") if can_plan(ctx) else None
 
     def enter(self, ctx: Context, why: str) -> None:
@@ -161,3 +168,24 @@ class Transit(Behaviour):
         ctx.planner.drop()
         ctx.autopilot.drive_ready("GUIDED")
         return Next(S.PLANNING, "resume") if can_plan(ctx) else None
+
+
+def contact_ahead(grid, xy: tuple[float, float], heading: float) -> bool:
+    """Is what a boat at `xy` on `heading` (compass radians) is on ahead of it? The map's
+    nearest obstacle cell within CONTACT_M, ahead or astern of its beam; ahead (the bow is
+    what touches first) when the map has none there (`grid` None: no map)."""
+    if grid is None:
+        return True
+    r, c = grid.cell_of(*xy)
+    k = int(math.ceil(CONTACT_M / grid.resolution))
+    rows, cols = slice(max(r - k, 0), r + k + 1), slice(max(c - k, 0), c + k + 1)
+    cells = np.argwhere(grid.cells[rows, cols] == OBSTACLE) + (rows.start, cols.start)
+    if not len(cells):
+        return True
+    ox, oy = grid.origin
+    dx = ox + cells[:, 1] * grid.resolution - xy[0]
+    dy = oy + cells[:, 0] * grid.resolution - xy[1]
+    i = int(np.argmin(np.hypot(dx, dy)))
+    if math.hypot(dx[i], dy[i]) > CONTACT_M + grid.resolution / 2:
+        return True
+    return bool(dx[i] * math.sin(heading) + dy[i] * math.cos(heading) >= 0.0)
