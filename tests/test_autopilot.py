@@ -333,3 +333,29 @@ def test_battery_figures_come_in_volts_amperes_and_mah_and_unknown_fields_are_no
     # per-cell voltages add up to the pack
     cells = battery_level(None, battery_status([3900, 3910, 3890, 3900], 100, 5, 99), 1000)
     assert cells.voltage_v == pytest.approx(15.6)
+
+
+def test_drive_on_heading_with_a_negative_speed_drives_rover_astern_on_that_heading(sim):
+    """Real MAVLink over loopback TCP to the simulated Rover in GUIDED: the velocity-and-yaw
+    target (vx < 0) is its heading submode astern; the boat goes backwards, bow on 90."""
+    s, url = sim
+
+    async def main():
+        link = AutopilotLink(url)
+        await link.start()
+        try:
+            await link.wait_connected(10)
+            await link.wait_ekf_position(30)
+            await link.set_mode("GUIDED")
+            await link.arm()
+            x0, _ = s.position()
+            for _ in range(10):  # 20 s simulated (x20), the target kept alive (GUID_TIMEOUT)
+                assert link.drive_on_heading(-0.5, math.radians(90.0))
+                await asyncio.sleep(0.1)
+            return s.guidance.sub, s.guidance._att_target, s.position()[0] - x0
+        finally:
+            await link.close()
+
+    sub, (yaw, speed, _), moved = asyncio.run(main())
+    assert sub == "heading" and speed == -0.5 and yaw == pytest.approx(math.radians(90.0))
+    assert moved < -0.5  # west, astern of a bow on east

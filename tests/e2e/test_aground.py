@@ -25,6 +25,8 @@ def test_a_boat_launched_with_its_bow_on_the_shore_backs_off_and_samples(small_l
         assert shore.wait(lambda: shore.kinds("sample_taken"), 120), shore.kinds("aground")
         sim_log = (stack.workdir / "sim.log").read_text()
         assert "SIM collision" in sim_log  # it did go aground (pivoting for the east)
+        # off within seconds, not after re-plans from where it sat pushing (before the fix:
+        # no_progress twice, 60 s simulated, then free by chance on the third route)
+        assert not shore.kinds("no_progress") and not shore.kinds("task_failed")
         [aground, *_] = shore.kinds("aground")
         assert aground["task_id"] == "a1" and "backing off" in aground["message"]
-        assert not shore.kinds("task_failed")
