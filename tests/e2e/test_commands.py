@@ -250,9 +250,13 @@ def test_verbs_illegal_now_are_refused_naming_key_and_reason_and_change_nothing(
 def test_rtl_brings_the_boat_home_and_keeps_the_queue_until_resume(boat):
     home, margin = boat.home(), boat.world.safety_m
     # out along open water, so that the way home is a straight line (see also
-    # /work/notes/daemon-fixes: rtl with an island between the boat and home)
+    # /work/notes/daemon-fixes: rtl with an island between the boat and home); halfway there
+    # when the boat is there already (the tests before may leave it there: it sampled before
+    # it was seen in transit, in 2 of 6 runs)
     open_goals = [p for p in boat.candidates if boat.line_is_clear(home, p, margin)]
     goal = max(open_goals, key=lambda p: math.hypot(p[0] - home[0], p[1] - home[1]))
+    if math.dist(goal, boat.xy()) < 20.0:
+        goal = ((home[0] + goal[0]) / 2, (home[1] + goal[1]) / 2)
     boat.add("rtl1", goal)
     boat.in_transit("rtl1")  # before the next is queued: the queue is the visiting order
     boat.add("rtl2")
