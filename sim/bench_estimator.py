@@ -5,14 +5,18 @@ by the simulated Rover's controllers; the sensors are derived from that truth wi
 sim/sensors.py: IMU at 50 Hz (gyro and accelerometer, the hull's roll and pitch in the
 specific force), the autopilot's attitude at 10 Hz (heading, and roll/pitch with an AHRS's
 slow levelling error), GPS at 5 Hz stamped when it reaches the autopilot, `GPS_LAG_S` after
-the receiver measured, and the motors' state (HOLD or driving) at 1 Hz. They are fed to
+the receiver measured, the motors' state (HOLD or driving) at 1 Hz and the throttle (VFR_HUD's
+integer percent) at 2 Hz. They are fed to
 `PoseFilter` in timestamp order. Measured: position / heading / speed RMSE of raw GPS and of
 the filter (after a 20 s warm-up, at 10 Hz); the same with 5% multipath outliers and how many
 were rejected; the error at the end of a 30 s GPS outage in which the autopilot stops the boat
 (HOLD from 8 s in, as ArduPilot's EKF failsafe does), whether it lies inside the reported
 3-sigma ellipse, and how long the filter takes to accept GPS again (worst of the runs); the
-mean NEES over the full state and the share of 2-D position NEES inside the 99% ellipse; CPU
-microseconds per input. Prints a table; `--json FILE` writes the figures.
+same error and distance when the boat drives on through the outage (its autopilot's EKF kept
+its GPS, or another receiver did); the
+mean NEES over the physical states (not the throttle's gain and smoothed speed, which have no
+truth) and the share of 2-D position NEES inside the 99% ellipse; CPU microseconds per input.
+Prints a table; `--json FILE` writes the figures.
 """
 
 from __future__ import annotations
@@ -28,9 +32,9 @@ import numpy as np
 from sim.bench_replay import cpu_us_per_input
 from sim.sensors import GRAVITY, GpsModel, HeadingModel, ImuModel
 from sim.tracks import RATE_HZ, TRACKS, Track
-from usvd.estimation import GpsFix, Propulsion
+from usvd.estimation import GpsFix, Propulsion, Throttle
 from usvd.estimation.filter import PoseFilter
-from usvd.estimation.motion import DIM
+from usvd.estimation.motion import PHYSICAL
 from usvd.geo import LocalFrame
 
 FRAME = LocalFrame(46.2044, 6.1432)  # Lake Geneva
@@ -40,6 +44,7 @@ OUTAGE_S = 30.0
 HOLD_AFTER_S = 8.0  # into the outage, the autopilot's EKF failsafe switches to HOLD
 GPS_LAG_S = 0.1  # the receiver's latency (ArduPilot SITL's SIM_GPS1_LAG_MS)
 EVAL_EVERY = 5  # errors at 10 Hz
+THROTTLE_HZ = 2.0  # VFR_HUD, as the daemon asks for it
 CHI2_2D_99 = 9.21
 
 
@@ -87,6 +92,14 @@ def _truth_state(track: Track, k: int, errors: np.ndarray) -> np.ndarray:
                      errors[k, 1], errors[k, 2], errors[k, 3], track.sideways[k]])  # fmt: skip
 
 
+def _nees(est, truth: np.ndarray) -> float:
+    """NEES over the physical states (all but the throttle gain, a model parameter with no
+    truth)."""
+    e = est.state[:PHYSICAL] - truth
+    e[2] = math.remainder(e[2], 2 * math.pi)
+    return float(e @ np.linalg.solve(est.covariance[:PHYSICAL, :PHYSICAL], e))
+
+
 def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel):
     """Every sensor's messages over the track, in timestamp order, as (t, k, message,
     outlier) where k is the truth sample the message was measured at; and the sensors' slowly
@@ -98,6 +111,7 @@ def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel)
     gps_every = round(RATE_HZ / gps.rate_hz)
     heading_every = round(RATE_HZ / compass.rate_hz)
     every_s = round(RATE_HZ)
+    throttle_every = round(RATE_HZ / THROTTLE_HZ)
     for k in range(len(track.t)):
         t = float(track.t[k])
         accel = (float(track.accel_fwd[k]), float(track.accel_stb[k]))
@@ -107,6 +121,8 @@ def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel)
             out.append((t, k, compass.measure(t, float(track.heading[k]), roll, pitch), False))
         if k % every_s == 0:
             out.append((t, k, Propulsion(t, bool(track.driving[k])), False))
+        if k % throttle_every == 0:  # in integer percent, as VFR_HUD has it
+            out.append((t, k, Throttle(t, round(float(track.throttle[k]) * 100) / 100.0), False))
         if k % gps_every == 0:
             fix = gps.measure(t, float(track.x[k]), float(track.y[k]), float(track.vel_e[k]),
                               float(track.vel_n[k]))  # fmt: skip
@@ -168,10 +184,9 @@ def simulate(track: Track, seed: int, outlier_rate: float = 0.0, outage: bool = 
             run.pos_err.append(math.hypot(est.x - track.x[k], est.y - track.y[k]))
             run.heading_err.append(math.remainder(est.heading - track.heading[k], 2 * math.pi))
             run.speed_err.append(est.speed - math.hypot(track.vel_e[k], track.vel_n[k]))
-            e = est.state - _truth_state(track, k, errors)
-            e[2] = math.remainder(e[2], 2 * math.pi)
-            run.nees.append(float(e @ np.linalg.solve(est.covariance, e)))
-            run.pos_nees.append(float(e[:2] @ np.linalg.solve(est.covariance[:2, :2], e[:2])))
+            run.nees.append(_nees(est, _truth_state(track, k, errors)))
+            e = np.array([est.x - track.x[k], est.y - track.y[k]])
+            run.pos_nees.append(float(e @ np.linalg.solve(est.covariance[:2, :2], e)))
     if cpu:
         run.cpu_us.append(cpu_us_per_input(PoseFilter(FRAME), [m for _, _, m, _ in messages]))
     return run
@@ -184,7 +199,7 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
     from their own random stream), so they differ only by what is being tested; the outage
     run drives the same pattern but stops in HOLD during the outage.
     """
-    clean, dirty, dark = Run(), Run(), Run()
+    clean, dirty, dark, driven = Run(), Run(), Run(), Run()
     hold = (OUTAGE_START_S + HOLD_AFTER_S, OUTAGE_START_S + OUTAGE_S)
     length = {} if duration_s is None else {"duration_s": duration_s}
     for i in range(runs):
@@ -193,6 +208,7 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
         clean.merge(simulate(track, s + 10, cpu=True))
         dirty.merge(simulate(track, s + 10, outlier_rate=0.05))
         dark.merge(simulate(TRACKS[name](s, hold=hold, **length), s + 10, outage=True))
+        driven.merge(simulate(track, s + 10, outage=True))
     updates = [u for kind in clean.update_us.values() for u in kind]
     return {
         "gps_rmse_m": _rms(clean.gps_err),
@@ -207,9 +223,11 @@ def bench_track(name: str, seed: int, runs: int, duration_s: float | None = None
         "outage_mahalanobis": dark.outage_mahalanobis,
         "outage_within_3sigma": bool(dark.outage_mahalanobis <= 3.0),
         "reaccept_s": dark.reaccept_s,
+        "driving_outage_error_m": driven.outage_error_m,
+        "driving_outage_mahalanobis": driven.outage_mahalanobis,
         "reanchors": clean.reanchors,
         "nees_mean": float(np.mean(clean.nees)),
-        "state_dim": DIM,
+        "state_dim": PHYSICAL,
         "pos_nees_mean": float(np.mean(clean.pos_nees + dark.pos_nees)),
         "inside_99pct": float(np.mean(np.array(clean.pos_nees + dark.pos_nees) <= CHI2_2D_99)),
         # mean CPU microseconds per input: predict to its time + update (all kinds)
@@ -229,6 +247,8 @@ JSON_KEYS = (
     "outliers_total",
     "outage_error_m",
     "outage_within_3sigma",
+    "driving_outage_error_m",
+    "driving_outage_mahalanobis",
     "reanchors",
     "nees_mean",
     "state_dim",
@@ -247,6 +267,8 @@ def targets(r: dict) -> dict[str, bool]:
         "all jumps rejected": r["outliers_rejected"] == r["outliers_total"],
         "outage<=10m": r["outage_error_m"] <= 10.0,
         "outage in 3sigma": r["outage_within_3sigma"],
+        "driving outage<=5m, 3sigma": r["driving_outage_error_m"] <= 5.0
+        and r["driving_outage_mahalanobis"] <= 3.0,
         "GPS back<=2s": r["reaccept_s"] <= 2.0,
         "NEES in [0.5,2]xdim": 0.5 * r["state_dim"] <= r["nees_mean"] <= 2.0 * r["state_dim"],
         ">=95% in 99% ellipse": r["inside_99pct"] >= 0.95,
@@ -268,6 +290,8 @@ def _table(results: dict[str, dict]) -> str:
         ("30 s outage: error m", "outage_error_m", "{:.2f}"),
         ("  Mahalanobis (<=3)", "outage_mahalanobis", "{:.2f}"),
         ("  GPS accepted after s", "reaccept_s", "{:.1f}"),
+        ("30 s outage driving: m", "driving_outage_error_m", "{:.2f}"),
+        ("  Mahalanobis (<=3)", "driving_outage_mahalanobis", "{:.2f}"),
         ("re-anchors (clean runs)", "reanchors", "{}"),
         ("NEES mean", "nees_mean", "{:.2f}"),
         ("state dim", "state_dim", "{}"),

@@ -51,6 +51,7 @@ class Track:
     roll: np.ndarray
     pitch: np.ndarray
     driving: np.ndarray  # bool: the motors were driving (not HOLD / disarmed)
+    throttle: np.ndarray  # the autopilot's throttle output, -1..1 (0 when not driving)
 
     @cached_property  # frozen, but __dict__ takes it: arrays computed once, not per sample
     def vel_e(self) -> np.ndarray:
@@ -127,6 +128,7 @@ def drive(
     n = int(duration_s * RATE_HZ)
     rec = np.zeros((n, 15))
     driving = np.zeros(n, dtype=bool)
+    throttle = np.zeros(n)
     for k in range(n):
         t = k / RATE_HZ  # exact multiples of the step (sim.t accumulates rounding)
         s, boat = sim.boat.state, sim.boat
@@ -135,6 +137,7 @@ def drive(
         rec[k] = (t, s.x, s.y, s.heading, s.r, s.u, s.v, we + oe, wn + on, oe, on,
                   *boat.accel_body, *boat.attitude)  # fmt: skip
         driving[k] = sim.mode != HOLD
+        throttle[k] = sim.throttle if driving[k] else 0.0
         if hold is not None and hold[0] <= t < hold[1] and sim.mode != HOLD:
             sim.set_mode(HOLD)
         elif hold is not None and t >= hold[1] and sim.mode == HOLD:
@@ -147,7 +150,8 @@ def drive(
             go()
         sim.step()
     wrapped = np.remainder(rec[:, 3] + math.pi, 2 * math.pi) - math.pi
-    return Track(name, rec[:, 0], rec[:, 1], rec[:, 2], wrapped, *rec[:, 4:].T, driving)
+    return Track(name, rec[:, 0], rec[:, 1], rec[:, 2], wrapped, *rec[:, 4:].T, driving,
+                 throttle)  # fmt: skip
 
 
 def _env(seed: int, current: tuple[float, float], wind: float, waves: float) -> Environment:

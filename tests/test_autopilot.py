@@ -22,7 +22,7 @@ from usvd.autopilot import (
     mode_name,
     obstacle_rays,
 )
-from usvd.estimation import GpsFix, Heading, Imu, Propulsion
+from usvd.estimation import GpsFix, Heading, Imu, Propulsion, Throttle
 
 
 def wire(build):
@@ -117,6 +117,17 @@ def test_the_autopilots_heartbeat_says_whether_the_motors_drive(base_mode, custo
     assert p.t == pytest.approx(5.0)  # a heartbeat has no time: timed by arrival
     gcs = wire(lambda mav: mav.heartbeat_encode(6, 8, 0, 0, 0))  # a GCS's heartbeat is no input
     assert estimator_input(gcs, clock) is None
+
+
+def test_the_hud_throttle_becomes_a_throttle_fraction_timed_by_arrival():
+    clock = LinkClock()
+    clock.ms(7_000)
+    hud = wire(lambda mav: mav.vfr_hud_encode(0.0, 2.1, 90, 37, 0.0, 0.0))
+    m = estimator_input(hud, clock)
+    assert isinstance(m, Throttle) and m.fraction == pytest.approx(0.37)
+    assert m.t == pytest.approx(7.0)  # VFR_HUD carries no time
+    astern = wire(lambda mav: mav.vfr_hud_encode(0.0, 0.3, 90, 65536 - 7, 0.0, 0.0))
+    assert estimator_input(astern, clock).fraction == pytest.approx(-0.07)  # Rover's int16
 
 
 def test_a_gps_message_without_a_fix_is_timed_by_arrival_not_by_its_frozen_stamp():

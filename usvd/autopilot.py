@@ -68,6 +68,7 @@ POSITION_ONLY_MASK = 0x0DF8
 # has no stream of it (DENIED); scanners on the vehicle send it and ArduPilot forwards it.
 DEFAULT_RATES: dict[str, float] = {
     "HEARTBEAT": 1.0,
+    "VFR_HUD": 2.0,  # the throttle: the estimator's speed through the water (throttle.py)
     "GPS_RAW_INT": 5.0,
     "SCALED_IMU": 20.0,
     "ATTITUDE": 20.0,
@@ -136,11 +137,13 @@ def estimator_input(
     msg, clock: LinkClock, heading_sigma: float = to_input.ATTITUDE_SIGMA_RAD
 ) -> Measurement | None:
     """GPS_RAW_INT -> GpsFix, SCALED_IMU / RAW_IMU -> Imu, ATTITUDE -> Heading, the autopilot's
-    HEARTBEAT -> Propulsion, else None (units: `usvd.estimation.mavlink`).
+    HEARTBEAT -> Propulsion, its VFR_HUD -> Throttle, else None (units:
+    `usvd.estimation.mavlink`).
 
     Times come from the message (time_usec / time_boot_ms) through `clock`; a GPS message
     without a fix is timed by arrival (in an outage ArduPilot freezes its time_usec, and the
-    filter refuses it for its fix type anyway), as is a HEARTBEAT, which carries no time.
+    filter refuses it for its fix type anyway), as are a HEARTBEAT and a VFR_HUD, which carry
+    no time.
     """
     mtype = msg.get_type()
     if mtype == "GPS_RAW_INT":
@@ -154,6 +157,8 @@ def estimator_input(
         return to_input.attitude(msg, clock.ms(msg.time_boot_ms), heading_sigma)
     if is_autopilot_heartbeat(msg):
         return to_input.propulsion(msg, clock.now())
+    if mtype == "VFR_HUD":
+        return to_input.throttle(msg, clock.now())
     return None
 
 

@@ -242,7 +242,9 @@ class Telemetry:
         ap = self.ap
         speed = ap.boat.speed_over_ground()
         heading = int(round(math.degrees(ap.boat.state.heading))) % 360
-        throttle = int(round(abs(ap.throttle) * 100)) if ap.armed else 0
+        # GCS_MAVLINK_Rover::vfr_hud_throttle: the motors' throttle, -100..100 as an int16,
+        # sent in VFR_HUD's uint16 field (reversing wraps: -7 goes as 65529)
+        throttle = int(round(ap.throttle * 100)) % 65536 if ap.armed else 0
         return mavlink.MAVLink_vfr_hud_message(speed, speed, heading, throttle, 0.0, 0.0)
 
     def system_time(self):

@@ -9,7 +9,7 @@ import pytest
 
 from sim.sensors import GpsModel, HeadingModel, ImuModel
 from sim.tracks import Track, transit
-from usvd.estimation import GpsFix, Propulsion
+from usvd.estimation import GpsFix, Propulsion, Throttle
 from usvd.estimation.filter import PoseFilter
 from usvd.geo import LocalFrame
 
@@ -20,7 +20,8 @@ GPS_LAG_S = 0.1  # the receiver's latency, as the filter assumes by default
 class Drive:
     """Feeds IMU (`imu_hz`, 50 by default; gyro and, if `accel`, accelerometer), attitude
     (10 Hz), GPS (5 Hz, stamped GPS_LAG_S after it was measured, as ArduPilot stamps it) and,
-    if `propulsion`, the motors' state (1 Hz) of `track` into `filt`, in timestamp order."""
+    if `propulsion`, the motors' state (1 Hz) and the throttle (2 Hz, VFR_HUD's integer
+    percent) of `track` into `filt`, in timestamp order."""
 
     def __init__(self, filt: PoseFilter, track: Track, gps: GpsModel | None = None, seed=0,
                  accel: bool = True, propulsion: bool = False, imu_hz: float = 50.0):  # fmt: skip
@@ -46,6 +47,8 @@ class Drive:
                 self.filt.update(self.imu.measure(t, float(tr.yaw_rate[k]), accel, roll, pitch))
             if self.propulsion and k % 50 == 0:
                 self.filt.update(Propulsion(t, bool(tr.driving[k])))
+            if self.propulsion and k % 25 == 0:
+                self.filt.update(Throttle(t, round(float(tr.throttle[k]) * 100) / 100.0))
             if k % 5 == 0:
                 self.filt.update(self.compass.measure(t, float(tr.heading[k]), roll, pitch))
             if k % 10 == 0:

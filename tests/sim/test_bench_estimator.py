@@ -4,7 +4,7 @@ import json
 import math
 
 from sim.bench_estimator import JSON_KEYS, main
-from usvd.estimation.motion import DIM
+from usvd.estimation.motion import PHYSICAL
 
 
 def test_bench_writes_the_documented_json(tmp_path, capsys):
@@ -15,7 +15,7 @@ def test_bench_writes_the_documented_json(tmp_path, capsys):
     assert list(doc) == ["tracks"] and list(doc["tracks"]) == ["station_hold"]
     figures = doc["tracks"]["station_hold"]
     assert tuple(figures) == JSON_KEYS
-    assert figures["state_dim"] == DIM  # NEES over the whole state
+    assert figures["state_dim"] == PHYSICAL  # NEES over the physical states (not the throttle's)
     assert 0 < figures["filter_rmse_m"] < figures["gps_rmse_m"]
     assert figures["outliers_total"] > 0
     assert 0 <= figures["outliers_rejected"] <= figures["outliers_total"]

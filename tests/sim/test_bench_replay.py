@@ -4,10 +4,13 @@ import json
 import lzma
 import math
 
+import numpy as np
 import pytest
 
 from sim import log_variants
-from sim.bench_replay import SHIPPED_LOG, main
+from sim.bench_replay import SHIPPED_LOG, main, read_log, replay
+from usvd.estimation.filter import PoseFilter
+from usvd.estimation.motion import K
 
 pytestmark = pytest.mark.skipif(
     not SHIPPED_LOG.is_file(), reason=f"shipped SITL log not found at {SHIPPED_LOG}"
@@ -108,3 +111,35 @@ def test_an_outage_is_scored_and_a_bad_log_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main([str(bad)])
     assert exc.value.code == 1 and "bad.jsonl:1" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def outage_variant(tmp_path_factory):
+    """The shipped log with a 30 s GPS outage 120 s into the drive, as ArduPilot shows one;
+    the boat drives on through it (the autopilot's EKF did not lose its GPS)."""
+    outdir = tmp_path_factory.mktemp("outage")
+    assert log_variants.main([str(SHIPPED_LOG), str(outdir), "--only", "outage"]) == 0
+    (out,) = outdir.glob("*_outage.jsonl.xz")
+    doc = outdir / "replay.json"
+    assert main([str(out), "--json", str(doc)]) == 0
+    return json.loads(doc.read_text())["logs"][out.name]["outage"]
+
+
+def test_driving_on_through_a_30_s_outage_ends_within_5_m_and_inside_its_ellipse(outage_variant):
+    assert outage_variant["end_error_m"] <= 5.0
+    assert outage_variant["end_nees"] <= 9.21
+
+
+def test_the_estimator_learns_the_sitl_motorboats_throttle_to_speed_gain():
+    """Calm water: the log's own VFR_HUD ground speed over the square root of its throttle,
+    at cruise (20% or more), is the hull's gain; the filter learns it from the GPS."""
+    gains = [
+        ln.fields["groundspeed"] / math.sqrt(ln.fields["throttle"] / 100.0)
+        for ln in read_log(SHIPPED_LOG)
+        if ln.type == "VFR_HUD" and 20 <= ln.fields["throttle"] <= 100
+    ]
+    filters = []
+    replay(SHIPPED_LOG, lambda frame: filters.append(PoseFilter(frame)) or filters[-1])
+    learned = filters[0].estimate()
+    assert learned.state[K] == pytest.approx(float(np.median(gains)), rel=0.1)
+    assert math.sqrt(learned.covariance[K, K]) < 0.05 * learned.state[K]

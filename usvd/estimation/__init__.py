@@ -10,6 +10,7 @@ from usvd.estimation.inputs import (
     Imu,
     Measurement,
     Propulsion,
+    Throttle,
     velocity_from_course,
 )
 from usvd.estimation.motion import ProcessNoise
@@ -28,6 +29,7 @@ __all__ = [
     "PoseFilter",
     "Propulsion",
     "ProcessNoise",
+    "Throttle",
     "Verdict",
     "velocity_from_course",
 ]

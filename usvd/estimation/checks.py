@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import numbers
 
-from usvd.estimation.inputs import GpsFix, Heading, Imu, Propulsion
+from usvd.estimation.inputs import GpsFix, Heading, Imu, Propulsion, Throttle
 
 # Beyond these a value is not a measurement (and its square could overflow the arithmetic).
 MAX_H_ACC_M = 1000.0
@@ -90,3 +90,10 @@ def check_heading(heading: Heading) -> str | None:
 def check_propulsion(propulsion: Propulsion) -> str | None:
     """Why a propulsion state is unusable ("invalid"), or None."""
     return None if isinstance(propulsion.driving, bool) else "invalid"
+
+
+def check_throttle(throttle: Throttle) -> str | None:
+    """Why a throttle reading is unusable ("invalid": not a number in [-1, 1]), or None."""
+    if not _numbers(throttle.fraction) or not -1.0 <= float(throttle.fraction) <= 1.0:
+        return "invalid"
+    return None

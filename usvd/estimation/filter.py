@@ -22,8 +22,10 @@ Rules the filter keeps, whatever it is fed:
   rejections of one kind the filter re-anchors on that measurement (event "reanchor"; for GPS
   only on a fix that agrees with the rejected one before it).
 - Between fixes and through GPS outages the filter dead-reckons on heading, gyro, the
-  accelerometer (levelled with the attitude's roll and pitch) and the current, with the
-  covariance growing as the process noise says.
+  accelerometer (levelled with the attitude's roll and pitch), the autopilot's throttle (its
+  speed through the water, learned from the GPS: throttle.py) and the current, with the
+  covariance growing as the process noise says; stopped (HOLD, disarmed), the boat drifts
+  with the current (coasting.py).
 - A GPS fix is stamped when it reached the autopilot; the receiver measured it `gps_lag_s`
   earlier, so it is compared with the state moved back by that lag (at 5 m/s, 0.1 s is 0.5 m).
 - An update that would make the state non-finite is undone ("numerical").
@@ -46,7 +48,15 @@ from usvd.estimation import checks
 from usvd.estimation.coasting import Coasting
 from usvd.estimation.gating import Gate, chi2_threshold
 from usvd.estimation.gps_noise import GpsNoise
-from usvd.estimation.inputs import FIX_2D, GpsFix, Heading, Imu, Measurement, Propulsion
+from usvd.estimation.inputs import (
+    FIX_2D,
+    GpsFix,
+    Heading,
+    Imu,
+    Measurement,
+    Propulsion,
+    Throttle,
+)
 from usvd.estimation.matching import InnovationExcess
 from usvd.estimation.motion import (
     CE,
@@ -55,7 +65,9 @@ from usvd.estimation.motion import (
     GE,
     GN,
     PSI,
+    SL,
     B,
+    K,
     ProcessNoise,
     R,
     S,
@@ -65,24 +77,35 @@ from usvd.estimation.motion import (
     ground_velocity,
     transition,
 )
+from usvd.estimation.throttle import ThrottleSpeed
 from usvd.geo import LocalFrame
 
 # Prior standard deviations: the uncertainty of a state nobody has measured yet, and what a
 # re-anchor resets a state to before taking the measurement (GPS error: its process sigma).
-PRIOR_SIGMA = np.array([100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3])
+# The throttle gain's: any hull from a slow catamaran (k ~ 2.4 m/s) to a fast motorboat (10).
+PRIOR_SIGMA = np.array(
+    [100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3, 10.0, 2.0]
+)
 
 ACCEPTED = ("ok", "init", "reanchor")
 
 # which states a re-anchor on each kind of measurement forgets
 _ANCHORS = {
     "gps": (X, Y, GE, GN),
-    "gps_vel": (S, CE, CN, V),
+    "gps_vel": (S, CE, CN, V, SL),
     "imu": (R, B),
     "heading": (PSI,),
-    "propulsion": (S,),
+    "propulsion": (S, SL),
+    "throttle": (K, SL),
 }
 _EYE = np.eye(DIM)
-_KINDS = {GpsFix: "gps", Imu: "imu", Heading: "heading", Propulsion: "propulsion"}
+_KINDS = {
+    GpsFix: "gps",
+    Imu: "imu",
+    Heading: "heading",
+    Propulsion: "propulsion",
+    Throttle: "throttle",
+}
 _H_POS = np.zeros((2, DIM))
 _H_POS[0, X] = _H_POS[1, Y] = _H_POS[0, GE] = _H_POS[1, GN] = 1.0  # fix = position + GPS error
 _H_GYRO = (R, B)  # scalar measurements of a sum of states (see `PoseFilter._apply`)
@@ -114,6 +137,10 @@ class FilterConfig:
     stop_tau_s: float = 5.0  # motors stopped: the speed through the water decays at least so
     stopped_speed_sigma: float = 0.2  # m/s through the water at rest (wind, waves)
     vel_excess_s: float = 30.0  # memory of the GPS velocity's excess over the model
+    throttle_lag_s: float = 1.0  # the hull follows a change of throttle within about this
+    min_throttle: float = 0.2  # below, the throttle says nothing of the speed (throttle.py)
+    throttle_speed_sigma: float = 0.2  # m/s: speed through the water about k sqrt(throttle)
+    throttle_excess_s: float = 60.0  # memory of what else is in it (waves, wind)
     max_jump_m: float = 1000.0  # fixes farther from the estimate (beyond 6 sigma) are refused
     max_range_m: float = 50_000.0  # fixes farther from the datum are refused
     max_speed_m_s: float = 5.0  # over ground: how far apart two fixes may be and agree
@@ -258,6 +285,10 @@ class PoseFilter:
         self.driving: bool | None = None  # the autopilot's latest Propulsion (None: unknown)
         self._coasting = Coasting(cfg.stop_tau_s, cfg.stopped_speed_sigma)
         self._vel_excess = InnovationExcess(cfg.vel_excess_s)  # what the model cannot follow
+        self._throttle_speed = ThrottleSpeed(
+            cfg.throttle_lag_s, cfg.process.speed_smooth_s, cfg.min_throttle
+        )
+        self._throttle_excess = InnovationExcess(cfg.throttle_excess_s, dims=1)
         gate = {"probability": cfg.gate_probability, "reanchor_after": cfg.reanchor_after}
         self._gates = {
             "gps": Gate(2, **gate),
@@ -265,6 +296,7 @@ class PoseFilter:
             "imu": Gate(1, **gate),
             "heading": Gate(1, **gate),
             "propulsion": Gate(1, **gate),
+            "throttle": Gate(1, **gate),
         }
         if initial is not None:
             self._start(initial)
@@ -372,7 +404,8 @@ class PoseFilter:
         kind = _KINDS.get(type(m))
         if kind is None:
             raise TypeError(
-                f"PoseFilter.update takes GpsFix, Imu, Heading or Propulsion, not {type(m)}"
+                "PoseFilter.update takes GpsFix, Imu, Heading, Propulsion or Throttle, not"
+                f" {type(m)}"
             )
         if not (type(m.t) is float or isinstance(m.t, numbers.Real)) or not math.isfinite(m.t):
             return self._verdict(kind, "not_finite")
@@ -387,8 +420,10 @@ class PoseFilter:
             reason = checks.check_imu(m, cfg.max_gyro_rate_rad_s, cfg.max_accel_m_s2)
         elif kind == "heading":
             reason = checks.check_heading(m)
-        else:
+        elif kind == "propulsion":
             reason = checks.check_propulsion(m)
+        else:
+            reason = checks.check_throttle(m)
         if reason is not None:
             return self._verdict(kind, reason)
         reason = self._time_fault(kind, m.t)
@@ -412,8 +447,10 @@ class PoseFilter:
                 self._attitude = (m.roll_rad, m.pitch_rad)
             sigma = max(m.sigma_rad, cfg.min_heading_sigma_rad)
             verdict = self._apply("heading", m.heading_rad, _H_HEADING, sigma**2)
-        else:
+        elif kind == "propulsion":
             verdict = self._propulsion(m)
+        else:
+            verdict = self._throttle(m)
         if event is not None:
             verdict = replace(verdict, event=event)
         return verdict
@@ -427,6 +464,22 @@ class PoseFilter:
         if sigma is None or self._ekf.P[S, S] <= sigma**2:
             return self._verdict("propulsion", "ok")
         return self._apply("propulsion", 0.0, _H_SPEED, sigma**2)
+
+    def _throttle(self, m: Throttle) -> Verdict:
+        """The throttle while driving: the speed through the water is k sqrt(throttle), k
+        learned (throttle.py), both smoothed alike. Not used ("idle") when stopped, near rest
+        or before the motors' state is known."""
+        f = self._throttle_speed.feature(m.t, float(m.fraction))
+        if f is None or not self.driving:
+            return self._verdict("throttle", "idle")
+        x, p = self._ekf.x, self._ekf.P
+        h = np.zeros((1, DIM))
+        h[0, SL], h[0, K] = 1.0, -f  # 0 = sl - k f, both smoothed alike
+        y = float(x[SL] - x[K] * f)
+        hph = p[SL, SL] - 2.0 * f * p[SL, K] + f * f * p[K, K]
+        base = self.config.throttle_speed_sigma**2
+        r = self._throttle_excess.update(m.t, y * y, hph, base)
+        return self._apply("throttle", np.zeros(1), h, np.array([[r]]))
 
     def _level(self, accel: tuple[float, float, float]) -> tuple[float, float]:
         """The boat's (forward, starboard) acceleration (m/s^2) from the body-frame specific

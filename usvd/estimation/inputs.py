@@ -1,6 +1,7 @@
 """The filter's inputs: plain dataclasses, each with its own timestamp, whatever the source.
 
-The same dataclasses serve MAVLink (GPS_RAW_INT, RAW_IMU / SCALED_IMU, ATTITUDE, HEARTBEAT) and
+The same dataclasses serve MAVLink (GPS_RAW_INT, RAW_IMU / SCALED_IMU, ATTITUDE, HEARTBEAT,
+VFR_HUD) and
 a serial GPS, so the filter knows nothing of either. Conventions, stated once:
 
 - `t`: seconds on one clock shared by all inputs of a filter, taken from the message (e.g. the
@@ -77,7 +78,17 @@ class Propulsion:
     driving: bool
 
 
-Measurement = GpsFix | Imu | Heading | Propulsion
+@dataclass(frozen=True)
+class Throttle:
+    """The autopilot's throttle output as a fraction of full forward thrust (0..1; MAVLink
+    VFR_HUD.throttle / 100): with the speed through the water it teaches the filter the hull's
+    throttle-to-speed relation (`usvd.estimation.throttle`)."""
+
+    t: float
+    fraction: float
+
+
+Measurement = GpsFix | Imu | Heading | Propulsion | Throttle
 
 
 def velocity_from_course(speed_m_s: float, course_rad: float) -> tuple[float, float]:

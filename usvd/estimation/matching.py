@@ -11,10 +11,10 @@ from __future__ import annotations
 
 
 class InnovationExcess:
-    """The running per-axis variance (m/s)^2 of 2-D innovations beyond their prediction."""
+    """The running per-axis variance of `dims`-D innovations beyond their prediction."""
 
-    def __init__(self, memory_s: float, max_step_s: float = 1.0) -> None:
-        self.memory_s, self.max_step_s = memory_s, max_step_s
+    def __init__(self, memory_s: float, max_step_s: float = 1.0, dims: int = 2) -> None:
+        self.memory_s, self.max_step_s, self.dims = memory_s, max_step_s, dims
         self.excess = 0.0
         self._t: float | None = None
 
@@ -24,8 +24,8 @@ class InnovationExcess:
         the excess. A wild value (beyond 9x the expected) is clipped, not averaged in."""
         dt = 0.0 if self._t is None else min(max(t - self._t, 0.0), self.max_step_s)
         self._t = t
-        sample = 0.5 * (innovation_sq - predicted) - base  # per axis
-        limit = 9.0 * (base + self.excess + 0.5 * predicted)
+        sample = (innovation_sq - predicted) / self.dims - base  # per axis
+        limit = 9.0 * (base + self.excess + predicted / self.dims)
         alpha = min(1.0, dt / self.memory_s)
         self.excess = max(0.0, self.excess + alpha * (min(sample, limit) - self.excess))
         return base + self.excess

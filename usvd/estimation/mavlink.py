@@ -10,13 +10,21 @@ job (`usvd.autopilot`), so these stay pure conversions. Units as MAVLink sends t
   the same scaled values).
 - ATTITUDE: roll, pitch, yaw in rad (yaw clockwise from north).
 - HEARTBEAT: base_mode's armed flag and Rover's custom_mode (HOLD stops the motors).
+- VFR_HUD: throttle in integer percent, Rover's motor output -100..100 wrapped into a uint16.
 """
 
 from __future__ import annotations
 
 import math
 
-from usvd.estimation.inputs import GpsFix, Heading, Imu, Propulsion, velocity_from_course
+from usvd.estimation.inputs import (
+    GpsFix,
+    Heading,
+    Imu,
+    Propulsion,
+    Throttle,
+    velocity_from_course,
+)
 
 GRAVITY = 9.80665  # m/s^2 per G
 GPS_UERE_M = 2.0  # 1-sigma range error per unit HDOP, used when the receiver gives no h_acc
@@ -63,3 +71,10 @@ def propulsion(msg, t: float) -> Propulsion:
     """An autopilot HEARTBEAT -> Propulsion: driving unless disarmed or in HOLD."""
     armed = bool(msg.base_mode & ARMED_FLAG)
     return Propulsion(t=t, driving=armed and msg.custom_mode != ROVER_HOLD)
+
+
+def throttle(msg, t: float) -> Throttle:
+    """VFR_HUD -> Throttle (percent -> fraction). Rover sends its motors' throttle, -100..100,
+    in the message's uint16 field, so reversing arrives wrapped (65529 is -7%)."""
+    percent = msg.throttle - 65536 if msg.throttle >= 32768 else msg.throttle
+    return Throttle(t=t, fraction=percent / 100.0)

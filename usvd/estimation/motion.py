@@ -11,6 +11,10 @@ State (local ENU metres of a `LocalFrame`, headings clockwise from north):
     ge, gn    the GPS receiver's slowly varying position error (m): atmosphere, multipath
     ba        forward accelerometer bias (m/s^2): the levelled accelerometer reads ds/dt + ba
     v         velocity to starboard over the water's slow drift (m/s): sway, waves' orbital motion
+    k         the hull's speed through the water per square root of throttle (m/s), learned
+              from the boat's own GPS while it drives (`usvd.estimation.throttle`)
+    sl        the speed s smoothed over `speed_smooth_s`: what the smoothed throttle is
+              compared with, so the waves' part of both is averaged out of the comparison
 
 A boat's velocity over ground is its speed along the heading, its sideways motion and the
 current,
@@ -38,8 +42,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-X, Y, PSI, S, R, B, CE, CN, GE, GN, BA, V = range(12)
-STATE_NAMES = ("x", "y", "psi", "s", "r", "b", "ce", "cn", "ge", "gn", "ba", "v")
+X, Y, PSI, S, R, B, CE, CN, GE, GN, BA, V, K, SL = range(14)
+STATE_NAMES = ("x", "y", "psi", "s", "r", "b", "ce", "cn", "ge", "gn", "ba", "v", "k", "sl")
+PHYSICAL = K  # the states before K are the boat's and its sensors'; K and SL the throttle's
 DIM = len(STATE_NAMES)
 _EYE = np.eye(DIM)
 
@@ -67,6 +72,9 @@ class ProcessNoise:
     # the slow GPS error assumed until the receiver's fixes show what it is (gps_noise.py)
     gps_error_sigma: float = 0.7  # m per axis, stationary std
     gps_error_tau: float = 60.0  # s
+    # (m/s)^2/s: the throttle-to-speed gain drifts slowly (load, fouling, battery voltage)
+    throttle_gain: float = 1e-7
+    speed_smooth_s: float = 4.0  # s: the smoothing of sl (and of the throttle it is compared to)
 
     def densities(self, accelerometer: bool = False) -> np.ndarray:
         """The diagonal of Q per second; `accelerometer`: the speed follows the IMU."""
@@ -77,7 +85,7 @@ class ProcessNoise:
         sway = self.speed_imu if accelerometer else 0.0
         return np.array(
             [self.pos, self.pos, self.heading, speed, self.yaw_rate, self.gyro_bias]
-            + [q_current, q_current, q_gps, q_gps, bias, sway]
+            + [q_current, q_current, q_gps, q_gps, bias, sway, self.throttle_gain, 0.0]
         )
 
 
@@ -96,6 +104,7 @@ def transition(
     xs = x.tolist()  # plain floats: a dozen scalar operations are cheaper outside numpy
     psi, s, r, v = xs[PSI], xs[S], xs[R], xs[V]
     decay_v = math.exp(-dt / noise.sway_tau)
+    follow = -math.expm1(-dt / noise.speed_smooth_s)  # how far sl moves towards s
     if accel is not None:
         a = accel[0] - xs[BA] + v * r  # along the heading
         lat = accel[1] - s * r  # to starboard, beyond turning the forward velocity
@@ -112,6 +121,7 @@ def transition(
     xs[PSI] = math.remainder(psi + r * dt, 2.0 * math.pi)
     xs[S] = s + a * dt
     xs[V] = v * decay_v + lat * dt
+    xs[SL] += follow * (s - xs[SL])
     xs[CE] *= decay
     xs[CN] *= decay
     xs[GE] *= decay_gps
@@ -140,6 +150,7 @@ def transition(
     f[PSI, R] = dt
     f[CE, CE] = f[CN, CN] = decay
     f[GE, GE] = f[GN, GN] = decay_gps
+    f[SL, S], f[SL, SL] = follow, 1.0 - follow
     return np.array(xs), f
 
 

@@ -1,0 +1,58 @@
+"""What the autopilot's throttle says of the boat's speed through the water.
+
+A displacement hull's drag grows with the square of its speed and its thrust with the
+throttle, so at a steady throttle T (0..1) it settles near s = k sqrt(T) through the water.
+The gain k (the filter's K state) is learned from the boat's own GPS: at the start, on turns
+and at each change of throttle the GPS velocity separates the speed through the water from
+the current, and k with it (in the simulator's breezy tracks s = 2.37 sqrt(T) within 0.05 to
+0.07 m/s once the throttle is smoothed over the hull's 1 s lag; ArduPilot's SITL motorboat
+does 5 m/s at 25%, k = 10).
+
+Why it matters in a GPS outage: without it only the accelerometer says how fast the boat goes
+through the water, and on a straight leg the GPS cannot tell that speed from the current along
+the heading, so the two drift apart (0.5 m/s on the windy transit). The boat then keeps its
+ground velocity while it drives on, but once Rover's failsafe stops the motors the speed goes
+to zero and the wrong current is what it drifts with: metres in 20 s. With the throttle, the
+speed is pinned while driving and the current is what is left of the GPS velocity.
+
+The relation holds at a steady throttle: the hull follows a change within about a second at
+speed, so the throttle goes through that lag; at low throttle (the SITL motorboat's pivots
+below 20%, a boat reversing to hold a station) it takes seconds or is another relation, and
+the throttle is not used there (`FilterConfig.min_throttle`: at 10% the shipped log's outage
+ended 3.4 m off, at 20% 2.7 m).
+
+Waves move both sides: the speed (the accelerometer feels their orbital velocity) and the
+throttle (Rover's speed controller chases it), against each other. Compared sample by sample,
+that anti-correlation drags k down on a straight leg (8.8 m off at the end of the windy
+transit's stopped outage, 3.4 m without waves), so both are compared smoothed the same way
+over a few wave periods: the filter's sl state and this throttle, which still carry the start
+and every change of speed. What is left (the wind along the heading, the current changing) is
+learned from the innovations (`matching.InnovationExcess`).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class ThrottleSpeed:
+    """The square root of the throttle as the hull follows it (a first-order lag of `lag_s`),
+    then smoothed over `smooth_s` as the filter smooths its speed (motion.py's sl)."""
+
+    def __init__(self, lag_s: float, smooth_s: float, min_throttle: float) -> None:
+        self.lag_s, self.smooth_s, self.min_throttle = lag_s, smooth_s, min_throttle
+        self._t: float | None = None
+        self._hull = self._smooth = 0.0
+
+    def feature(self, t: float, throttle: float) -> float | None:
+        """The smoothed sqrt(throttle) after a reading at `t` (s); None while the throttle is
+        below `min_throttle` (near rest the hull takes seconds to follow and reversing is not
+        this relation)."""
+        f = math.sqrt(max(throttle, 0.0))
+        dt = 0.0 if self._t is None else max(t - self._t, 0.0)
+        self._t = t
+        self._smooth += -math.expm1(-dt / self.smooth_s) * (self._hull - self._smooth)
+        self._hull += -math.expm1(-dt / self.lag_s) * (f - self._hull)
+        if throttle < self.min_throttle or self._smooth * self._smooth < self.min_throttle:
+            return None
+        return self._smooth
