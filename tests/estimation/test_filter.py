@@ -429,16 +429,21 @@ def test_a_receiver_blind_to_its_slow_error_gets_an_honest_ellipse(track):
     covariance (position NEES near 2, >= 95% inside the 99% ellipse)."""
     gps = GpsModel(FRAME, seed=8, sigma_m=1.0, bias_sigma_m=2.5, bias_tau_s=30.0,
                    reported_h_acc_m=1.0)  # fmt: skip
+    nees = _position_nees(track, gps, seed=8)
+    assert np.mean(nees <= 9.21) >= 0.95 and np.mean(nees) < 4.0
+
+
+def _position_nees(track, gps: GpsModel, seed: int) -> np.ndarray:
+    """The position NEES each second after a 60 s warm-up, the filter fed `gps`."""
     filt = PoseFilter(FRAME)
-    run = Drive(filt, track, gps=gps, seed=8)
+    run = Drive(filt, track, gps=gps, seed=seed)
     run.run_until(60.0)
     nees = []
     while run.k < len(track.t) - 1:
         run.run_until(track.t[run.k] + 1.0)
         _, _, e = run.error()
         nees.append(float(e @ np.linalg.solve(filt.estimate().covariance[:2, :2], e)))
-    nees = np.array(nees)
-    assert np.mean(nees <= 9.21) >= 0.95 and np.mean(nees) < 4.0
+    return np.array(nees)
 
 
 def test_the_motors_state_is_counted_and_a_bad_one_refused():
@@ -446,3 +451,22 @@ def test_the_motors_state_is_counted_and_a_bad_one_refused():
     assert filt.update(Propulsion(1.0, False)).accepted and filt.driving is False
     assert filt.update(Propulsion(1.1, "yes")).reason == "invalid"  # type: ignore[arg-type]
     assert filt.counts()["propulsion"] == {"invalid": 1, "ok": 1}
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 17, open: the 90 s of lags see no slow error (GpsNoise slow 0), so the "
+    "filter keeps only its 0.3 m floor: 21% inside, position NEES 23 here (the bench's windy "
+    "transit, 0.7 m over 300 s: 93%). Taking the claim's rest (1 - white) as the slow error "
+    "fixes both (transit 99.1%, NEES 1.36) but on the shipped log the fixes' white noise "
+    "reads 5-14% below the claim by medians, 3-8% by means (a claim a little high, errors "
+    "heavier-tailed than Gaussian), and taking that rest as a slow error made its NEES 0.13",
+)
+def test_a_slow_error_within_an_honest_claim_stays_in_the_ellipse_though_no_lag_shows_it():
+    """A receiver that claims its total error (white 2.5 m and 1.5 m per axis that changes
+    over 20 min: sqrt(2.5^2 + 1.5^2)) gets, where its fixes show only the white part, the rest
+    as a slow error the lags are too short to show: >= 95% inside the 99% ellipse."""
+    gps = GpsModel(FRAME, seed=9, sigma_m=2.5, bias_sigma_m=1.5, bias_tau_s=1200.0)
+    nees = _position_nees(transit(seed=4, duration_s=300.0), gps, seed=9)
+    assert np.mean(nees <= 9.21) >= 0.95 and np.mean(nees) < 4.0, (np.mean(nees <= 9.21),
+                                                                  np.mean(nees))  # fmt: skip
