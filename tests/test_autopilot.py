@@ -22,7 +22,7 @@ from usvd.autopilot import (
     mode_name,
     obstacle_rays,
 )
-from usvd.estimation import GpsFix, Heading, Imu, Propulsion
+from usvd.estimation import GpsFix, Heading, Imu, Propulsion, Throttle
 
 
 def wire(build):
@@ -117,6 +117,17 @@ def test_the_autopilots_heartbeat_says_whether_the_motors_drive(base_mode, custo
     assert p.t == pytest.approx(5.0)  # a heartbeat has no time: timed by arrival
     gcs = wire(lambda mav: mav.heartbeat_encode(6, 8, 0, 0, 0))  # a GCS's heartbeat is no input
     assert estimator_input(gcs, clock) is None
+
+
+def test_the_hud_throttle_becomes_a_throttle_fraction_timed_by_arrival():
+    clock = LinkClock()
+    clock.ms(7_000)
+    hud = wire(lambda mav: mav.vfr_hud_encode(0.0, 2.1, 90, 37, 0.0, 0.0))
+    m = estimator_input(hud, clock)
+    assert isinstance(m, Throttle) and m.fraction == pytest.approx(0.37)
+    assert m.t == pytest.approx(7.0)  # VFR_HUD carries no time
+    astern = wire(lambda mav: mav.vfr_hud_encode(0.0, 0.3, 90, 65536 - 7, 0.0, 0.0))
+    assert estimator_input(astern, clock).fraction == pytest.approx(-0.07)  # Rover's int16
 
 
 def test_a_gps_message_without_a_fix_is_timed_by_arrival_not_by_its_frozen_stamp():
@@ -333,3 +344,29 @@ def test_battery_figures_come_in_volts_amperes_and_mah_and_unknown_fields_are_no
     # per-cell voltages add up to the pack
     cells = battery_level(None, battery_status([3900, 3910, 3890, 3900], 100, 5, 99), 1000)
     assert cells.voltage_v == pytest.approx(15.6)
+
+
+def test_drive_on_heading_with_a_negative_speed_drives_rover_astern_on_that_heading(sim):
+    """Real MAVLink over loopback TCP to the simulated Rover in GUIDED: the velocity-and-yaw
+    target (vx < 0) is its heading submode astern; the boat goes backwards, bow on 90."""
+    s, url = sim
+
+    async def main():
+        link = AutopilotLink(url)
+        await link.start()
+        try:
+            await link.wait_connected(10)
+            await link.wait_ekf_position(30)
+            await link.set_mode("GUIDED")
+            await link.arm()
+            x0, _ = s.position()
+            for _ in range(10):  # 20 s simulated (x20), the target kept alive (GUID_TIMEOUT)
+                assert link.drive_on_heading(-0.5, math.radians(90.0))
+                await asyncio.sleep(0.1)
+            return s.guidance.sub, s.guidance._att_target, s.position()[0] - x0
+        finally:
+            await link.close()
+
+    sub, (yaw, speed, _), moved = asyncio.run(main())
+    assert sub == "heading" and speed == -0.5 and yaw == pytest.approx(math.radians(90.0))
+    assert moved < -0.5  # west, astern of a bow on east

@@ -63,11 +63,15 @@ MODE_NAMES = {v: k for k, v in ROVER_MODES.items()}
 # SET_POSITION_TARGET_*: ignore velocity, acceleration (Rover drops targets without the
 # ACC_IGNORE bits 0x1C0), yaw and yaw rate -> position only.
 POSITION_ONLY_MASK = 0x0DF8
+# ... ignore position, acceleration and yaw rate -> speed and heading (Rover: a negative vx with
+# a heading drives astern, GCS_MAVLINK_Rover::handle_set_position_target_global_int)
+SPEED_HEADING_MASK = 0x09C7
 
 # message -> rate in Hz asked with MAV_CMD_SET_MESSAGE_INTERVAL. Not OBSTACLE_DISTANCE: ArduPilot
 # has no stream of it (DENIED); scanners on the vehicle send it and ArduPilot forwards it.
 DEFAULT_RATES: dict[str, float] = {
     "HEARTBEAT": 1.0,
+    "VFR_HUD": 2.0,  # the throttle: the estimator's speed through the water (throttle.py)
     "GPS_RAW_INT": 5.0,
     "SCALED_IMU": 20.0,
     "ATTITUDE": 20.0,
@@ -136,11 +140,13 @@ def estimator_input(
     msg, clock: LinkClock, heading_sigma: float = to_input.ATTITUDE_SIGMA_RAD
 ) -> Measurement | None:
     """GPS_RAW_INT -> GpsFix, SCALED_IMU / RAW_IMU -> Imu, ATTITUDE -> Heading, the autopilot's
-    HEARTBEAT -> Propulsion, else None (units: `usvd.estimation.mavlink`).
+    HEARTBEAT -> Propulsion, its VFR_HUD -> Throttle, else None (units:
+    `usvd.estimation.mavlink`).
 
     Times come from the message (time_usec / time_boot_ms) through `clock`; a GPS message
     without a fix is timed by arrival (in an outage ArduPilot freezes its time_usec, and the
-    filter refuses it for its fix type anyway), as is a HEARTBEAT, which carries no time.
+    filter refuses it for its fix type anyway), as are a HEARTBEAT and a VFR_HUD, which carry
+    no time.
     """
     mtype = msg.get_type()
     if mtype == "GPS_RAW_INT":
@@ -154,6 +160,8 @@ def estimator_input(
         return to_input.attitude(msg, clock.ms(msg.time_boot_ms), heading_sigma)
     if is_autopilot_heartbeat(msg):
         return to_input.propulsion(msg, clock.now())
+    if mtype == "VFR_HUD":
+        return to_input.throttle(msg, clock.now())
     return None
 
 
@@ -751,6 +759,26 @@ class AutopilotLink:
     async def set_speed(self, speed_mps: float) -> None:
         """MAV_CMD_DO_CHANGE_SPEED (ground speed) for GUIDED/AUTO."""
         await self.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 1.0, speed_mps, -1.0)
+
+    def drive_on_heading(self, speed_mps: float, heading_rad: float) -> bool:
+        """Drive at `speed_mps` (negative: astern) keeping the compass heading `heading_rad`,
+        in GUIDED (SET_POSITION_TARGET_GLOBAL_INT, velocity and yaw: Rover takes the sign of
+        vx as the direction). Rover holds it for GUID_TIMEOUT (3 s): repeat it while wanted."""
+        if not (math.isfinite(speed_mps) and math.isfinite(heading_rad)):
+            raise ValueError(f"speed and heading must be finite, got {speed_mps}, {heading_rad}")
+        boot_ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
+        return self.send(
+            "set_position_target_global_int",
+            boot_ms,
+            self.target_system,
+            self.target_component,
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            SPEED_HEADING_MASK,
+            0, 0, 0.0,
+            speed_mps, 0.0, 0.0,
+            0.0, 0.0, 0.0,
+            heading_rad, 0.0,
+        )  # fmt: skip
 
     def goto(self, lat: float, lon: float) -> bool:
         """Position target in GUIDED (SET_POSITION_TARGET_GLOBAL_INT, position-only mask)."""
