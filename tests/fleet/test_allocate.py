@@ -137,8 +137,8 @@ def test_time_on_station_costs_battery_too():
     stations = [Station("s0", 100.0)]
     boat = Boat("a", line_matrix(0.0, xs), 1.0, energy=battery(45.0, per_s_mah=0.3),
                 home_m=home_at(0.0, 0.0, xs))  # fmt: skip
-    alloc = allocate(stations, [boat], 0.5)  # 20 m + (100 s + 60 s parked home) x 0.3 = 68 mAh
-    assert alloc.routes == {"a": []} and "68 mAh" in alloc.unallocated["s0"]
+    alloc = allocate(stations, [boat], 0.5)  # 20 m + 100 s x 0.3 = 50 mAh
+    assert alloc.routes == {"a": []} and "50 mAh" in alloc.unallocated["s0"]
 
 
 def test_a_station_no_battery_holds_stays_unallocated_naming_the_battery_the_rest_allocated():
@@ -149,8 +149,8 @@ def test_a_station_no_battery_holds_stays_unallocated_naming_the_battery_the_res
     alloc = allocate(stations, boats, time_limit_s=0.5)
     assert set(alloc.unallocated) == {"s2"} and alloc.refused == {}
     assert alloc.unallocated["s2"] == (
-        "no boat's battery has room for it: b needs 400 mAh to get there, sample it, get home"
-        " and park, with 300 mAh usable above its reserve"
+        "no boat's battery has room for it: b needs 400 mAh to get there, sample it and get"
+        " home, with 300 mAh usable above its reserve"
     )
     assert sorted(itertools.chain(*alloc.routes.values())) == ["s0", "s1"]
     # either side of the boat: each fits alone (20 mAh), not both (40): the generic reason

@@ -10,7 +10,6 @@ from usvd.mission.battery import (
     LEARN_M,
     LEARN_S,
     NEED_MARGIN,
-    PARK_S,
     BatteryLevel,
     Consumption,
     ConsumptionEstimator,
@@ -83,16 +82,14 @@ def consumption(per_m: float = 2.0, per_s: float = 1.0, factor: float = 1.0) -> 
 def test_a_station_fits_when_there_home_and_its_hold_leave_the_reserve():
     level = BatteryLevel(remaining_pct=50, consumed_mah=500, capacity_mah=1000)
     assert level.left_mah == 500
-    # (2 mAh/m x (60 + 40) m + 1 mAh/s x (30 s + 60 s parked home)) x 1.25 = 362.5 mAh
-    # <= 500 - 100
-    assert NEED_MARGIN == 1.25 and PARK_S == 60.0
-    ok = check_station(level, consumption(), 10.0, 60.0, 40.0, 30.0, "planner")
-    assert ok.fits and ok.need_mah == pytest.approx(362.5) and ok.reserve_mah == 100.0
-    assert "362 mAh fits in 500 mAh left minus 100 mAh reserve" in ok.text()
-    assert "40 m home, 60 s parked" in ok.text()
-    # 30 m more home: 437.5 > 400
-    no = check_station(level, consumption(), 10.0, 60.0, 70.0, 30.0, "straight line x 1.5")
-    assert not no.fits and no.figures()["need_mah"] == pytest.approx(437.5)
+    # (2 mAh/m x (60 + 40) m + 1 mAh/s x 30 s) x 1.25 = 287.5 mAh <= 500 - 200
+    assert NEED_MARGIN == 1.25
+    ok = check_station(level, consumption(), 20.0, 60.0, 40.0, 30.0, "planner")
+    assert ok.fits and ok.need_mah == pytest.approx(287.5) and ok.reserve_mah == 200.0
+    assert "288 mAh fits in 500 mAh left minus 200 mAh reserve" in ok.text()
+    # 30 m more home: 362.5 > 300
+    no = check_station(level, consumption(), 20.0, 60.0, 70.0, 30.0, "straight line x 1.5")
+    assert not no.fits and no.figures()["need_mah"] == pytest.approx(362.5)
     assert "does not fit" in no.text() and "straight line x 1.5" in no.text()
 
 
@@ -105,10 +102,10 @@ def test_the_boat_learns_how_much_more_it_drives_than_it_plans_and_the_check_use
     assert est.estimate().route_factor == pytest.approx(1.2, rel=0.01)
     est.add_leg(100.0, 90.0)  # a shorter drive than planned: never below 1
     assert est.estimate().route_factor >= 1.0
-    # (2 mAh/m x 1.2 x 100 m + (30 s + 60 s parked) x 1 mAh/s) x 1.25 = 412.5 mAh
+    # (2 mAh/m x 1.2 x 100 m + 30 s x 1 mAh/s) x 1.25 = 337.5 mAh
     level = BatteryLevel(remaining_pct=50, consumed_mah=500, capacity_mah=1000)
     fit = check_station(level, consumption(factor=1.2), 20.0, 60.0, 40.0, 30.0, "planner")
-    assert fit.need_mah == pytest.approx(412.5) and "x 1.20 driven per planned" in fit.text()
+    assert fit.need_mah == pytest.approx(337.5) and "x 1.20 driven per planned" in fit.text()
     # the meter counts every metre driven, across pieces
     meter = Meter(est)
     for i in range(11):

@@ -57,7 +57,7 @@ def test_the_fleet_hears_the_battery_and_the_way_home_as_the_boats_own_check_cou
         assert energy["usable_mah"] == 2400 - 690 - 0.2 * 2400 and energy["capacity_mah"] == 2400
         budget = Budget(**energy)
         fit = d.helm.resources.check(50.0, 50.0, 40.0, "the planner's routes")
-        assert budget.need(50.0, 40.0) + budget.home_need(50.0) == pytest.approx(fit.need_mah)
+        assert budget.need(100.0, 40.0) == pytest.approx(fit.need_mah)
         assert fit.fits == (fit.need_mah <= budget.usable_mah)
     finally:
         d.store.close()

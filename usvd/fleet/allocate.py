@@ -101,7 +101,7 @@ def route_need_mah(boat: Boat, stations: Sequence[Station], order: Sequence[int]
         metres += boat.matrix[here, i + 1]
         seconds += stations[i].service_s
         here = i + 1
-    return e.need(metres, seconds) + e.home_need(_home(boat, here))
+    return e.need(metres + _home(boat, here), seconds)
 
 
 def allocate(
@@ -168,7 +168,7 @@ def allocate(
         if e is None:
             return out
         for a in range(k):
-            out[a][k + m] = _mah(e.home_need(_home(b, todo[a] + 1)))
+            out[a][k + m] = _mah(e.need(_home(b, todo[a] + 1), 0.0))
         for a in (*range(k), k + v):
             ia = matrix_index(a, v)
             for c in range(k):
@@ -251,8 +251,8 @@ def _left_out(stations: Sequence[Station], i: int, boats: Sequence[Boat]) -> str
     if all(b.energy is not None and need > b.energy.usable_mah for need, b in needs):
         need, b = min(needs, key=lambda nb: nb[0] - nb[1].energy.usable_mah)
         return (f"no boat's battery has room for it: {b.name} needs {need:.0f} mAh to get there,"
-                f" sample it, get home and park, with {b.energy.usable_mah:.0f} mAh usable above"
-                " its reserve")  # fmt: skip
+                f" sample it and get home, with {b.energy.usable_mah:.0f} mAh usable above its"
+                " reserve")  # fmt: skip
     if all(b.bottles is not None and b.bottles <= 0 for b in boats):
         return "no boat has a bottle left for it"
     return f"{LEFT_OVER}: the other stations take them"

@@ -29,7 +29,6 @@ MIN_LEG_M = 10.0  # shorter legs say little of the driven / planned ratio
 # in short bursts (turning round at a station, braking, settling at home: in the simulator a
 # way home planned at 53 m cost 321 mAh against 232 predicted from the averages)
 NEED_MARGIN = 1.25
-PARK_S = 60.0  # HOME holds at most this long, powered, before it disarms (behaviours.idle)
 HALF_LIFE_M = 2000.0  # driving this far halves the weight of what was learned before
 HALF_LIFE_S = 1200.0
 DRIVE, HOLD = "drive", "hold"
@@ -194,10 +193,6 @@ class Budget:
     def need(self, metres: float, seconds: float) -> float:
         return self.per_m_mah * metres + self.per_s_mah * seconds
 
-    def home_need(self, metres: float) -> float:
-        """The way home, `metres`, and parking there (up to PARK_S held before disarming)."""
-        return self.need(metres, PARK_S)
-
     def figures(self) -> dict[str, float]:
         return asdict(self)
 
@@ -237,9 +232,8 @@ class FitCheck:
         verdict = "fits" if self.fits else "does not fit"
         return (
             f"{self.to_station_m:.0f} m there, {self.hold_s:.0f} s on station, {self.home_m:.0f} m "
-            f"home, {PARK_S:.0f} s parked: {self.need_mah:.0f} mAh {verdict} in "
-            f"{self.left_mah:.0f} mAh left minus {self.reserve_mah:.0f} mAh reserve "
-            f"({self.per_m_mah:.2f} mAh/m x "
+            f"home: {self.need_mah:.0f} mAh {verdict} in {self.left_mah:.0f} mAh left minus "
+            f"{self.reserve_mah:.0f} mAh reserve ({self.per_m_mah:.2f} mAh/m x "
             f"{self.route_factor:.2f} driven per planned, {self.per_s_mah:.2f} mAh/s, "
             f"x {NEED_MARGIN:g} margin, {self.consumption}; distances {self.distances})"
         )
@@ -261,7 +255,7 @@ def check_station(
     if b is None:
         return None
     c = consumption
-    need = b.need(to_station_m, hold_s) + b.home_need(home_m)
+    need = b.need(to_station_m + home_m, hold_s)
     return FitCheck(
         fits=need <= b.usable_mah,
         need_mah=need,

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import math
 
-from usvd.mission.battery import PARK_S, FitCheck
+from usvd.mission.battery import FitCheck
 from usvd.mission.behaviours.base import Behaviour, Context, Next
 from usvd.mission.state import MissionState as S
 
 MEASURING = object()  # the planner is measuring the next station's legs
 STILL_M_S = 0.2  # HOME: this slow it may be disarmed (the sim's boat coasts 2.4 m from 0.5 m/s)
 SETTLE_S = 15.0  # HOME: disarmed after this long (mission clock) off the point, once slow
-SETTLE_MAX_S = PARK_S  # ... and after this long even at speed (the battery budgets for it)
+SETTLE_MAX_S = 60.0  # ... and after this long even at speed (it draws power meanwhile)
 
 
 class Idle(Behaviour):
