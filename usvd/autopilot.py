@@ -766,24 +766,20 @@ class AutopilotLink:
         vx as the direction). Rover holds it for GUID_TIMEOUT (3 s): repeat it while wanted."""
         if not (math.isfinite(speed_mps) and math.isfinite(heading_rad)):
             raise ValueError(f"speed and heading must be finite, got {speed_mps}, {heading_rad}")
-        boot_ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
-        return self.send(
-            "set_position_target_global_int",
-            boot_ms,
-            self.target_system,
-            self.target_component,
-            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            SPEED_HEADING_MASK,
-            0, 0, 0.0,
-            speed_mps, 0.0, 0.0,
-            0.0, 0.0, 0.0,
-            heading_rad, 0.0,
-        )  # fmt: skip
+        return self._position_target(SPEED_HEADING_MASK, vx=speed_mps, yaw=heading_rad)
 
     def goto(self, lat: float, lon: float) -> bool:
         """Position target in GUIDED (SET_POSITION_TARGET_GLOBAL_INT, position-only mask)."""
         if not (math.isfinite(lat) and math.isfinite(lon)):
             raise ValueError(f"target must be finite, got {lat}, {lon}")
+        return self._position_target(
+            POSITION_ONLY_MASK, int(round(lat * 1e7)), int(round(lon * 1e7))
+        )
+
+    def _position_target(
+        self, mask: int, lat_e7: int = 0, lon_e7: int = 0, vx: float = 0.0, yaw: float = 0.0
+    ) -> bool:
+        """SET_POSITION_TARGET_GLOBAL_INT with the fields `mask` leaves in (the rest zero)."""
         boot_ms = int(self.clock.now() * 1000) & 0xFFFFFFFF
         return self.send(
             "set_position_target_global_int",
@@ -791,16 +787,9 @@ class AutopilotLink:
             self.target_system,
             self.target_component,
             mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-            POSITION_ONLY_MASK,
-            int(round(lat * 1e7)),
-            int(round(lon * 1e7)),
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        )
+            mask,
+            lat_e7, lon_e7, 0.0,
+            vx, 0.0, 0.0,
+            0.0, 0.0, 0.0,
+            yaw, 0.0,
+        )  # fmt: skip

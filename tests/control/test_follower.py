@@ -123,22 +123,29 @@ def test_target_comes_closer_when_the_line_to_it_is_not_clear():
     assert f.update(10.0, 5.0).target == pytest.approx((14.0, 0.0))
 
 
-def drive(truth, route, seed: int, lag_m: float = 0.0, steps: int = 15000) -> np.ndarray:
-    """The simulated Rover (`sim.autopilot`, in process, in its seeded current and breeze) in
-    GUIDED, given the follower's target at 10 Hz from the autopilot's own position estimate
-    (`lag_m` behind it along the course); the boat's true track until it arrives."""
-    from sim.autopilot import SimAutopilot, SimConfig
+def guided_sim(truth, route, config):
+    """The simulated Rover (`sim.autopilot`, in process) at the route's start, facing its first
+    leg, its EKF ready, armed in GUIDED."""
+    from sim.autopilot import SimAutopilot
     from sim.autopilot.modes import GUIDED
 
     (x0, y0), (x1, y1) = route.waypoints[0], route.waypoints[1]
-    sim = SimAutopilot(
-        truth, (x0, y0), math.atan2(x1 - x0, y1 - y0), (47.0, 8.0),
-        SimConfig(seed=seed, gps_fix_s=0.5, ekf_s=1.0), log=lambda text: None,
-    )  # fmt: skip
+    sim = SimAutopilot(truth, (x0, y0), math.atan2(x1 - x0, y1 - y0), (47.0, 8.0), config,
+                       log=lambda text: None)  # fmt: skip
     while not sim.ekf_ready:
         sim.step()
     assert sim.set_mode(GUIDED)
     sim.armed = True
+    return sim
+
+
+def drive(truth, route, seed: int, lag_m: float = 0.0, steps: int = 15000) -> np.ndarray:
+    """The simulated Rover (`sim.autopilot`, in process, in its seeded current and breeze) in
+    GUIDED, given the follower's target at 10 Hz from the autopilot's own position estimate
+    (`lag_m` behind it along the course); the boat's true track until it arrives."""
+    from sim.autopilot import SimConfig
+
+    sim = guided_sim(truth, route, SimConfig(seed=seed, gps_fix_s=0.5, ekf_s=1.0))
     f = PathFollower(route.waypoints, 2.0, 6.0, route.is_clear)
     track = []
     for i in range(steps):
@@ -200,21 +207,12 @@ def test_a_target_left_standing_at_a_corner_leaves_the_boat_room_to_stop_clear_o
     as the boat comes up to a corner (the leg's last, the farthest past it), the boat
     comes to rest with the safety distance all but kept: 4.4 m from the rock, where the full
     overrun past that corner left 1.3 m (the hull's bow reaches 0.75 m ahead; CI: aground)."""
-    from sim.autopilot import SimAutopilot, SimConfig
-    from sim.autopilot.modes import GUIDED
+    from sim.autopilot import SimConfig
     from sim.clearance import clearance
 
     world, route = lake_route()
     [k] = [i for i, p in enumerate(route.waypoints) if tuple(p) == corner]
-    (x0, y0), (x1, y1) = route.waypoints[0], route.waypoints[1]
-    sim = SimAutopilot(
-        world.truth, (x0, y0), math.atan2(x1 - x0, y1 - y0), (47.0, 8.0),
-        SimConfig(gps_fix_s=0.5, ekf_s=1.0, disturbances=False), log=lambda text: None,
-    )  # fmt: skip
-    while not sim.ekf_ready:
-        sim.step()
-    assert sim.set_mode(GUIDED)
-    sim.armed = True
+    sim = guided_sim(world.truth, route, SimConfig(gps_fix_s=0.5, ekf_s=1.0, disturbances=False))
     f = PathFollower(route.waypoints, 2.0, 6.0, route.is_clear)
     for i in range(5000):  # a target each simulated second: the daemon's 10 Hz at x10
         if i % 50 == 0:

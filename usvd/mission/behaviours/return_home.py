@@ -45,9 +45,9 @@ class ReturnHome(Behaviour):
         pos, home = ctx.position, ctx.home
         if pos is None or home is None:
             return None
-        r = ctx.cfg.capture_radius_m
-        self.near = math.dist(pos, home) <= r * NARROW_CAPTURES
-        if math.dist(pos, home) <= r * HOME_CAPTURES:
+        r, d = ctx.cfg.capture_radius_m, math.dist(pos, home)
+        self.near = d <= r * NARROW_CAPTURES
+        if d <= r * HOME_CAPTURES:
             self.arrived = True
             return Next(S.HOME if ctx.cfg.return_home else S.IDLE, "home")
         if not ctx.halted and ctx.store.next_task() is not None:

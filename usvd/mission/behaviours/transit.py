@@ -176,15 +176,12 @@ def contact_ahead(grid, xy: tuple[float, float], heading: float) -> bool:
     what touches first) when the map has none there (`grid` None: no map)."""
     if grid is None:
         return True
-    r, c = grid.cell_of(*xy)
-    k = int(math.ceil(CONTACT_M / grid.resolution))
-    rows, cols = slice(max(r - k, 0), r + k + 1), slice(max(c - k, 0), c + k + 1)
-    cells = np.argwhere(grid.cells[rows, cols] == OBSTACLE) + (rows.start, cols.start)
+    near = grid.square_mask(*grid.cell_of(*xy), int(math.ceil(CONTACT_M / grid.resolution)))
+    cells = np.argwhere(near & (grid.cells == OBSTACLE))
     if not len(cells):
         return True
-    ox, oy = grid.origin
-    dx = ox + cells[:, 1] * grid.resolution - xy[0]
-    dy = oy + cells[:, 0] * grid.resolution - xy[1]
+    xs, ys = grid.cell_to_xy(cells[:, 0], cells[:, 1])
+    dx, dy = xs - xy[0], ys - xy[1]
     i = int(np.argmin(np.hypot(dx, dy)))
     if math.hypot(dx[i], dy[i]) > CONTACT_M + grid.resolution / 2:
         return True
