@@ -221,6 +221,19 @@ class Stack:
             env={**os.environ, **(env or {})},
         )
 
+    def wait_listening(self, timeout_s: float = 60.0) -> bool:
+        """Until the daemon's Zenoh listener takes connections; False if the daemon exited or
+        `timeout_s` passed. A shore session opened before that connects only at Zenoh's next
+        connect retry (1 s, then 2 s, then every 4 s): up to 4 s of nothing heard."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and self.daemon is not None and self.daemon.poll() is None:
+            try:
+                socket.create_connection(("127.0.0.1", self.zenoh_port), timeout=1.0).close()
+                return True
+            except OSError:
+                time.sleep(0.05)
+        return False
+
     def start_dashboard(self, http: str = "127.0.0.1:0") -> str:
         """Start (or restart) `usvd shore serve` on the daemon's Zenoh endpoint; the page's
         URL."""
@@ -563,6 +576,7 @@ def run_demo(
         stack.start_daemon()
         if dashboard:
             say(f"dashboard: {stack.start_dashboard(dashboard)}")
+        stack.wait_listening()
         shore = Shore(stack.vessel_id, f"tcp/127.0.0.1:{stack.zenoh_port}")
         try:
             if not shore.wait(lambda: shore.latest_status() is not None, 60.0):

@@ -76,6 +76,9 @@ def add_points(stack: Stack, shore: Shore, world: World, n: int, seed: int, pref
 
 
 def shore_of(stack: Stack) -> Shore:
+    """A shore on the stack's daemon, opened once the daemon listens (if it is running): it
+    hears the first status at once rather than at Zenoh's next connect retry."""
+    stack.wait_listening()
     return Shore(stack.vessel_id, f"tcp/127.0.0.1:{stack.zenoh_port}")
 
 
