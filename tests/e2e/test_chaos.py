@@ -13,6 +13,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.alone  # three boats, a router and the fleet service
+
 
 @pytest.mark.faults  # GPS outages among the faults: a re-anchor is allowed
 @pytest.mark.timeout(900)

@@ -18,6 +18,8 @@ from tests.test_access import tls_keys, write_config
 from tests.test_router import Router
 from usvd.certs import init_ca, issue
 
+pytestmark = pytest.mark.alone  # three boats behind a router
+
 VESSELS = ("f1", "f2", "f3")
 CUT = "f2"
 # an open pond, 60 m across: this test is about the fleet's links, not about planning

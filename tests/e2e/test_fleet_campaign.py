@@ -27,6 +27,8 @@ from usvd.bus import rpc_call, wait_for
 from usvd.config import ZenohConfig
 from usvd.shore import open_session
 
+pytestmark = pytest.mark.alone  # three boats, a router and the fleet service
+
 VESSELS = ("f1", "f2", "f3")
 LEASE_S = 10.0  # wall seconds (the boats' monotonic clocks); the sim runs at x10
 FLEET = {"fleet.lease_s": LEASE_S, "fleet.lease_margin_s": 1.0, "fleet.renew_s": 1.0,
