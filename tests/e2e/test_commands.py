@@ -260,7 +260,10 @@ def test_rtl_brings_the_boat_home_and_keeps_the_queue_until_resume(boat):
     boat.add("rtl1", goal)
     boat.in_transit("rtl1")  # before the next is queued: the queue is the visiting order
     boat.add("rtl2")
-    assert boat.shore.wait(lambda: boat.line_is_clear(boat.xy(), home, margin), 30)
+    out = 2 * CAPTURE_M + LOIT_RADIUS_M  # farther out than home counts as reached
+    assert boat.shore.wait(
+        lambda: boat.line_is_clear(boat.xy(), home, margin) and boat.distance_to(home) > out, 30
+    )
     d_home = boat.distance_to(home)
     since = boat.n_events()
     reply = boat.send("rpc", "rtl")
@@ -279,7 +282,7 @@ def test_rtl_brings_the_boat_home_and_keeps_the_queue_until_resume(boat):
     assert boat.status()["mission_state"] == "returning"
 
     assert boat.wait_status(60, mission_state="idle"), "not home"
-    assert boat.distance_to(home) <= 2 * CAPTURE_M + LOIT_RADIUS_M < d_home
+    assert boat.distance_to(home) <= out < d_home
     time.sleep(2.0)  # 20 s simulated: no task starts before resume
     st = boat.status()
     assert (st["mission_state"], st["current_task"], st["queue_length"]) == ("idle", None, 2)

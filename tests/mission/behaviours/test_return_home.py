@@ -52,13 +52,23 @@ def test_within_five_capture_radii_of_home_the_radii_are_narrowed_for_the_settle
     assert not b.holds_point()  # HOME holds it from here
 
 
-def test_without_return_home_it_keeps_station_at_home_instead():
+def test_without_return_home_it_keeps_station_on_home_itself_instead():
     ctx, b = returning(cfg=CFG.model_copy(update={"return_home": False})), ReturnHome()
     ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
     ctx.pos = (3.9, 0.0)
     assert b.step(ctx) == Next(S.IDLE, "home")
     b.exit(ctx, S.IDLE)
-    assert ctx.route is None and ctx.autopilot.calls == [("mode", "LOITER")]
+    # GUIDED to home, where Rover loiters: not LOITER, which holds where the boat would stop
+    assert ctx.route is None and ctx.autopilot.calls == [("goto", (0.0, 0.0))]
+
+
+def test_without_return_home_come_home_in_rovers_rtl_it_loiters_there():
+    ctx, b = returning(cfg=CFG.model_copy(update={"return_home": False})), ReturnHome()
+    ctx.autopilot.driving = False  # the way home not planned yet: still in RTL
+    ctx.pos = (3.9, 0.0)
+    assert b.step(ctx) == Next(S.IDLE, "home")
+    b.exit(ctx, S.IDLE)
+    assert ctx.autopilot.calls == [("mode", "LOITER")]
 
 
 def test_a_station_queued_on_the_way_home_from_an_empty_queue_is_taken_at_once():

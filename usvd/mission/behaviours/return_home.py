@@ -78,15 +78,21 @@ class ReturnHome(Behaviour):
         return None
 
     def exit(self, ctx: Context, to: S) -> None:
-        """Home (HOME parks there; IDLE: keep station there), or a station to go to (IDLE):
+        """Home (HOME parks there; IDLE: keep station on it), or a station to go to (IDLE):
         the route is done with."""
         arrived, self.arrived, self.reason, self.near = self.arrived, False, "rtl", False
         if to not in (S.IDLE, S.HOME):
             return
         ctx.route = ctx.follower = None
         ctx.planner.drop()
-        if to == S.IDLE and arrived:  # home, without return_home
-            ctx.autopilot.mode("LOITER", "keep station at home (LOITER)")
+        if to == S.IDLE and arrived:  # home, without return_home: keep station on it
+            if ctx.autopilot.driving and ctx.home is not None:
+                # GUIDED to home itself, where Rover's boats loiter on arrival. LOITER from
+                # up to 2 capture radii out held the boat's stopping point instead, at speed
+                # and at an angle more than a loiter radius beyond that (6.7 m off, once in CI)
+                ctx.autopilot.goto(ctx.home)
+            else:  # still in RTL, which loiters at home by itself once there
+                ctx.autopilot.mode("LOITER", "keep station at home (LOITER)")
 
     def resume(self, ctx: Context) -> Next | None:
         ctx.route = ctx.follower = None  # plan home again from here
