@@ -12,6 +12,13 @@ from sim.world import get_world
 HOME = (47.0, 8.0)
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The end-to-end tests first, each file's tests in their order: on two workers (scripts/test,
+    `--dist loadfile --no-loadscope-reorder`) the long files are handed out first and the short
+    ones fill in after them, not a 150 s campaign begun last while the other worker idles."""
+    items.sort(key=lambda item: not item.nodeid.startswith("tests/e2e/"))
+
+
 @pytest.fixture
 def sim():
     """Simulated Rover (relay 0 only, as Rover SITL) serving one TCP port, in a thread:
