@@ -89,7 +89,8 @@ def _rms(a: list[float]) -> float:
 def _truth_state(track: Track, k: int, errors: np.ndarray) -> np.ndarray:
     return np.array([track.x[k], track.y[k], track.heading[k], track.surge_over_ground[k],
                      track.yaw_rate[k], errors[k, 0], track.current_e[k], track.current_n[k],
-                     errors[k, 1], errors[k, 2], errors[k, 3], track.sideways[k]])  # fmt: skip
+                     errors[k, 1], errors[k, 2], errors[k, 3], track.sideways[k],
+                     errors[k, 4]])  # fmt: skip
 
 
 def _nees(est, truth: np.ndarray) -> float:
@@ -107,7 +108,7 @@ def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel)
     accelerometer bias the filter sees (the sensor's, and gravity leaking in through the
     AHRS's pitch error when it levels the reading)."""
     out = []
-    errors = np.zeros((len(track.t), 4))
+    errors = np.zeros((len(track.t), 5))
     gps_every = round(RATE_HZ / gps.rate_hz)
     heading_every = round(RATE_HZ / compass.rate_hz)
     every_s = round(RATE_HZ)
@@ -128,7 +129,8 @@ def _messages(track: Track, gps: GpsModel, imu: ImuModel, compass: HeadingModel)
                               float(track.vel_n[k]))  # fmt: skip
             stamped = GpsFix(**{**fix.__dict__, "t": t + GPS_LAG_S})
             out.append((t + GPS_LAG_S, k, stamped, gps.last_outlier))
-        errors[k] = (imu.bias, *gps.bias, imu.accel_bias[0] - GRAVITY * compass.tilt_error[1])
+        errors[k] = (imu.bias, *gps.bias, imu.accel_bias[0] - GRAVITY * compass.tilt_error[1],
+                     imu.accel_bias[1] + GRAVITY * compass.tilt_error[0])  # fmt: skip
     out.sort(key=lambda m: m[0])
     return out, errors
 

@@ -461,3 +461,25 @@ def test_a_slow_error_within_an_honest_claim_stays_in_the_ellipse_though_no_lag_
     nees = _position_nees(transit(seed=4, duration_s=300.0), gps, seed=9)
     assert np.mean(nees <= 9.21) >= 0.95 and np.mean(nees) < 4.0, (np.mean(nees <= 9.21),
                                                                   np.mean(nees))  # fmt: skip
+
+
+def test_on_a_long_straight_windy_leg_the_speed_through_the_water_and_the_current_stay_apart():
+    """On a straight leg the GPS sees only the speed through the water plus the current along
+    the heading. With the sideways channel high-passed at 2 s the waves' remnants there, with
+    the yaw's wobble, ran the speed 1 m/s low and the current as high in 400 s, the filter
+    surer of both (speed e^2/P 4.6, full NEES 22). Both must stay within 3 sigma."""
+    track = transit(seed=101, duration_s=400.0)  # the bench's windy transit, seed 0, run 1
+    filt = PoseFilter(FRAME)
+    run = Drive(filt, track, seed=111, propulsion=True)
+    worst = 0.0
+    for t_end in range(100, 400, 20):
+        run.run_until(float(t_end))
+        est, k = filt.estimate(), run.k - 1
+        sn, cs = math.sin(track.heading[k]), math.cos(track.heading[k])
+        e_speed = est.state[3] - track.surge_over_ground[k]
+        e_along = est.current[0] * sn + est.current[1] * cs - (
+            track.current_e[k] * sn + track.current_n[k] * cs
+        )
+        worst = max(worst, abs(e_speed) / math.sqrt(est.covariance[3, 3]))
+        assert abs(e_speed) < 0.5 and abs(e_along) < 0.5, f"{t_end}: {e_speed:+.2f} {e_along:+.2f}"
+    assert worst < 3.0

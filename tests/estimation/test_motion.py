@@ -7,6 +7,7 @@ import pytest
 
 from usvd.estimation.motion import (
     BA,
+    BL,
     CE,
     CN,
     DIM,
@@ -94,3 +95,19 @@ def test_the_sideways_channel_follows_the_accelerometer_and_forgets_a_steady_off
     turning[S], turning[R] = 2.0, 0.2
     new, _ = transition(turning, 0.1, ProcessNoise(), accel=(0.0, 2.0 * 0.2))  # centripetal
     assert abs(new[V]) < 1e-9  # a turn's lateral acceleration is no sideways motion
+
+
+def test_the_sideways_channel_takes_its_bias_off_and_by_default_forgets_nothing():
+    """With the starboard accelerometer's bias a state (bl), the sideways velocity keeps what
+    the accelerometer says: no high-pass lags or shrinks the waves' sway (its remnants in the
+    GPS velocity were once taken as the split between speed and current)."""
+    x = np.zeros(DIM)
+    biased = x.copy()
+    biased[BL] = 0.05
+    for _ in range(200):  # 20 s of a reading that is all bias
+        biased, _ = transition(biased, 0.1, ProcessNoise(), accel=(0.0, 0.05))
+    assert abs(biased[V]) < 1e-12 and abs(biased[X]) < 1e-12
+    pushed = x.copy()
+    for _ in range(200):  # and 0.05 m/s^2 of true push, kept in full
+        pushed, _ = transition(pushed, 0.1, ProcessNoise(), accel=(0.0, 0.05))
+    assert pushed[V] == pytest.approx(1.0)

@@ -25,7 +25,11 @@ Rules the filter keeps, whatever it is fed:
   accelerometer (levelled with the attitude's roll and pitch), the autopilot's throttle (its
   speed through the water, learned from the GPS: throttle.py) and the current, with the
   covariance growing as the process noise says; stopped (HOLD, disarmed), the boat drifts
-  with the current (coasting.py).
+  with the current (coasting.py). Without GPS velocity the sideways velocity relaxes to its
+  last mean within seconds, as a hull's damped sway does (`_motion`).
+- After each turn of `turn_rad` the boat is taken not to slide sideways through the water
+  (`_turned`): what tells its speed through the water from the current, which the GPS on a
+  straight leg sees only as their sum.
 - A GPS fix is stamped when it reached the autopilot; the receiver measured it `gps_lag_s`
   earlier, so it is compared with the state moved back by that lag (at 5 m/s, 0.1 s is 0.5 m).
 - An update that would make the state non-finite is undone ("numerical").
@@ -86,7 +90,8 @@ from usvd.geo import LocalFrame
 # re-anchor resets a state to before taking the measurement (GPS error: its process sigma).
 # The throttle gain's: any hull from a slow catamaran (k ~ 2.4 m/s) to a fast motorboat (10).
 PRIOR_SIGMA = np.array(
-    [100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3, 10.0, 2.0, 10.0, 10.0]
+    [100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3, 0.2, 10.0, 2.0, 10.0]
+    + [10.0]
 )
 
 ACCEPTED = ("ok", "init", "reanchor")
@@ -99,6 +104,7 @@ _ANCHORS = {
     "heading": (PSI,),
     "propulsion": (S, SL),
     "throttle": (K, SL, KR, KL),
+    "sway": (V,),
 }
 _EYE = np.eye(DIM)
 _GAINS = {"cruise": K, "low": KL, "astern": KR}  # the throttle's regimes (throttle.py)
@@ -114,6 +120,7 @@ _H_POS[0, X] = _H_POS[1, Y] = _H_POS[0, GE] = _H_POS[1, GN] = 1.0  # fix = posit
 _H_GYRO = (R, B)  # scalar measurements of a sum of states (see `PoseFilter._apply`)
 _H_HEADING = (PSI,)
 _H_SPEED = (S,)
+_H_SWAY = (V,)
 
 
 @dataclass(frozen=True)
@@ -152,6 +159,13 @@ class FilterConfig:
     max_gap_s: float = 60.0
     max_step_s: float = 0.1  # prediction sub-step
     degraded_after_s: float = 2.0  # no GPS position accepted for this long -> degraded
+    # no GPS velocity accepted for degraded_after_s: the sideways velocity's memory (motion.py)
+    dark_sway_tau_s: float = 2.0
+    sway_mean_s: float = 30.0  # the mean it relaxes to: over this long
+    # turning by turn_rad or more, the boat's sideways velocity through the water (sway, the
+    # waves' orbital motion) is about 0 within sway_sigma_m_s (see `_turned`)
+    turn_rad: float = 0.5
+    sway_sigma_m_s: float = 0.1
     degraded_sigma_m: float = 5.0
     lost_sigma_m: float = 30.0
     process: ProcessNoise = field(default_factory=ProcessNoise)
@@ -270,6 +284,8 @@ class PoseFilter:
         self.config = cfg = config or FilterConfig()
         # Q = this * dt, without and with an accelerometer driving the speed
         self._process = cfg.process  # its GPS error model follows what `_gps_noise` measures
+        self._v_mean = 0.0  # the sideways velocity, averaged over the GPS velocities
+        self._dark: tuple[float, ProcessNoise] | None = None  # (since, model) without them
         self._q_plain = np.diag(cfg.process.densities(accelerometer=False))
         self._q_imu = np.diag(cfg.process.densities(accelerometer=True))
         self._gps_noise = GpsNoise()
@@ -286,6 +302,7 @@ class PoseFilter:
         self._time_faults: Counter[str] = Counter()
         self._counts: Counter[tuple[str, str]] = Counter()
         self._attitude = (0.0, 0.0)  # the latest roll and pitch (level until one comes)
+
         self._accel_until = -math.inf  # the held accelerometer reading is stale after this
         self.driving: bool | None = None  # the autopilot's latest Propulsion (None: unknown)
         self._coasting = Coasting(cfg.stop_tau_s, cfg.stopped_speed_sigma)
@@ -303,7 +320,9 @@ class PoseFilter:
             "heading": Gate(1, **gate),
             "propulsion": Gate(1, **gate),
             "throttle": Gate(1, **gate),
+            "sway": Gate(1, **gate),
         }
+        self._turn_from: float | None = None  # the heading the last turn was measured from
         if initial is not None:
             self._start(initial)
 
@@ -355,6 +374,7 @@ class PoseFilter:
         if dt < 0:
             raise ValueError(f"predict_to: {t} is before the filter's time {self._time}")
         ekf = self._ekf
+        ekf.noise = self._motion(self._time)
         for span, accel in self._spans(self._time, t):
             n = max(1, math.ceil(span / self.config.max_step_s - 1e-9))
             ekf.accel = accel
@@ -362,6 +382,21 @@ class PoseFilter:
             for _ in range(n):
                 ekf.predict()
         self._time = t
+
+    def _motion(self, t: float | None) -> ProcessNoise:
+        """The motion model at `t`. With GPS velocity, the sideways velocity keeps what the
+        accelerometer says (`process.sway_tau`: the waves' sway passes undistorted, the bias
+        is the bl state). Without it for `degraded_after_s`, bl drifts with the attitude's
+        error, whose double integral (20 m in a 30 s outage) would outgrow what a hull's
+        damped sway can do: the sideways velocity then relaxes over `dark_sway_tau_s` to
+        its mean while GPS last saw it (the leeway the current state has not taken up)."""
+        last = self._last_accepted.get("gps_vel", -math.inf)
+        if t is not None and t - last <= self.config.degraded_after_s:
+            return self._process
+        if self._dark is None or self._dark[0] != last:
+            tau = self.config.dark_sway_tau_s
+            self._dark = last, replace(self._process, sway_tau=tau, sway_rest=self._v_mean)
+        return self._dark[1]
 
     def _spans(self, t0: float, t1: float) -> list[tuple[float, tuple[float, float] | None]]:
         """The steps (seconds, accelerometer input) from `t0` to `t1`: the held reading
@@ -453,6 +488,7 @@ class PoseFilter:
                 self._attitude = (m.roll_rad, m.pitch_rad)
             sigma = max(m.sigma_rad, cfg.min_heading_sigma_rad)
             verdict = self._apply("heading", m.heading_rad, _H_HEADING, sigma**2)
+            self._turned()
         elif kind == "propulsion":
             verdict = self._propulsion(m)
         else:
@@ -460,6 +496,24 @@ class PoseFilter:
         if event is not None:
             verdict = replace(verdict, event=event)
         return verdict
+
+    def _turned(self) -> None:
+        """After a turn of `turn_rad`, the sideways velocity through the water is about 0.
+
+        Turning, the ground velocity rotates with the heading but the current does not: the
+        turn tells the speed through the water from the current, but only if the boat is
+        known not to slide sideways through the water (the accelerometer alone cannot say:
+        a wrong speed leaves a sideways velocity that keeps the ground velocity right). On a
+        straight leg the same constraint, taken from the yaw's small wobble, misleads: what
+        the waves leave of the sway is steered against and so follows the heading (the
+        windy transit's speed ran 1 m/s off with it at every IMU sample)."""
+        psi = float(self._ekf.x[PSI])
+        if self._turn_from is None or not self._anchored:
+            self._turn_from = psi
+            return
+        if abs(math.remainder(psi - self._turn_from, 2.0 * math.pi)) >= self.config.turn_rad:
+            self._turn_from = psi
+            self._apply("sway", 0.0, _H_SWAY, self.config.sway_sigma_m_s**2)
 
     def _propulsion(self, m: Propulsion) -> Verdict:
         """The motors' state; stopped, it bounds the speed (coasting.py). Applied only while
@@ -535,7 +589,8 @@ class PoseFilter:
                 p[pos, err] -= grow
                 p[err, pos] -= grow
         self._process = replace(old, gps_error_sigma=sigma, gps_error_tau=tau)
-        self._ekf.noise = self._process
+        self._dark = None
+        self._ekf.noise = self._motion(self._time)
         q = 2.0 * sigma**2 / tau
         for m in (self._q_plain, self._q_imu):
             m[GE, GE] = m[GN, GN] = q
@@ -543,7 +598,7 @@ class PoseFilter:
     def _lagged(self) -> tuple[np.ndarray, np.ndarray]:
         """The state `gps_lag_s` ago (what the receiver measured) and its Jacobian."""
         ekf = self._ekf
-        return transition(ekf.x, -self.config.gps_lag_s, self._process, ekf.accel)
+        return transition(ekf.x, -self.config.gps_lag_s, ekf.noise, ekf.accel)
 
     def _update_gps(self, fix: GpsFix, x: float, y: float) -> Verdict:
         cfg, ekf = self.config, self._ekf
@@ -642,7 +697,12 @@ class PoseFilter:
         y = z - hx
         hph = float(np.einsum("ij,jk,ik->", h, self._ekf.P, h))  # trace of H P H'
         var = self._vel_excess.update(t, float(y @ y), hph, sigma**2)
-        return self._apply("gps_vel", z, h, np.eye(2) * var, hx=hx)
+        last = self._last_accepted.get("gps_vel")
+        verdict = self._apply("gps_vel", z, h, np.eye(2) * var, hx=hx)
+        if verdict.accepted:  # over the last sway_mean_s: the waves' part averages out
+            step = 1.0 if last is None else min(1.0, (t - last) / self.config.sway_mean_s)
+            self._v_mean += step * (float(self._ekf.x[V]) - self._v_mean)
+        return verdict
 
     def _apply(
         self,
@@ -737,11 +797,12 @@ class PoseFilter:
         if t is not None and self._time is not None:
             if not math.isfinite(t) or t < self._time:
                 raise ValueError(f"estimate: t={t} is not finite or before the filter's time")
+            noise = self._motion(self._time)
             for span, accel in self._spans(self._time, t):
                 n = max(1, math.ceil(span / self.config.max_step_s - 1e-9))
                 q = self._q(accel) * (span / n)
                 for _ in range(n):
-                    st, f = transition(st, span / n, self._process, accel)
+                    st, f = transition(st, span / n, noise, accel)
                     p = f @ p @ f.T + q
             t_now = t
         a, b, d = p[X, X], p[X, Y], p[Y, Y]  # largest eigenvalue of the 2x2 position block

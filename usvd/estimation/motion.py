@@ -11,6 +11,9 @@ State (local ENU metres of a `LocalFrame`, headings clockwise from north):
     ge, gn    the GPS receiver's slowly varying position error (m): atmosphere, multipath
     ba        forward accelerometer bias (m/s^2): the levelled accelerometer reads ds/dt + ba
     v         velocity to starboard over the water's slow drift (m/s): sway, waves' orbital motion
+    bl        starboard accelerometer bias (m/s^2): the levelled accelerometer reads
+              dv/dt + s r + bl (the sensor's bias and gravity leaking in through the roll's
+              levelling error)
     k         the hull's speed through the water per square root of throttle (m/s), learned
               from the boat's own GPS while it drives (`usvd.estimation.throttle`)
     sl        the speed s smoothed over `speed_smooth_s`: what the smoothed throttle is
@@ -28,12 +31,18 @@ current,
 so it crabs in a cross current and can hold station pointing into one (s = |c|, u = 0), which
 a constant-course model cannot describe. With an accelerometer (levelled: the forward and
 starboard accelerations a, l of the boat) the motion follows it, strapdown:
-    ds/dt = a - ba + v r        dv/dt = l - s r - v / tau_v
+    ds/dt = a - ba + v r        dv/dt = l - bl - s r - v / tau_v
 so the IMU sees the boat slow down when the throttle is cut, which no random walk can, and
-sees the hull swing with the waves, which a slowly varying current cannot follow. The
-sideways channel is high-passed (tau_v, a few seconds, as water damps a hull's sway): what is
-steady sideways is the current's, and an accelerometer's bias or a tilt error there becomes a
-bounded offset the current absorbs, not a velocity error growing through a GPS outage.
+sees the hull swing with the waves, which a slowly varying current cannot follow. Both
+accelerometer axes have a bias state: the sensor's and the attitude's levelling error (0.3
+degrees of roll is 0.05 m/s^2). The sideways channel forgets only slowly (tau_v, 30 s, far
+beyond the waves' periods): what is steady sideways is the current's and the leeway's. It was
+once high-passed at 2 s instead of modelling bl, to keep an unmodelled bias bounded
+(bias x tau_v); but a high-pass at the waves' periods lags and shrinks the waves' sideways
+velocity, and the GPS velocity innovations that leaves, rotated by the yaw's wobble, were
+taken as the split between the speed through the water and the current along the heading:
+on the windy transit the speed ran 1 m/s low and the current 1 m/s high in 400 s, with the
+filter growing surer of both (full NEES 24-26; 17 without waves, 12 with bl and 30 s).
 Without an accelerometer the speed is a random walk (the throttle) and v stays 0. The yaw rate
 is a random walk (the rudder), the biases slow random walks, the current and the GPS error
 Gauss-Markov processes. Modelling the GPS error as a state (rather than as white noise) is
@@ -48,9 +57,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-X, Y, PSI, S, R, B, CE, CN, GE, GN, BA, V, K, SL, KR, KL = range(16)
+X, Y, PSI, S, R, B, CE, CN, GE, GN, BA, V, BL, K, SL, KR, KL = range(17)
 STATE_NAMES = (
-    "x", "y", "psi", "s", "r", "b", "ce", "cn", "ge", "gn", "ba", "v", "k", "sl", "kr", "kl"
+    "x", "y", "psi", "s", "r", "b", "ce", "cn", "ge", "gn", "ba", "v", "bl", "k", "sl", "kr",
+    "kl",
 )
 PHYSICAL = K  # the states before K are the boat's and its sensors'; K, SL, KR, KL the throttle's
 DIM = len(STATE_NAMES)
@@ -74,7 +84,8 @@ class ProcessNoise:
     # (m/s^2)^2/s: the bias and the attitude's levelling error (0.3 deg, changing over ~20 s,
     # is g x 0.005 = 0.05 m/s^2), a walk of 0.016 m/s^2/sqrt(s)
     accel_bias: float = 2.5e-4
-    sway_tau: float = 2.0  # s: the sideways channel's high-pass
+    sway_tau: float = math.inf  # s: the sideways velocity's memory (none: bl is a state)
+    sway_rest: float = 0.0  # m/s: what the sideways velocity relaxes to over sway_tau
     current_sigma: float = 0.5  # m/s, stationary std of the current
     current_tau: float = 600.0  # s
     # the slow GPS error assumed until the receiver's fixes show what it is (gps_noise.py)
@@ -93,7 +104,7 @@ class ProcessNoise:
         sway = self.speed_imu if accelerometer else 0.0
         return np.array(
             [self.pos, self.pos, self.heading, speed, self.yaw_rate, self.gyro_bias]
-            + [q_current, q_current, q_gps, q_gps, bias, sway, self.throttle_gain, 0.0]
+            + [q_current, q_current, q_gps, q_gps, bias, sway, bias, self.throttle_gain, 0.0]
             + [self.throttle_gain, self.throttle_gain]
         )
 
@@ -116,7 +127,7 @@ def transition(
     follow = -math.expm1(-dt / noise.speed_smooth_s)  # how far sl moves towards s
     if accel is not None:
         a = accel[0] - xs[BA] + v * r  # along the heading
-        lat = accel[1] - s * r  # to starboard, beyond turning the forward velocity
+        lat = accel[1] - xs[BL] - s * r  # to starboard, beyond turning the forward velocity
     else:
         a = lat = 0.0
     psi_mid = psi + 0.5 * r * dt  # midpoint heading, speed and sideways velocity over the step
@@ -129,7 +140,7 @@ def transition(
     xs[Y] += (s_mid * cs - v_mid * sn + xs[CN]) * dt
     xs[PSI] = math.remainder(psi + r * dt, 2.0 * math.pi)
     xs[S] = s + a * dt
-    xs[V] = v * decay_v + lat * dt
+    xs[V] = noise.sway_rest + (v - noise.sway_rest) * decay_v + lat * dt
     xs[SL] += follow * (s - xs[SL])
     xs[CE] *= decay
     xs[CN] *= decay
@@ -140,11 +151,11 @@ def transition(
     # derivatives of s_mid over R, V, BA and of v_mid over S, R (both 1 over their own state);
     # psi_mid's: 1 over PSI, h over R
     if accel is not None:
-        s_r, s_v, s_ba, v_s, v_r = h * v, h * r, -h, -h * r, -h * s
+        s_r, s_v, s_ba, v_s, v_r, v_bl = h * v, h * r, -h, -h * r, -h * s, -h
         f[S, S], f[S, R], f[S, V], f[S, BA] = 1.0, v * dt, r * dt, -dt
-        f[V, S], f[V, R], f[V, V] = -r * dt, -s * dt, decay_v
+        f[V, S], f[V, R], f[V, V], f[V, BL] = -r * dt, -s * dt, decay_v, -dt
     else:
-        s_r = s_v = s_ba = v_s = v_r = 0.0
+        s_r = s_v = s_ba = v_s = v_r = v_bl = 0.0
         f[V, V] = decay_v
     ex, ey = sn * dt, cs * dt  # x, y per unit s_mid; per unit v_mid: (ey, -ex)
     # heading at the midpoint: x' = s_mid cs - v_mid sn, y' = -s_mid sn - v_mid cs (per dt)
@@ -154,6 +165,7 @@ def transition(
     f[X, R], f[Y, R] = ex * s_r + ey * v_r + dx_dpsi * h, ey * s_r - ex * v_r + dy_dpsi * h
     f[X, V], f[Y, V] = ex * s_v + ey, ey * s_v - ex
     f[X, BA], f[Y, BA] = ex * s_ba, ey * s_ba
+    f[X, BL], f[Y, BL] = ey * v_bl, -ex * v_bl
     f[X, PSI], f[Y, PSI] = dx_dpsi, dy_dpsi
     f[X, CE] = f[Y, CN] = dt
     f[PSI, R] = dt
