@@ -30,6 +30,7 @@ from usvd.mission.lease import FleetLease
 from usvd.mission.state import IllegalTransition, Mission
 from usvd.mission.state import MissionState as S
 from usvd.mission.store import MissionStore, StoreError
+from usvd.planning.geometry import segment_is_free
 from usvd.pump import Pump
 from usvd.services.commands import AutopilotCommands
 from usvd.services.hold_tuning import HoldTuning
@@ -117,6 +118,12 @@ class Helm:
         """Map what the autopilot's proximity sectors see off the bow within `within_m`; the
         nearest distance (None: nothing there)."""
         return self.inputs.map_ahead(within_m)
+
+    def line_is_clear(self, p: tuple[float, float], q: tuple[float, float]) -> bool:
+        """True when the straight line p-q (local metres) crosses no obstacle on the map and
+        stays on it."""
+        known = self.inputs.known
+        return segment_is_free(known.blocked(), known.xy_to_cell(*p), known.xy_to_cell(*q))
 
     def goal(self) -> tuple[float, float]:
         return self.point_of(self.task)

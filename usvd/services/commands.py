@@ -65,6 +65,11 @@ class AutopilotCommands:
         return self.link.armed
 
     @property
+    def mode_now(self) -> str | None:
+        """The mode the autopilot's heartbeats show."""
+        return self.link.mode
+
+    @property
     def driving(self) -> bool:
         """Armed in GUIDED: targets are followed."""
         return self.link.armed and self.link.mode == "GUIDED"

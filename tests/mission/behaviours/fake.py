@@ -42,6 +42,7 @@ class Autopilot:
         self.actions: list[tuple[str, object]] = []
         self.driving = True
         self.armed = True
+        self.mode_now = "GUIDED"  # what the heartbeats show
 
     def run(self, coro, what: str) -> None:
         self.actions.append((what, coro))
@@ -231,6 +232,7 @@ class Fake:
     ended: list = field(default_factory=list)  # end_task / fail_task / fault reasons
     proximity_ahead: float | None = None  # what the autopilot's proximity sees off the bow
     mapped_ahead: list = field(default_factory=list)  # map_ahead's calls (within_m)
+    land_between: bool = False  # the map has land on every straight line asked about
 
     @property
     def estimate(self):
@@ -250,6 +252,9 @@ class Fake:
         self.mapped_ahead.append(within_m)
         d = self.proximity_ahead
         return d if d is not None and d <= within_m else None
+
+    def line_is_clear(self, p: tuple[float, float], q: tuple[float, float]) -> bool:
+        return not self.land_between
 
     def goal(self) -> tuple[float, float]:
         return self.point

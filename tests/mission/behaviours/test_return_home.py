@@ -22,6 +22,26 @@ def test_it_plans_home_then_follows_the_way_home():
     assert ctx.adopted == [("rtl", "planned")] and ctx.autopilot.gotos == [(34.0, 0.0)]
 
 
+def test_in_rtl_with_land_on_the_line_home_it_waits_in_loiter_for_the_route():
+    ctx, b = returning(land_between=True), ReturnHome()
+    ctx.autopilot.driving, ctx.autopilot.mode_now = False, "RTL"
+    b.step(ctx)
+    assert ctx.planner.plans and ctx.autopilot.calls == [("mode", "LOITER")]
+    ctx.autopilot.mode_now = "LOITER"
+    b.step(ctx)
+    assert ctx.autopilot.calls == [("mode", "LOITER")]  # once
+    ctx.planner.finish(Done(None, route((40.0, 0.0), (0.0, 0.0))))
+    b.step(ctx)
+    assert ctx.autopilot.calls[-1] == ("drive_ready", "GUIDED and armed")  # the route, in GUIDED
+
+
+def test_in_rtl_with_the_line_home_clear_rover_drives_it_until_the_route_is_in():
+    ctx, b = returning(), ReturnHome()
+    ctx.autopilot.driving, ctx.autopilot.mode_now = False, "RTL"
+    b.step(ctx)
+    assert ctx.planner.plans and ctx.autopilot.calls == []
+
+
 def test_no_plan_without_a_pose_good_to_drive_on():
     ctx = returning(ready_to_drive=False)
     ReturnHome().step(ctx)

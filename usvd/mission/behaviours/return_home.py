@@ -1,10 +1,11 @@
 """RETURNING: drive home on a planned route, kept up to date like a task's; there, with
-`mission.return_home`, hold and disarm (HOME), else LOITER (IDLE).
+`mission.return_home`, hold and disarm (HOME), else keep station on it (IDLE).
 
 rtl puts the autopilot in RTL at once, and this takes over in GUIDED as soon as the route is
 planned: Rover's RTL (and the simulator's) drives a straight line home, through any island in
-the way. The boat also comes home by itself (`usvd.mission.behaviours.idle`): queue empty, rack
-full, battery low; a station queued on the way home from an empty queue is taken at once.
+the way; with land on that line the boat waits in LOITER for the route instead. The boat also
+comes home by itself (`usvd.mission.behaviours.idle`): queue empty, rack full, battery low; a
+station queued on the way home from an empty queue is taken at once.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ NARROW_CAPTURES = 5.0  # ... and the autopilot's radii are narrowed within this 
 
 class ReturnHome(Behaviour):
     """Plans home from where the boat is, follows the route; home reached: HOME (held and
-    disarmed) with `mission.return_home`, else LOITER and IDLE. No way home: LOITER and FAULT
-    (an operator must act). Not halted (an empty queue sent it home), a station queued
-    meanwhile goes back to IDLE, which takes it."""
+    disarmed) with `mission.return_home`, else on it in GUIDED and IDLE. No way home: LOITER
+    and FAULT (an operator must act). Not halted (an empty queue sent it home), a station
+    queued meanwhile goes back to IDLE, which takes it."""
 
     state = S.RETURNING
 
@@ -31,9 +32,10 @@ class ReturnHome(Behaviour):
         self.reason = "rtl"  # why home: rtl, queue empty, bottles_full, battery_low
         self.arrived = False
         self.near = False  # within NARROW_CAPTURES of home
+        self.loitering = False  # out of RTL until the route is in: land on the line home
 
     def enter(self, ctx: Context, why: str) -> None:
-        self.reason = why
+        self.reason, self.loitering = why, False
 
     def holds_point(self) -> bool:
         """Near home, the radii HOME settles with are narrowed before it begins: with Rover's
@@ -66,6 +68,7 @@ class ReturnHome(Behaviour):
         if ctx.follower is None:
             if ctx.planner.job is None and ctx.ready_to_drive:
                 ctx.planner.plan(pos, home)
+            self._off_rtl_through_land(ctx, pos, home)
             return None
         if not ctx.autopilot.driving:
             ctx.autopilot.drive_ready("GUIDED and armed")
@@ -77,10 +80,19 @@ class ReturnHome(Behaviour):
         drive(ctx, g.target, pos)
         return None
 
+    def _off_rtl_through_land(self, ctx: Context, pos, home) -> None:
+        """Once, in RTL with land on the straight line home: LOITER until the route is in (a
+        loaded machine took 5.7 s to plan it, while RTL drove the boat onto the island)."""
+        if self.loitering or ctx.autopilot.mode_now != "RTL" or ctx.line_is_clear(pos, home):
+            return
+        self.loitering = True
+        ctx.autopilot.mode("LOITER", "wait in LOITER for the way home: land on RTL's line")
+
     def exit(self, ctx: Context, to: S) -> None:
         """Home (HOME parks there; IDLE: keep station on it), or a station to go to (IDLE):
         the route is done with."""
         arrived, self.arrived, self.reason, self.near = self.arrived, False, "rtl", False
+        self.loitering = False
         if to not in (S.IDLE, S.HOME):
             return
         ctx.route = ctx.follower = None
@@ -97,5 +109,6 @@ class ReturnHome(Behaviour):
     def resume(self, ctx: Context) -> Next | None:
         ctx.route = ctx.follower = None  # plan home again from here
         ctx.planner.drop()
+        self.loitering = False
         ctx.autopilot.mode("RTL", "RTL")
         return None
