@@ -111,3 +111,14 @@ def test_the_sideways_channel_takes_its_bias_off_and_by_default_forgets_nothing(
     for _ in range(200):  # and 0.05 m/s^2 of true push, kept in full
         pushed, _ = transition(pushed, 0.1, ProcessNoise(), accel=(0.0, 0.05))
     assert pushed[V] == pytest.approx(1.0)
+
+
+def test_without_gps_the_sideways_velocity_relaxes_to_its_mean_not_to_zero():
+    """In an outage (the filter's dark model) v relaxes within seconds, as a hull's damped
+    sway does, to the mean GPS last saw (the leeway the current state has not taken up)."""
+    x = np.zeros(DIM)
+    x[V] = 0.4
+    dark = ProcessNoise(sway_tau=2.0, sway_rest=0.1)
+    for _ in range(100):  # 10 s, an accelerometer reading nothing sideways
+        x, _ = transition(x, 0.1, dark, accel=(0.0, 0.0))
+    assert x[V] == pytest.approx(0.1, abs=0.3 * math.exp(-5.0) + 1e-9)

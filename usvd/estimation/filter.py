@@ -165,6 +165,7 @@ class FilterConfig:
     # turning by turn_rad or more, the boat's sideways velocity through the water (sway, the
     # waves' orbital motion) is about 0 within sway_sigma_m_s (see `_turned`)
     turn_rad: float = 0.5
+    turn_s: float = 10.0  # within this long (a slow swing of the heading is no turn)
     sway_sigma_m_s: float = 0.1
     degraded_sigma_m: float = 5.0
     lost_sigma_m: float = 30.0
@@ -322,7 +323,7 @@ class PoseFilter:
             "throttle": Gate(1, **gate),
             "sway": Gate(1, **gate),
         }
-        self._turn_from: float | None = None  # the heading the last turn was measured from
+        self._turn_from: tuple[float, float] | None = None  # (t, heading) a turn is measured from
         if initial is not None:
             self._start(initial)
 
@@ -498,22 +499,24 @@ class PoseFilter:
         return verdict
 
     def _turned(self) -> None:
-        """After a turn of `turn_rad`, the sideways velocity through the water is about 0.
+        """After a turn of `turn_rad` within `turn_s`, with GPS velocity, the sideways velocity
+        through the water is about 0.
 
         Turning, the ground velocity rotates with the heading but the current does not: the
         turn tells the speed through the water from the current, but only if the boat is
         known not to slide sideways through the water (the accelerometer alone cannot say:
         a wrong speed leaves a sideways velocity that keeps the ground velocity right). On a
         straight leg the same constraint, taken from the yaw's small wobble, misleads: what
-        the waves leave of the sway is steered against and so follows the heading (the
-        windy transit's speed ran 1 m/s off with it at every IMU sample)."""
-        psi = float(self._ekf.x[PSI])
-        if self._turn_from is None or not self._anchored:
-            self._turn_from = psi
-            return
-        if abs(math.remainder(psi - self._turn_from, 2.0 * math.pi)) >= self.config.turn_rad:
-            self._turn_from = psi
-            self._apply("sway", 0.0, _H_SWAY, self.config.sway_sigma_m_s**2)
+        the waves leave of the sway is steered against and so follows the heading (taken at
+        every 0.25 rad of the windy transit's wobble, its stopped outage ended 24 m off)."""
+        cfg, psi, t = self.config, float(self._ekf.x[PSI]), self._time
+        start = self._turn_from
+        dark = self._motion(t) is not self._process  # in an outage v relaxes instead
+        if start is None or dark or t - start[0] > cfg.turn_s:
+            self._turn_from = t, psi
+        elif abs(math.remainder(psi - start[1], 2.0 * math.pi)) >= cfg.turn_rad:
+            self._turn_from = t, psi
+            self._apply("sway", 0.0, _H_SWAY, cfg.sway_sigma_m_s**2)
 
     def _propulsion(self, m: Propulsion) -> Verdict:
         """The motors' state; stopped, it bounds the speed (coasting.py). Applied only while
