@@ -35,14 +35,17 @@ starboard accelerations a, l of the boat) the motion follows it, strapdown:
 so the IMU sees the boat slow down when the throttle is cut, which no random walk can, and
 sees the hull swing with the waves, which a slowly varying current cannot follow. Both
 accelerometer axes have a bias state: the sensor's and the attitude's levelling error (0.3
-degrees of roll is 0.05 m/s^2). The sideways channel forgets only slowly (tau_v, 30 s, far
-beyond the waves' periods): what is steady sideways is the current's and the leeway's. It was
-once high-passed at 2 s instead of modelling bl, to keep an unmodelled bias bounded
-(bias x tau_v); but a high-pass at the waves' periods lags and shrinks the waves' sideways
-velocity, and the GPS velocity innovations that leaves, rotated by the yaw's wobble, were
-taken as the split between the speed through the water and the current along the heading:
-on the windy transit the speed ran 1 m/s low and the current 1 m/s high in 400 s, with the
-filter growing surer of both (full NEES 24-26; 17 without waves, 12 with bl and 30 s).
+degrees of roll is 0.05 m/s^2). With GPS velocity the sideways channel forgets nothing
+(tau_v infinite): it was once high-passed at 2 s instead of modelling bl, to keep an
+unmodelled bias bounded (bias x tau_v); but a high-pass at the waves' periods lags and
+shrinks the waves' sideways velocity, and the GPS velocity innovations that leaves, rotated
+by the yaw's wobble, were taken as the split between the speed through the water and the
+current along the heading: on the windy transit the speed ran 1 m/s low and the current
+1 m/s high in 400 s, with the filter growing surer of both (full NEES 24-26; 17 without
+waves; the slide shrank as tau_v grew: 30 s, 100 s, 1e4 s). That the boat does not slide
+sideways through the water is then said only after a turn (filter.py `_turned`), and in a
+GPS outage v relaxes within seconds to its mean (`ProcessNoise.sway_rest`), as a damped
+hull's sway does, so bl's drift does not double-integrate into the position.
 Without an accelerometer the speed is a random walk (the throttle) and v stays 0. The yaw rate
 is a random walk (the rudder), the biases slow random walks, the current and the GPS error
 Gauss-Markov processes. Modelling the GPS error as a state (rather than as white noise) is
