@@ -12,9 +12,10 @@ import pytest
 
 from tests.e2e.test_commands import CAPTURE_M, LOIT_RADIUS_M, boat, running, state_event
 
-# Rover's RTL drives straight at the island until the daemon's route home is planned: a planner
-# job still running then (on a busy CPU) let the boat hit it (1 of 59 e2e tests under -n 2)
+# the route home must come before Rover's RTL reaches the island: under -n 2 it came 5.7 s after
+# rtl once and the boat hit it (since then RETURNING waits in LOITER for it, af400ad)
 pytestmark = pytest.mark.alone
+
 __all__ = ["boat", "running"]  # the fixtures, used by name
 
 
