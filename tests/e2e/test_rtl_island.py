@@ -8,7 +8,13 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from tests.e2e.test_commands import CAPTURE_M, LOIT_RADIUS_M, boat, running, state_event
+
+# the route home must come before Rover's RTL reaches the island: under -n 2 it came 5.7 s after
+# rtl once and the boat hit it (since then RETURNING waits in LOITER for it, af400ad)
+pytestmark = pytest.mark.alone
 
 __all__ = ["boat", "running"]  # the fixtures, used by name
 
