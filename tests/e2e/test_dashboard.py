@@ -59,6 +59,16 @@ class Page:
 
         return WebDriverWait(self.driver, timeout_s, 0.2).until(check, what)
 
+    def choose(self, css: str, value: str) -> None:
+        """Pick `value` in the section's <select> `css`, found afresh each try: the page may
+        render it anew between finding and choosing (a stale element, seen under load)."""
+
+        def pick() -> bool:
+            Select(self.section().find_element(By.CSS_SELECTOR, css)).select_by_value(value)
+            return True
+
+        self.wait(pick, what=f"choose {value!r} in {css}")
+
     def section(self):
         return self.driver.find_element(By.ID, f"vessel-{self.vessel_id}")
 
@@ -230,16 +240,14 @@ def test_events_fold_repeats_and_filter_and_the_cursor_shows_latitude_longitude(
 
     page.wait(lambda: folded() >= 118, 10, "repeats not folded")
     assert "failsafe no shore contact" in page.events()  # not pushed out by the repeats
-    kind = page.section().find_element(By.CSS_SELECTOR, "select.ev-kind")
-    Select(kind).select_by_value("failsafe")
+    page.choose("select.ev-kind", "failsafe")
     page.wait(lambda: page.events().splitlines()[0].endswith("no shore contact for 60 s"), 10)
     assert "obstacle_found" not in page.events()
-    Select(kind).select_by_value("")
-    sev = page.section().find_element(By.CSS_SELECTOR, "select.ev-sev")
-    Select(sev).select_by_value("warning")
+    page.choose("select.ev-kind", "")
+    page.choose("select.ev-sev", "warning")
     page.wait(lambda: "obstacle_found" not in page.events(), 10, "severity filter")
     assert "no shore contact" in page.events()
-    Select(sev).select_by_value("")
+    page.choose("select.ev-sev", "")
     # the cursor: latitude / longitude of the point under it (the boat's own datum)
     x, y = 20.0, 30.0
     browser.point_at(page.driver, vid, x, y)
