@@ -303,7 +303,6 @@ class PoseFilter:
         self._time_faults: Counter[str] = Counter()
         self._counts: Counter[tuple[str, str]] = Counter()
         self._attitude = (0.0, 0.0)  # the latest roll and pitch (level until one comes)
-
         self._accel_until = -math.inf  # the held accelerometer reading is stale after this
         self.driving: bool | None = None  # the autopilot's latest Propulsion (None: unknown)
         self._coasting = Coasting(cfg.stop_tau_s, cfg.stopped_speed_sigma)
