@@ -267,7 +267,7 @@ def targets(r: dict) -> dict[str, bool]:
         "heading<=3deg": r["heading_rmse_deg"] <= 3.0,
         "outliers:+<=10%": r["outlier_filter_rmse_m"] <= 1.1 * r["filter_rmse_m"],
         "all jumps rejected": r["outliers_rejected"] == r["outliers_total"],
-        "outage<=10m": r["outage_error_m"] <= 10.0,
+        "outage<=5m": r["outage_error_m"] <= 5.0,  # stopped by the EKF failsafe (issue 17)
         "outage in 3sigma": r["outage_within_3sigma"],
         "driving outage<=5m, 3sigma": r["driving_outage_error_m"] <= 5.0
         and r["driving_outage_mahalanobis"] <= 3.0,
