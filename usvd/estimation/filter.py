@@ -90,8 +90,8 @@ from usvd.geo import LocalFrame
 # re-anchor resets a state to before taking the measurement (GPS error: its process sigma).
 # The throttle gain's: any hull from a slow catamaran (k ~ 2.4 m/s) to a fast motorboat (10).
 PRIOR_SIGMA = np.array(
-    [100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3, 0.2, 10.0, 2.0, 10.0]
-    + [10.0]
+    [100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3, 0.2]  # physical
+    + [10.0, 2.0, 10.0, 10.0]  # the throttle's: k, sl, kr, kl
 )
 
 ACCEPTED = ("ok", "init", "reanchor")

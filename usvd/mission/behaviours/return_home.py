@@ -35,7 +35,7 @@ class ReturnHome(Behaviour):
         self.loitering = False  # out of RTL until the route is in: land on the line home
 
     def enter(self, ctx: Context, why: str) -> None:
-        self.reason, self.loitering = why, False
+        self.reason = why
 
     def holds_point(self) -> bool:
         """Near home, the radii HOME settles with are narrowed before it begins: with Rover's
@@ -92,13 +92,13 @@ class ReturnHome(Behaviour):
         """Home (HOME parks there; IDLE: keep station on it), or a station to go to (IDLE):
         the route is done with."""
         arrived, self.arrived, self.reason, self.near = self.arrived, False, "rtl", False
-        self.loitering = False
+        self.loitering = False  # from the next enter on, RTL drives until land is seen
         if to not in (S.IDLE, S.HOME):
             return
         ctx.route = ctx.follower = None
         ctx.planner.drop()
         if to == S.IDLE and arrived:  # home, without return_home: keep station on it
-            if ctx.autopilot.driving and ctx.home is not None:
+            if ctx.autopilot.driving:  # (arrived: home is known)
                 # GUIDED to home itself, where Rover's boats loiter on arrival. LOITER from
                 # up to 2 capture radii out held the boat's stopping point instead, at speed
                 # and at an angle more than a loiter radius beyond that (6.7 m off, once in CI)
