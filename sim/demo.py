@@ -370,7 +370,9 @@ class Shore:
 
         return cb
 
-    def rpc(self, verb: str, payload: dict | None = None, timeout_s: float = 10.0) -> dict:
+    def rpc(self, verb: str, payload: dict | None = None, timeout_s: float = 30.0) -> dict:
+        """The daemon's reply to `rpc/<verb>`; the wait is long because a loaded machine (CI on
+        both cores) can take over 10 s to answer the first one: a reply ends it at once."""
         return rpc_call(self.session, self.vessel_id, verb, payload, timeout_s)
 
     def put(self, key: str, payload: bytes | str) -> None:

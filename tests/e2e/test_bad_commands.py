@@ -38,7 +38,7 @@ def rejection(shore, key, before):
 
 def nothing_changed(shore):
     reply = shore.rpc("samples")
-    assert reply["ok"] and reply["samples"] == []
+    assert reply["ok"] and reply["samples"] == [], reply
     st = shore.latest_status()
     assert st["queue_length"] == 0 and st["current_task"] is None
 

@@ -61,9 +61,12 @@ def test_rover_reports_the_pack_as_its_analog_monitor_and_it_runs_out(start_sim,
         0, 1, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_ONLY,
         *offset(*here, east=60.0, north=60.0), 0, 0, 0, 0, 0, 0, 0, 0, 0,
     )  # fmt: skip
-    driving = c.wait("BATTERY_STATUS", lambda m: m.current_battery > 500, timeout=20)
-    assert driving.current_consumed > bs.current_consumed
-    assert driving.energy_consumed > 0 and driving.time_remaining > 0
+    # energy_consumed is in hJ (Rover: consumed Wh x 36): the first message at the motors' draw
+    # may still read 0 (on a loaded CI machine it did), so wait for the first that counts it
+    driving = c.wait(
+        "BATTERY_STATUS", lambda m: m.current_battery > 500 and m.energy_consumed > 0, timeout=20
+    )  # fmt: skip
+    assert driving.current_consumed > bs.current_consumed and driving.time_remaining > 0
     assert driving.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_OK
     # Rover's battery failsafe: 25 mAh left, RTL
     text = c.wait_text("Battery 1 is low", timeout=30)

@@ -196,3 +196,4 @@ def test_a_fleet_station_waits_for_the_fleets_lease_and_starts_once_taken_under_
     measured(ctx, b, [50.0])
     assert b.step(ctx) is None
     assert [what for what, _ in ctx.autopilot.actions] == ["start task f1"]
+    ctx.autopilot.close()
