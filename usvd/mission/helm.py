@@ -78,7 +78,6 @@ class Helm:
         self.route: Route | None = None
         self.follower: PathFollower | None = None
         self.progress: tuple[float, float | None] = (math.inf, None)
-        self.stuck = 0
         self.samples_taken = 0
         self.paused_by: str | None = None  # the failsafe that paused, to resume when it clears
         self.event = telemetry.event
@@ -216,7 +215,6 @@ class Helm:
     # --- the current task -------------------------------------------------------------------
     def end_task(self, reason: str) -> None:
         self.task = None
-        self.stuck = 0
         self.route = self.follower = None
         self.planner.drop()
         self.visit = Visit()

@@ -216,7 +216,6 @@ class Fake:
     route: object | None = None
     follower: object | None = None
     progress: tuple = (math.inf, None)
-    stuck: int = 0
     samples_taken: int = 0
     autopilot: Autopilot = field(default_factory=Autopilot)
     planner: Planner = field(default_factory=Planner)

@@ -1,8 +1,17 @@
 """RETURNING plans home from where the boat is, drives the route, and keeps station at home;
-no way home is a fault."""
+stalled on the way (aground, held, no progress) it plans home again from where it is; no way
+home, or no progress after the last re-plan, is a fault."""
 
 from usvd.control.route import NoRoute
 from usvd.mission.behaviours import Next, ReturnHome
+from usvd.mission.behaviours.headway import (
+    AGROUND_S,
+    BACK_OFF_M_S,
+    BACK_OFF_S,
+    HELD_S,
+    STUCK_S,
+    STUCK_TRIES,
+)
 from usvd.mission.state import MissionState as S
 from usvd.services.planner import Done
 
@@ -11,6 +20,15 @@ from .fake import CFG, Fake, Store, route, task
 
 def returning(**kw) -> Fake:
     return Fake(state=S.RETURNING, pos=(40.0, 0.0), home=(0.0, 0.0), **kw)
+
+
+def on_the_way(**kw) -> tuple[Fake, ReturnHome]:
+    """Entered RETURNING, the route home adopted, 30 m to go."""
+    ctx, b = returning(**kw), ReturnHome()
+    b.enter(ctx, "rtl")
+    ctx.adopt(route((40.0, 0.0), (0.0, 0.0)), "rtl", "planned")
+    ctx.pos = (30.0, 0.0)
+    return ctx, b
 
 
 def test_it_plans_home_then_follows_the_way_home():
@@ -120,3 +138,56 @@ def test_resuming_plans_home_again_from_here_in_rtl_meanwhile():
     assert ReturnHome().resume(ctx) is None
     assert ctx.route is None and ctx.planner.job is None
     assert ctx.autopilot.calls == [("mode", "RTL")]
+
+
+def test_aground_on_the_way_home_it_backs_off_then_plans_home_again_from_there():
+    ctx, b = on_the_way(heading_deg=270.0)
+    assert b.step(ctx) is None  # the clock starts
+    ctx.t += AGROUND_S
+    ctx.autopilot.calls.clear()
+    assert b.step(ctx) is None and ctx.kinds == ["aground"]
+    assert ctx.autopilot.calls == [("drive_on_heading", -BACK_OFF_M_S, 270.0)]
+    ctx.pos = (31.0, 0.0)  # astern
+    ctx.t += BACK_OFF_S
+    assert b.step(ctx) is None
+    assert ctx.autopilot.calls[-1] == ("goto", (31.0, 0.0)) and ctx.route is None
+    assert b.step(ctx) is None and ctx.planner.plans[-1] == ((31.0, 0.0), (0.0, 0.0))
+
+
+def test_held_by_the_autopilots_avoidance_on_the_way_home_it_maps_it_and_plans_again():
+    ctx, b = on_the_way(proximity_ahead=2.0)
+    b.step(ctx)
+    ctx.t += HELD_S
+    assert b.step(ctx) is None and ctx.kinds == ["avoidance_hold"] and ctx.route is None
+    assert b.step(ctx) is None and ctx.planner.plans[-1] == ((30.0, 0.0), (0.0, 0.0))
+
+
+def test_no_progress_home_plans_again_then_after_the_last_try_loiters_and_faults():
+    ctx, b = on_the_way(yaw_rate_deg_s=20.0)  # turning on the spot: not aground
+    for tries in range(1, STUCK_TRIES + 1):
+        assert b.step(ctx) is None  # the clock starts (on a fresh route after the first)
+        ctx.t += STUCK_S
+        assert b.step(ctx) is None and ctx.kinds.count("no_progress") == tries
+        if tries < STUCK_TRIES:
+            assert ctx.route is None and ctx.ended == []
+            b.step(ctx)  # plans home again
+            ctx.planner.finish(Done(None, route((30.0, 0.0), (0.0, 0.0))))
+    assert ctx.autopilot.calls[-1] == ("mode", "LOITER")
+    assert ctx.ended == [f"fault: no progress home after {STUCK_TRIES} re-plans"]
+
+
+def test_each_trip_home_counts_its_re_plans_afresh():
+    ctx, b = on_the_way(yaw_rate_deg_s=20.0)
+    for _ in range(STUCK_TRIES - 1):
+        b.step(ctx)
+        ctx.t += STUCK_S
+        b.step(ctx)
+        b.step(ctx)
+        ctx.planner.finish(Done(None, route((30.0, 0.0), (0.0, 0.0))))
+    b.exit(ctx, S.IDLE)
+    b.enter(ctx, "queue empty")  # a later trip home
+    ctx.adopt(route((30.0, 0.0), (0.0, 0.0)), "queue empty", "planned")
+    b.step(ctx)
+    ctx.t += STUCK_S
+    assert b.step(ctx) is None and ctx.kinds.count("no_progress") == STUCK_TRIES
+    assert ctx.ended == [] and ctx.route is None  # planning again, no fault

@@ -9,7 +9,7 @@ import pytest
 from usvd.control.route import NoRoute
 from usvd.grid import FREE, OBSTACLE, OccupancyGrid
 from usvd.mission.behaviours import Next, Transit
-from usvd.mission.behaviours.transit import (
+from usvd.mission.behaviours.headway import (
     AGROUND_S,
     AGROUND_TRIES,
     BACK_OFF_M_S,
@@ -94,7 +94,7 @@ def test_no_progress_re_plans_and_after_the_last_try_fails_the_task():
         assert b.step(ctx) is None  # the clock starts
         ctx.t += STUCK_S
         nxt = b.step(ctx)
-        assert ctx.stuck == tries and ctx.kinds.count("no_progress") == tries
+        assert ctx.kinds.count("no_progress") == tries
         if tries < STUCK_TRIES:
             assert nxt == Next(S.PLANNING, "no_progress")
     assert nxt is None and ctx.ended == [f"failed: no progress after {STUCK_TRIES} re-plans"]
@@ -112,7 +112,7 @@ def test_held_by_the_autopilots_avoidance_it_maps_what_the_proximity_sees_and_re
     ctx.t += HELD_S
     assert b.step(ctx) == Next(S.PLANNING, "held by the autopilot's avoidance")
     assert ctx.mapped_ahead == [HELD_RANGE_M]
-    assert ctx.kinds == ["avoidance_hold"] and ctx.stuck == 0  # not counted as no progress
+    assert ctx.kinds == ["avoidance_hold"]  # not counted as no progress
 
 
 def test_re_plans_for_map_changes_are_no_progress():
@@ -198,7 +198,7 @@ def test_aground_it_backs_off_astern_on_its_heading_then_plans_again_from_there(
     ctx.t += AGROUND_S
     ctx.autopilot.calls.clear()
     assert b.step(ctx) is None
-    assert ctx.kinds == ["aground"] and ctx.stuck == 0  # not counted as no progress
+    assert ctx.kinds == ["aground"]  # not counted as no progress
     assert ctx.autopilot.calls == [("drive_on_heading", -BACK_OFF_M_S, 80.0)]
     ctx.pos, ctx.heading_deg = (9.0, -0.2), 75.0  # astern; the heading it backs on is kept
     ctx.t += BACK_OFF_S / 2

@@ -79,7 +79,6 @@ class Context(Protocol):
     route: object | None  # usvd.control.route.Route being followed
     follower: object | None  # usvd.control.follower.PathFollower on it
     progress: tuple[float, float | None]  # (best distance to the goal, since)
-    stuck: int  # re-plans for no progress in this task
     samples_taken: int
     autopilot: object  # usvd.services.commands.AutopilotCommands
     planner: object  # usvd.services.planner.PlannerService
