@@ -422,15 +422,23 @@ def test_position_targets_need_acc_ignore_and_guided(start_sim, tmp_path):
     c.wait("POSITION_TARGET_GLOBAL_INT", lambda m: (m.lat_int, m.lon_int) == target)
     # now it goes (within seconds of simulated time; a loaded machine runs the sim slower)
     c.wait("SIMSTATE", lambda m: metres_between(start, (m.lat / 1e7, m.lng / 1e7)) > 10.0, 20.0)
-    # a velocity target (position ignored): 1 m/s to the east, kept while it is repeated
-    for _ in range(10):
+    # a velocity target (position ignored): 1 m/s to the east, kept while it is repeated. It is
+    # repeated until the boat heads east at 1 m/s (0.5 s of wall time is 10 simulated seconds,
+    # unless a loaded machine runs the simulator slower: under -n 2 it once did not turn in time)
+    def heading_and_speed() -> tuple[float, float] | None:
+        att, hud = c.m.messages.get("ATTITUDE"), c.m.messages.get("VFR_HUD")  # the latest
+        return None if att is None or hud is None else (math.degrees(att.yaw), hud.groundspeed)
+
+    def east_at_1_m_s(hs) -> bool:
+        return hs is not None and abs(hs[0] - 90.0) < 20.0 and abs(hs[1] - 1.0) <= 0.35
+
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end and not east_at_1_m_s(heading_and_speed()):
         c.m.mav.set_position_target_global_int_send(
             0, 1, 1, mavlink.MAV_FRAME_GLOBAL_INT, 0x0DC7, 0, 0, 0, 0.0, 1.0, 0, 0, 0, 0, 0, 0
         )
         c.drain(0.05)
-    att = c.wait("ATTITUDE")
-    assert abs(math.degrees(att.yaw) - 90.0) < 20.0
-    assert c.wait("VFR_HUD").groundspeed == pytest.approx(1.0, abs=0.35)
+    assert east_at_1_m_s(heading_and_speed()), heading_and_speed()
     c.wait_text("target not received last 3.0 secs, stopping")  # GUID_TIMEOUT
 
 
