@@ -65,17 +65,6 @@ def test_sector_sees_forward_not_behind():
     assert not mask[5, 2] and not mask[8, 5] and not mask[5, 9]
 
 
-def test_reveal_copies_truth_and_reports_changes():
-    truth = OccupancyGrid.from_ascii("....\n.#..\n....")
-    known = OccupancyGrid(np.full(truth.shape, UNKNOWN, np.uint8))
-    changed = known.reveal(truth, known.square_mask(1, 1, half=1))
-    assert len(changed) == 9
-    assert known.cells[1, 1] == OBSTACLE and known.cells[0, 0] == FREE
-    assert known.cells[0, 3] == UNKNOWN
-    assert len(known.reveal(truth, known.square_mask(1, 1, half=1))) == 0
-    assert known.version == 1
-
-
 @pytest.mark.parametrize("suffix", [".npy", ".png", ".txt"])
 def test_save_and_load_round_trip(tmp_path, suffix):
     grid = OccupancyGrid.from_ascii("#.?.\n..#?\n?...")

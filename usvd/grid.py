@@ -173,22 +173,6 @@ class OccupancyGrid:
         ] = True
         return mask
 
-    def reveal(self, truth: OccupancyGrid | np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """Copy the truth into the cells under `mask`; return the (rows, cols) that changed.
-
-        Revealed cells become FREE or OBSTACLE (the truth never holds UNKNOWN for a seen cell).
-        """
-        true_cells = truth.cells if isinstance(truth, OccupancyGrid) else np.asarray(truth)
-        if true_cells.shape != self.shape:
-            raise ValueError(f"truth shape {true_cells.shape} differs from grid {self.shape}")
-        seen = np.where(true_cells == OBSTACLE, OBSTACLE, FREE).astype(np.uint8)
-        changed = mask & (self.cells != seen)
-        idx = np.nonzero(changed)
-        if idx[0].size:
-            self.cells[idx] = seen[idx]
-            self._version += 1
-        return np.stack(idx, axis=1) if idx[0].size else np.empty((0, 2), dtype=np.intp)
-
     def mark(self, rows: np.ndarray, cols: np.ndarray, value: int) -> int:
         """Set cells to `value` (e.g. obstacles from a range sensor); return how many changed."""
         if value not in (FREE, OBSTACLE, UNKNOWN):
