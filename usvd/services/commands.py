@@ -2,19 +2,23 @@
 
 One command sequence (an "action") runs at a time; the mission steps only when none runs and
 after a refused one's back-off (`waiting`). A refused or timed-out command is said as a
-`command_refused` event and tried again later by the behaviour that asked.
+`command_refused` event and tried again later by the behaviour that asked; so is an action
+that failed otherwise (a store write on a full disk, a bug), logged with its traceback.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import time
 from collections.abc import Callable, Coroutine
 
 from usvd.autopilot import AutopilotLink, CommandError
 from usvd.geo import LocalFrame
 from usvd.pump import PumpFailed
+
+log = logging.getLogger("usvd")
 
 
 class AutopilotCommands:
@@ -42,14 +46,22 @@ class AutopilotCommands:
                 await coro
                 self._failures = 0
             except (CommandError, PumpFailed) as exc:
-                self._failures += 1
-                self.retry_at = time.monotonic() + min(2.0 * self._failures, 10.0)
-                self.event("command_refused", f"{what}: {exc}", severity="warning")
+                self._refused(f"{what}: {exc}", "warning")
             except (TimeoutError, asyncio.TimeoutError):
                 self.retry_at = time.monotonic() + 2.0
                 self.event("command_refused", f"{what}: timed out", severity="warning")
+            except Exception as exc:  # noqa: BLE001 - e.g. the store's disk full: not the loop's
+                log.exception("%s failed", what)
+                self._refused(f"{what}: {type(exc).__name__}: {exc}", "error")
 
         self.action = asyncio.ensure_future(wrapped())
+
+    def _refused(self, message: str, severity: str) -> None:
+        """Said, and no new action for a while: 2 s more for each failure in a row, 10 s at
+        most."""
+        self._failures += 1
+        self.retry_at = time.monotonic() + min(2.0 * self._failures, 10.0)
+        self.event("command_refused", message, severity=severity)
 
     @property
     def waiting(self) -> bool:
