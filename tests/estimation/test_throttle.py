@@ -178,3 +178,15 @@ def test_a_boat_creeping_bow_into_the_current_learns_its_gain_below_cruise():
     assert math.sqrt(est.covariance[KL, KL]) < 2.0 and est.state[KL] > 0.0
     assert math.sqrt(est.covariance[KR, KR]) == pytest.approx(10.0)  # never astern
     assert error <= 5.0 and distance <= math.sqrt(CHI2_2D_99), f"{error:.1f} m, {distance:.2f}"
+
+
+def test_the_thrust_the_hull_feels_averages_a_station_keeping_controllers_throttle():
+    """Rover's LOITER throttle jumps between 0 and 6% from reading to reading: on average the
+    hull has next to no thrust (below min_low); a steady 8% astern is thrust."""
+    chatter, astern = _speed(), _speed()
+    rng = np.random.default_rng(3)
+    for k in range(1, 120):  # 60 s at 2 Hz
+        chatter.feature(0.5 * k, float(rng.choice([0.0, 0.0, 0.01, 0.06])))
+        astern.feature(0.5 * k, -0.08)
+    assert 0.0 < chatter.thrust < 0.02
+    assert astern.thrust == pytest.approx(-0.08, rel=0.01)

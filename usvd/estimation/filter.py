@@ -24,8 +24,10 @@ Rules the filter keeps, whatever it is fed:
 - Between fixes and through GPS outages the filter dead-reckons on heading, gyro, the
   accelerometer (levelled with the attitude's roll and pitch), the autopilot's throttle (its
   speed through the water, learned from the GPS: throttle.py) and the current, with the
-  covariance growing as the process noise says; stopped (HOLD, disarmed), the boat drifts
-  with the current (coasting.py). Without GPS velocity the sideways velocity relaxes to its
+  covariance growing as the process noise says; with its motors stopped (HOLD, disarmed)
+  the hull coasts to rest through the water, and at next to no throttle to the speed it was
+  seen to make there (the lw state), and the boat drifts with that and the current
+  (coasting.py). Without GPS velocity the sideways velocity relaxes to its
   last mean within seconds, as a hull's damped sway does (`_motion`).
 - After each turn of `turn_rad` the boat is taken not to slide sideways through the water
   (`_turned`): what tells its speed through the water from the current, which the GPS on a
@@ -70,6 +72,7 @@ from usvd.estimation.motion import (
     GN,
     KL,
     KR,
+    LW,
     PSI,
     SL,
     B,
@@ -92,6 +95,7 @@ from usvd.geo import LocalFrame
 PRIOR_SIGMA = np.array(
     [100.0, 100.0, math.pi, 2.0, 0.5, 0.02, 0.5, 0.5, 0.0, 0.0, 0.2, 0.3, 0.2]  # physical
     + [10.0, 2.0, 10.0, 10.0]  # the throttle's: k, sl, kr, kl
+    + [0.0]  # the idle hull's speed: its process sigma
 )
 
 ACCEPTED = ("ok", "init", "reanchor")
@@ -102,7 +106,7 @@ _ANCHORS = {
     "gps_vel": (S, CE, CN, V, SL),
     "imu": (R, B),
     "heading": (PSI,),
-    "propulsion": (S, SL),
+    "propulsion": (S, SL, LW),
     "throttle": (K, SL, KR, KL),
     "sway": (V,),
 }
@@ -119,8 +123,13 @@ _H_POS = np.zeros((2, DIM))
 _H_POS[0, X] = _H_POS[1, Y] = _H_POS[0, GE] = _H_POS[1, GN] = 1.0  # fix = position + GPS error
 _H_GYRO = (R, B)  # scalar measurements of a sum of states (see `PoseFilter._apply`)
 _H_HEADING = (PSI,)
-_H_SPEED = (S,)
 _H_SWAY = (V,)
+# what the speed through the water settles at without thrust: 0 with the motors stopped (the
+# leeway the hull then has is unknown: coasting.py's rest sigma), lw at next to no throttle
+_H_STOPPED = np.zeros((1, DIM))
+_H_STOPPED[0, S] = 1.0
+_H_IDLE = _H_STOPPED.copy()
+_H_IDLE[0, LW] = -1.0
 
 
 @dataclass(frozen=True)
@@ -144,7 +153,7 @@ class FilterConfig:
     max_gyro_rate_rad_s: float = 5.0
     max_accel_m_s2: float = 100.0  # beyond this an accelerometer reading is not a boat's
     accel_hold_s: float = 0.5  # an accelerometer reading drives the speed this long at most
-    stop_tau_s: float = 5.0  # motors stopped: the speed through the water decays at least so
+    stop_tau_s: float = 5.0  # no thrust: the speed beyond its rest decays at least so
     stopped_speed_sigma: float = 0.2  # m/s through the water at rest (wind, waves)
     vel_excess_s: float = 30.0  # memory of the GPS velocity's excess over the model
     throttle_lag_s: float = 1.0  # the hull follows a change of throttle within about this
@@ -294,6 +303,7 @@ class PoseFilter:
         self._ekf.x = np.zeros(DIM)
         self._prior = PRIOR_SIGMA.copy()
         self._prior[[GE, GN]] = cfg.process.gps_error_sigma
+        self._prior[LW] = cfg.process.idle_sigma
         self._ekf.P = np.diag(self._prior**2)
         self._time: float | None = None
         self._anchored = False
@@ -305,6 +315,8 @@ class PoseFilter:
         self._attitude = (0.0, 0.0)  # the latest roll and pitch (level until one comes)
         self._accel_until = -math.inf  # the held accelerometer reading is stale after this
         self.driving: bool | None = None  # the autopilot's latest Propulsion (None: unknown)
+        self._throttle_now: float | None = None  # its latest throttle (None: none yet)
+        self._stopped: bool | None = None  # what the hull coasts to: motors stopped, or idle
         self._coasting = Coasting(cfg.stop_tau_s, cfg.stopped_speed_sigma)
         self._vel_excess = InnovationExcess(cfg.vel_excess_s)  # what the model cannot follow
         self._throttle_speed = ThrottleSpeed(
@@ -518,24 +530,50 @@ class PoseFilter:
             self._apply("sway", 0.0, _H_SWAY, cfg.sway_sigma_m_s**2)
 
     def _propulsion(self, m: Propulsion) -> Verdict:
-        """The motors' state; stopped, it bounds the speed (coasting.py). Applied only while
-        the filter is less sure than that bound, so repeating it at every heartbeat does not
-        make it overconfident."""
+        """The motors' state; stopped, the hull coasts to rest (`_unpowered`)."""
         self.driving = m.driving
-        sigma = self._coasting.bound(m.t, m.driving, float(self._ekf.x[S]))
-        if sigma is None or self._ekf.P[S, S] <= sigma**2:
+        return self._unpowered(m.t, m.driving and self._thrust())
+
+    def _thrust(self) -> bool:
+        """Does the hull have thrust: the latest throttle or the one it feels on average
+        (throttle.py) from `min_low_throttle` on? Yes before any throttle reading. Either
+        alone misleads: the average lags a throttle opened (at 100% the hull makes 0.7 m/s
+        within 1 s), the latest flickers with a station-keeping controller (0-6%)."""
+        if self._throttle_now is None:
+            return True
+        low = self.config.min_low_throttle
+        return abs(self._throttle_now) >= low or abs(self._throttle_speed.thrust) >= low
+
+    def _unpowered(self, t: float, powered: bool) -> Verdict:
+        """Without thrust the speed through the water is, within the coasting bound
+        (coasting.py), 0 with the motors stopped and lw at next to no throttle (0 = s - lw:
+        with GPS, what teaches lw). Applied only while the filter is less sure than that
+        bound, so repeating it at every heartbeat and throttle reading does not make it
+        overconfident; not before a first fix (the state is then only the prior)."""
+        stopped = not self.driving
+        if stopped != self._stopped:  # coasting to another speed
+            self._stopped = stopped
+            self._coasting.restart()
+        h = (_H_STOPPED if stopped else _H_IDLE)[0]
+        x, p = self._ekf.x, self._ekf.P
+        sigma = self._coasting.bound(t, powered, float(h @ x))
+        if sigma is None or not self._anchored or float(h @ p @ h) <= sigma**2:
             return self._verdict("propulsion", "ok")
-        return self._apply("propulsion", 0.0, _H_SPEED, sigma**2)
+        return self._apply("propulsion", np.zeros(1), h[None, :], np.array([[sigma**2]]))
 
     def _throttle(self, m: Throttle) -> Verdict:
         """The throttle while driving: the speed through the water is k sqrt(throttle) at
         cruise, kl sqrt(throttle) creeping ahead below it, -kr sqrt(-throttle) astern, each
         gain learned (throttle.py), speed and throttle smoothed alike. Not used ("idle") when
-        stopped, near rest, braking or before the motors' state is known."""
-        x, p = self._ekf.x, self._ekf.P
+        stopped, near rest, braking or before the motors' state is known; near zero while
+        driving, the hull has no thrust (`_unpowered`)."""
+        self._throttle_now = float(m.fraction)
         regime = self._throttle_speed.feature(m.t, float(m.fraction))
+        if self.driving:
+            self._unpowered(m.t, self._thrust())
         if regime is None or not self.driving:
             return self._verdict("throttle", "idle")
+        x, p = self._ekf.x, self._ekf.P
         f, name = regime
         # below cruise the relation holds going the throttle's way: astern while going ahead
         # is braking (Rover slows so for a pivot), ahead while going astern likewise

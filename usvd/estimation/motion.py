@@ -24,6 +24,10 @@ State (local ENU metres of a `LocalFrame`, headings clockwise from north):
     kl        the same gain ahead below `FilterConfig.min_throttle`: a boat holding a
               station bow into the current creeps ahead at a few percent, where the hull's
               linear drag and the wind make it another relation than at cruise
+    lw        the speed through the water along the heading that the hull settles at with next
+              to no throttle (m/s): holding a station bow into the current at 0-6%, the wind's
+              push and that little thrust; learned from the boat's own GPS there, and what the
+              speed relaxes to there in an outage (`usvd.estimation.coasting`)
 
 A boat's velocity over ground is its speed along the heading, its sideways motion and the
 current,
@@ -60,12 +64,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-X, Y, PSI, S, R, B, CE, CN, GE, GN, BA, V, BL, K, SL, KR, KL = range(17)
+X, Y, PSI, S, R, B, CE, CN, GE, GN, BA, V, BL, K, SL, KR, KL, LW = range(18)
 STATE_NAMES = (
     "x", "y", "psi", "s", "r", "b", "ce", "cn", "ge", "gn", "ba", "v", "bl", "k", "sl", "kr",
-    "kl",
+    "kl", "lw",
 )
-PHYSICAL = K  # the states before K are the boat's and its sensors'; K, SL, KR, KL the throttle's
+# the states before K are the boat's and its sensors'; K, SL, KR, KL the throttle's relations
+# and LW the idle hull's (model parameters, with no truth to score them against)
+PHYSICAL = K
 DIM = len(STATE_NAMES)
 _EYE = np.eye(DIM)
 
@@ -97,18 +103,24 @@ class ProcessNoise:
     # (m/s)^2/s: the throttle-to-speed gain drifts slowly (load, fouling, battery voltage)
     throttle_gain: float = 1e-7
     speed_smooth_s: float = 4.0  # s: the smoothing of sl (and of the throttle it is compared to)
+    # the idle hull's speed: the wind's push (a few percent of a breeze: the simulator's 1.5 m
+    # catamaran drifts at 0.1-0.4 m/s in 2-4 m/s of wind) and a little thrust, changing as the
+    # wind does
+    idle_sigma: float = 0.3  # m/s, stationary std
+    idle_tau: float = 600.0  # s
 
     def densities(self, accelerometer: bool = False) -> np.ndarray:
         """The diagonal of Q per second; `accelerometer`: the speed follows the IMU."""
         q_current = 2.0 * self.current_sigma**2 / self.current_tau
         q_gps = 2.0 * self.gps_error_sigma**2 / self.gps_error_tau
+        q_idle = 2.0 * self.idle_sigma**2 / self.idle_tau
         speed = self.speed_imu if accelerometer else self.speed
         bias = self.accel_bias if accelerometer else 0.0
         sway = self.speed_imu if accelerometer else 0.0
         return np.array(
             [self.pos, self.pos, self.heading, speed, self.yaw_rate, self.gyro_bias]
             + [q_current, q_current, q_gps, q_gps, bias, sway, bias, self.throttle_gain, 0.0]
-            + [self.throttle_gain, self.throttle_gain]
+            + [self.throttle_gain, self.throttle_gain, q_idle]
         )
 
 
@@ -139,6 +151,7 @@ def transition(
     sn, cs = math.sin(psi_mid), math.cos(psi_mid)
     decay = math.exp(-dt / noise.current_tau)
     decay_gps = math.exp(-dt / noise.gps_error_tau)
+    decay_lw = math.exp(-dt / noise.idle_tau)
     xs[X] += (s_mid * sn + v_mid * cs + xs[CE]) * dt
     xs[Y] += (s_mid * cs - v_mid * sn + xs[CN]) * dt
     xs[PSI] = math.remainder(psi + r * dt, 2.0 * math.pi)
@@ -149,6 +162,7 @@ def transition(
     xs[CN] *= decay
     xs[GE] *= decay_gps
     xs[GN] *= decay_gps
+    xs[LW] *= decay_lw
     f = _EYE.copy()
     h = 0.5 * dt  # d(mid)/d(rate)
     # derivatives of s_mid over R, V, BA and of v_mid over S, R (both 1 over their own state);
@@ -174,6 +188,7 @@ def transition(
     f[PSI, R] = dt
     f[CE, CE] = f[CN, CN] = decay
     f[GE, GE] = f[GN, GN] = decay_gps
+    f[LW, LW] = decay_lw
     f[SL, S], f[SL, SL] = follow, 1.0 - follow
     return np.array(xs), f
 

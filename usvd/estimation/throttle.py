@@ -71,6 +71,14 @@ class ThrottleSpeed:
         # (reverse throttle while going ahead) does not drag the one ahead down
         self._ahead = [0.0, 0.0]
         self._astern = [0.0, 0.0]
+        self._thrust = [0.0, 0.0]  # the throttle itself (signed), lagged and smoothed
+
+    @property
+    def thrust(self) -> float:
+        """The throttle (signed, -1..1) as the hull feels it: through its lag and the
+        smoothing. Near zero the hull has no thrust on average, whatever a station-keeping
+        controller's throttle does from reading to reading (coasting.py)."""
+        return self._thrust[1]
 
     def feature(self, t: float, throttle: float) -> tuple[float, str] | None:
         """(the smoothed square root of the throttle, negative astern; its regime) after a
@@ -81,9 +89,13 @@ class ThrottleSpeed:
         dt = 0.0 if self._t is None else max(t - self._t, 0.0)
         self._t = t
         lag, smooth = -math.expm1(-dt / self.lag_s), -math.expm1(-dt / self.smooth_s)
-        for chain, f in ((self._ahead, max(throttle, 0.0)), (self._astern, max(-throttle, 0.0))):
+        for chain, f in (
+            (self._ahead, math.sqrt(max(throttle, 0.0))),
+            (self._astern, math.sqrt(max(-throttle, 0.0))),
+            (self._thrust, throttle),
+        ):
             chain[1] += smooth * (chain[0] - chain[1])
-            chain[0] += lag * (math.sqrt(f) - chain[0])
+            chain[0] += lag * (f - chain[0])
         ahead, astern = self._ahead[1], self._astern[1]
         cruise, low = self.min_throttle, self.min_low
         if throttle >= cruise:
