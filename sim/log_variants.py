@@ -113,15 +113,32 @@ def _drive_start(source: Path) -> tuple[int, tuple[float, float]]:
     raise ValueError(f"{source}: no CLIENT pattern and target lines")
 
 
+def _gm_spec(spec: str, seed: int) -> tuple[float, float, int]:
+    """(sigma m, tau s, seed) of a `--gm` SIGMA:TAU[:SEED] (the run's seed if none)."""
+    parts = spec.split(":")
+    if len(parts) not in (2, 3):
+        raise ValueError(f"--gm {spec}: expected SIGMA:TAU or SIGMA:TAU:SEED")
+    try:
+        sigma, tau = float(parts[0]), float(parts[1])
+        seed = int(parts[2]) if len(parts) == 3 else seed
+    except ValueError:
+        raise ValueError(f"--gm {spec}: SIGMA and TAU are numbers, SEED an integer") from None
+    if not (sigma >= 0.0 and tau > 0.0 and math.isfinite(sigma + tau)):
+        raise ValueError(f"--gm {spec}: SIGMA must be >= 0 and TAU > 0")
+    return sigma, tau, seed
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.log_variants", description=__doc__)
     parser.add_argument("source", type=Path)
     parser.add_argument("outdir", type=Path)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--only", nargs="+", metavar="NAME", help="write only these variants")
-    parser.add_argument("--gm", nargs="+", default=[], metavar="SIGMA:TAU",
+    parser.add_argument("--gm", nargs="+", default=[], metavar="SIGMA:TAU[:SEED]",
                         help="also Gauss-Markov variants with these per-axis sigma (m) and"
-                        " tau (s), the receiver still reporting its white noise")  # fmt: skip
+                        " tau (s), the receiver still reporting its white noise; each with"
+                        " its own seed if given (one seed for all draws the same normals,"
+                        " so its variants' errors are alike in shape)")  # fmt: skip
     args = parser.parse_args(argv)
     args.outdir.mkdir(parents=True, exist_ok=True)
     start, origin = _drive_start(args.source)
@@ -140,9 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.only:
         variants = {k: v for k, v in variants.items() if k in args.only}
     for spec in args.gm:
-        sigma, tau = (float(v) for v in spec.split(":"))
-        noise = _FixNoise(args.seed, 0.0, sigma, tau)
-        variants[f"gm{sigma:g}_tau{tau:g}_seed{args.seed}"] = (_noisy(frame, noise, None), None)
+        try:
+            sigma, tau, seed = _gm_spec(spec, args.seed)
+        except ValueError as exc:
+            parser.error(str(exc))
+        noise = _FixNoise(seed, 0.0, sigma, tau)
+        variants[f"gm{sigma:g}_tau{tau:g}_seed{seed}"] = (_noisy(frame, noise, None), None)
     for name, (change, outage) in variants.items():
         out = args.outdir / f"{stem}_{name}.jsonl.xz"
         write_variant(args.source, out, change, outage)
