@@ -33,7 +33,8 @@ class Stall(Enum):
 
     HELD = "held by the autopilot's avoidance"  # mapped what it sees: plan round it
     AGROUND = "aground"  # backing off has begun (`Headway.back_off`)
-    STUCK = "no_progress"  # no closer for STUCK_S: plan again (`Headway.stuck` times so far)
+    STUCK = "no_progress"  # no closer for STUCK_S: plan again
+    GAVE_UP = "no progress"  # STUCK the STUCK_TRIES-th time on this leg: no more re-plans
 
 
 class Headway:
@@ -43,26 +44,26 @@ class Headway:
 
     def __init__(self) -> None:
         self._leg: str | None = None
-        self._holds = self._groundings = self.stuck = 0  # on this leg
+        self._holds = self._groundings = self._stuck = 0  # on this leg
         self._route: tuple[object, float] = (None, 0.0)  # (the route's follower, since when)
         self.backing: tuple[float, float, float] | None = None  # until, speed, heading
 
     def check(self, ctx: Context, leg: str, to_goal: float) -> Stall | None:
         """Whether the boat, `to_goal` metres from the leg's end along its route, is stalled,
         each said as an event (avoidance_hold, aground, no_progress); AGROUND starts the
-        back-off."""
+        back-off, GAVE_UP is the last no_progress this leg has."""
         if leg != self._leg:
-            self._leg, self._holds, self._groundings, self.stuck = leg, 0, 0, 0
+            self._leg, self._holds, self._groundings, self._stuck = leg, 0, 0, 0
         stalled = self._stalled_s(ctx, to_goal)
         if self._held_by_avoidance(ctx, to_goal, stalled):
             return Stall.HELD
         if self._ran_aground(ctx, stalled):
             return Stall.AGROUND
         if stalled >= STUCK_S:
-            self.stuck += 1
+            self._stuck += 1
             ctx.event("no_progress", f"{to_goal:.0f} m to go, no closer for {STUCK_S:.0f} s",
                       severity="warning", task_id=_task_id(ctx))  # fmt: skip
-            return Stall.STUCK
+            return Stall.GAVE_UP if self._stuck >= STUCK_TRIES else Stall.STUCK
         return None
 
     def _stalled_s(self, ctx: Context, to_goal: float) -> float:

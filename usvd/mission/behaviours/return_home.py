@@ -90,7 +90,7 @@ class ReturnHome(Behaviour):
         stall = self.headway.check(ctx, f"home {self.trip}", g.distance_to_goal)
         if stall is Stall.AGROUND:
             self._back_off(ctx, pos)
-        elif stall is Stall.STUCK and self.headway.stuck >= STUCK_TRIES:
+        elif stall is Stall.GAVE_UP:
             self._give_up(ctx, f"no progress home after {STUCK_TRIES} re-plans")
         elif stall is not None:  # held by the avoidance (mapped), or no progress
             self._drop_route(ctx)

@@ -43,10 +43,10 @@ class Transit(Behaviour):
             return Next(S.PLANNING, stall.value) if can_plan(ctx) else None
         if stall is Stall.AGROUND:
             return self._back_off(ctx, pos)
+        if stall is Stall.GAVE_UP:
+            ctx.fail_task(f"no progress after {STUCK_TRIES} re-plans")
+            return None
         if stall is Stall.STUCK:
-            if self.headway.stuck >= STUCK_TRIES:
-                ctx.fail_task(f"no progress after {STUCK_TRIES} re-plans")
-                return None
             return Next(S.PLANNING, stall.value) if can_plan(ctx) else None
         if held(ctx):
             return None  # stopped until the planner's answer is in
