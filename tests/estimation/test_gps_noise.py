@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from usvd.estimation.gps_noise import TAU_PRIOR_S, GpsNoise, beyond_horizon
+from usvd.estimation.gps_noise import MARGIN, SHOWN_PRIOR_M, UNSEEN_PRIOR_M, GpsNoise, shrunk
 
 
 def _feed(noise: GpsNoise, seconds: float, white=2.5, gm=0.0, tau=30.0, vel=0.0, speed=0.0,
@@ -40,7 +40,9 @@ def test_an_honest_white_receiver_is_found_honest_and_free_of_slow_error(speed):
     _feed(noise, 300.0, white=2.5, speed=speed, seed=1)
     m = noise.model()
     assert m.white == pytest.approx(1.0, abs=0.12)  # the boat's motion cancels
-    assert m.slow == 0.0 and m.tau_s is None
+    # nothing shown: about the modest prior of the errors too slow to show, and slow
+    assert m.slow * 2.5**2 < 2.5 * UNSEEN_PRIOR_M**2
+    assert m.tau_s > 3.0 * m.horizon_s
     assert m.horizon_s == pytest.approx(90.0)
 
 
@@ -94,17 +96,38 @@ def test_a_short_span_of_lags_does_not_size_a_slow_error_from_the_start_of_its_r
     _feed(noise, 40.0, white=2.5, gm=3.0, tau=30.0, speed=3.0, seed=0, ref=2.5)
     m = noise.model()
     assert m.horizon_s == pytest.approx(30.0)
-    assert m.tau_s <= 3.0 * m.horizon_s
     assert m.slow * 2.5**2 < 8.0**2  # the truth: 3^2, plus the few stretches' uncertainty
 
 
-def test_the_prior_slower_than_the_horizon_shrinks_as_the_horizon_grows():
-    shares = [beyond_horizon(h, 0.7)[0] for h in (0.0, 30.0, 90.0, 300.0, 3600.0)]
-    assert shares[0] == pytest.approx(0.49)  # nothing measured yet: the whole prior
-    assert all(np.diff(shares) < 0.0)
-    assert shares[-1] == 0.0  # an hour of lags shows every tau the prior allows
-    _, tau = beyond_horizon(90.0, 0.7)
-    assert 90.0 < tau < TAU_PRIOR_S[1]  # its process noise is that of errors slower than 90 s
+def test_a_faint_slow_error_counts_from_the_first_fits():
+    """2 m changing over 60 s under 2.5 m of white noise, 45 s of fixes: too faint for a
+    test of significance (which left it out for a minute or two: NEES 20-30), counted at
+    once for what it may be; a white receiver over the same time is told much less."""
+    def claims(**kw):
+        out = []
+        for seed in range(10):
+            noise = GpsNoise()
+            _feed(noise, 45.0, white=2.5, speed=3.0, seed=seed, **kw)
+            out.append(noise.model().slow * 2.5**2)
+        return np.array(out)
+
+    slow, white = claims(gm=2.0, tau=60.0), claims()
+    assert slow.mean() > 1.0  # m^2 (the truth 4)
+    assert slow.mean() > 2.0 * white.mean()
+    assert white.mean() < 2.5 * UNSEEN_PRIOR_M**2
+
+
+def test_a_fitted_slow_variance_is_shrunk_by_its_uncertainty_not_cut_by_a_threshold():
+    prior = SHOWN_PRIOR_M**2
+    # nothing known: the prior (exponential: its spread is its mean); well known: the fit;
+    # in between, steadily
+    assert shrunk(0.0, 100.0 * prior, prior)[1] == pytest.approx((1 + MARGIN) * prior, rel=0.05)
+    assert shrunk(4.0, 0.01, prior)[1] == pytest.approx(4.0, rel=0.01)
+    means = [shrunk(g, 1.0, prior)[1] for g in np.linspace(-2.0, 6.0, 81)]
+    assert all(np.diff(means) > 0.0) and max(np.diff(means)) < 0.1 + 1e-9  # no jump
+    assert means[0] > 0.0  # a negative fit is a small variance, never none
+    # the evidence: a fit near zero with a small error refutes a large slow error
+    assert shrunk(0.0, 0.05, prior)[0] < shrunk(5.0, 0.05, prior)[0]
 
 
 @pytest.mark.parametrize("bias, expected", [(0.0, 0.0), (1.5, 1.5**2 / (2.5**2 + 1.5**2))])

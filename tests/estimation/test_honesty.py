@@ -13,6 +13,10 @@ pooled share inside within 0.93-1 (5th percentile). So: >= 95% of all estimates 
 their 99% ellipse and the pooled NEES mean within 1-3, as the issue asks, and no variant's
 NEES mean beyond what a told filter reaches once in a hundred (`CHANCE_NEES`). The seeds were
 set before the filter was run on them.
+
+Honest from the first minute: over each drive's first 100 s, when the fixes have shown the
+slow error only faintly, still >= 95% inside (a filter that counted the slow error only
+once it was two standard errors of its fit had 94%, NEES 20-30 for a minute or two on some).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy as np
 import pytest
 
 from sim import log_variants
-from sim.bench_replay import SHIPPED_LOG, replay
+from sim.bench_replay import CHI2_2D_99, SHIPPED_LOG, replay
 
 # (sigma m, tau s, seed): seeds 60-69, none of them looked at while the model was made
 VARIANTS = [
@@ -30,6 +34,7 @@ VARIANTS = [
 ]  # fmt: skip
 # the 99th percentile of a told filter's position NEES mean over one variant (simulated)
 CHANCE_NEES = 8.0
+FIRST_S = 100.0  # the drive's first minutes
 
 
 pytestmark = pytest.mark.skipif(
@@ -46,9 +51,14 @@ def figures(tmp_path_factory):
     result = {}
     for s, t, seed in VARIANTS:
         (path,) = out.glob(f"*_gm{s}_tau{t}_seed{seed}.jsonl.xz")
-        result[(s, t, seed)] = f = replay(path).figures()
+        scores = replay(path)
+        f = scores.figures()
+        since = (np.asarray(scores.tb) - scores.tb[0]) / 1000.0
+        f["first_nees"] = np.asarray(scores.nees)[since < FIRST_S]
+        result[(s, t, seed)] = f
         print(f"{(s, t, seed)}: NEES {f['pos_nees_mean']:.2f} inside {f['inside_99pct']:.3f}"
-              f" RMSE {f['rmse_m']:.2f} m")  # fmt: skip
+              f" RMSE {f['rmse_m']:.2f} m, first {FIRST_S:.0f} s inside"
+              f" {np.mean(f['first_nees'] <= CHI2_2D_99):.3f}")  # fmt: skip
     return result
 
 
@@ -60,3 +70,9 @@ def test_a_slow_gps_error_of_unknown_size_gets_an_honest_ellipse(figures):
     assert 1.0 <= nees.mean() <= 3.0, figures
     assert nees.max() <= CHANCE_NEES, figures  # none overconfident beyond chance
     assert all(f["reanchors"] == 0 and np.isfinite(f["rmse_m"]) for f in figures.values())
+
+
+@pytest.mark.timeout(900)
+def test_the_ellipse_is_honest_from_the_first_minute(figures):
+    first = [np.mean(f["first_nees"] <= CHI2_2D_99) for f in figures.values()]
+    assert np.mean(first) >= 0.95, first

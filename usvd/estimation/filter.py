@@ -53,7 +53,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from usvd.estimation import checks
 from usvd.estimation.coasting import Coasting
 from usvd.estimation.gating import Gate, chi2_threshold
-from usvd.estimation.gps_noise import GpsNoise, NoiseModel, beyond_horizon
+from usvd.estimation.gps_noise import GpsNoise, NoiseModel
 from usvd.estimation.inputs import (
     FIX_2D,
     GpsFix,
@@ -119,6 +119,7 @@ _KINDS = {
     Propulsion: "propulsion",
     Throttle: "throttle",
 }
+SHRINK_LIMIT = 0.9  # of P's variance along d, that a smaller slow GPS error may take out
 _H_POS = np.zeros((2, DIM))
 _H_POS[0, X] = _H_POS[1, Y] = _H_POS[0, GE] = _H_POS[1, GN] = 1.0  # fix = position + GPS error
 _H_GYRO = (R, B)  # scalar measurements of a sum of states (see `PoseFilter._apply`)
@@ -612,22 +613,25 @@ class PoseFilter:
     def _set_gps_error(self, sigma: float, tau: float) -> None:
         """Use a slow GPS error of `sigma` m per axis and correlation time `tau` s from now on.
 
-        A larger error than believed so far is also an error of what the filter took
-        from the fixes before (Schmidt's consider state): the position came from fixes that
-        carried it, so the extra variance goes on both the error state and, mirrored, the
+        A change of the error believed is also a change of what the filter took from the
+        fixes before (Schmidt's consider state): the position came from fixes that carried
+        it, so the change of variance goes on both the error state and, mirrored, the
         position (P += g d d', d = GPS error - position), which leaves the fixes' own sum
-        x + ge as certain as before and makes the position as uncertain as the GPS error."""
+        x + ge as certain as before and the position as uncertain as the GPS error. A smaller
+        error takes out what P holds along d, no more (P stays positive definite)."""
         old = self._process
         if sigma == old.gps_error_sigma and tau == old.gps_error_tau:
             return
-        grow = sigma**2 - old.gps_error_sigma**2
-        if grow > 0:
-            p = self._ekf.P
-            for pos, err in ((X, GE), (Y, GN)):  # g d d', d = e_err - e_pos
-                p[pos, pos] += grow
-                p[err, err] += grow
-                p[pos, err] -= grow
-                p[err, pos] -= grow
+        change = sigma**2 - old.gps_error_sigma**2
+        p = self._ekf.P
+        for pos, err in ((X, GE), (Y, GN)):  # g d d', d = e_err - e_pos
+            d = np.zeros(DIM)
+            d[err], d[pos] = 1.0, -1.0
+            step = change
+            if step < 0.0:
+                held = 1.0 / float(d @ np.linalg.solve(p, d))  # P's variance along d
+                step = max(step, -SHRINK_LIMIT * held)
+            p += step * np.outer(d, d)
         self._process = replace(old, gps_error_sigma=sigma, gps_error_tau=tau)
         self._dark = None
         self._ekf.noise = self._motion(self._time)
@@ -696,18 +700,14 @@ class PoseFilter:
         )
 
     def _slow_error(self, noise: NoiseModel, ref_var: float, claimed: bool) -> tuple[float, float]:
-        """The slow GPS error model (sigma m per axis, tau s): the error the fixes show, plus
-        the one slower than their horizon (gps_noise.py): the prior's share of it, or, when
-        larger, the part of the receiver's own claim (`claimed`: it reported an accuracy)
-        that the fixes do not show. The two add as independent Gauss-Markov processes, their
-        variances and their process noises (2 sigma^2 / tau) summed."""
-        shown = (noise.slow or 0.0) * ref_var
-        unseen, tau_unseen = beyond_horizon(noise.horizon_s, self.config.process.gps_error_sigma)
-        if claimed and noise.unshown is not None:
-            unseen = max(unseen, noise.unshown * ref_var)
-        q = 2.0 * unseen / tau_unseen + (2.0 * shown / noise.tau_s if noise.tau_s else 0.0)
-        slow = max(shown + unseen, self.config.min_slow_gps_error_m**2)
-        return math.sqrt(slow), (2.0 * slow / q if q > 0.0 else tau_unseen)
+        """The slow GPS error model (sigma m per axis, tau s): the posterior of the one the
+        fixes may carry (gps_noise.py), the prior `process.gps_error_sigma` while they cannot
+        tell yet, or, when larger, the part of the receiver's own claim (`claimed`: it
+        reported an accuracy) that the fixes show as neither white noise nor slow error."""
+        if noise.slow is None or noise.tau_s is None:
+            return self.config.process.gps_error_sigma, self.config.process.gps_error_tau
+        slow = noise.slow + (noise.unshown or 0.0) * claimed
+        return max(math.sqrt(slow * ref_var), self.config.min_slow_gps_error_m), noise.tau_s
 
     def _agrees(self, fix: tuple[float, float, float, float]) -> bool:
         """Does this fix (t, x, y, variance) agree with the previous one not taken?

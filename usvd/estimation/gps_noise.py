@@ -11,19 +11,29 @@ filter's GPS error model is what the data show rather than what the receiver cla
   V(L) = w + g (1 - exp(-L / tau)), separates the white noise w from a Gauss-Markov error of
   variance g and correlation time tau. V is taken at lags from one fix to 90 s as medians
   (robust to multipath jumps), in units of the fixes' reported variance (so a receiver whose
-  accuracy changes keeps its calibration), and (w, g, tau) is fitted over a grid of tau by
-  weighted least squares, tau at most three times the longest lag: an error slower than
-  that shows only the straight start of its rise, which cannot tell its size from its time
-  (fitted 10 m at tau 120 s from 30 s of lags, on a 3 m / 30 s error). A slow
-  error counts only when it is more than two standard errors of the fit: sampling noise in
-  the medians must not invent one.
-- What the fixes cannot show: an error slower than the horizon (the longest lag). Its prior
-  (`beyond_horizon`): a slow error of a given size whose correlation time is equally likely
-  on every scale from a second to an hour (log-uniform), of which the share slower than the
-  horizon is kept; it shrinks as the horizon grows. And the part of the receiver's reported
-  variance that the fixes show neither as white noise nor as slow error, beyond two standard
-  errors of the white figure (`unshown`): a receiver that claims its total error says it has
-  that much more, which the lags may be too short to see.
+  accuracy changes keeps its calibration). Each median's standard error counts the slow
+  part as what it is: differences within one stretch of min(L, tau) are alike, so that part
+  has only a few independent samples at long lags, where the white part has one per pair.
+- One slow error, its correlation time equally likely on every scale from a second to an
+  hour (log-uniform), is weighed over a grid of tau, at most three times the longest lag (an
+  error slower than that shows only the straight start of its rise, which cannot tell its
+  size from its time: fitted 10 m at tau 120 s from 30 s of lags, on a 3 m / 30 s error).
+  For each tau (w, g) is fitted by weighted least squares and g's normal likelihood is
+  taken over a broad prior of sizes (exponential, SHOWN_PRIOR_M): the posterior (its mean
+  plus MARGIN of its deviations, as a short record can show a slow error smaller than it
+  is) counts an error the fixes show faintly for what it may be, with no threshold that
+  lets it in late (a 2-standard-error test did: it left a 2 m error out for the first
+  minute or two, NEES 20-30 there). The taus are weighed by their evidence, and so are
+  the taus slower than the fit looks, which the fixes cannot refute: their error is the
+  modest UNSEEN_PRIOR_M (a large prior there would make every ellipse large, with nothing
+  to shrink it). The filter
+  is told the mix's variance and the tau that keeps its power at low frequencies,
+  E[g tau] / E[g]: that is what it cannot average away (matching the process noise
+  2 g / tau instead makes it believe in the short taus, and average a slow error away).
+- The part of the receiver's reported variance that the fixes show neither as white noise
+  nor as slow error, beyond two standard errors of the white figure (`unshown`): a receiver
+  that claims its total error says it has that much more, which the lags may be too short
+  to see.
 - Velocity white noise from second differences, v_{k+1} - 2 v_k + v_{k-1} (variance 6 sigma^2
   when the boat's acceleration changes slowly; its manoeuvres only make the figure larger).
 
@@ -36,6 +46,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import log_ndtr
 
 LAGS = (1, 5, 15, 50, 150, 450)  # in fixes: 0.2 s to 90 s at 5 Hz
 TAUS_S = tuple(float(t) for t in np.geomspace(5.0, 300.0, 13))  # steps of 1.4x
@@ -47,6 +58,18 @@ MAX_TAU_OVER_HORIZON = 3.0
 MEDIAN_CHI2_2 = 2.0 * math.log(2.0)  # median of a chi-square with 2 dof (both axes summed)
 MEDIAN_SE = 1.0 / math.log(2.0)  # relative standard error of an exponential's median x sqrt(n)
 MIN_PAIRS = 25
+# the slow error's size a priori, per axis: exponential variances of these means squared, a
+# broad one for what the fixes can show (they size it) and a modest one for errors slower
+# than the fit looks (nothing refutes those: with no MARGIN, the shipped SITL log's NEES was
+# 0.25 with it, 0.17 with 0.7 m)
+SHOWN_PRIOR_M = 3.13
+UNSEEN_PRIOR_M = 0.54
+# a short record holds only a few independent stretches of a slow error, whose differences
+# can show it smaller than it is (the realised error then sits steadily beyond its ellipse):
+# each tau's slow variance is told as its posterior mean plus this many posterior standard
+# deviations (tuned on the SITL log's variants of seeds 20-29 and 60-69: on 20-29, 0 left
+# 8.6% of the estimates outside their 99% ellipse, 1 4.7%, 2 2.6%; NEES 1.06 on 60-69)
+MARGIN = 2.0
 
 
 @dataclass(frozen=True)
@@ -55,8 +78,8 @@ class NoiseModel:
     None where there are not yet enough fixes to tell."""
 
     white: float | None  # white-noise variance / reported variance
-    slow: float | None  # Gauss-Markov variance / reported variance (0: none seen)
-    tau_s: float | None  # its correlation time (None when no slow error is seen)
+    slow: float | None  # Gauss-Markov variance / reported variance (its posterior mean)
+    tau_s: float | None  # its correlation time (that of its power at low frequencies)
     horizon_s: float  # the longest lag measured: slower errors are not visible yet
     vel_var: float | None  # velocity white-noise variance, (m/s)^2
     # the reported variance shown neither as white nor as slow error, beyond two standard
@@ -65,20 +88,6 @@ class NoiseModel:
 
 
 UNMEASURED = NoiseModel(None, None, None, 0.0, None)
-
-
-def beyond_horizon(horizon_s: float, sigma_m: float) -> tuple[float, float]:
-    """The prior slow error that fixes spanning `horizon_s` cannot show, (variance m^2,
-    correlation time s), for a slow error of `sigma_m` per axis whose correlation time tau
-    is log-uniform over TAU_PRIOR_S: the variance of the part with tau > horizon, and the time
-    that gives that part's summed process noise, 2 sigma^2 E[1/tau; tau > horizon]."""
-    lo, hi = TAU_PRIOR_S
-    h = min(max(horizon_s, lo), hi)
-    share = math.log(hi / h) / math.log(hi / lo)
-    if share <= 0.0:
-        return 0.0, hi
-    rate = (1.0 / h - 1.0 / hi) / math.log(hi / lo)  # E[1/tau; tau > h]
-    return sigma_m**2 * share, share / rate
 
 
 class GpsNoise:
@@ -159,33 +168,80 @@ class GpsNoise:
         v = np.array([np.median(self._sq[j, : counts[j]]) for j in np.flatnonzero(ok)])
         v /= 2.0 * MEDIAN_CHI2_2
         lags_s = np.array(LAGS)[ok] * (self._dt_sum / self._dt_n)
-        wts = counts[ok] / (v * MEDIAN_SE) ** 2  # 1 / standard error^2 of each median
-        white_only = float(np.sum(wts * v) / np.sum(wts))
-        best = (float(np.sum(wts * (v - white_only) ** 2)), white_only, 0.0, None)
-        for tau in TAUS_S:
-            if tau > MAX_TAU_OVER_HORIZON * lags_s[-1]:
-                break
-            fit = _fit_tau(v, lags_s, wts, tau)
-            if fit is None:
-                continue
-            w, g, cov = fit
-            if w < 0.0 or g < 2.0 * math.sqrt(cov[1, 1]):  # no slow error the data can show
-                continue
-            chi2 = float(np.sum(wts * (w + g * (1.0 - np.exp(-lags_s / tau)) - v) ** 2))
-            if chi2 < best[0]:
-                best = (chi2, float(w), float(g), tau)
-        _, w, g, tau = best
-        if tau is not None:
-            # its size is known only from the few stretches of tau the fixes span (the
-            # differences within one stretch are alike): one standard error on that basis is
-            # added, so an unlucky short sample does not make the filter overconfident
-            eff = wts * np.minimum(1.0, self._dt_sum / self._dt_n / np.minimum(lags_s, tau))
-            fit = _fit_tau(v, lags_s, eff, tau)
-            if fit is not None:
-                g += math.sqrt(fit[2][1, 1])
+        ref_var = self._ring[(self._head - 1) % len(self._ring)][7]
+        w, g, tau = _posterior(v, lags_s, counts[ok], self._dt_sum / self._dt_n, ref_var)
         white_se = w * MEDIAN_SE / math.sqrt(counts[0])  # of the shortest lag's median
         unshown = max(0.0, 1.0 - w - g - 2.0 * white_se)
         return NoiseModel(max(w, 1e-4), g, tau, float(lags_s[-1]), vel_var, unshown)
+
+
+def _posterior(v: np.ndarray, lags_s: np.ndarray, n: np.ndarray, dt: float,
+               ref_var: float) -> tuple[float, float, float]:  # fmt: skip
+    """(white, slow, tau) from the medians `v` at `lags_s` of `n` pairs each, fixes `dt` s
+    apart, of fixes reporting `ref_var` (module doc): the slow variance is its posterior
+    mean, tau the one that keeps the mix's power at low frequencies."""
+    lo, hi = TAU_PRIOR_S
+    longest = min(MAX_TAU_OVER_HORIZON * float(lags_s[-1]), hi)
+    nominal = n / (v * MEDIAN_SE) ** 2  # 1 / standard error^2 of independent pairs' medians
+    white_only = float(np.sum(nominal * v) / np.sum(nominal))
+    # the log-likelihood of the medians with no slow error shown: the taus' reference
+    plain = n / (white_only * MEDIAN_SE) ** 2
+    base = _log_like(v - white_only, plain)
+    log_w, slows, taus_mean, whites = [], [], [], []
+    if longest < hi:  # the taus slower than the fit looks: the fixes say nothing of them
+        log_w.append(math.log(math.log(hi / longest) / math.log(hi / lo)))
+        slows.append(UNSEEN_PRIOR_M**2 / ref_var)
+        taus_mean.append((hi - longest) / math.log(hi / longest))  # E[tau] over them
+        whites.append(white_only)
+    taus = [t for t in TAUS_S if t <= longest]
+    for k, tau in enumerate(taus):
+        first = _fit_tau(v, lags_s, nominal, tau)
+        if first is None:
+            continue
+        # the medians' standard errors with the slow part's few independent stretches
+        shape = 1.0 - np.exp(-lags_s / tau)
+        slow = max(first[1], 0.0) * shape
+        total = max(first[0], 1e-4) + slow
+        stretches = n * np.minimum(1.0, dt / np.minimum(lags_s, tau))
+        wts = 1.0 / (MEDIAN_SE**2 * ((total**2 - slow**2) / n + slow**2 / stretches))
+        fit = _fit_tau(v, lags_s, wts, tau)
+        if fit is None:
+            continue
+        w, g, cov = fit
+        evidence, mean = shrunk(g, math.sqrt(cov[1, 1]), SHOWN_PRIOR_M**2 / ref_var)
+        # this tau's cell of the log-uniform prior
+        edge_lo = lo if k == 0 else math.sqrt(taus[k - 1] * tau)
+        edge_hi = longest if k == len(taus) - 1 else math.sqrt(tau * taus[k + 1])
+        log_w.append(math.log(math.log(edge_hi / edge_lo) / math.log(hi / lo))
+                     + _log_like(w + g * shape - v, wts) - base + evidence)  # fmt: skip
+        slows.append(mean)
+        taus_mean.append(tau)
+        whites.append(w)
+    p = np.exp(np.array(log_w) - max(log_w))
+    p /= p.sum()
+    g_mix = float(p @ np.array(slows))
+    tau_mix = float(p @ (np.array(slows) * np.array(taus_mean))) / g_mix
+    return float(p @ np.array(whites)), g_mix, tau_mix
+
+
+def _log_like(residual: np.ndarray, wts: np.ndarray) -> float:
+    """Log-likelihood of normal residuals of variances 1 / wts (up to a constant)."""
+    return -0.5 * float(np.sum(wts * residual**2)) + 0.5 * float(np.sum(np.log(wts)))
+
+
+def shrunk(g: float, s: float, prior: float) -> tuple[float, float]:
+    """A fitted slow variance `g` of standard error `s`, over an exponential prior of mean
+    `prior`: (log evidence, the variance to tell: its posterior mean + MARGIN posterior
+    standard deviations). The posterior is a normal of mean g - s^2 / prior cut at zero:
+    about the prior's own mean while s is much larger than it, g once s is small."""
+    mu = g - s * s / prior
+    a = mu / s
+    cut = float(log_ndtr(a))  # log P(variance >= 0)
+    ratio = math.exp(-0.5 * a * a - 0.5 * math.log(2.0 * math.pi) - cut)  # pdf / cdf at a
+    mean = mu + s * ratio
+    spread = s * math.sqrt(max(1.0 - ratio * (ratio + a), 0.0))
+    evidence = math.log(s * math.sqrt(2.0 * math.pi) / prior) + 0.5 * (s / prior) ** 2 - g / prior
+    return evidence + cut, max(mean + MARGIN * spread, 0.0)
 
 
 def _fit_tau(v: np.ndarray, lags_s: np.ndarray, wts: np.ndarray, tau: float):
