@@ -39,6 +39,21 @@ def _assert_unchanged(filt: PoseFilter, snap) -> None:
     np.testing.assert_array_equal(cov, snap[1])
 
 
+def test_a_slow_gps_error_told_smaller_takes_its_variance_back_out():
+    """The slow GPS error's model follows what the fixes show: larger, the position is as
+    uncertain as the error (Schmidt); smaller again, that variance comes back out, as far as
+    the covariance holds it (no ratchet that keeps the largest error ever believed)."""
+    filt = _anchored_filter()
+    start = filt.estimate().covariance[:2, :2].trace()
+    filt._set_gps_error(3.0, 60.0)
+    grown = filt.estimate().covariance
+    assert grown[:2, :2].trace() > start + 2 * (9.0 - 1.0)
+    filt._set_gps_error(0.5, 60.0)
+    shrunk = filt.estimate().covariance
+    assert shrunk[:2, :2].trace() < start + 2 * 0.5  # of the 2 x 8.5 m^2 added, all but 1
+    assert np.linalg.eigvalsh(shrunk).min() > 0.0
+
+
 # --- convergence ---------------------------------------------------------------------------
 def test_first_fix_anchors_then_the_filter_beats_raw_gps(track):
     filt = PoseFilter(FRAME)
