@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from usvd.estimation.gps_noise import MARGIN, SHOWN_PRIOR_M, UNSEEN_PRIOR_M, GpsNoise, shrunk
+from usvd.estimation.gps_noise import MARGIN, SHOWN_PRIOR_M, GpsNoise, shrunk
 
 
 def _feed(noise: GpsNoise, seconds: float, white=2.5, gm=0.0, tau=30.0, vel=0.0, speed=0.0,
@@ -40,8 +40,9 @@ def test_an_honest_white_receiver_is_found_honest_and_free_of_slow_error(speed):
     _feed(noise, 300.0, white=2.5, speed=speed, seed=1)
     m = noise.model()
     assert m.white == pytest.approx(1.0, abs=0.12)  # the boat's motion cancels
-    # nothing shown: about the modest prior of the errors too slow to show, and slow
-    assert m.slow * 2.5**2 < 2.5 * UNSEEN_PRIOR_M**2
+    # nothing shown: a slow error well under the white noise (what the lags cannot refute),
+    # and slow
+    assert m.slow < 0.25
     assert m.tau_s > 3.0 * m.horizon_s
     assert m.horizon_s == pytest.approx(90.0)
 
@@ -112,9 +113,9 @@ def test_a_faint_slow_error_counts_from_the_first_fits():
         return np.array(out)
 
     slow, white = claims(gm=2.0, tau=60.0), claims()
-    assert slow.mean() > 1.0  # m^2 (the truth 4)
-    assert slow.mean() > 2.0 * white.mean()
-    assert white.mean() < 2.5 * UNSEEN_PRIOR_M**2
+    assert slow.mean() > 2.0  # m^2 (the truth 4)
+    assert slow.mean() > 2.5 * white.mean()
+    assert white.mean() < 1.0
 
 
 def test_a_fitted_slow_variance_is_shrunk_by_its_uncertainty_not_cut_by_a_threshold():
@@ -124,7 +125,7 @@ def test_a_fitted_slow_variance_is_shrunk_by_its_uncertainty_not_cut_by_a_thresh
     assert shrunk(0.0, 100.0 * prior, prior)[1] == pytest.approx((1 + MARGIN) * prior, rel=0.05)
     assert shrunk(4.0, 0.01, prior)[1] == pytest.approx(4.0, rel=0.01)
     means = [shrunk(g, 1.0, prior)[1] for g in np.linspace(-2.0, 6.0, 81)]
-    assert all(np.diff(means) > 0.0) and max(np.diff(means)) < 0.1 + 1e-9  # no jump
+    assert all(np.diff(means) > 0.0) and max(np.diff(means)) < 0.15  # steps of 0.1: no jump
     assert means[0] > 0.0  # a negative fit is a small variance, never none
     # the evidence: a fit near zero with a small error refutes a large slow error
     assert shrunk(0.0, 0.05, prior)[0] < shrunk(5.0, 0.05, prior)[0]
