@@ -17,7 +17,7 @@ from sim.flood import FloodProcess, timed_verbs
 from tests.e2e.conftest import running_stack
 
 VERB_S = 1.0  # an operator's verb is answered within this (the median), flood or not
-VERB_MAX_S = 3.0  # and none waits longer: on a starved machine (CI) one once took 1.63 s for one
+VERB_MAX_S = 3.0  # and none waits longer (on a starved CI machine one took 1.63 s)
 
 
 def test_a_viewer_flooding_reads_neither_delays_the_operator_nor_floods_the_events(
