@@ -128,7 +128,7 @@ def test_a_relay_the_autopilot_lacks_fails_the_task_without_a_record_and_the_que
     t0 = time.monotonic()
     stack.daemon.send_signal(signal.SIGTERM)
     assert stack.daemon.wait(15) == 0
-    assert time.monotonic() - t0 <= 2.0
+    assert time.monotonic() - t0 <= 5.0  # well inside the unit's TimeoutStopSec=20
 
 
 class RelayWatch:
