@@ -234,11 +234,15 @@ class Collision:
     y: float
     cell: tuple[int, int]
     off_chart: bool
+    heading: float = 0.0  # the boat's, rad (0 north, clockwise)
+    speed: float = 0.0  # its surge through the water, m/s
 
     def describe(self) -> str:
         what = "left the chart" if self.off_chart else "hit an obstacle"
         return (
-            f"collision: {what} at E{self.x:.1f} N{self.y:.1f} (cell {self.cell[0]},{self.cell[1]})"
+            f"collision: {what} at E{self.x:.1f} N{self.y:.1f} "
+            f"(cell {self.cell[0]},{self.cell[1]}), "
+            f"heading {math.degrees(self.heading) % 360:.0f} deg at {self.speed:.1f} m/s"
         )
 
 
@@ -352,6 +356,7 @@ class Boat:
         if not hit.any():
             return None
         i = int(np.argmax(hit))
+        cell = (int(rows[i]), int(cols[i]))
         return Collision(
-            self.t, float(east[i]), float(north[i]), (int(rows[i]), int(cols[i])), bool(off[i])
+            self.t, float(east[i]), float(north[i]), cell, bool(off[i]), s.heading, s.u
         )

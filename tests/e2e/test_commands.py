@@ -11,9 +11,8 @@ What the daemon does (usvd/daemon.py `verb`):
 A verb that is not legal now is refused with a `command_rejected` event and changes nothing.
 
 One simulator + daemon for the module; each test leaves the daemon idle with an empty queue.
-Resuming a paused transit (and then the task completing) is specified in
-/work/notes/daemon-fixes/test_pause_resume.py: after a resume the boat sometimes runs into an
-obstacle within a few simulated seconds (a daemon bug, see 02-resume-collision.md there).
+A paused transit resumed and its task then sampled is in test_failsafes (the shore's token lost
+and back) and test_resilience (the autopilot link cut and back).
 """
 
 from __future__ import annotations
@@ -249,8 +248,8 @@ def test_verbs_illegal_now_are_refused_naming_key_and_reason_and_change_nothing(
 # --- rtl / abort ------------------------------------------------------------------------------
 def test_rtl_brings_the_boat_home_and_keeps_the_queue_until_resume(boat):
     home, margin = boat.home(), boat.world.safety_m
-    # out along open water, so that the way home is a straight line (see also
-    # /work/notes/daemon-fixes: rtl with an island between the boat and home); halfway there
+    # out along open water, so that the way home is a straight line (with an island between
+    # the boat and home: test_rtl_island); halfway there
     # when the boat is there already (the tests before may leave it there: it sampled before
     # it was seen in transit, in 2 of 6 runs)
     open_goals = [p for p in boat.candidates if boat.line_is_clear(home, p, margin)]

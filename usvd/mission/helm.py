@@ -200,10 +200,12 @@ class Helm:
         self.follower = PathFollower(route.waypoints, r, LOOKAHEAD_CAPTURES * r, route.is_clear)
         task_id = self.task.task_id if self.task else None
         self.telemetry.publish_path(route, reason, task_id)
+        (x0, y0), (x1, y1) = route.waypoints[0], route.waypoints[min(1, len(route.waypoints) - 1)]
         self.event(
             kind,
             f"{route.planner} {route.reason}: {route.length_m:.0f} m "
-            f"in {route.planning_time_s * 1000:.0f} ms",
+            f"in {route.planning_time_s * 1000:.0f} ms, from E{x0:.1f} N{y0:.1f} "
+            f"to E{x1:.1f} N{y1:.1f} first",
             task_id=task_id,
             reason=reason,
             planner=route.planner,
