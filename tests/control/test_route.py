@@ -99,6 +99,43 @@ def test_boat_inside_the_margin_leaves_it_by_the_nearest_clear_cell():
     assert legs_clear(g, r.waypoints, 3.0, skip_first=True)
 
 
+POCKET = """
+###.............
+###.............
+####...##.#.....
+####..#####.....
+####..#####.....
+####..####......
+####...##.......
+#####.......##..
+#####.......###.
+#####........#..
+#####...........
+#####...........
+#####...........
+#####...........
+#####...........
+#####...........
+"""  # a corner of a lake's shore (sim.world.random_lake(50, 4), rows 20-35)
+
+
+IN_POCKET = (7.3, 58.7)  # 1 m from the land's cell edges, west and south
+
+
+@pytest.mark.parametrize("algorithm", ["hybrid", "astar"])
+@pytest.mark.parametrize("start, goal", [(IN_POCKET, (26.0, 42.0)), ((26.0, 42.0), IN_POCKET)])
+def test_a_boat_or_a_point_in_a_pocket_of_the_shore_is_left_or_reached_clear_of_the_land(
+    algorithm, start, goal
+):
+    # the nearest cell outside the margin is across the corner of the land south-east of the
+    # pocket: the leg straight to it would clip that corner
+    g = OccupancyGrid.from_ascii(POCKET, resolution=2.0, origin=(0.0, 40.0))
+    r = RoutePlanner(algorithm, safety_m=3.0).plan(g, start, goal)
+    assert tuple(r.waypoints[0]) == start and tuple(r.waypoints[-1]) == goal
+    cells = [g.xy_to_cell(*p) for p in r.waypoints]
+    assert all(segment_is_free(g.blocked(), p, q) for p, q in zip(cells, cells[1:], strict=False))
+
+
 @pytest.mark.parametrize(
     "goal, why",
     [((20.0, 0.0), "on an obstacle"), ((500.0, 0.0), "off the chart")],

@@ -9,8 +9,9 @@ waypoints in local metres that the follower drives:
   paper does not do: `usvd.planning.clearance`). The boat and
   the sampling point are real positions, not cell centres: a boat that drifted inside the safety
   margin starts from the nearest cell outside it, a point close to the shore (inside the margin,
-  but on water) is reached by a last short leg from the nearest clear cell, and the route runs
-  from the boat itself to the point itself.
+  but on water) is reached by a last short leg from the nearest clear cell (in both, the nearest
+  that a straight leg reaches without touching the land), and the route runs from the boat
+  itself to the point itself.
 - `update(known, position_xy, route, changed_cells, leg)`: after the sensor changed cells.
   "hybrid" (Fig. 2 / Table 3): the route stands while the path ahead is clear; when it is
   blocked, an improved-APF local path from the boat to the detection boundary replaces that part
@@ -31,7 +32,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from usvd.config import PLANNER_ALGORITHMS, PlannerConfig
 from usvd.grid import OBSTACLE, UNKNOWN, OccupancyGrid
@@ -44,6 +44,7 @@ from usvd.planning.smoothing import segment_is_free
 ALGORITHMS = PLANNER_ALGORITHMS  # what `planner.algorithm` may name
 _PLANNER = PlannerConfig()
 DEFAULT_CLEARANCE = Clearance(_PLANNER.clearance_m, _PLANNER.clearance_weight)  # config defaults
+WAY_OUT_CELLS = 400  # clear cells tried, nearest first, for a straight leg out of the margin
 COUNTS = ("astar_calls", "apf_calls", "escapes", "replans", "local_paths", "nodes_expanded")
 
 
@@ -87,15 +88,28 @@ class Route:
         return int(np.clip(leg - self.offset, 0, max(len(self.plan.points) - 2, 0)))
 
 
-def _nearest_free(blocked: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | None:
-    """The unblocked cell nearest to `cell` (itself if free), or None if all are blocked."""
+def _nearest_free(
+    blocked: np.ndarray, cell: tuple[int, int], obstacles: np.ndarray, at: tuple[float, float]
+) -> tuple[int, int] | None:
+    """The unblocked cell nearest to `cell` (itself if free) that a straight leg from `at` (the
+    boat or the point, in cells) reaches without touching an obstacle of `obstacles`; the
+    nearest one of all when none of the nearest WAY_OUT_CELLS does; None if all are blocked.
+
+    In a pocket of the shore the nearest clear cell can lie past a corner of the land."""
     r, c = cell
     if not blocked[r, c]:
         return cell
-    if blocked.all():
+    free = np.argwhere(~blocked)
+    if not len(free):
         return None
-    _, (rows, cols) = ndimage.distance_transform_edt(blocked, return_indices=True)
-    return int(rows[r, c]), int(cols[r, c])
+    d2 = ((free - (r, c)) ** 2).sum(axis=1)
+    k = min(WAY_OUT_CELLS, len(free))
+    nearest = free[np.argpartition(d2, k - 1)[:k]]
+    nearest = nearest[np.argsort(((nearest - (r, c)) ** 2).sum(axis=1), kind="stable")]
+    for q in nearest:
+        if segment_is_free(obstacles, at, q):
+            return int(q[0]), int(q[1])
+    return int(nearest[0, 0]), int(nearest[0, 1])
 
 
 class RoutePlanner:
@@ -140,7 +154,9 @@ class RoutePlanner:
         if known.cells[goal] == OBSTACLE:
             raise NoRoute(f"goal {goal_xy} is on an obstacle")
         ws = InflatedMap(known, self.safety_m, self.hybrid.clearance)
-        s, g = _nearest_free(ws.blocked, start), _nearest_free(ws.blocked, goal)
+        land = known.blocked()
+        s = _nearest_free(ws.blocked, start, land, known.xy_to_cell(*start_xy))
+        g = _nearest_free(ws.blocked, goal, land, known.xy_to_cell(*goal_xy))
         if s is None or g is None:
             raise NoRoute("no cell of the chart is clear of obstacles")
         first = known.xy_to_cell(*start_xy) if s == start else s
@@ -174,7 +190,7 @@ class RoutePlanner:
         here = cell_of(pos)
         if new is not None and not new.feasible and ws.blocked[here]:
             # the boat is inside the margin of what it found: leave by the nearest clear cell
-            s = _nearest_free(ws.blocked, here)
+            s = _nearest_free(ws.blocked, here, known.blocked(), pos)
             if s is not None:
                 new = self.hybrid.replan(new, s, "re-plan: boat inside the safety margin")
         goal_xy = (float(route.waypoints[-1, 0]), float(route.waypoints[-1, 1]))
@@ -196,7 +212,7 @@ class RoutePlanner:
             return None
         here = cell_of(pos)
         if ws.blocked[here]:
-            s = _nearest_free(ws.blocked, here)
+            s = _nearest_free(ws.blocked, here, known.blocked(), pos)
             if s is None:
                 return dataclasses.replace(plan, feasible=False, reason="no clear cell left")
             return self.hybrid.replan(plan, s, "re-plan: boat inside the safety margin")
