@@ -99,6 +99,13 @@ class Boat:
     def calls(self, kind: str) -> list[dict]:
         return [x for x in self.lines if isinstance(x, dict) and x.get("call") == kind]
 
+    def call(self, kind: str, match, timeout: float = 10.0) -> dict:
+        """The first `kind` call for which `match(call)` holds, once its line is read: the
+        reply or event can come over Zenoh before this process reads the line on a busy
+        machine."""
+        assert wait_for(lambda: any(match(c) for c in self.calls(kind)), timeout), self.lines[-5:]
+        return next(c for c in self.calls(kind) if match(c))
+
     def stop(self) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)

@@ -83,7 +83,8 @@ def test_put_sample_reaches_handler_validated_and_is_stored(link):
     boat, shore = link
     shore.session.put(K.sample("p1"), json.dumps({"schema": 1, "lat": 47.5, "lon": 8.25}))
     assert wait_for(lambda: shore.accepted(K.sample("p1")), 10), shore.events
-    [call] = [c for c in boat.calls("sample") if c["cmd"]["task_id"] == "p1"]
+    call = boat.call("sample", lambda c: c["cmd"]["task_id"] == "p1")
+    assert len([c for c in boat.calls("sample") if c["cmd"]["task_id"] == "p1"]) == 1
     assert call["cmd"] == {
         "schema": 1,
         "task_id": "p1",

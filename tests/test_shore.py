@@ -53,7 +53,7 @@ def test_sample_add_prints_the_accepted_reply(boat):
     )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout) == {"schema": 1, "ok": True, "task_id": "c1", "result": "added"}
-    [call] = [c for c in boat.calls("sample") if c["cmd"]["task_id"] == "c1"]
+    call = boat.call("sample", lambda c: c["cmd"]["task_id"] == "c1")
     assert call["cmd"]["hold_s"] == 5.0
 
 
@@ -72,7 +72,7 @@ def test_verbs_and_cancel(boat):
     assert r.returncode == 0 and json.loads(r.stdout)["was"] == "queued"
     r = shore(boat, "rtl", "--reason", "weather")
     assert r.returncode == 0 and json.loads(r.stdout)["verb"] == "rtl"
-    assert ("rtl", "weather") in [(c["verb"], c["reason"]) for c in boat.calls("verb")]
+    boat.call("verb", lambda c: (c["verb"], c["reason"]) == ("rtl", "weather"))
 
 
 def test_status_command(boat):
