@@ -164,9 +164,10 @@ class Boat:
             n = len(self.shore.poses)
         d0 = self.distance_to(goal)
         time.sleep(window_s)
+        # a starved daemon (load 11) published 4 poses in the window: wait for a few more
+        assert self.shore.wait(lambda: len(self.shore.poses) > n + 5, 2 * window_s)
         with self.shore.lock:
             track = [(p["x"], p["y"]) for p in self.shore.poses[n:]]
-        assert len(track) > 5
         assert d0 - self.distance_to(goal) < LOIT_RADIUS_M, "still making progress"
         x0, y0 = track[0]
         assert max(math.hypot(x - x0, y - y0) for x, y in track) < 2 * LOIT_RADIUS_M
