@@ -701,9 +701,9 @@ class PoseFilter:
 
     def _slow_error(self, noise: NoiseModel, ref_var: float, claimed: bool) -> tuple[float, float]:
         """The slow GPS error model (sigma m per axis, tau s): the posterior of the one the
-        fixes may carry (gps_noise.py), the prior `process.gps_error_sigma` while they cannot
-        tell yet, or, when larger, the part of the receiver's own claim (`claimed`: it
-        reported an accuracy) that the fixes show as neither white noise nor slow error."""
+        fixes may carry (gps_noise.py), or the prior `process.gps_error_sigma` while they
+        cannot tell yet; plus, from a receiver that reported an accuracy (`claimed`), the part
+        of its claim that the fixes show as neither white noise nor slow error."""
         if noise.slow is None or noise.tau_s is None:
             return self.config.process.gps_error_sigma, self.config.process.gps_error_tau
         slow = noise.slow + (noise.unshown or 0.0) * claimed
