@@ -78,7 +78,7 @@ class NoiseModel:
     None where there are not yet enough fixes to tell."""
 
     white: float | None  # white-noise variance / reported variance
-    slow: float | None  # Gauss-Markov variance / reported variance (its posterior mean)
+    slow: float | None  # Gauss-Markov variance / reported variance (posterior mean + MARGIN sd)
     tau_s: float | None  # its correlation time (that of its power at low frequencies)
     horizon_s: float  # the longest lag measured: slower errors are not visible yet
     vel_var: float | None  # velocity white-noise variance, (m/s)^2
