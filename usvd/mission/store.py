@@ -239,7 +239,7 @@ class SampleRecord:
     # lat/lon/x/y/cov: "pump_mean", the mean of the estimate over the pump time (cov: the mean
     # of its covariances), or "pump_start", the estimate when the pump started
     position_of: str = "pump_start"
-    stray_m: float | None = None  # the farthest the boat was from the station while pumping
+    stray_m: float | None = None  # the farthest from the station while pumping (5 s means)
 
     @property
     def duration_s(self) -> float | None:

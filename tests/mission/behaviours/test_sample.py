@@ -75,6 +75,24 @@ def test_pushed_out_of_the_sample_radius_the_boat_is_driven_back_and_the_sample_
     assert ctx.store.where.stray_m == pytest.approx(1.2)
 
 
+def test_the_estimates_own_jitter_at_the_station_is_not_a_stray():
+    # a boat held on the point, its estimate jumping 0.6 m either side of it tick to tick (the
+    # GPS white noise it follows) and once 0.9 m off for half a second: not strayed
+    ctx, b = sampling(), Sample()
+    b.enter(ctx, "pump on")
+    t0 = ctx.t
+    for i in range(300):
+        ctx.pos = (50.0 + (0.6 if i % 2 else -0.6), 0.9 if 100 <= i < 105 else 0.0)
+        ctx.t = t0 + 0.1 * i
+        b.step(ctx)
+    ctx.t = t0 + 30.0
+    b.step(ctx)
+    ctx.autopilot.run_actions()
+    assert "strayed" not in ctx.kinds
+    assert ctx.store.calls[0] == ("finish_sample", "s1", True, "relay 5 on for 30 s")
+    assert ctx.store.where.stray_m < 0.2
+
+
 class Water:
     """The water service's statistics over a time range, as the store gives them."""
 

@@ -7,6 +7,7 @@ A behaviour never holds the daemon: everything it reads or asks for goes through
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
@@ -24,32 +25,62 @@ class Next:
     reason: str
 
 
+STRAY_WINDOW_S = 5.0  # a stray is the estimate's mean over this long off the station
+
+
 @dataclass
 class PumpTrack:
     """The estimates while the pump runs, summed for their mean (`usvd.mission.store.
-    PumpedPosition`), and the farthest the boat was from the station."""
+    PumpedPosition`), and the farthest the boat was from the station: by the estimate's mean
+    over the last STRAY_WINDOW_S, as the estimate's own jitter (the GPS white noise it
+    follows: 0.55-0.73 m at its farthest in calm 30 s holds of 0.2 m) is not a boat that
+    strayed. The pump starts on a boat held on the point, so the first window is judged once
+    it is full (or at the end of a shorter pump time)."""
 
     n: int = 0
     sums: np.ndarray = field(default_factory=lambda: np.zeros(4))  # lat, lon, x, y
     cov: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
     stray_m: float = 0.0
+    recent: deque = field(default_factory=deque)  # (t, x, y) of the last STRAY_WINDOW_S
+    since: float | None = None  # the first estimate's time
+    station: tuple[float, float] | None = None
+    judged: bool = False  # a full window was
 
-    def add(self, estimate, distance_m: float) -> None:
-        """One tick's estimate, `distance_m` from the station (a NaN estimate is left out)."""
+    def add(self, estimate, station: tuple[float, float], t: float) -> float | None:
+        """One tick's estimate at mission time `t` (a NaN one is left out); how far the boat
+        is from `station` by the window's mean, None before the first full window."""
         e = estimate
         values = np.array([e.lat, e.lon, e.x, e.y], dtype=float)
         cov = np.asarray(e.covariance, dtype=float)[:2, :2]
-        if not (np.isfinite(values).all() and np.isfinite(cov).all() and math.isfinite(distance_m)):
-            return
-        self.n += 1
-        self.sums += values
-        self.cov += cov
-        self.stray_m = max(self.stray_m, distance_m)
+        if np.isfinite(values).all() and np.isfinite(cov).all():
+            self.n += 1
+            self.sums += values
+            self.cov += cov
+            self.recent.append((t, float(e.x), float(e.y)))
+            self.since = t if self.since is None else self.since
+        self.station = station
+        while self.recent and self.recent[0][0] <= t - STRAY_WINDOW_S:
+            self.recent.popleft()
+        if self.since is None or t - self.since < STRAY_WINDOW_S:
+            return None
+        self.judged = True
+        return self._off()
+
+    def _off(self) -> float:
+        """The window's mean from the station (inf with no finite estimate in the window)."""
+        if not self.recent:
+            return math.inf
+        _, x, y = np.mean(self.recent, axis=0)
+        off = math.hypot(x - self.station[0], y - self.station[1])
+        self.stray_m = max(self.stray_m, off)
+        return off
 
     def position(self) -> PumpedPosition | None:
         """The mean position and covariance over the pump time (None: no estimate in it)."""
         if self.n == 0:
             return None
+        if not self.judged:  # a pump time shorter than the window: all of it
+            self._off()
         lat, lon, x, y = (float(v) for v in self.sums / self.n)
         return PumpedPosition(lat, lon, x, y, (self.cov / self.n).tolist(), self.stray_m)
 

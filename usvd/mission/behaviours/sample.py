@@ -57,11 +57,12 @@ class Sample(Behaviour):
 
     def step(self, ctx: Context) -> Next | None:
         task, v = ctx.task, ctx.visit
-        off = distance_to_task(ctx)
-        if ctx.estimate is not None:
-            v.pumped.add(ctx.estimate, off)
+        if ctx.estimate is None:
+            off = distance_to_task(ctx)
+        else:
+            off = v.pumped.add(ctx.estimate, ctx.goal(), ctx.now())
         radius = ctx.cfg.sample_radius_m
-        if off > radius and not v.strayed:
+        if off is not None and off > radius and not v.strayed:
             v.strayed = True
             ctx.event("strayed", f"{off:.2f} m from the station while pumping (more than "
                       f"{radius:g} m): the sample is marked", severity="warning",
