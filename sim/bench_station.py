@@ -16,6 +16,8 @@ per receiver: the simulator's default standalone receiver and an RTK one. The si
   error, which neither the autopilot nor the daemon can see;
 - `record_err_m`: the distance of the sample record's position from the truth mean (what the
   record says against what happened);
+- `stray_m`: how far the record says the boat strayed (by the estimate), and whether the
+  sample was marked strayed (`strayed` in the summary: how many were);
 
 and p50 / p95 of each. Targets: p95 of `true_m` and `drift_m` <= 0.5 m calm, <= 1.0 m in the
 breeze. `true_m` is the holding and the receiver's error together, so the receiver is named with
@@ -110,13 +112,14 @@ def run_stations(workdir: Path, calm: bool, n: int, seed: int, speedup: float, t
             continue
         row = split_off_station(run, nav, stations[rec.task_id])
         row["record_err_m"], _ = off_station(run, stack.frame.to_enu(rec.lat, rec.lon))
-        rows.append({"task_id": rec.task_id} | {k: round(row[k], 3) for k in FIGURES})
+        rows.append({"task_id": rec.task_id} | {k: round(row[k], 3) for k in FIGURES}
+                    | {"stray_m": rec.stray_m, "marked": "strayed" in rec.pump_result})
     return rows
 
 
 def summary(rows: list[dict], target_m: float) -> dict:
     """p50 / p95 of each figure of `rows`, and whether the p95s meet `target_m`."""
-    out: dict = {"samples": len(rows)}
+    out: dict = {"samples": len(rows), "strayed": sum(bool(r.get("marked")) for r in rows)}
     for key in FIGURES:
         values = [r[key] for r in rows]
         out[key] = {"p50": _pct(values, 50), "p95": _pct(values, 95)}
@@ -154,7 +157,9 @@ def main(argv: list[str]) -> int:
             for r in rows:
                 say(f"  {r['task_id']:<5} true {r['true_m']:5.2f} m  drift {r['drift_m']:5.2f} m"
                     f"  hold {r['hold_m']:5.2f} m  receiver {r['receiver_m']:5.2f} m  "
-                    f"record off the truth {r['record_err_m']:5.2f} m")  # fmt: skip
+                    f"record off the truth {r['record_err_m']:5.2f} m  "
+                    f"stray {r['stray_m'] or 0:4.2f} m"
+                    f"{' (marked)' if r['marked'] else ''}")  # fmt: skip
             out[name] = {"rows": rows, **summary(rows, TARGETS_M[water])}
             say("  " + json.dumps({k: v for k, v in out[name].items() if k != "rows"}))
     if args.json:

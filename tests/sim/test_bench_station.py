@@ -7,13 +7,13 @@ from sim.bench_station import FIGURES, RECEIVERS, summary
 
 def rows(true_m, drift_m, hold_m=0.1, receiver_m=0.5):
     return [{"task_id": f"st{i}", "true_m": t, "drift_m": d, "hold_m": hold_m,
-             "receiver_m": receiver_m, "record_err_m": 0.2}
+             "receiver_m": receiver_m, "record_err_m": 0.2, "stray_m": 0.3, "marked": i == 0}
             for i, (t, d) in enumerate(zip(true_m, drift_m, strict=True))]  # fmt: skip
 
 
 def test_a_run_meets_its_target_only_with_both_p95s_within_it():
     ok = summary(rows([0.2] * 9 + [0.9], [0.3] * 9 + [0.95]), 1.0)
-    assert ok["met"] and ok["samples"] == 10
+    assert ok["met"] and ok["samples"] == 10 and ok["strayed"] == 1  # said, not judged
     assert ok["true_m"] == {"p50": 0.2, "p95": 0.585}  # numpy's linear p95 of ten
     assert set(FIGURES) <= set(ok)
     drifted = summary(rows([0.2] * 10, [0.3] * 8 + [1.5, 1.5]), 1.0)
