@@ -234,6 +234,8 @@ class TcpAutopilot:
                 data = conn.recv(4096)
             except TimeoutError:
                 continue
+            except OSError:  # the client gone mid-read (reset): as its close
+                break
             if not data:
                 break
             for msg in rx.parse_buffer(data) or []:
