@@ -89,10 +89,10 @@ class Route:
 
 
 def _nearest_free(
-    blocked: np.ndarray, cell: tuple[int, int], obstacles: np.ndarray, at: tuple[float, float]
+    blocked: np.ndarray, cell: tuple[int, int], known: OccupancyGrid, at: tuple[float, float]
 ) -> tuple[int, int] | None:
     """The unblocked cell nearest to `cell` (itself if free) that a straight leg from `at` (the
-    boat or the point, in cells) reaches without touching an obstacle of `obstacles`; the
+    boat or the point, in cells) reaches without touching an obstacle of `known`; the
     nearest one of all when none of the nearest WAY_OUT_CELLS does; None if all are blocked.
 
     In a pocket of the shore the nearest clear cell can lie past a corner of the land."""
@@ -104,10 +104,11 @@ def _nearest_free(
         return None
     d2 = ((free - (r, c)) ** 2).sum(axis=1)
     k = min(WAY_OUT_CELLS, len(free))
-    nearest = free[np.argpartition(d2, k - 1)[:k]]
-    nearest = nearest[np.argsort(((nearest - (r, c)) ** 2).sum(axis=1), kind="stable")]
+    near = np.argpartition(d2, k - 1)[:k]
+    nearest = free[near[np.argsort(d2[near], kind="stable")]]
+    land = known.blocked()
     for q in nearest:
-        if segment_is_free(obstacles, at, q):
+        if segment_is_free(land, at, q):
             return int(q[0]), int(q[1])
     return int(nearest[0, 0]), int(nearest[0, 1])
 
@@ -154,9 +155,8 @@ class RoutePlanner:
         if known.cells[goal] == OBSTACLE:
             raise NoRoute(f"goal {goal_xy} is on an obstacle")
         ws = InflatedMap(known, self.safety_m, self.hybrid.clearance)
-        land = known.blocked()
-        s = _nearest_free(ws.blocked, start, land, known.xy_to_cell(*start_xy))
-        g = _nearest_free(ws.blocked, goal, land, known.xy_to_cell(*goal_xy))
+        s = _nearest_free(ws.blocked, start, known, known.xy_to_cell(*start_xy))
+        g = _nearest_free(ws.blocked, goal, known, known.xy_to_cell(*goal_xy))
         if s is None or g is None:
             raise NoRoute("no cell of the chart is clear of obstacles")
         first = known.xy_to_cell(*start_xy) if s == start else s
@@ -190,7 +190,7 @@ class RoutePlanner:
         here = cell_of(pos)
         if new is not None and not new.feasible and ws.blocked[here]:
             # the boat is inside the margin of what it found: leave by the nearest clear cell
-            s = _nearest_free(ws.blocked, here, known.blocked(), pos)
+            s = _nearest_free(ws.blocked, here, known, pos)
             if s is not None:
                 new = self.hybrid.replan(new, s, "re-plan: boat inside the safety margin")
         goal_xy = (float(route.waypoints[-1, 0]), float(route.waypoints[-1, 1]))
@@ -212,7 +212,7 @@ class RoutePlanner:
             return None
         here = cell_of(pos)
         if ws.blocked[here]:
-            s = _nearest_free(ws.blocked, here, known.blocked(), pos)
+            s = _nearest_free(ws.blocked, here, known, pos)
             if s is None:
                 return dataclasses.replace(plan, feasible=False, reason="no clear cell left")
             return self.hybrid.replan(plan, s, "re-plan: boat inside the safety margin")

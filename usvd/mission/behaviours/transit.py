@@ -39,14 +39,12 @@ class Transit(Behaviour):
             return self._back_off(ctx, pos)
         g = ctx.follower.update(*pos)
         stall = self.headway.check(ctx, ctx.task.task_id, g.distance_to_goal)
-        if stall is Stall.HELD:
-            return Next(S.PLANNING, stall.value) if can_plan(ctx) else None
         if stall is Stall.AGROUND:
             return self._back_off(ctx, pos)
         if stall is Stall.GAVE_UP:
             ctx.fail_task(f"no progress after {STUCK_TRIES} re-plans")
             return None
-        if stall is Stall.STUCK:
+        if stall is not None:  # held by the avoidance (mapped), or no progress: plan again
             return Next(S.PLANNING, stall.value) if can_plan(ctx) else None
         if held(ctx):
             return None  # stopped until the planner's answer is in
